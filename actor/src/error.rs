@@ -1,0 +1,28 @@
+//! The error type of pofd-actor.
+
+/// Everything that can go wrong while building or running environments.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Core(#[from] pofd_core::Error),
+    #[error("libmujoco reports version {found}, pofd needs {expected} (Debian's libmujoco-dev 2.2.2)")]
+    MujocoVersion { found: i32, expected: i32 },
+    #[error("cannot load MuJoCo model {name}: {message}")]
+    ModelLoad { name: String, message: String },
+    #[error("MuJoCo could not allocate simulation data")]
+    DataAlloc,
+    #[error("the model has no {kind} named `{name}`")]
+    MissingName { kind: String, name: String },
+    #[error("{env}: the model does not match the env: {what}")]
+    ModelMismatch { env: &'static str, what: String },
+    #[error("malformed sparse reward spec `{spec}`: {reason}; valid forms: {forms}", forms = crate::sparse::SPEC_FORMS)]
+    SparseSpec { spec: String, reason: String },
+    #[error("sparse reward `{spec}` does not apply to {env}: {reason}")]
+    SparseNotApplicable {
+        spec: String,
+        env: &'static str,
+        reason: String,
+    },
+    #[error("a vectorised env needs at least one env")]
+    NoEnvs,
+}

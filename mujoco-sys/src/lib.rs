@@ -1,0 +1,13 @@
+//! Raw bindings to MuJoCo 2.2.2 as Debian packages it (`libmujoco-dev`), generated at build
+//! time by bindgen over `mujoco/mujoco.h`. Simulation API only: no rendering, no UI.
+//!
+//! Everything here is `unsafe` and unchecked; `pofd_actor::mujoco` is the one safe wrapper
+//! the project uses.
+
+#![allow(non_upper_case_globals, non_camel_case_types, non_snake_case, dead_code)]
+#![allow(clippy::all)]
+
+include!(concat!(env!("OUT_DIR"), "/mujoco_bindings.rs"));
+
+/// The library version these bindings were written against (`mj_version()` of 2.2.2).
+pub const EXPECTED_VERSION: i32 = 222;
