@@ -37,5 +37,7 @@ fn main() {
         .generate()
         .expect("bindgen failed on mujoco/mujoco.h");
     let out = PathBuf::from(env::var("OUT_DIR").unwrap()).join("mujoco_bindings.rs");
-    bindings.write_to_file(out).expect("cannot write the MuJoCo bindings");
+    bindings
+        .write_to_file(out)
+        .expect("cannot write the MuJoCo bindings");
 }

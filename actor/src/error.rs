@@ -5,7 +5,9 @@
 pub enum Error {
     #[error(transparent)]
     Core(#[from] pofd_core::Error),
-    #[error("libmujoco reports version {found}, pofd needs {expected} (Debian's libmujoco-dev 2.2.2)")]
+    #[error(
+        "libmujoco reports version {found}, pofd needs {expected} (Debian's libmujoco-dev 2.2.2)"
+    )]
     MujocoVersion { found: i32, expected: i32 },
     #[error("cannot load MuJoCo model {name}: {message}")]
     ModelLoad { name: String, message: String },

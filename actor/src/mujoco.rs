@@ -41,7 +41,9 @@ thread_local! {
 
 extern "C" fn on_warning(msg: *const c_char) {
     // SAFETY: MuJoCo passes a NUL-terminated message that lives for the call.
-    let text = unsafe { CStr::from_ptr(msg) }.to_string_lossy().into_owned();
+    let text = unsafe { CStr::from_ptr(msg) }
+        .to_string_lossy()
+        .into_owned();
     LAST_WARNING.with(|w| *w.borrow_mut() = text);
 }
 
@@ -111,12 +113,11 @@ unsafe impl Sync for Model {}
 impl Model {
     /// Loads an MJCF file.
     pub fn from_xml_file(path: &Path) -> Result<Arc<Model>, Error> {
-        let c_path = CString::new(path.to_string_lossy().as_bytes()).map_err(|_| {
-            Error::ModelLoad {
+        let c_path =
+            CString::new(path.to_string_lossy().as_bytes()).map_err(|_| Error::ModelLoad {
                 name: path.display().to_string(),
                 message: "path contains a NUL byte".into(),
-            }
-        })?;
+            })?;
         Self::load(&path.display().to_string(), &c_path, None)
     }
 
@@ -413,7 +414,8 @@ impl Data {
     data_array!(
         /// Controls; MuJoCo clamps them to ctrlrange internally but keeps the given values.
         ctrl, ctrl_mut, ctrl, |m| m.nu());
-    data_array!(qacc_warmstart, qacc_warmstart_mut, qacc_warmstart, |m| m.nv());
+    data_array!(qacc_warmstart, qacc_warmstart_mut, qacc_warmstart, |m| m
+        .nv());
     data_view!(
         /// Body frame positions, nbody x 3.
         xpos, xpos, |m| 3 * m.nbody());
@@ -475,26 +477,45 @@ mod tests {
     #[test]
     fn loads_from_a_string_and_looks_names_up() {
         let m = Model::from_xml_str("pendulum.xml", PENDULUM).unwrap();
-        assert_eq!((m.nq(), m.nv(), m.nu(), m.nbody(), m.nsite()), (1, 1, 1, 2, 1));
+        assert_eq!(
+            (m.nq(), m.nv(), m.nu(), m.nbody(), m.nsite()),
+            (1, 1, 1, 2, 1)
+        );
         assert_eq!(m.timestep(), 0.01);
         assert_eq!(m.id(ObjKind::Body, "pole"), Some(1));
         assert_eq!(m.id(ObjKind::Joint, "hinge"), Some(0));
         assert_eq!(m.id(ObjKind::Site, "nope"), None);
         assert_eq!(m.name(ObjKind::Body, 1), "pole");
         assert_eq!(m.actuator_ctrlrange(), [-1.0, 1.0]);
-        assert!(m.require_id(ObjKind::Body, "nope").unwrap_err().to_string().contains("nope"));
+        assert!(
+            m.require_id(ObjKind::Body, "nope")
+                .unwrap_err()
+                .to_string()
+                .contains("nope")
+        );
     }
 
     #[test]
     fn a_broken_model_reports_mujocos_reason() {
-        let err = Model::from_xml_str("bad.xml", "<mujoco><worldbody><body><joint type=\"bogus\"/></body></worldbody></mujoco>")
-            .err()
-            .unwrap()
-            .to_string();
+        let err = Model::from_xml_str(
+            "bad.xml",
+            "<mujoco><worldbody><body><joint type=\"bogus\"/></body></worldbody></mujoco>",
+        )
+        .err()
+        .unwrap()
+        .to_string();
         assert!(err.contains("bad.xml"), "{err}");
-        assert!(err.to_lowercase().contains("bogus") || err.contains("type"), "{err}");
-        let missing = Model::from_xml_file(Path::new("/nonexistent/model.xml")).err().unwrap();
-        assert!(missing.to_string().contains("/nonexistent/model.xml"), "{missing}");
+        assert!(
+            err.to_lowercase().contains("bogus") || err.contains("type"),
+            "{err}"
+        );
+        let missing = Model::from_xml_file(Path::new("/nonexistent/model.xml"))
+            .err()
+            .unwrap();
+        assert!(
+            missing.to_string().contains("/nonexistent/model.xml"),
+            "{missing}"
+        );
     }
 
     #[test]
@@ -509,11 +530,19 @@ mod tests {
         assert_eq!(d.time(), 0.01);
         d.qvel_mut()[0] = f64::NAN;
         d.step();
-        let w = d.take_warning().expect("MuJoCo should flag the NaN velocity");
+        let w = d
+            .take_warning()
+            .expect("MuJoCo should flag the NaN velocity");
         assert_eq!(w.kind, "bad qvel");
-        assert!(w.message.contains("qvel") || w.message.contains("Nan"), "{w:?}");
+        assert!(
+            w.message.contains("qvel") || w.message.contains("Nan"),
+            "{w:?}"
+        );
         // MuJoCo resets the data on a bad number, so the state is finite again.
         assert!(d.qvel()[0].is_finite());
-        assert!(d.take_warning().is_none(), "counters are cleared after taking");
+        assert!(
+            d.take_warning().is_none(),
+            "counters are cleared after taking"
+        );
     }
 }

@@ -50,10 +50,7 @@ impl SparseSpec {
                 index: 3,
                 value: 0.89,
             },
-            "Reacher-v4" => SparseSpec::Reach {
-                eps: 0.01,
-                hold: 5,
-            },
+            "Reacher-v4" => SparseSpec::Reach { eps: 0.01, hold: 5 },
             _ => return None,
         })
     }
@@ -117,7 +114,9 @@ impl FromStr for SparseSpec {
         let count = |s: &str, what: &str| -> Result<usize, Error> {
             match s.parse::<usize>() {
                 Ok(v) if v > 0 => Ok(v),
-                _ => Err(bad(&format!("{what} must be a positive whole number, got `{s}`"))),
+                _ => Err(bad(&format!(
+                    "{what} must be a positive whole number, got `{s}`"
+                ))),
             }
         };
         let parts: Vec<&str> = spec.trim().split(':').collect();
@@ -151,9 +150,7 @@ impl FromStr for SparseSpec {
                 eps: positive(eps, "EPS")?,
                 hold: count(hold, "HOLD_STEPS")?,
             }),
-            [name, ..]
-                if ["goal", "survival", "progress", "threshold", "reach"].contains(name) =>
-            {
+            [name, ..] if ["goal", "survival", "progress", "threshold", "reach"].contains(name) => {
                 Err(bad(&format!("wrong number of fields for `{name}`")))
             }
             _ => Err(bad("unknown sparse reward type")),

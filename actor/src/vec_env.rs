@@ -90,7 +90,11 @@ impl VecEnv {
     /// own generator.
     pub fn reset(&mut self, seed: u64) -> Result<&[f64], Error> {
         let d = self.spec.obs_dim;
-        for (i, (env, obs)) in self.envs.iter_mut().zip(self.obs.chunks_exact_mut(d)).enumerate()
+        for (i, (env, obs)) in self
+            .envs
+            .iter_mut()
+            .zip(self.obs.chunks_exact_mut(d))
+            .enumerate()
         {
             env.reset(Some(seed.wrapping_add(i as u64)), obs)?;
         }

@@ -273,7 +273,11 @@ pub fn spec(id: &str) -> Result<&'static EnvSpec, Error> {
         .find(|s| s.id == id)
         .ok_or_else(|| Error::UnknownEnv {
             id: id.to_string(),
-            valid: ENV_SPECS.iter().map(|s| s.id).collect::<Vec<_>>().join(", "),
+            valid: ENV_SPECS
+                .iter()
+                .map(|s| s.id)
+                .collect::<Vec<_>>()
+                .join(", "),
         })
 }
 
@@ -469,7 +473,9 @@ mod tests {
         let printed: Vec<String> = dts.iter().map(|d| d.to_string()).collect();
         assert_eq!(
             printed,
-            ["0.02", "0.008", "0.05", "0.008", "0.05", "0.02", "0.015", "0.04", "0.05"]
+            [
+                "0.02", "0.008", "0.05", "0.008", "0.05", "0.02", "0.015", "0.04", "0.05"
+            ]
         );
     }
 
@@ -478,9 +484,9 @@ mod tests {
         let info = Info::from_terms(&[("x_position", 1.5), ("x_velocity", -2.0)]);
         assert_eq!(info.get("x_velocity"), Some(-2.0));
         assert_eq!(info.get("y"), None);
-        assert_eq!(info.iter().map(|(n, _)| n).collect::<Vec<_>>(), [
-            "x_position",
-            "x_velocity"
-        ]);
+        assert_eq!(
+            info.iter().map(|(n, _)| n).collect::<Vec<_>>(),
+            ["x_position", "x_velocity"]
+        );
     }
 }

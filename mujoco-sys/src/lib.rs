@@ -4,7 +4,12 @@
 //! Everything here is `unsafe` and unchecked; `pofd_actor::mujoco` is the one safe wrapper
 //! the project uses.
 
-#![allow(non_upper_case_globals, non_camel_case_types, non_snake_case, dead_code)]
+#![allow(
+    non_upper_case_globals,
+    non_camel_case_types,
+    non_snake_case,
+    dead_code
+)]
 #![allow(clippy::all)]
 
 include!(concat!(env!("OUT_DIR"), "/mujoco_bindings.rs"));

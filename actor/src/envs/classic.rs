@@ -4,6 +4,7 @@
 use pofd_core::{EnvSpec, Info, SimState};
 use rand::Rng;
 
+use super::numpy::pow2;
 use super::{Dynamics, EnvRng, Transition};
 
 fn write_f32(state: &[f64], obs: &mut [f64]) {
@@ -102,11 +103,9 @@ impl Dynamics for CartPole {
             -Self::FORCE_MAG
         };
         let (sintheta, costheta) = (theta.sin(), theta.cos());
-        let temp = (force + Self::POLEMASS_LENGTH * (theta_dot * theta_dot) * sintheta)
-            / Self::TOTAL_MASS;
+        let temp = (force + Self::POLEMASS_LENGTH * pow2(theta_dot) * sintheta) / Self::TOTAL_MASS;
         let thetaacc = (Self::GRAVITY * sintheta - costheta * temp)
-            / (Self::LENGTH
-                * (4.0 / 3.0 - Self::MASSPOLE * (costheta * costheta) / Self::TOTAL_MASS));
+            / (Self::LENGTH * (4.0 / 3.0 - Self::MASSPOLE * pow2(costheta) / Self::TOTAL_MASS));
         let xacc = temp - Self::POLEMASS_LENGTH * thetaacc * costheta / Self::TOTAL_MASS;
         self.state = [
             x + Self::TAU * x_dot,
@@ -179,8 +178,7 @@ impl Dynamics for MountainCar {
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
         let [mut position, mut velocity] = self.state;
         // gymnasium sums the two terms first, then adds them to the velocity.
-        velocity +=
-            (action[0] - 1.0) * Self::FORCE + (3.0 * position).cos() * (-Self::GRAVITY);
+        velocity += (action[0] - 1.0) * Self::FORCE + (3.0 * position).cos() * (-Self::GRAVITY);
         velocity = velocity.clamp(-Self::MAX_SPEED, Self::MAX_SPEED);
         position += velocity;
         position = position.clamp(Self::MIN_POSITION, Self::MAX_POSITION);

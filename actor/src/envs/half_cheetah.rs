@@ -35,7 +35,8 @@ impl Dynamics for HalfCheetah {
     }
 
     fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
-        self.sim.reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
+        self.sim
+            .reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
         self.observe(obs);
     }
 

@@ -63,7 +63,8 @@ impl Dynamics for Humanoid {
     }
 
     fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
-        self.sim.reset_noisy(rng, Noise::Uniform(1e-2), Noise::Uniform(1e-2));
+        self.sim
+            .reset_noisy(rng, Noise::Uniform(1e-2), Noise::Uniform(1e-2));
         self.observe(obs);
     }
 

@@ -4,6 +4,7 @@
 
 use pofd_core::{EnvSpec, Info, SimState};
 
+use super::numpy::pow2;
 use super::sim::{Noise, Sim};
 use super::{Dynamics, EnvRng, Transition};
 use crate::Error;
@@ -52,7 +53,8 @@ impl Dynamics for InvertedDoublePendulum {
     }
 
     fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
-        self.sim.reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
+        self.sim
+            .reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
         self.observe(obs);
     }
 
@@ -66,10 +68,10 @@ impl Dynamics for InvertedDoublePendulum {
         let warning = self.sim.simulate(action);
         self.observe(obs);
         let (x, z) = self.tip_xz();
-        let dist_penalty = 0.01 * (x * x) + (z - 2.0) * (z - 2.0);
+        let dist_penalty = 0.01 * pow2(x) + pow2(z - 2.0);
         let qvel = self.sim.data.qvel();
         let (v1, v2) = (qvel[1], qvel[2]);
-        let vel_penalty = 1e-3 * (v1 * v1) + 5e-3 * (v2 * v2);
+        let vel_penalty = 1e-3 * pow2(v1) + 5e-3 * pow2(v2);
         Transition {
             reward: (10.0 - dist_penalty) - vel_penalty,
             terminated: z <= 1.0,

@@ -43,9 +43,24 @@ fn pairwise(a: &[f64]) -> f64 {
     }
 }
 
-/// `np.linalg.norm(v)` of a short vector: `sqrt(v.dot(v))`.
+/// `np.linalg.norm(v)` of a short vector: `sqrt(v.dot(v))`, where BLAS's dot accumulates
+/// with fused multiply-adds (`acc = fma(x_i, x_i, acc)` from `x_0 * x_0`); checked against
+/// every distance in the conformance data.
 pub fn norm(v: &[f64]) -> f64 {
-    v.iter().fold(0.0, |acc, x| acc + x * x).sqrt()
+    match v.split_first() {
+        None => 0.0,
+        Some((first, rest)) => rest
+            .iter()
+            .fold(first * first, |acc, x| x.mul_add(*x, acc))
+            .sqrt(),
+    }
+}
+
+/// Python's `x ** 2` (on a float or a numpy scalar): libm's `pow(x, 2.0)`, which is not always
+/// the correctly rounded `x * x`. The exponent goes through `black_box` so the compiler
+/// cannot turn the call into a multiplication.
+pub fn pow2(x: f64) -> f64 {
+    x.powf(std::hint::black_box(2.0))
 }
 
 #[cfg(test)]
@@ -68,5 +83,6 @@ mod tests {
     fn small_sums_are_sequential() {
         assert_eq!(sum_of_squares(&[1.0, 2.0, 3.0]), 14.0);
         assert_eq!(norm(&[3.0, 4.0]), 5.0);
+        assert_eq!(norm(&[]), 0.0);
     }
 }

@@ -13,23 +13,50 @@ use crate::mujoco::{Data, Model};
 
 /// The project's MJCF files (physical parameters of gymnasium 0.29.1's models), embedded.
 const MODELS: [(&str, &str, &str); 8] = [
-    ("Hopper-v4", "hopper.xml", include_str!("../../models/hopper.xml")),
-    ("Walker2d-v4", "walker2d.xml", include_str!("../../models/walker2d.xml")),
-    ("HalfCheetah-v4", "half_cheetah.xml", include_str!("../../models/half_cheetah.xml")),
-    ("Swimmer-v4", "swimmer.xml", include_str!("../../models/swimmer.xml")),
+    (
+        "Hopper-v4",
+        "hopper.xml",
+        include_str!("../../models/hopper.xml"),
+    ),
+    (
+        "Walker2d-v4",
+        "walker2d.xml",
+        include_str!("../../models/walker2d.xml"),
+    ),
+    (
+        "HalfCheetah-v4",
+        "half_cheetah.xml",
+        include_str!("../../models/half_cheetah.xml"),
+    ),
+    (
+        "Swimmer-v4",
+        "swimmer.xml",
+        include_str!("../../models/swimmer.xml"),
+    ),
     ("Ant-v4", "ant.xml", include_str!("../../models/ant.xml")),
-    ("Humanoid-v4", "humanoid.xml", include_str!("../../models/humanoid.xml")),
+    (
+        "Humanoid-v4",
+        "humanoid.xml",
+        include_str!("../../models/humanoid.xml"),
+    ),
     (
         "InvertedDoublePendulum-v4",
         "inverted_double_pendulum.xml",
         include_str!("../../models/inverted_double_pendulum.xml"),
     ),
-    ("Reacher-v4", "reacher.xml", include_str!("../../models/reacher.xml")),
+    (
+        "Reacher-v4",
+        "reacher.xml",
+        include_str!("../../models/reacher.xml"),
+    ),
 ];
 
 /// (file name, MJCF text) of a MuJoCo env id.
 pub(super) fn model_file(id: &str) -> Option<(&'static str, &'static str)> {
-    MODELS.iter().find(|(i, _, _)| *i == id).map(|(_, f, x)| (*f, *x))
+    MODELS
+        .iter()
+        .find(|(i, _, _)| *i == id)
+        .map(|(_, f, x)| (*f, *x))
 }
 
 /// One MuJoCo simulation driven the way gymnasium's `MujocoEnv` drives it.
@@ -128,7 +155,10 @@ impl Sim {
                     got: v.len(),
                 })
             } else if v.iter().any(|x| !x.is_finite()) {
-                Err(pofd_core::Error::NonFiniteState { env: self.env, what })
+                Err(pofd_core::Error::NonFiniteState {
+                    env: self.env,
+                    what,
+                })
             } else {
                 Ok(())
             }

@@ -40,7 +40,8 @@ impl Dynamics for Swimmer {
     }
 
     fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
-        self.sim.reset_noisy(rng, Noise::Uniform(0.1), Noise::Uniform(0.1));
+        self.sim
+            .reset_noisy(rng, Noise::Uniform(0.1), Noise::Uniform(0.1));
         self.observe(obs);
     }
 

@@ -47,10 +47,7 @@ impl Walker {
         match self.health {
             Health::Hopper => {
                 let in_range = |x: &f64| -100.0 < *x && *x < 100.0;
-                qpos[2..].iter().chain(qvel).all(in_range)
-                    && 0.7 < z
-                    && -0.2 < angle
-                    && angle < 0.2
+                qpos[2..].iter().chain(qvel).all(in_range) && 0.7 < z && -0.2 < angle && angle < 0.2
             }
             Health::Walker2d => 0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0,
         }
@@ -73,7 +70,8 @@ impl Dynamics for Walker {
     }
 
     fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
-        self.sim.reset_noisy(rng, Noise::Uniform(5e-3), Noise::Uniform(5e-3));
+        self.sim
+            .reset_noisy(rng, Noise::Uniform(5e-3), Noise::Uniform(5e-3));
         self.observe(obs);
     }
 
