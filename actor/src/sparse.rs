@@ -263,3 +263,290 @@ impl<E: Env> Env for Sparse<E> {
         self.env.goal_distance()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use pofd_core::{EnvSpec, Info};
+
+    use super::*;
+
+    /// A hand-made trajectory: what the env reports after each step.
+    #[derive(Clone, Copy, Default)]
+    struct Frame {
+        forward: f64,
+        distance: f64,
+        obs0: f64,
+        terminated: bool,
+    }
+
+    /// An env that replays hand-made frames (the physics is beside the point here).
+    struct Scripted {
+        spec: &'static EnvSpec,
+        start: Frame,
+        frames: Vec<Frame>,
+        t: usize,
+    }
+
+    impl Scripted {
+        fn new(id: &str, start: Frame, frames: Vec<Frame>) -> Scripted {
+            Scripted {
+                spec: pofd_core::env::spec(id).unwrap(),
+                start,
+                frames,
+                t: 0,
+            }
+        }
+
+        fn now(&self) -> Frame {
+            if self.t == 0 {
+                self.start
+            } else {
+                self.frames[self.t - 1]
+            }
+        }
+    }
+
+    impl Env for Scripted {
+        fn spec(&self) -> &'static EnvSpec {
+            self.spec
+        }
+        fn reset(&mut self, _: Option<u64>, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
+            self.t = 0;
+            obs[0] = self.start.obs0;
+            Ok(())
+        }
+        fn reset_to(&mut self, _: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
+            self.reset(None, obs)
+        }
+        fn step(&mut self, _: &[f64], obs: &mut [f64]) -> Result<Step, pofd_core::Error> {
+            self.t += 1;
+            obs[0] = self.now().obs0;
+            Ok(Step {
+                reward: 0.5,
+                sparse_reward: None,
+                terminated: self.now().terminated,
+                truncated: false,
+                warning: None,
+                info: Info::default(),
+            })
+        }
+        fn state(&self) -> SimState {
+            SimState::Classic { state: vec![] }
+        }
+        fn elapsed_steps(&self) -> usize {
+            self.t
+        }
+        fn forward_position(&self) -> Option<f64> {
+            Some(self.now().forward)
+        }
+        fn goal_distance(&self) -> Option<f64> {
+            Some(self.now().distance)
+        }
+    }
+
+    fn run(id: &str, spec: &str, start: Frame, frames: Vec<Frame>) -> Vec<f64> {
+        let n = frames.len();
+        let scripted = Scripted::new(id, start, frames);
+        let mut env = Sparse::new(scripted, spec.parse().unwrap()).unwrap();
+        let mut obs = vec![0.0; env.spec().obs_dim];
+        env.reset(None, &mut obs).unwrap();
+        (0..n)
+            .map(|_| {
+                let action = vec![0.0; env.spec().action_dim()];
+                let step = env.step(&action, &mut obs).unwrap();
+                assert_eq!(step.reward, 0.5, "the dense reward stays");
+                step.sparse_reward.unwrap()
+            })
+            .collect()
+    }
+
+    fn forward(xs: &[f64]) -> Vec<Frame> {
+        xs.iter()
+            .map(|&forward| Frame {
+                forward,
+                ..Frame::default()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn progress_pays_once_per_unit_crossed_beyond_the_start() {
+        let start = Frame {
+            forward: 0.3,
+            ..Frame::default()
+        };
+        // Units are counted from the start (0.3): milestones at 1.3, 2.3, 3.3, ...
+        let xs = [0.9, 1.29, 1.3, 1.8, 0.0, 1.35, 2.31, 5.0, 4.0, 5.4];
+        let paid = run("Hopper-v4", "progress:1", start, forward(&xs));
+        assert_eq!(paid, [0., 0., 1., 0., 0., 0., 1., 2., 0., 1.]);
+        // HalfCheetah's 15 units.
+        let paid = run(
+            "HalfCheetah-v4",
+            "progress:15",
+            Frame::default(),
+            forward(&[14.9, 15.0, 44.0, 45.5]),
+        );
+        assert_eq!(paid, [0., 1., 1., 1.]);
+    }
+
+    #[test]
+    fn survival_pays_at_the_threshold_or_every_step_after_it() {
+        let frames = vec![Frame::default(); 6];
+        assert_eq!(
+            run(
+                "CartPole-v1",
+                "survival:4",
+                Frame::default(),
+                frames.clone()
+            ),
+            [0., 0., 0., 1., 0., 0.]
+        );
+        assert_eq!(
+            run("CartPole-v1", "survival:4:every", Frame::default(), frames),
+            [0., 0., 0., 1., 1., 1.]
+        );
+    }
+
+    #[test]
+    fn reach_pays_after_a_streak_and_restarts_it() {
+        let near = |d: f64| Frame {
+            distance: d,
+            ..Frame::default()
+        };
+        let ds = [
+            0.005, 0.009, 0.02, 0.005, 0.005, 0.005, 0.005, 0.005, 0.005, 0.01,
+        ];
+        let paid = run(
+            "Reacher-v4",
+            "reach:0.01:3",
+            near(1.0),
+            ds.iter().map(|&d| near(d)).collect(),
+        );
+        // The third consecutive step within eps pays; 0.01 is not within 0.01.
+        assert_eq!(paid, [0., 0., 0., 0., 0., 1., 0., 0., 1., 0.]);
+    }
+
+    #[test]
+    fn threshold_and_goal() {
+        let obs = |v: f64| Frame {
+            obs0: v,
+            ..Frame::default()
+        };
+        let paid = run(
+            "CartPole-v1",
+            "threshold:0:0.5",
+            obs(0.0),
+            vec![obs(0.4), obs(0.5), obs(0.6), obs(0.9)],
+        );
+        assert_eq!(paid, [0., 0., 1., 1.]);
+        let end = |terminated| Frame {
+            terminated,
+            ..Frame::default()
+        };
+        let paid = run(
+            "MountainCar-v0",
+            "goal",
+            end(false),
+            vec![end(false), end(false), end(true)],
+        );
+        assert_eq!(paid, [0., 0., 1.]);
+    }
+
+    #[test]
+    fn specs_round_trip_and_malformed_ones_show_the_valid_forms() {
+        for s in [
+            "goal",
+            "survival:200",
+            "survival:200:every",
+            "progress:1",
+            "progress:15",
+            "threshold:3:0.89",
+            "reach:0.01:5",
+        ] {
+            assert_eq!(s.parse::<SparseSpec>().unwrap().to_string(), s);
+        }
+        for bad in [
+            "",
+            "gaol",
+            "survival",
+            "survival:0",
+            "survival:10:often",
+            "progress:-1",
+            "progress:x",
+            "threshold:3",
+            "threshold:a:0.5",
+            "threshold:1:nan",
+            "reach:0.01",
+            "reach:0.01:0",
+            "goal:1",
+        ] {
+            let err = bad.parse::<SparseSpec>().unwrap_err().to_string();
+            assert!(err.contains(SPEC_FORMS), "{bad}: {err}");
+            assert!(err.contains(&format!("`{bad}`")), "{bad}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_spec_that_cannot_apply_to_the_env_is_refused() {
+        let refuse = |id: &str, spec: &str| {
+            let spec: SparseSpec = spec.parse().unwrap();
+            spec.check(pofd_core::env::spec(id).unwrap())
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(refuse("Hopper-v4", "goal").contains("goal"));
+        assert!(refuse("CartPole-v1", "progress:1").contains("forward position"));
+        assert!(refuse("Hopper-v4", "reach:0.01:5").contains("target"));
+        assert!(refuse("Hopper-v4", "threshold:11:0").contains("out of range"));
+        for s in &pofd_core::env::ENV_SPECS {
+            if let Some(spec) = SparseSpec::paper_default(s.id) {
+                spec.check(s).unwrap();
+            }
+        }
+    }
+
+    #[test]
+    fn goal_on_the_real_mountain_car() {
+        let env = crate::envs::make("MountainCar-v0").unwrap();
+        let mut env = Sparse::new(env, SparseSpec::Goal).unwrap();
+        let mut obs = vec![0.0; 2];
+        env.reset_to(
+            &SimState::Classic {
+                state: vec![0.49, 0.03],
+            },
+            &mut obs,
+        )
+        .unwrap();
+        let step = env.step(&[2.0], &mut obs).unwrap();
+        assert!(step.terminated);
+        assert_eq!((step.reward, step.sparse_reward), (-1.0, Some(1.0)));
+    }
+
+    #[test]
+    fn progress_on_the_real_hopper_counts_from_its_start() {
+        let env = crate::envs::make("Hopper-v4").unwrap();
+        let mut env = Sparse::new(env, SparseSpec::Progress { unit: 1.0 }).unwrap();
+        let mut obs = vec![0.0; 11];
+        // Start at x = 5 sliding forward fast: the first unit is paid at x >= 6, not at 5.
+        let state = SimState::Mujoco {
+            qpos: vec![5.0, 1.25, 0.0, 0.0, 0.0, 0.0],
+            qvel: vec![60.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            qacc_warmstart: None,
+            time: 0.0,
+        };
+        env.reset_to(&state, &mut obs).unwrap();
+        let mut total = 0.0;
+        let mut paid_at = None;
+        for t in 0..20 {
+            let step = env.step(&[0.0; 3], &mut obs).unwrap();
+            let x = step.info.get("x_position").unwrap();
+            total += step.sparse_reward.unwrap();
+            if total > 0.0 && paid_at.is_none() {
+                paid_at = Some((t, x));
+            }
+        }
+        let (_, x) = paid_at.expect("sliding at 60 m/s passes a unit within 20 steps");
+        assert!(x >= 6.0, "paid at x = {x}");
+        assert_eq!(total, (env.forward_position().unwrap() - 5.0).floor());
+    }
+}
