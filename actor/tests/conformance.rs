@@ -96,7 +96,7 @@ impl Diffs {
             if d > entry.0 || d.is_nan() {
                 *entry = (d, format!("{at}[{i}]"));
             }
-            if !(d <= TOLERANCE) {
+            if d.is_nan() || d > TOLERANCE {
                 self.failures.push(format!(
                     "{at}: {what}[{i}] = {a:e}, reference {b:e} (diff {d:e})"
                 ));

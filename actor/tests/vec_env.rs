@@ -17,8 +17,8 @@ fn auto_resets_and_keeps_the_final_observation() {
             .map(|_| f64::from(rng.random_range(0..2u8)))
             .collect();
         venv.step(&actions).unwrap();
-        for i in 0..n {
-            lengths[i] += 1;
+        for (i, length) in lengths.iter_mut().enumerate() {
+            *length += 1;
             let done = venv.terminated()[i] || venv.truncated()[i];
             assert_eq!(venv.final_obs(i).is_some(), done);
             if let Some(last) = venv.final_obs(i) {

@@ -1,1 +1,44 @@
-fn main() {}
+//! `pofd`, the one user-facing binary. Each subcommand is a thin layer over the library
+//! crates; this file only parses the command line and reports errors.
+
+mod bench;
+mod envs;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "pofd",
+    version,
+    about = "Policy Optimization from Demonstrations"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the environments, their spaces and the paper's sparse reward for each.
+    Envs(envs::EnvsArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Envs(args) => envs::run(&args),
+        Command::Bench(cmd) => bench::run(&cmd),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("pofd: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -12,6 +12,6 @@ pub mod env;
 pub mod error;
 pub mod space;
 
-pub use env::{Env, EnvSpec, Info, SimState, SimWarning, Step, Termination};
+pub use env::{ActionSpec, Env, EnvSpec, Info, SimState, SimWarning, Step, Termination};
 pub use error::Error;
 pub use space::Space;

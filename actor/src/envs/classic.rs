@@ -114,10 +114,8 @@ impl Dynamics for CartPole {
             theta_dot + Self::TAU * thetaacc,
         ];
         let [x, _, theta, _] = self.state;
-        let terminated = x < -Self::X_THRESHOLD
-            || x > Self::X_THRESHOLD
-            || theta < -Self::THETA_THRESHOLD
-            || theta > Self::THETA_THRESHOLD;
+        let terminated = !(-Self::X_THRESHOLD..=Self::X_THRESHOLD).contains(&x)
+            || !(-Self::THETA_THRESHOLD..=Self::THETA_THRESHOLD).contains(&theta);
         let reward = if terminated && self.terminated_before {
             0.0
         } else {

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Installs what pofd needs on a fresh Debian 12 machine with a Rust toolchain, skipping what
+# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev) and libclang (bindgen), and
+# cargo-nextest for the tests. Safe to run again.
+set -euo pipefail
+
+packages=(libmujoco-dev libclang-dev pkg-config)
+missing=()
+for p in "${packages[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+    echo "setup: installing ${missing[*]} from apt"
+    sudo=""
+    [ "$(id -u)" -eq 0 ] || sudo="sudo"
+    $sudo apt-get update -q
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "${missing[@]}"
+fi
+version=$(dpkg-query -W -f='${Version}' libmujoco-dev)
+case "$version" in
+    2.2.2*) ;;
+    *) echo "setup: libmujoco-dev is $version; pofd needs 2.2.2 (Debian 12's)" >&2; exit 1 ;;
+esac
+
+if ! cargo nextest --version >/dev/null 2>&1; then
+    echo "setup: installing cargo-nextest"
+    cargo install --locked cargo-nextest
+fi
