@@ -6,4 +6,5 @@ cd "$(dirname "$0")/.."
 scripts/setup.sh
 cargo fmt --all --check
 cargo clippy --locked --workspace --all-targets -- -D warnings
-cargo nextest run --locked --workspace "$@"
+# Release: the learning tests need optimised code, and main.sh builds release anyway.
+cargo nextest run --release --locked --workspace "$@"

@@ -5,12 +5,14 @@
 //!   [`envs::make`], the registry by id.
 //! - [`sparse`]: the paper's sparse rewards as a wrapper over any env.
 //! - [`vec_env`]: E envs stepped in one thread with auto-reset.
+//! - [`rollout`]: a policy acting in a `VecEnv`, collected into chunks.
 //! - [`bench`]: `pofd bench envs`, env steps/s against a bare MuJoCo loop.
 
 pub mod bench;
 pub mod envs;
 mod error;
 pub mod mujoco;
+pub mod rollout;
 pub mod sparse;
 pub mod vec_env;
 

@@ -3,6 +3,9 @@
 
 mod bench;
 mod envs;
+mod eval;
+mod presets;
+mod train;
 
 use std::process::ExitCode;
 
@@ -23,6 +26,10 @@ struct Cli {
 enum Command {
     /// List the environments, their spaces and the paper's sparse reward for each.
     Envs(envs::EnvsArgs),
+    /// Train a policy in one process (PPO; rollouts and learner in memory).
+    Train(train::TrainArgs),
+    /// Evaluate a checkpoint's policy on fresh episodes.
+    Eval(eval::EvalArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -32,6 +39,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Envs(args) => envs::run(&args),
+        Command::Train(args) => train::run(&args),
+        Command::Eval(args) => eval::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

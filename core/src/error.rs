@@ -42,6 +42,12 @@ pub enum Error {
         expected: &'static str,
         got: &'static str,
     },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("bad chunk: {0}")]
+    Chunk(String),
+    #[error("bad policy weights: {0}")]
+    Weights(String),
     #[error("{env}: observation buffer has {got} entries, expected {expected}")]
     ObsBuffer {
         env: &'static str,

@@ -4,14 +4,23 @@
 //! - [`env`]: the [`Env`](env::Env) trait, what one step returns, simulator states, and the
 //!   static [`EnvSpec`](env::EnvSpec) table of every environment id, so that crates which
 //!   never step an environment (learner, demo store) still know its spaces.
+//! - [`backend`]: the burn device, chosen at run time (flex or ndarray).
+//! - [`chunk`]: the batch of steps actors hand to the learner.
+//! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
+//! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`error`]: the crate's one error type.
 //!
 //! Nothing here links MuJoCo: the environments themselves live in `pofd-actor`.
 
+pub mod backend;
+pub mod chunk;
 pub mod env;
 pub mod error;
+pub mod normalizer;
+pub mod policy;
 pub mod space;
 
+pub use backend::Backend;
 pub use env::{ActionSpec, Env, EnvSpec, Info, SimState, SimWarning, Step, Termination};
 pub use error::Error;
 pub use space::Space;

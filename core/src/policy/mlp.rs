@@ -1,0 +1,73 @@
+//! A tanh MLP with orthogonal initialisation (gain sqrt 2 on hidden layers, a chosen gain on
+//! the output layer), as PPO implementations that work on MuJoCo initialise their networks.
+
+use burn::module::{Module, Param};
+use burn::nn::{Initializer, Linear, LinearConfig};
+use burn::tensor::{Device, Tensor, TensorData};
+
+#[derive(Module, Debug)]
+pub struct Mlp {
+    pub layers: Vec<Linear>,
+}
+
+/// tanh as `1 - 2 / (exp(2x) + 1)`: the same function, and several times faster than burn's
+/// tanh op here (STACK.md: 24 us against 114 us on 64x64).
+pub fn fast_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    let e = x.mul_scalar(2.0).exp().add_scalar(1.0);
+    e.recip().mul_scalar(-2.0).add_scalar(1.0)
+}
+
+impl Mlp {
+    /// `sizes` = [input, hidden..., output].
+    pub fn new(sizes: &[usize], output_gain: f64, device: &Device) -> Mlp {
+        let last = sizes.len() - 2;
+        let layers = sizes
+            .windows(2)
+            .enumerate()
+            .map(|(i, w)| {
+                let gain = if i == last {
+                    output_gain
+                } else {
+                    std::f64::consts::SQRT_2
+                };
+                let mut layer = LinearConfig::new(w[0], w[1])
+                    .with_initializer(Initializer::Orthogonal { gain })
+                    .init(device);
+                layer.bias = Some(Param::from_data(TensorData::new(vec![0f32; w[1]], [w[1]]), device));
+                layer
+            })
+            .collect();
+        Mlp { layers }
+    }
+
+    /// Builds the MLP from given weights (`[in, out]` row-major) and biases.
+    pub fn from_parts(parts: Vec<(Vec<f32>, Vec<f32>)>, sizes: &[usize], device: &Device) -> Mlp {
+        let layers = parts
+            .into_iter()
+            .zip(sizes.windows(2))
+            .map(|((w, b), s)| Linear {
+                weight: Param::from_data(TensorData::new(w, [s[0], s[1]]), device),
+                bias: Some(Param::from_data(TensorData::new(b, [s[1]]), device)),
+            })
+            .collect();
+        Mlp { layers }
+    }
+
+    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
+        let last = self.layers.len() - 1;
+        for (i, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x);
+            if i < last {
+                x = fast_tanh(x);
+            }
+        }
+        x
+    }
+
+    /// [input, hidden..., output]
+    pub fn sizes(&self) -> Vec<usize> {
+        let mut sizes = vec![self.layers[0].weight.dims()[0]];
+        sizes.extend(self.layers.iter().map(|l| l.weight.dims()[1]));
+        sizes
+    }
+}

@@ -1,0 +1,317 @@
+//! The agent and its observation normaliser as one flat, versioned byte buffer: what the
+//! learner ships to actors and what checkpoints hold.
+//!
+//! Layout (little endian), format 1:
+//! `b"POFDW"`, format u16, kind u8 (0 categorical, 1 Gaussian), out_dim u32, low f64, high f64,
+//! obs_dim u32, n_hidden u32, hidden u32 x n_hidden, policy version u64, n_params u64,
+//! params f32 x n_params (policy layers weight then bias, log-std, value layers),
+//! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
+//! then an FNV-1a 64 checksum of everything before it.
+
+use burn::tensor::Device;
+
+use super::agent::{ActionKind, ActorCritic, Agent};
+use super::mlp::Mlp;
+use crate::Error;
+use crate::env::EnvSpec;
+use crate::normalizer::ObsNormalizer;
+
+const MAGIC: &[u8; 5] = b"POFDW";
+pub const FORMAT: u16 = 1;
+
+/// Agent parameters, flat, with everything needed to rebuild it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyWeights {
+    /// The learner's policy version these weights are.
+    pub version: u64,
+    pub kind: ActionKind,
+    pub obs_dim: usize,
+    pub hidden: Vec<usize>,
+    pub params: Vec<f32>,
+    pub normalizer: ObsNormalizer,
+}
+
+fn tensor_values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("parameters are f32")
+}
+
+fn mlp_sizes(obs_dim: usize, hidden: &[usize], out: usize) -> Vec<usize> {
+    let mut s = vec![obs_dim];
+    s.extend(hidden);
+    s.push(out);
+    s
+}
+
+fn mlp_param_count(sizes: &[usize]) -> usize {
+    sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(*b)).wrapping_mul(0x100_0000_01b3)
+    })
+}
+
+impl PolicyWeights {
+    pub fn from_agent(agent: &Agent, normalizer: &ObsNormalizer, version: u64) -> PolicyWeights {
+        let mut params = Vec::new();
+        let push_mlp = |mlp: &Mlp, params: &mut Vec<f32>| {
+            for layer in &mlp.layers {
+                params.extend(tensor_values(layer.weight.val()));
+                params.extend(tensor_values(layer.bias.as_ref().expect("bias").val()));
+            }
+        };
+        push_mlp(&agent.net.policy, &mut params);
+        if let Some(ls) = &agent.net.log_std {
+            params.extend(tensor_values(ls.val()));
+        }
+        push_mlp(&agent.net.value, &mut params);
+        let sizes = agent.net.policy.sizes();
+        PolicyWeights {
+            version,
+            kind: agent.kind,
+            obs_dim: agent.obs_dim,
+            hidden: sizes[1..sizes.len() - 1].to_vec(),
+            params,
+            normalizer: normalizer.clone(),
+        }
+    }
+
+    fn expected_params(kind: ActionKind, obs_dim: usize, hidden: &[usize]) -> usize {
+        let log_std = match kind {
+            ActionKind::Gaussian { dim, .. } => dim,
+            ActionKind::Discrete { .. } => 0,
+        };
+        mlp_param_count(&mlp_sizes(obs_dim, hidden, kind.out_dim()))
+            + log_std
+            + mlp_param_count(&mlp_sizes(obs_dim, hidden, 1))
+    }
+
+    /// Rebuilds the agent on a device.
+    pub fn to_agent(&self, device: &Device) -> Agent {
+        let mut at = 0;
+        let mut take = |n: usize| {
+            let v = self.params[at..at + n].to_vec();
+            at += n;
+            v
+        };
+        let mlp = |sizes: Vec<usize>, take: &mut dyn FnMut(usize) -> Vec<f32>| {
+            let parts = sizes
+                .windows(2)
+                .map(|w| (take(w[0] * w[1]), take(w[1])))
+                .collect();
+            Mlp::from_parts(parts, &sizes, device)
+        };
+        let policy = mlp(mlp_sizes(self.obs_dim, &self.hidden, self.kind.out_dim()), &mut take);
+        let log_std = match self.kind {
+            ActionKind::Gaussian { dim, .. } => Some(burn::module::Param::from_data(
+                burn::tensor::TensorData::new(take(dim), [dim]),
+                device,
+            )),
+            ActionKind::Discrete { .. } => None,
+        };
+        let value = mlp(mlp_sizes(self.obs_dim, &self.hidden, 1), &mut take);
+        Agent {
+            net: ActorCritic {
+                policy,
+                log_std,
+                value,
+            },
+            kind: self.kind,
+            obs_dim: self.obs_dim,
+        }
+    }
+
+    /// Checks that these weights fit an env's spaces.
+    pub fn check_env(&self, spec: &EnvSpec) -> Result<(), Error> {
+        let kind = ActionKind::of(spec);
+        if self.obs_dim != spec.obs_dim || self.kind != kind {
+            return Err(Error::Weights(format!(
+                "the policy was made for observations of {} and actions {:?}; {} has {} and {:?}",
+                self.obs_dim, self.kind, spec.id, spec.obs_dim, kind
+            )));
+        }
+        Ok(())
+    }
+
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(64 + 4 * self.params.len() + 16 * self.obs_dim);
+        b.extend_from_slice(MAGIC);
+        b.extend_from_slice(&FORMAT.to_le_bytes());
+        let (tag, out, low, high) = match self.kind {
+            ActionKind::Discrete { n } => (0u8, n, 0.0, 0.0),
+            ActionKind::Gaussian { dim, low, high } => (1u8, dim, low, high),
+        };
+        b.push(tag);
+        b.extend_from_slice(&(out as u32).to_le_bytes());
+        b.extend_from_slice(&low.to_le_bytes());
+        b.extend_from_slice(&high.to_le_bytes());
+        b.extend_from_slice(&(self.obs_dim as u32).to_le_bytes());
+        b.extend_from_slice(&(self.hidden.len() as u32).to_le_bytes());
+        for h in &self.hidden {
+            b.extend_from_slice(&(*h as u32).to_le_bytes());
+        }
+        b.extend_from_slice(&self.version.to_le_bytes());
+        b.extend_from_slice(&(self.params.len() as u64).to_le_bytes());
+        for p in &self.params {
+            b.extend_from_slice(&p.to_le_bytes());
+        }
+        let m = &self.normalizer.moments;
+        b.extend_from_slice(&m.count.to_le_bytes());
+        b.extend_from_slice(&self.normalizer.clip.to_le_bytes());
+        for x in m.mean.iter().chain(&m.var) {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        let sum = fnv1a(&b);
+        b.extend_from_slice(&sum.to_le_bytes());
+        b
+    }
+
+    pub fn from_bytes(bytes: &[u8]) -> Result<PolicyWeights, Error> {
+        let bad = |what: String| Error::Weights(what);
+        if bytes.len() < MAGIC.len() + 2 + 8 || &bytes[..5] != MAGIC {
+            return Err(bad("not a pofd weights buffer (bad magic)".into()));
+        }
+        let format = u16::from_le_bytes([bytes[5], bytes[6]]);
+        if format != FORMAT {
+            return Err(bad(format!(
+                "weights format {format}, this pofd reads format {FORMAT}"
+            )));
+        }
+        let (body, sum) = bytes.split_at(bytes.len() - 8);
+        if fnv1a(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
+            return Err(bad("checksum mismatch: the buffer is corrupt or truncated".into()));
+        }
+        let mut r = Reader { b: body, at: 7 };
+        let tag = r.u8()?;
+        let out = r.u32()? as usize;
+        let (low, high) = (r.f64()?, r.f64()?);
+        let kind = match tag {
+            0 => ActionKind::Discrete { n: out },
+            1 => ActionKind::Gaussian { dim: out, low, high },
+            t => return Err(bad(format!("unknown action kind {t}"))),
+        };
+        let obs_dim = r.u32()? as usize;
+        let n_hidden = r.u32()? as usize;
+        if n_hidden > 64 || obs_dim == 0 || out == 0 {
+            return Err(bad(format!(
+                "implausible shape: obs {obs_dim}, {n_hidden} hidden layers, {out} outputs"
+            )));
+        }
+        let hidden = (0..n_hidden)
+            .map(|_| r.u32().map(|h| h as usize))
+            .collect::<Result<Vec<_>, _>>()?;
+        let version = r.u64()?;
+        let n = r.u64()? as usize;
+        let expected = Self::expected_params(kind, obs_dim, &hidden);
+        if n != expected {
+            return Err(bad(format!(
+                "{n} parameters for a network that has {expected} (obs {obs_dim}, hidden {hidden:?})"
+            )));
+        }
+        let params = (0..n).map(|_| r.f32()).collect::<Result<Vec<_>, _>>()?;
+        let count = r.f64()?;
+        let clip = r.f64()?;
+        let mean = (0..obs_dim).map(|_| r.f64()).collect::<Result<Vec<_>, _>>()?;
+        let var = (0..obs_dim).map(|_| r.f64()).collect::<Result<Vec<_>, _>>()?;
+        if r.at != body.len() {
+            return Err(bad(format!("{} trailing bytes", body.len() - r.at)));
+        }
+        if params.iter().any(|p| !p.is_finite()) || mean.iter().chain(&var).any(|x| !x.is_finite())
+        {
+            return Err(bad("non-finite parameter or normaliser statistic".into()));
+        }
+        Ok(PolicyWeights {
+            version,
+            kind,
+            obs_dim,
+            hidden,
+            params,
+            normalizer: ObsNormalizer {
+                moments: crate::normalizer::RunningMoments { count, mean, var },
+                clip,
+            },
+        })
+    }
+}
+
+struct Reader<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> Result<[u8; N], Error> {
+        let s = self
+            .b
+            .get(self.at..self.at + N)
+            .ok_or_else(|| Error::Weights(format!("truncated at byte {}", self.at)))?;
+        self.at += N;
+        Ok(s.try_into().expect("N bytes"))
+    }
+    fn u8(&mut self) -> Result<u8, Error> {
+        Ok(self.take::<1>()?[0])
+    }
+    fn u32(&mut self) -> Result<u32, Error> {
+        Ok(u32::from_le_bytes(self.take()?))
+    }
+    fn u64(&mut self) -> Result<u64, Error> {
+        Ok(u64::from_le_bytes(self.take()?))
+    }
+    fn f32(&mut self) -> Result<f32, Error> {
+        Ok(f32::from_le_bytes(self.take()?))
+    }
+    fn f64(&mut self) -> Result<f64, Error> {
+        Ok(f64::from_le_bytes(self.take()?))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::PolicyConfig;
+
+    fn weights(id: &str) -> PolicyWeights {
+        let spec = crate::env::spec(id).unwrap();
+        let device = Device::flex();
+        let agent = Agent::new(spec, &PolicyConfig { hidden: vec![8, 5], ..PolicyConfig::default() }, &device);
+        let mut norm = ObsNormalizer::new(spec.obs_dim, 10.0);
+        norm.moments.update(&vec![0.5; spec.obs_dim * 3]);
+        PolicyWeights::from_agent(&agent, &norm, 42)
+    }
+
+    #[test]
+    fn round_trips_exactly_through_bytes_and_the_agent() {
+        for id in ["Hopper-v4", "CartPole-v1"] {
+            let w = weights(id);
+            let back = PolicyWeights::from_bytes(&w.to_bytes()).unwrap();
+            assert_eq!(back, w);
+            let agent = back.to_agent(&Device::flex());
+            let again = PolicyWeights::from_agent(&agent, &w.normalizer, 42);
+            assert_eq!(again, w, "{id}: bytes -> agent -> bytes is exact");
+        }
+    }
+
+    #[test]
+    fn refuses_bad_buffers_with_the_reason() {
+        let w = weights("Hopper-v4");
+        let bytes = w.to_bytes();
+        let err = |b: &[u8]| PolicyWeights::from_bytes(b).unwrap_err().to_string();
+        assert!(err(b"nonsense").contains("magic"));
+        let mut other_format = bytes.clone();
+        other_format[5] = 9;
+        assert!(err(&other_format).contains("format 9"));
+        assert!(err(&bytes[..bytes.len() - 20]).contains("checksum"));
+        let mut flipped = bytes.clone();
+        flipped[100] ^= 1;
+        assert!(err(&flipped).contains("checksum"));
+        // A consistent buffer of the wrong shape for an env.
+        let cartpole = crate::env::spec("CartPole-v1").unwrap();
+        assert!(w.check_env(cartpole).unwrap_err().to_string().contains("CartPole-v1"));
+        assert!(w.check_env(crate::env::spec("Hopper-v4").unwrap()).is_ok());
+        // A buffer whose parameter count disagrees with its shape.
+        let mut short = w.clone();
+        short.params.pop();
+        assert!(err(&short.to_bytes()).contains("parameters"));
+    }
+}

@@ -1,0 +1,13 @@
+//! The error type of pofd-learner.
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error(transparent)]
+    Core(#[from] pofd_core::Error),
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("checkpoint {path}: {reason}")]
+    Checkpoint { path: String, reason: String },
+    #[error("optimizer state: {0}")]
+    Optimizer(String),
+}

@@ -1,0 +1,21 @@
+//! pofd-learner: the learning side of pofd.
+//!
+//! - [`config`]: the training configuration (serde, with Stable-Baselines3-like defaults),
+//!   validated once into [`config::TrainParams`].
+//! - [`gae`]: generalised advantage estimation over chunks.
+//! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
+//! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
+//!   publishes inference weights; it reads only chunks, so the in-process trainer and the
+//!   distributed learner share it.
+//! - [`checkpoint`]: learner state to and from a file.
+
+pub mod checkpoint;
+pub mod config;
+mod error;
+pub mod gae;
+pub mod learner;
+pub mod ppo;
+
+pub use config::{TrainConfig, TrainParams};
+pub use error::Error;
+pub use learner::{IterationMetrics, Learner};
