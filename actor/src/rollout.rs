@@ -80,11 +80,20 @@ impl Rollout {
             chunk.obs.extend_from_slice(&self.normalized);
             agent.decide(&self.normalized, false, &mut self.rng, &mut self.decision);
             self.venv.step(&self.decision.env_actions)?;
-            chunk.actions.extend(self.decision.actions.iter().map(|&x| x as f32));
-            chunk.log_probs.extend(self.decision.log_probs.iter().map(|&x| x as f32));
-            chunk.values.extend(self.decision.values.iter().map(|&x| x as f32));
-            chunk.dense_rewards.extend(self.venv.rewards().iter().map(|&x| x as f32));
-            if let (Some(col), Some(r)) = (chunk.sparse_rewards.as_mut(), self.venv.sparse_rewards())
+            chunk
+                .actions
+                .extend(self.decision.actions.iter().map(|&x| x as f32));
+            chunk
+                .log_probs
+                .extend(self.decision.log_probs.iter().map(|&x| x as f32));
+            chunk
+                .values
+                .extend(self.decision.values.iter().map(|&x| x as f32));
+            chunk
+                .dense_rewards
+                .extend(self.venv.rewards().iter().map(|&x| x as f32));
+            if let (Some(col), Some(r)) =
+                (chunk.sparse_rewards.as_mut(), self.venv.sparse_rewards())
             {
                 col.extend(r.iter().map(|&x| x as f32));
             }
@@ -108,13 +117,16 @@ impl Rollout {
             for (i, v) in truncated_rows.into_iter().zip(agent.values(&ended_obs)) {
                 chunk.bootstrap_values[first + i] = v as f32;
             }
-            chunk
-                .episodes
-                .extend(self.venv.take_finished().into_iter().map(|ep| EpisodeStats {
-                    dense_return: ep.dense_return,
-                    sparse_return: ep.sparse_return,
-                    length: ep.length,
-                }));
+            chunk.episodes.extend(
+                self.venv
+                    .take_finished()
+                    .into_iter()
+                    .map(|ep| EpisodeStats {
+                        dense_return: ep.dense_return,
+                        sparse_return: ep.sparse_return,
+                        length: ep.length,
+                    }),
+            );
         }
         normalizer.normalize(self.venv.obs(), &mut self.normalized);
         chunk.last_values = agent

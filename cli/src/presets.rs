@@ -13,6 +13,9 @@ pub fn preset(name: &str) -> anyhow::Result<&'static str> {
         .map(|(_, t)| *t)
         .ok_or_else(|| {
             let names: Vec<&str> = PRESETS.iter().map(|(n, _)| *n).collect();
-            anyhow::anyhow!("unknown preset `{name}`; valid presets: {}", names.join(", "))
+            anyhow::anyhow!(
+                "unknown preset `{name}`; valid presets: {}",
+                names.join(", ")
+            )
         })
 }

@@ -66,8 +66,8 @@ pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<TrainConfig> {
             .with_context(|| format!("cannot read config {}", path.display()))?;
         // The file overrides the preset key by key: merge the two TOML tables.
         let mut base: toml::Table = toml::from_str(&text)?;
-        let over: toml::Table = toml::from_str(&user)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let over: toml::Table =
+            toml::from_str(&user).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         merge(&mut base, over);
         config = TrainConfig::from_toml(&toml::to_string(&base)?)
             .with_context(|| format!("config {}", path.display()))?;
@@ -170,7 +170,10 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             eprintln!("{line}");
         }
         if config.checkpoint_every > 0 && m.iteration % config.checkpoint_every == 0 {
-            save(&learner, &args.out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
+            save(
+                &learner,
+                &args.out.join(format!("iter-{:06}.ckpt", m.iteration)),
+            )?;
         }
     }
     if tty {

@@ -83,3 +83,100 @@ fn bad_input_is_a_clear_error_not_a_panic() {
     assert_eq!(flag.status.code(), Some(2), "clap's usage error");
     assert!(stderr(&flag).contains("--steps"));
 }
+
+#[test]
+fn train_and_eval_round_trip_through_a_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-train-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let run = pofd(&[
+        "train",
+        "--env",
+        "Hopper-v4",
+        "--algo",
+        "ppo",
+        "--sparse",
+        "progress:1",
+        "--steps",
+        "512",
+        "--envs",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        out,
+        "--quiet",
+        "--config",
+        &write_config(
+            &dir,
+            "[ppo]\nrollout_steps = 128\nminibatch = 64\nepochs = 2\n",
+        ),
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let rows = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+    assert_eq!(
+        rows.lines().count(),
+        2,
+        "512 steps / (128 x 2) = 2 iterations"
+    );
+    let last: serde_json::Value = serde_json::from_str(rows.lines().last().unwrap()).unwrap();
+    assert_eq!(last["env_steps"], 512);
+    let ckpt = dir.join("final.ckpt");
+    let eval = pofd(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--json",
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    let e: serde_json::Value = serde_json::from_str(&stdout(&eval)).unwrap();
+    assert_eq!(e["episodes"], 3);
+    assert!(e["mean_return"].as_f64().unwrap().is_finite());
+    assert!(e["std_return"].as_f64().is_some());
+    assert!(
+        e["mean_sparse_return"].as_f64().is_some(),
+        "the run had a sparse reward"
+    );
+
+    // A corrupt checkpoint is an error, not a panic.
+    let bad = dir.join("bad.ckpt");
+    std::fs::write(&bad, b"POFDCKPT\x01\x00\x00\x00garbage").unwrap();
+    let out = pofd(&["eval", "--checkpoint", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(stderr(&out).contains("bad.ckpt") && !stderr(&out).contains("panicked"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn write_config(dir: &std::path::Path, text: &str) -> String {
+    std::fs::create_dir_all(dir).unwrap();
+    let path = dir.join("user.toml");
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn bad_training_input_names_what_is_wrong() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-bad-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let cases: [(&[&str], &str); 6] = [
+        (&["--preset", "walker"], "cartpole, hopper"),
+        (&["--algo", "sac"], "valid: ppo"),
+        (&["--env", "Hopper-v4", "--sparse", "goal"], "goal"),
+        (&["--sparse", "progress:"], "progress:UNIT"),
+        (&["--env", "Hoper-v4"], "Hopper-v4"),
+        (&["--backend", "cuda"], "flex, ndarray"),
+    ];
+    for (args, needle) in cases {
+        let mut full = vec!["train", "--out", out, "--steps", "4096"];
+        full.extend_from_slice(args);
+        let o = pofd(&full);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+    let cfg = write_config(&dir, "[ppo]\nlearning_rate = 0.1\n");
+    let o = pofd(&["train", "--out", out, "--config", &cfg]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("learning_rate"), "{}", stderr(&o));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -27,8 +27,16 @@ fn ppo_solves_cartpole_within_100k_steps_for_three_seeds() {
             let out_s = out.to_str().unwrap().to_string();
             std::thread::spawn(move || {
                 pofd(&[
-                    "train", "--preset", "cartpole", "--steps", "100000", "--seed",
-                    &seed.to_string(), "--out", &out_s, "--quiet",
+                    "train",
+                    "--preset",
+                    "cartpole",
+                    "--steps",
+                    "100000",
+                    "--seed",
+                    &seed.to_string(),
+                    "--out",
+                    &out_s,
+                    "--quiet",
                 ]);
                 let ckpt = format!("{out_s}/final.ckpt");
                 let eval = pofd(&["eval", "--checkpoint", &ckpt, "--episodes", "100", "--json"]);

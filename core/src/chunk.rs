@@ -94,13 +94,17 @@ impl Chunk {
             )));
         }
         if self.obs_moments.dim() != self.obs_dim {
-            return Err(Error::Chunk("obs_moments dimension differs from obs_dim".into()));
+            return Err(Error::Chunk(
+                "obs_moments dimension differs from obs_dim".into(),
+            ));
         }
         let finite = |name: &str, v: &[f32]| {
             if v.iter().all(|x| x.is_finite()) {
                 Ok(())
             } else {
-                Err(Error::Chunk(format!("column {name} holds a non-finite value")))
+                Err(Error::Chunk(format!(
+                    "column {name} holds a non-finite value"
+                )))
             }
         };
         finite("obs", &self.obs)?;

@@ -111,7 +111,9 @@ mod tests {
 
     #[test]
     fn merging_batches_equals_one_pass() {
-        let data: Vec<f64> = (0..300).map(|i| ((i * 37) % 101) as f64 * 0.1 - 3.0).collect();
+        let data: Vec<f64> = (0..300)
+            .map(|i| ((i * 37) % 101) as f64 * 0.1 - 3.0)
+            .collect();
         let mut single = RunningMoments::new(3);
         single.update(&data);
         let mut merged = RunningMoments::new(3);

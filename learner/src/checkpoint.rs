@@ -10,8 +10,8 @@ use std::path::Path;
 use pofd_core::normalizer::RunningMoments;
 use serde::{Deserialize, Serialize};
 
-use crate::config::TrainConfig;
 use crate::Error;
+use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
 const FORMAT: u32 = 1;
@@ -57,7 +57,9 @@ impl Checkpoint {
         }
         let format = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
         if format != FORMAT {
-            return Err(bad(format!("checkpoint format {format}, this pofd reads {FORMAT}")));
+            return Err(bad(format!(
+                "checkpoint format {format}, this pofd reads {FORMAT}"
+            )));
         }
         let mut at = 12;
         let mut section = || -> Result<&[u8], Error> {

@@ -198,9 +198,13 @@ mod tests {
         assert_eq!(c.env, "Hopper-v4");
         assert_eq!(c.ppo.lr, 1e-3);
         assert_eq!(c.ppo.epochs, 10);
-        let err = TrainConfig::from_toml("[ppo]\nlearning_rate = 1e-3\n").unwrap_err().to_string();
+        let err = TrainConfig::from_toml("[ppo]\nlearning_rate = 1e-3\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("learning_rate"), "{err}");
-        let err = TrainConfig::from_toml("envs = 'four'\n").unwrap_err().to_string();
+        let err = TrainConfig::from_toml("envs = 'four'\n")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("envs"), "{err}");
     }
 

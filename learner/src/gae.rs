@@ -69,7 +69,17 @@ mod tests {
         let terminated = [false, true, false, false];
         let truncated = [false, false, false, true];
         let bootstrap = [0.0, 0.0, 0.0, 2.0];
-        let (adv, ret) = gae(1, &rewards, &values, &terminated, &truncated, &bootstrap, &[9.0], g, l);
+        let (adv, ret) = gae(
+            1,
+            &rewards,
+            &values,
+            &terminated,
+            &truncated,
+            &bootstrap,
+            &[9.0],
+            g,
+            l,
+        );
         // t=3: 1 + 0.9*2 - 0.5 = 2.3 (no continuation into the next episode)
         // t=2: delta = 1 + 0.9*0.5 - 0.5 = 0.95; adv = 0.95 + 0.72*2.3 = 2.606
         // t=1: terminal: 1 - 0.5 = 0.5
@@ -77,7 +87,17 @@ mod tests {
         close(&adv, &[1.31, 0.5, 2.606, 2.3]);
         close(&ret, &[1.81, 1.0, 3.106, 2.8]);
         // Had step 3 terminated instead, the bootstrap value would not count.
-        let (adv, _) = gae(1, &rewards, &values, &[false, true, false, true], &[false; 4], &bootstrap, &[9.0], g, l);
+        let (adv, _) = gae(
+            1,
+            &rewards,
+            &values,
+            &[false, true, false, true],
+            &[false; 4],
+            &bootstrap,
+            &[9.0],
+            g,
+            l,
+        );
         assert!((adv[3] - 0.5).abs() < 1e-9);
     }
 
@@ -86,7 +106,17 @@ mod tests {
         // Two envs interleaved, 2 steps, no episode ends.
         let rewards = [0.0, 1.0, 0.0, 1.0];
         let values = [0.0f32; 4];
-        let (adv, _) = gae(2, &rewards, &values, &[false; 4], &[false; 4], &[0.0; 4], &[10.0, 0.0], 0.5, 1.0);
+        let (adv, _) = gae(
+            2,
+            &rewards,
+            &values,
+            &[false; 4],
+            &[false; 4],
+            &[0.0; 4],
+            &[10.0, 0.0],
+            0.5,
+            1.0,
+        );
         // env 0: t=1: 0 + 0.5*10 = 5; t=0: 0 + 0 + 0.5*5 = 2.5
         // env 1: t=1: 1; t=0: 1 + 0.5*1 = 1.5
         close(&adv, &[2.5, 1.5, 5.0, 1.0]);

@@ -8,20 +8,20 @@
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
+use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::Device;
 use pofd_core::chunk::{Chunk, EpisodeStats};
 use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
-use burn::module::Module;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+use crate::Error;
 use crate::config::TrainParams;
 use crate::gae::gae;
 use crate::ppo::{self, Batch};
-use crate::Error;
 
 /// Recent episodes the reported returns average over.
 const RECENT_EPISODES: usize = 100;
@@ -185,8 +185,12 @@ impl Learner {
         };
         let mut rewards: Vec<f64> = column.iter().map(|&r| f64::from(r)).collect();
         if cfg.normalize.reward {
-            self.reward_scaler
-                .scale(chunk, &mut rewards, cfg.ppo.gamma, cfg.normalize.reward_clip);
+            self.reward_scaler.scale(
+                chunk,
+                &mut rewards,
+                cfg.ppo.gamma,
+                cfg.normalize.reward_clip,
+            );
         }
         rewards
     }
@@ -304,7 +308,10 @@ impl Learner {
     }
 
     /// A learner continuing from a checkpoint.
-    pub fn resume(params: TrainParams, ckpt: &crate::checkpoint::Checkpoint) -> Result<Learner, Error> {
+    pub fn resume(
+        params: TrainParams,
+        ckpt: &crate::checkpoint::Checkpoint,
+    ) -> Result<Learner, Error> {
         let mut learner = Learner::new(params);
         let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
         weights.check_env(learner.params.spec)?;

@@ -59,7 +59,13 @@ struct Minibatch {
     returns: Tensor<1>,
 }
 
-fn gather(batch: &Batch, kind: ActionKind, idx: &[usize], normalize: bool, device: &Device) -> Minibatch {
+fn gather(
+    batch: &Batch,
+    kind: ActionKind,
+    idx: &[usize],
+    normalize: bool,
+    device: &Device,
+) -> Minibatch {
     let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
     let mut obs = Vec::with_capacity(m * d);
     let mut actions;
@@ -90,9 +96,14 @@ fn gather(batch: &Batch, kind: ActionKind, idx: &[usize], normalize: bool, devic
     };
     if normalize && m > 1 {
         let mean = adv.iter().map(|&x| f64::from(x)).sum::<f64>() / m as f64;
-        let var = adv.iter().map(|&x| (f64::from(x) - mean).powi(2)).sum::<f64>() / (m - 1) as f64;
+        let var = adv
+            .iter()
+            .map(|&x| (f64::from(x) - mean).powi(2))
+            .sum::<f64>()
+            / (m - 1) as f64;
         let std = var.sqrt() + 1e-8;
-        adv.iter_mut().for_each(|x| *x = ((f64::from(*x) - mean) / std) as f32);
+        adv.iter_mut()
+            .for_each(|x| *x = ((f64::from(*x) - mean) / std) as f32);
     }
     Minibatch {
         obs: Tensor::from_data(TensorData::new(obs, [m, d]), device),
@@ -126,7 +137,11 @@ fn scalar(t: Tensor<1>) -> f64 {
 
 /// Scales the gradients so that their global L2 norm is at most `max_norm`; returns the norm
 /// before scaling.
-pub fn clip_global_norm(grads: &mut GradientsParams, params: &[(ParamId, usize)], max_norm: f64) -> f64 {
+pub fn clip_global_norm(
+    grads: &mut GradientsParams,
+    params: &[(ParamId, usize)],
+    max_norm: f64,
+) -> f64 {
     let mut sum_sq = 0.0;
     for &(id, rank) in params {
         sum_sq += match rank {
@@ -156,7 +171,12 @@ pub fn clip_global_norm(grads: &mut GradientsParams, params: &[(ParamId, usize)]
 }
 
 /// The PPO loss of one minibatch and its parts (policy, value, entropy) and the ratio.
-fn loss(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, cfg: &PpoConfig) -> (Tensor<1>, [Tensor<1>; 3], Tensor<1>) {
+fn loss(
+    net: &ActorCritic,
+    kind: ActionKind,
+    mb: &Minibatch,
+    cfg: &PpoConfig,
+) -> (Tensor<1>, [Tensor<1>; 3], Tensor<1>) {
     let (out, values) = net.forward(mb.obs.clone());
     let (log_probs, entropy) = match kind {
         ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(
@@ -261,7 +281,9 @@ mod tests {
         let mb = gather(batch, kind, &[0, 1, 2, 3], false, device);
         let (out, _) = net.forward(mb.obs);
         let (lp, _) = match kind {
-            ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(out, net.log_std.as_ref().unwrap().val(), mb.actions),
+            ActionKind::Gaussian { .. } => {
+                gaussian_log_prob_entropy(out, net.log_std.as_ref().unwrap().val(), mb.actions)
+            }
             ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions),
         };
         lp.into_data().try_to_vec::<f32>().unwrap()
@@ -272,7 +294,11 @@ mod tests {
         let device = Device::flex().autodiff();
         for kind in [
             ActionKind::Discrete { n: 2 },
-            ActionKind::Gaussian { dim: 1, low: -1.0, high: 1.0 },
+            ActionKind::Gaussian {
+                dim: 1,
+                low: -1.0,
+                high: 1.0,
+            },
         ] {
             let net = ActorCritic::new(2, kind, &PolicyConfig::default(), &device);
             let mut batch = tiny_batch(kind);
@@ -288,8 +314,14 @@ mod tests {
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let (net, stats) = update(net, kind, &mut optim, &batch, &cfg, 1e-2, &mut rng, &device);
             let after = log_probs(&net, kind, &batch, &device);
-            assert!(after[0] > before[0] && after[2] > before[2], "{kind:?}: {before:?} -> {after:?}");
-            assert!(after[1] < before[1] && after[3] < before[3], "{kind:?}: {before:?} -> {after:?}");
+            assert!(
+                after[0] > before[0] && after[2] > before[2],
+                "{kind:?}: {before:?} -> {after:?}"
+            );
+            assert!(
+                after[1] < before[1] && after[3] < before[3],
+                "{kind:?}: {before:?} -> {after:?}"
+            );
             assert!(stats.approx_kl >= 0.0 && stats.minibatches == 4);
         }
     }
@@ -313,7 +345,10 @@ mod tests {
         let v: Vec<f32> = values.into_data().try_to_vec::<f32>().unwrap();
         let expected = v.iter().map(|x| (f64::from(*x) - 1.0).powi(2)).sum::<f64>() / 4.0;
         assert!((scalar(vl) - expected).abs() < 1e-5);
-        assert!((scalar(ent) - std::f64::consts::LN_2).abs() < 1e-3, "near-uniform policy");
+        assert!(
+            (scalar(ent) - std::f64::consts::LN_2).abs() < 1e-3,
+            "near-uniform policy"
+        );
         // Global clipping bounds the norm.
         let (total, _, _) = loss(&net, kind, &mb, &cfg);
         let mut grads = GradientsParams::from_grads(total.backward(), &net);

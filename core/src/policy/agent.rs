@@ -74,7 +74,9 @@ impl PolicyConfig {
             )));
         }
         if !self.init_log_std.is_finite() {
-            return Err(crate::Error::Config("policy.init_log_std must be finite".into()));
+            return Err(crate::Error::Config(
+                "policy.init_log_std must be finite".into(),
+            ));
         }
         Ok(())
     }
@@ -172,16 +174,13 @@ impl Agent {
     }
 
     /// Chooses actions for `obs` (normalised, `B x obs_dim`), sampled or deterministic.
-    pub fn decide(
-        &self,
-        obs: &[f32],
-        deterministic: bool,
-        rng: &mut impl Rng,
-        out: &mut Decision,
-    ) {
+    pub fn decide(&self, obs: &[f32], deterministic: bool, rng: &mut impl Rng, out: &mut Decision) {
         let b = obs.len() / self.obs_dim;
         let (policy_out, value) = self.net.forward(self.input(obs));
-        let policy_out: Vec<f32> = policy_out.into_data().try_to_vec::<f32>().expect("f32 tensor");
+        let policy_out: Vec<f32> = policy_out
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32 tensor");
         let value: Vec<f32> = value.into_data().try_to_vec::<f32>().expect("f32 tensor");
         let k = self.kind.out_dim();
         let a = self.kind.action_dim();
@@ -219,7 +218,10 @@ impl Agent {
                         rng,
                         &mut out.actions[row.clone()],
                     );
-                    for (e, x) in out.env_actions[row.clone()].iter_mut().zip(&out.actions[row]) {
+                    for (e, x) in out.env_actions[row.clone()]
+                        .iter_mut()
+                        .zip(&out.actions[row])
+                    {
                         *e = x.clamp(low, high);
                     }
                 }

@@ -142,7 +142,8 @@ mod tests {
         let (i, lp) = sample_categorical(&logits, false, &mut rng);
         let mut one_hot = vec![0f32; 3];
         one_hot[i] = 1.0;
-        let (lpb, ent) = categorical_log_prob_entropy(t2(logits.clone(), [1, 3], &d), t2(one_hot, [1, 3], &d));
+        let (lpb, ent) =
+            categorical_log_prob_entropy(t2(logits.clone(), [1, 3], &d), t2(one_hot, [1, 3], &d));
         let lpb: Vec<f32> = lpb.into_data().try_to_vec::<f32>().unwrap();
         assert!((lpb[0] as f64 - lp).abs() < 1e-5);
         let p: Vec<f64> = {

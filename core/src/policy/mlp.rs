@@ -33,7 +33,10 @@ impl Mlp {
                 let mut layer = LinearConfig::new(w[0], w[1])
                     .with_initializer(Initializer::Orthogonal { gain })
                     .init(device);
-                layer.bias = Some(Param::from_data(TensorData::new(vec![0f32; w[1]], [w[1]]), device));
+                layer.bias = Some(Param::from_data(
+                    TensorData::new(vec![0f32; w[1]], [w[1]]),
+                    device,
+                ));
                 layer
             })
             .collect();

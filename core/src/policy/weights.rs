@@ -32,7 +32,9 @@ pub struct PolicyWeights {
 }
 
 fn tensor_values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("parameters are f32")
+    t.into_data()
+        .try_to_vec::<f32>()
+        .expect("parameters are f32")
 }
 
 fn mlp_sizes(obs_dim: usize, hidden: &[usize], out: usize) -> Vec<usize> {
@@ -102,7 +104,10 @@ impl PolicyWeights {
                 .collect();
             Mlp::from_parts(parts, &sizes, device)
         };
-        let policy = mlp(mlp_sizes(self.obs_dim, &self.hidden, self.kind.out_dim()), &mut take);
+        let policy = mlp(
+            mlp_sizes(self.obs_dim, &self.hidden, self.kind.out_dim()),
+            &mut take,
+        );
         let log_std = match self.kind {
             ActionKind::Gaussian { dim, .. } => Some(burn::module::Param::from_data(
                 burn::tensor::TensorData::new(take(dim), [dim]),
@@ -180,7 +185,9 @@ impl PolicyWeights {
         }
         let (body, sum) = bytes.split_at(bytes.len() - 8);
         if fnv1a(body) != u64::from_le_bytes(sum.try_into().expect("8 bytes")) {
-            return Err(bad("checksum mismatch: the buffer is corrupt or truncated".into()));
+            return Err(bad(
+                "checksum mismatch: the buffer is corrupt or truncated".into()
+            ));
         }
         let mut r = Reader { b: body, at: 7 };
         let tag = r.u8()?;
@@ -188,7 +195,11 @@ impl PolicyWeights {
         let (low, high) = (r.f64()?, r.f64()?);
         let kind = match tag {
             0 => ActionKind::Discrete { n: out },
-            1 => ActionKind::Gaussian { dim: out, low, high },
+            1 => ActionKind::Gaussian {
+                dim: out,
+                low,
+                high,
+            },
             t => return Err(bad(format!("unknown action kind {t}"))),
         };
         let obs_dim = r.u32()? as usize;
@@ -212,8 +223,12 @@ impl PolicyWeights {
         let params = (0..n).map(|_| r.f32()).collect::<Result<Vec<_>, _>>()?;
         let count = r.f64()?;
         let clip = r.f64()?;
-        let mean = (0..obs_dim).map(|_| r.f64()).collect::<Result<Vec<_>, _>>()?;
-        let var = (0..obs_dim).map(|_| r.f64()).collect::<Result<Vec<_>, _>>()?;
+        let mean = (0..obs_dim)
+            .map(|_| r.f64())
+            .collect::<Result<Vec<_>, _>>()?;
+        let var = (0..obs_dim)
+            .map(|_| r.f64())
+            .collect::<Result<Vec<_>, _>>()?;
         if r.at != body.len() {
             return Err(bad(format!("{} trailing bytes", body.len() - r.at)));
         }
@@ -274,7 +289,14 @@ mod tests {
     fn weights(id: &str) -> PolicyWeights {
         let spec = crate::env::spec(id).unwrap();
         let device = Device::flex();
-        let agent = Agent::new(spec, &PolicyConfig { hidden: vec![8, 5], ..PolicyConfig::default() }, &device);
+        let agent = Agent::new(
+            spec,
+            &PolicyConfig {
+                hidden: vec![8, 5],
+                ..PolicyConfig::default()
+            },
+            &device,
+        );
         let mut norm = ObsNormalizer::new(spec.obs_dim, 10.0);
         norm.moments.update(&vec![0.5; spec.obs_dim * 3]);
         PolicyWeights::from_agent(&agent, &norm, 42)
@@ -307,7 +329,12 @@ mod tests {
         assert!(err(&flipped).contains("checksum"));
         // A consistent buffer of the wrong shape for an env.
         let cartpole = crate::env::spec("CartPole-v1").unwrap();
-        assert!(w.check_env(cartpole).unwrap_err().to_string().contains("CartPole-v1"));
+        assert!(
+            w.check_env(cartpole)
+                .unwrap_err()
+                .to_string()
+                .contains("CartPole-v1")
+        );
         assert!(w.check_env(crate::env::spec("Hopper-v4").unwrap()).is_ok());
         // A buffer whose parameter count disagrees with its shape.
         let mut short = w.clone();
