@@ -6,6 +6,10 @@ use pofd_actor::bench::{BenchParams, BenchRow, bench_env};
 pub enum BenchCommand {
     /// Single-thread env steps/s against a bare mj_step loop on the same model.
     Envs(EnvBenchArgs),
+    /// Whole-process training env steps/s of a preset, and the time per env step by part.
+    Train(TrainBenchArgs),
+    /// Policy inference and PPO minibatch steps on the flex and ndarray backends.
+    Backends(BackendBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -52,7 +56,14 @@ fn print_row(row: &BenchRow, json: bool) {
 }
 
 pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
-    let BenchCommand::Envs(args) = cmd;
+    match cmd {
+        BenchCommand::Envs(args) => env_bench(args),
+        BenchCommand::Train(args) => train_bench(args),
+        BenchCommand::Backends(args) => backend_bench(args),
+    }
+}
+
+fn env_bench(args: &EnvBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.rounds > 0, "--rounds must be at least 1");
     anyhow::ensure!(args.steps != Some(0), "--steps must be at least 1");
     let params = BenchParams {
@@ -77,5 +88,227 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     for spec in specs {
         print_row(&bench_env(spec, &params)?, args.json);
     }
+    Ok(())
+}
+
+/// `pofd bench train`: whole-process training throughput of the in-process trainer, and
+/// where the time goes.
+#[derive(clap::Args)]
+pub struct TrainBenchArgs {
+    /// A preset to measure (its env and hyperparameters).
+    #[arg(long, default_value = "hopper")]
+    preset: String,
+    /// Iterations to time (after one untimed warm-up iteration).
+    #[arg(long, default_value_t = 5)]
+    iterations: usize,
+    /// flex or ndarray.
+    #[arg(long, default_value = "flex")]
+    backend: String,
+    #[arg(long)]
+    json: bool,
+}
+
+/// `pofd bench backends`: policy inference and PPO minibatch steps on flex and ndarray.
+#[derive(clap::Args)]
+pub struct BackendBenchArgs {
+    /// The env whose network shape to use.
+    #[arg(long, default_value = "Hopper-v4")]
+    env: String,
+    /// Repetitions per measurement (median reported).
+    #[arg(long, default_value_t = 200)]
+    reps: usize,
+}
+
+fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
+    use pofd_actor::VecEnv;
+    use pofd_actor::rollout::Rollout;
+    use pofd_learner::Learner;
+    use rand::{Rng, SeedableRng};
+    use std::time::Instant;
+
+    anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
+    let mut config = pofd_learner::TrainConfig::from_toml(crate::presets::preset(&args.preset)?)?;
+    config.backend = args.backend.parse()?;
+    let batch = config.ppo.rollout_steps * config.envs;
+    config.steps = (batch * (args.iterations + 1)) as u64;
+    let params = config.clone().check()?;
+    let sparse = crate::train::sparse_spec(&config)?;
+    let mut rollout = Rollout::new(
+        VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
+        0,
+        0,
+    )?;
+    let mut learner = Learner::new(params);
+    crate::train::iterate(&mut rollout, &mut learner)?;
+    let start = Instant::now();
+    let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    for _ in 0..args.iterations {
+        let m = crate::train::iterate(&mut rollout, &mut learner)?;
+        rollout_s += m.rollout_s;
+        update_s += m.update_s;
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let steps = (batch * args.iterations) as f64;
+    // The env alone, same env count and steps, random actions.
+    let spec = pofd_core::env::spec(&config.env)?;
+    let mut venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
+    venv.reset(0)?;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    let actions: Vec<f64> = (0..batch * spec.action_dim())
+        .map(|_| match spec.action {
+            pofd_core::ActionSpec::Discrete { n } => rng.random_range(0..n) as f64,
+            pofd_core::ActionSpec::Box { low, high, .. } => rng.random_range(low..high),
+        })
+        .collect();
+    let a = spec.action_dim() * config.envs;
+    let t0 = Instant::now();
+    for _ in 0..args.iterations {
+        for row in actions.chunks_exact(a) {
+            venv.step(row)?;
+        }
+    }
+    let env_s = t0.elapsed().as_secs_f64();
+    let per_step = |s: f64| 1e6 * s / steps;
+    let row = serde_json::json!({
+        "preset": args.preset,
+        "env": config.env,
+        "backend": args.backend,
+        "envs": config.envs,
+        "batch": batch,
+        "iterations": args.iterations,
+        "steps_per_s": steps / wall,
+        "us_per_step": per_step(wall),
+        "env_us_per_step": per_step(env_s),
+        "inference_us_per_step": per_step((rollout_s - env_s).max(0.0)),
+        "update_us_per_step": per_step(update_s),
+    });
+    if args.json {
+        println!("{row}");
+    } else {
+        println!(
+            "{} ({}, {} envs, {} backend): {:.0} env steps/s over {} iterations of {} steps",
+            args.preset,
+            config.env,
+            config.envs,
+            args.backend,
+            steps / wall,
+            args.iterations,
+            batch
+        );
+        println!(
+            "per env step: total {:.1} us = env stepping {:.1} us + inference and bookkeeping {:.1} us + PPO update {:.1} us",
+            per_step(wall),
+            per_step(env_s),
+            per_step((rollout_s - env_s).max(0.0)),
+            per_step(update_s)
+        );
+        println!(
+            "Stable-Baselines3 PPO, same hyperparameters, this machine kind: 583-700 env steps/s (../shared/anchors/python-ecosystem.md)"
+        );
+    }
+    Ok(())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
+    use burn::optim::AdamConfig;
+    use pofd_core::Backend;
+    use pofd_core::policy::agent::Decision;
+    use pofd_core::policy::{ActorCritic, Agent, PolicyConfig};
+    use pofd_learner::config::PpoConfig;
+    use pofd_learner::ppo::{self, Batch};
+    use rand::{Rng, SeedableRng};
+    use std::time::Instant;
+
+    anyhow::ensure!(args.reps > 0, "--reps must be at least 1");
+    let spec = pofd_core::env::spec(&args.env)?;
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    println!(
+        "{} network (64x64 tanh policy + value), 1 thread, median of {} reps",
+        args.env, args.reps
+    );
+    println!(
+        "{:<8} {:>10} {:>10} {:>10} {:>14} {:>16}",
+        "backend", "infer b1", "infer b8", "infer b64", "PPO step mb64", "PPO step mb2048"
+    );
+    let mut rows = Vec::new();
+    for backend in [Backend::Flex, Backend::Ndarray] {
+        let device = backend.device();
+        let agent = Agent::new(spec, &PolicyConfig::default(), &device);
+        let mut decision = Decision::default();
+        let mut infer = Vec::new();
+        for b in [1usize, 8, 64] {
+            let obs: Vec<f32> = (0..b * spec.obs_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let times: Vec<f64> = (0..args.reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    agent.decide(&obs, false, &mut rng, &mut decision);
+                    t.elapsed().as_secs_f64() * 1e6
+                })
+                .collect();
+            infer.push(median(times));
+        }
+        let ad = backend.autodiff_device();
+        let mut train = Vec::new();
+        for mb in [64usize, 2048] {
+            let n = mb * 4;
+            let a = spec.action_dim();
+            let batch = Batch {
+                obs_dim: spec.obs_dim,
+                action_dim: a,
+                obs: (0..n * spec.obs_dim)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect(),
+                actions: (0..n * a).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                log_probs: vec![-3.0; n],
+                advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                returns: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            };
+            let cfg = PpoConfig {
+                epochs: 1,
+                minibatch: mb,
+                ..PpoConfig::default()
+            };
+            let mut net = ActorCritic::new(spec.obs_dim, agent.kind, &PolicyConfig::default(), &ad);
+            let mut optim = AdamConfig::new().init();
+            let reps = (args.reps / 20).max(2);
+            let mut times = Vec::new();
+            for _ in 0..reps {
+                let t = Instant::now();
+                let (next, stats) = ppo::update(
+                    net, agent.kind, &mut optim, &batch, &cfg, 3e-4, &mut rng, &ad,
+                );
+                net = next;
+                times.push(t.elapsed().as_secs_f64() * 1e3 / stats.minibatches as f64);
+            }
+            train.push(median(times));
+        }
+        println!(
+            "{:<8} {:>8.1}us {:>8.1}us {:>8.1}us {:>12.2}ms {:>14.2}ms",
+            backend.to_string(),
+            infer[0],
+            infer[1],
+            infer[2],
+            train[0],
+            train[1]
+        );
+        rows.push((infer, train));
+    }
+    let (f, n) = (&rows[0], &rows[1]);
+    println!(
+        "{:<8} {:>9.2}x {:>9.2}x {:>9.2}x {:>13.2}x {:>15.2}x",
+        "nd/flex",
+        n.0[0] / f.0[0],
+        n.0[1] / f.0[1],
+        n.0[2] / f.0[2],
+        n.1[0] / f.1[0],
+        n.1[1] / f.1[1]
+    );
     Ok(())
 }

@@ -4,6 +4,7 @@
 mod bench;
 mod envs;
 mod eval;
+mod plot;
 mod presets;
 mod train;
 
@@ -30,6 +31,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
+    /// Learning curves from training directories, as a PNG.
+    Plot(plot::PlotArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Envs(args) => envs::run(&args),
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Plot(args) => plot::run(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

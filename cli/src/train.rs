@@ -10,7 +10,7 @@ use pofd_actor::rollout::Rollout;
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::Backend;
 use pofd_learner::config::Algo;
-use pofd_learner::{Learner, TrainConfig};
+use pofd_learner::{IterationMetrics, Learner, TrainConfig};
 
 use crate::presets;
 
@@ -142,17 +142,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let total = config.steps;
     let started = Instant::now();
     while !learner.is_done() {
-        let t0 = Instant::now();
-        let chunk = rollout.collect(
-            learner.policy(),
-            learner.normalizer(),
-            learner.version(),
-            config.ppo.rollout_steps,
-        )?;
-        let rollout_s = t0.elapsed().as_secs_f64();
-        let mut m = learner.update(&[chunk])?;
-        m.rollout_s = rollout_s;
-        m.steps_per_s = (config.ppo.rollout_steps * config.envs) as f64 / (rollout_s + m.update_s);
+        let m = iterate(&mut rollout, &mut learner)?;
         writeln!(metrics, "{}", serde_json::to_string(&m)?)?;
         let overall = m.env_steps as f64 / started.elapsed().as_secs_f64();
         let line = format!(
@@ -190,6 +180,23 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// One iteration of the in-process trainer: collect a chunk with the current policy, update.
+pub fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<IterationMetrics> {
+    let steps = learner.params().config.ppo.rollout_steps;
+    let t0 = Instant::now();
+    let chunk = rollout.collect(
+        learner.policy(),
+        learner.normalizer(),
+        learner.version(),
+        steps,
+    )?;
+    let rollout_s = t0.elapsed().as_secs_f64();
+    let mut m = learner.update(&[chunk])?;
+    m.rollout_s = rollout_s;
+    m.steps_per_s = learner.params().batch as f64 / (rollout_s + m.update_s);
+    Ok(m)
 }
 
 fn save(learner: &Learner, path: &Path) -> anyhow::Result<()> {

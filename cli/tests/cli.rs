@@ -180,3 +180,66 @@ fn bad_training_input_names_what_is_wrong() {
     assert!(stderr(&o).contains("learning_rate"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn plot_draws_a_png_from_training_directories() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-plot-{}", std::process::id()));
+    let mut runs = Vec::new();
+    for seed in ["0", "1"] {
+        let out = dir.join(format!("seed{seed}"));
+        let o = pofd(&[
+            "train",
+            "--preset",
+            "cartpole",
+            "--steps",
+            "2560",
+            "--seed",
+            seed,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        runs.push(out.to_str().unwrap().to_string());
+    }
+    let png = dir.join("curve.png");
+    let o = pofd(&["plot", &runs[0], &runs[1], "--out", png.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&bytes[1..4], b"PNG");
+    assert!(bytes.len() > 5_000);
+    let missing = pofd(&[
+        "plot",
+        dir.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert_eq!(missing.status.code(), Some(1));
+    assert!(
+        stderr(&missing).contains("config.toml"),
+        "{}",
+        stderr(&missing)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn every_embedded_preset_is_a_valid_config() {
+    for preset in ["cartpole", "hopper"] {
+        let dir = std::env::temp_dir().join(format!("pofd-preset-{preset}-{}", std::process::id()));
+        // One iteration's worth of steps runs the whole path, preset included.
+        let steps = if preset == "cartpole" { "256" } else { "2048" };
+        let o = pofd(&[
+            "train",
+            "--preset",
+            preset,
+            "--steps",
+            steps,
+            "--out",
+            dir.to_str().unwrap(),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{preset}: {}", stderr(&o));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,192 @@
+//! `pofd plot DIR... --out curve.png`: learning curves (mean return of recent episodes
+//! against env steps) from training directories. Runs whose configs differ only in the seed
+//! are one curve: the mean over seeds with a band from the lowest to the highest seed.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use plotters::prelude::*;
+use pofd_learner::{IterationMetrics, TrainConfig};
+
+#[derive(clap::Args)]
+pub struct PlotArgs {
+    /// Training output directories (each with config.toml and metrics.jsonl).
+    #[arg(required = true)]
+    dirs: Vec<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
+    /// Plot the sparse return instead of the dense one.
+    #[arg(long)]
+    sparse: bool,
+    #[arg(long)]
+    title: Option<String>,
+}
+
+struct Run {
+    config: TrainConfig,
+    points: Vec<(f64, f64)>,
+}
+
+fn load(dir: &Path, sparse: bool) -> anyhow::Result<Run> {
+    let config_text = std::fs::read_to_string(dir.join("config.toml")).with_context(|| {
+        format!(
+            "{}: no config.toml (not a training directory?)",
+            dir.display()
+        )
+    })?;
+    let config = TrainConfig::from_toml(&config_text)
+        .with_context(|| format!("{}/config.toml", dir.display()))?;
+    let metrics = std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
+    let mut points = Vec::new();
+    for (i, line) in metrics.lines().enumerate() {
+        let m: IterationMetrics = serde_json::from_str(line)
+            .with_context(|| format!("{}/metrics.jsonl line {}", dir.display(), i + 1))?;
+        let y = if sparse {
+            m.mean_sparse_return
+        } else {
+            m.mean_return
+        };
+        if let Some(y) = y {
+            points.push((m.env_steps as f64, y));
+        }
+    }
+    anyhow::ensure!(
+        !points.is_empty(),
+        "{}: no finished episodes to plot",
+        dir.display()
+    );
+    Ok(Run { config, points })
+}
+
+/// A curve: x, mean, low, high.
+struct Curve {
+    label: String,
+    points: Vec<(f64, f64, f64, f64)>,
+}
+
+fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
+    let mut groups: BTreeMap<String, Vec<(PathBuf, Run)>> = BTreeMap::new();
+    for (dir, run) in runs {
+        let mut key = run.config.clone();
+        key.seed = 0;
+        groups
+            .entry(toml::to_string(&key).unwrap_or_default())
+            .or_default()
+            .push((dir, run));
+    }
+    groups
+        .into_values()
+        .map(|members| {
+            let c = &members[0].1.config;
+            let what = format!(
+                "{} {}{}",
+                c.env,
+                format!("{:?}", c.algo).to_lowercase(),
+                c.sparse
+                    .as_ref()
+                    .map(|s| format!(" sparse {s}"))
+                    .unwrap_or_default()
+            );
+            let label = if members.len() == 1 {
+                format!("{what} ({})", members[0].0.display())
+            } else {
+                format!("{what}, {} seeds", members.len())
+            };
+            // Seeds of one config report at the same env steps: align by index.
+            let n = members
+                .iter()
+                .map(|(_, r)| r.points.len())
+                .min()
+                .unwrap_or(0);
+            let points = (0..n)
+                .map(|i| {
+                    let ys: Vec<f64> = members.iter().map(|(_, r)| r.points[i].1).collect();
+                    let mean = ys.iter().sum::<f64>() / ys.len() as f64;
+                    let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+                    let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    (members[0].1.points[i].0, mean, lo, hi)
+                })
+                .collect();
+            Curve { label, points }
+        })
+        .collect()
+}
+
+pub fn run(args: &PlotArgs) -> anyhow::Result<()> {
+    let runs = args
+        .dirs
+        .iter()
+        .map(|d| load(d, args.sparse).map(|r| (d.clone(), r)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let curves = group(runs);
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| anyhow::anyhow!("cannot load the embedded font"))?;
+    let (mut x_max, mut y_min, mut y_max) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
+    for c in &curves {
+        for &(x, _, lo, hi) in &c.points {
+            x_max = x_max.max(x);
+            y_min = y_min.min(lo);
+            y_max = y_max.max(hi);
+        }
+    }
+    let pad = ((y_max - y_min) * 0.05).max(1e-3);
+    let root = BitMapBackend::new(&args.out, (1000, 640)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let title = args.title.clone().unwrap_or_else(|| {
+        if args.sparse {
+            "sparse return"
+        } else {
+            "return"
+        }
+        .to_string()
+    });
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 24))
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc("env steps")
+        .y_desc(if args.sparse {
+            "mean sparse return"
+        } else {
+            "mean return"
+        })
+        .label_style(("sans-serif", 14))
+        .draw()?;
+    for (i, c) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        if c.points.iter().any(|p| p.2 != p.3) {
+            let band: Vec<(f64, f64)> = c
+                .points
+                .iter()
+                .map(|p| (p.0, p.3))
+                .chain(c.points.iter().rev().map(|p| (p.0, p.2)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.2).filled())))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                c.points.iter().map(|p| (p.0, p.1)),
+                color.stroke_width(2),
+            ))?
+            .label(c.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .position(SeriesLabelPosition::LowerRight)
+        .draw()?;
+    root.present()
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    Ok(())
+}
