@@ -281,9 +281,8 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
             let mut times = Vec::new();
             for _ in 0..reps {
                 let t = Instant::now();
-                let (next, stats) = ppo::update(
-                    net, agent.kind, &mut optim, &batch, &cfg, 3e-4, &mut rng, &ad,
-                );
+                let (next, stats) =
+                    ppo::update(net, agent.kind, &mut optim, &batch, &cfg, 3e-4, &mut rng);
                 net = next;
                 times.push(t.elapsed().as_secs_f64() * 1e3 / stats.minibatches as f64);
             }

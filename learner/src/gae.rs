@@ -20,7 +20,7 @@ pub fn gae(
     let n = rewards.len();
     let steps = n / num_envs;
     let mut advantages = vec![0.0; n];
-    for e in 0..num_envs {
+    for (e, &last) in last_values.iter().enumerate().take(num_envs) {
         let mut running = 0.0;
         for t in (0..steps).rev() {
             let i = t * num_envs + e;
@@ -31,7 +31,7 @@ pub fn gae(
                 rewards[i] + gamma * f64::from(bootstrap_values[i]) - v
             } else {
                 let next = if t + 1 == steps {
-                    f64::from(last_values[e])
+                    f64::from(last)
                 } else {
                     f64::from(values[i + num_envs])
                 };

@@ -249,7 +249,6 @@ impl Learner {
             &ppo_cfg,
             lr,
             &mut self.rng,
-            &self.device,
         );
         self.net = net;
         if self.params.config.normalize.obs {

@@ -206,8 +206,9 @@ pub fn update(
     cfg: &PpoConfig,
     lr: f64,
     rng: &mut impl rand::Rng,
-    device: &Device,
 ) -> (ActorCritic, UpdateStats) {
+    let device = net.value.layers[0].weight.device();
+    let device = &device;
     let params = parameters(&net);
     let mut stats = UpdateStats::default();
     let mut order: Vec<usize> = (0..batch.len()).collect();
@@ -312,7 +313,7 @@ mod tests {
             };
             let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-            let (net, stats) = update(net, kind, &mut optim, &batch, &cfg, 1e-2, &mut rng, &device);
+            let (net, stats) = update(net, kind, &mut optim, &batch, &cfg, 1e-2, &mut rng);
             let after = log_probs(&net, kind, &batch, &device);
             assert!(
                 after[0] > before[0] && after[2] > before[2],

@@ -117,7 +117,7 @@ mod tests {
         let mean = vec![0.3f32, -1.0, 0.5, 2.0];
         let log_std = vec![-0.5f32, 0.2];
         let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-        let mut actions = vec![0.0; 4];
+        let mut actions = [0.0; 4];
         let lp0 = sample_gaussian(&mean[..2], &log_std, false, &mut rng, &mut actions[..2]);
         let lp1 = sample_gaussian(&mean[2..], &log_std, false, &mut rng, &mut actions[2..]);
         let a32: Vec<f32> = actions.iter().map(|&x| x as f32).collect();
