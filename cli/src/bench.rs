@@ -95,9 +95,13 @@ fn env_bench(args: &EnvBenchArgs) -> anyhow::Result<()> {
 /// where the time goes.
 #[derive(clap::Args)]
 pub struct TrainBenchArgs {
-    /// A preset to measure (its env and hyperparameters).
-    #[arg(long, default_value = "hopper")]
-    preset: String,
+    /// A preset to measure (its env and hyperparameters); without one, the defaults
+    /// (Stable-Baselines3's PPO hyperparameters) on --env.
+    #[arg(long)]
+    preset: Option<String>,
+    /// The env (overrides the preset's).
+    #[arg(long)]
+    env: Option<String>,
     /// Iterations to time (after one untimed warm-up iteration).
     #[arg(long, default_value_t = 5)]
     iterations: usize,
@@ -127,7 +131,15 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     use std::time::Instant;
 
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
-    let mut config = pofd_learner::TrainConfig::from_toml(crate::presets::preset(&args.preset)?)?;
+    let text = match &args.preset {
+        Some(p) => crate::presets::preset(p)?,
+        None => "",
+    };
+    let mut config = pofd_learner::TrainConfig::from_toml(text)?;
+    if let Some(env) = &args.env {
+        config.env = env.clone();
+    }
+    let name = args.preset.clone().unwrap_or_else(|| "defaults".into());
     config.backend = args.backend.parse()?;
     let batch = config.ppo.rollout_steps * config.envs;
     config.steps = (batch * (args.iterations + 1)) as u64;
@@ -170,7 +182,7 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let env_s = t0.elapsed().as_secs_f64();
     let per_step = |s: f64| 1e6 * s / steps;
     let row = serde_json::json!({
-        "preset": args.preset,
+        "preset": name,
         "env": config.env,
         "backend": args.backend,
         "envs": config.envs,
@@ -187,7 +199,7 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     } else {
         println!(
             "{} ({}, {} envs, {} backend): {:.0} env steps/s over {} iterations of {} steps",
-            args.preset,
+            name,
             config.env,
             config.envs,
             args.backend,
