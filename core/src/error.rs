@@ -44,6 +44,8 @@ pub enum Error {
     },
     #[error("invalid configuration: {0}")]
     Config(String),
+    #[error("bad demonstration: {0}")]
+    Demo(String),
     #[error("bad chunk: {0}")]
     Chunk(String),
     #[error("bad policy weights: {0}")]

@@ -6,6 +6,7 @@
 //!   never step an environment (learner, demo store) still know its spaces.
 //! - [`backend`]: the burn device, chosen at run time (flex or ndarray).
 //! - [`chunk`]: the batch of steps actors hand to the learner.
+//! - [`demo`]: demonstrations and their validation.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`error`]: the crate's one error type.
@@ -14,6 +15,7 @@
 
 pub mod backend;
 pub mod chunk;
+pub mod demo;
 pub mod env;
 pub mod error;
 pub mod normalizer;

@@ -1,0 +1,11 @@
+//! pofd-proto: the gRPC API of pofd (package `pofd.v1`), generated at build time from
+//! `proto/pofd/v1/*.proto` by protox + tonic-prost-build (no `protoc` needed).
+
+#![allow(clippy::all)]
+
+pub mod v1 {
+    tonic::include_proto!("pofd.v1");
+
+    /// The encoded descriptor set, for the gRPC reflection service.
+    pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("pofd_descriptor");
+}
