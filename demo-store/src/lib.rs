@@ -1,1 +1,21 @@
-pub fn x(){}
+//! pofd-demo-store: a durable gRPC service for demonstrations and checkpoints.
+//!
+//! - [`storage`]: the redb database (one transaction per put, durable before the ack).
+//! - [`service`]: the `pofd.v1.DemoStore` implementation: streamed puts assembled, validated
+//!   and committed atomically; streamed gets.
+//! - [`server`]: the service with gRPC health and reflection, graceful shutdown.
+//! - [`auth`]: the optional bearer token on writes.
+//! - [`convert`]: core types to and from the wire messages.
+//! - [`client`]: streaming helpers for callers (the CLI, the learner).
+//! - [`npz`]: `.npz` demonstrations of the Python ecosystem, imported and exported.
+
+pub mod auth;
+pub mod client;
+pub mod convert;
+mod error;
+pub mod npz;
+pub mod server;
+pub mod service;
+pub mod storage;
+
+pub use error::Error;

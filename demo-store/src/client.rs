@@ -1,0 +1,112 @@
+//! Client helpers: streaming puts and gets over the generated client.
+
+use bytes::Bytes;
+use pofd_core::demo::Demonstration;
+use pofd_proto::v1 as pb;
+use pofd_proto::v1::demo_store_client::DemoStoreClient;
+use prost::Message;
+use tonic::transport::Channel;
+
+use crate::convert::{demo_from_proto, encode_demo};
+use crate::server::MAX_MESSAGE_BYTES;
+use crate::service::PIECE_BYTES;
+use crate::Error;
+
+pub type Client = DemoStoreClient<Channel>;
+
+pub async fn connect(url: &str) -> Result<Client, Error> {
+    let client = DemoStoreClient::connect(url.to_string())
+        .await
+        .map_err(|e| Error::Transport(format!("{url}: {e}")))?;
+    Ok(client
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+fn with_token<T>(msg: T, token: Option<&str>) -> Result<tonic::Request<T>, Error> {
+    let mut req = tonic::Request::new(msg);
+    if let Some(t) = token {
+        let value = format!("Bearer {t}")
+            .parse()
+            .map_err(|_| Error::Invalid("the token holds characters not allowed in a header".into()))?;
+        req.metadata_mut().insert("authorization", value);
+    }
+    Ok(req)
+}
+
+fn split(payload: Vec<u8>) -> Vec<Bytes> {
+    let b = Bytes::from(payload);
+    (0..b.len())
+        .step_by(PIECE_BYTES)
+        .map(|at| b.slice(at..(at + PIECE_BYTES).min(b.len())))
+        .collect()
+}
+
+/// Streams a demonstration's encoding in pieces.
+pub async fn put_demo(client: &mut Client, demo: &Demonstration, token: Option<&str>) -> Result<pb::PutDemoResponse, Error> {
+    put_demo_bytes(client, encode_demo(demo), token).await
+}
+
+/// Streams an already encoded demonstration (or anything claiming to be one).
+pub async fn put_demo_bytes(client: &mut Client, payload: Vec<u8>, token: Option<&str>) -> Result<pb::PutDemoResponse, Error> {
+    let pieces: Vec<pb::PutDemoChunk> = split(payload).into_iter().map(|data| pb::PutDemoChunk { data }).collect();
+    let req = with_token(tokio_stream::iter(pieces), token)?;
+    Ok(client.put_demo(req).await?.into_inner())
+}
+
+pub async fn get_demo(client: &mut Client, id: &str) -> Result<(pb::DemoInfo, Demonstration), Error> {
+    use pb::get_demo_chunk::Part;
+    let mut stream = client.get_demo(pb::GetDemoRequest { id: id.into() }).await?.into_inner();
+    let mut info = None;
+    let mut payload = Vec::new();
+    while let Some(chunk) = stream.message().await? {
+        match chunk.part {
+            Some(Part::Info(i)) => info = Some(i),
+            Some(Part::Data(d)) => payload.extend_from_slice(&d),
+            None => {}
+        }
+    }
+    let info = info.ok_or_else(|| Error::Transport("GetDemo sent no info".into()))?;
+    let demo = pb::Demonstration::decode(payload.as_slice())
+        .map_err(|e| Error::Transport(format!("GetDemo payload: {e}")))?;
+    Ok((info, demo_from_proto(demo)))
+}
+
+pub async fn put_checkpoint(
+    client: &mut Client,
+    info: pb::CheckpointInfo,
+    payload: Vec<u8>,
+    token: Option<&str>,
+) -> Result<pb::PutCheckpointResponse, Error> {
+    use pb::put_checkpoint_chunk::Part;
+    let mut msgs = vec![pb::PutCheckpointChunk { part: Some(Part::Info(info)) }];
+    msgs.extend(split(payload).into_iter().map(|d| pb::PutCheckpointChunk { part: Some(Part::Data(d)) }));
+    let req = with_token(tokio_stream::iter(msgs), token)?;
+    Ok(client.put_checkpoint(req).await?.into_inner())
+}
+
+pub async fn get_checkpoint(
+    client: &mut Client,
+    run_id: &str,
+    version: Option<u64>,
+) -> Result<(pb::CheckpointInfo, Vec<u8>), Error> {
+    use pb::get_checkpoint_chunk::Part;
+    let req = pb::GetCheckpointRequest { run_id: run_id.into(), version };
+    let mut stream = client.get_checkpoint(req).await?.into_inner();
+    let mut info = None;
+    let mut payload = Vec::new();
+    while let Some(chunk) = stream.message().await? {
+        match chunk.part {
+            Some(Part::Info(i)) => info = Some(i),
+            Some(Part::Data(d)) => payload.extend_from_slice(&d),
+            None => {}
+        }
+    }
+    let info = info.ok_or_else(|| Error::Transport("GetCheckpoint sent no info".into()))?;
+    Ok((info, payload))
+}
+
+pub async fn delete_demo(client: &mut Client, id: &str, token: Option<&str>) -> Result<bool, Error> {
+    let req = with_token(pb::DeleteDemoRequest { id: id.into() }, token)?;
+    Ok(client.delete_demo(req).await?.into_inner().deleted)
+}

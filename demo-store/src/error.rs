@@ -1,0 +1,31 @@
+//! The error type of pofd-demo-store, and its gRPC status.
+
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{0}")]
+    NotFound(String),
+    #[error("{0}")]
+    Conflict(String),
+    #[error("storage: {0}")]
+    Storage(String),
+    #[error("{0}")]
+    Npz(String),
+    #[error("cannot reach the demo store: {0}")]
+    Transport(String),
+    #[error("{}: {}", .0.code(), .0.message())]
+    Status(#[from] tonic::Status),
+}
+
+impl From<Error> for tonic::Status {
+    fn from(e: Error) -> tonic::Status {
+        match e {
+            Error::Invalid(m) | Error::Npz(m) => tonic::Status::invalid_argument(m),
+            Error::NotFound(m) => tonic::Status::not_found(m),
+            Error::Conflict(m) => tonic::Status::already_exists(m),
+            Error::Storage(m) | Error::Transport(m) => tonic::Status::internal(m),
+            Error::Status(s) => s,
+        }
+    }
+}

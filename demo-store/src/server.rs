@@ -1,0 +1,48 @@
+//! Serving: the DemoStore service plus gRPC health and reflection on one listener, with a
+//! graceful shutdown that lets in-flight requests (writes included) finish.
+
+use std::future::Future;
+use std::path::Path;
+
+use pofd_proto::v1::demo_store_server::DemoStoreServer;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+use crate::auth::Auth;
+use crate::service::DemoStoreService;
+use crate::storage::Storage;
+use crate::Error;
+
+/// Largest gRPC message accepted or sent (payloads stream in 1 MiB pieces below it).
+pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
+
+/// Serves the store in `data_dir` on `listener` until `shutdown` resolves.
+pub async fn serve(
+    listener: TcpListener,
+    data_dir: &Path,
+    auth: Auth,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), Error> {
+    let dir = data_dir.to_path_buf();
+    let storage = tokio::task::spawn_blocking(move || Storage::open(&dir))
+        .await
+        .map_err(|e| Error::Storage(e.to_string()))??;
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health
+        .set_serving::<DemoStoreServer<DemoStoreService>>()
+        .await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(pofd_proto::v1::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| Error::Storage(format!("reflection: {e}")))?;
+    let store = DemoStoreServer::new(DemoStoreService::new(storage, auth))
+        .max_decoding_message_size(MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+    tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(store)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        .await
+        .map_err(|e| Error::Transport(e.to_string()))
+}

@@ -1,0 +1,200 @@
+//! The store's embedded database (redb, one file under the data directory).
+//!
+//! Every put is one write transaction committed with redb's default immediate durability, so
+//! a put is acknowledged only after it is on disk, and a put torn by a crash is never visible.
+//! Demonstrations are content-addressed: the id is the start of the SHA-256 of the encoded
+//! `Demonstration`, so re-putting the same content is idempotent.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use pofd_proto::v1::{CheckpointInfo, DemoInfo};
+use prost::Message;
+use redb::{Database, ReadableDatabase, ReadableTable, TableDefinition};
+use sha2::{Digest, Sha256};
+
+use crate::Error;
+
+const DEMO_INFO: TableDefinition<&str, &[u8]> = TableDefinition::new("demo_info");
+const DEMO_DATA: TableDefinition<&str, &[u8]> = TableDefinition::new("demo_data");
+const CKPT_INFO: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("checkpoint_info");
+const CKPT_DATA: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("checkpoint_data");
+
+/// Hex SHA-256.
+pub fn content_hash(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The demonstration id for a content hash.
+pub fn demo_id(hash: &str) -> String {
+    hash[..16].to_string()
+}
+
+#[derive(Clone)]
+pub struct Storage {
+    db: Arc<Database>,
+}
+
+fn db_err(e: impl std::fmt::Display) -> Error {
+    Error::Storage(e.to_string())
+}
+
+impl Storage {
+    /// Opens (or creates) `DIR/store.redb`.
+    pub fn open(dir: &Path) -> Result<Storage, Error> {
+        std::fs::create_dir_all(dir).map_err(|e| Error::Storage(format!("{}: {e}", dir.display())))?;
+        let db = Database::create(dir.join("store.redb")).map_err(db_err)?;
+        let txn = db.begin_write().map_err(db_err)?;
+        txn.open_table(DEMO_INFO).map_err(db_err)?;
+        txn.open_table(DEMO_DATA).map_err(db_err)?;
+        txn.open_table(CKPT_INFO).map_err(db_err)?;
+        txn.open_table(CKPT_DATA).map_err(db_err)?;
+        txn.commit().map_err(db_err)?;
+        Ok(Storage { db: Arc::new(db) })
+    }
+
+    /// Stores a demonstration whose info the caller filled (id and hash included); returns the
+    /// stored info and whether it was already there.
+    pub fn put_demo(&self, info: &DemoInfo, data: &[u8]) -> Result<(DemoInfo, bool), Error> {
+        let txn = self.db.begin_write().map_err(db_err)?;
+        let existing = {
+            let infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
+            infos
+                .get(info.id.as_str())
+                .map_err(db_err)?
+                .map(|v| DemoInfo::decode(v.value()))
+                .transpose()
+                .map_err(db_err)?
+        };
+        if let Some(existing) = existing {
+            return Ok((existing, true));
+        }
+        {
+            let mut infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
+            infos.insert(info.id.as_str(), info.encode_to_vec().as_slice()).map_err(db_err)?;
+            let mut blobs = txn.open_table(DEMO_DATA).map_err(db_err)?;
+            blobs.insert(info.id.as_str(), data).map_err(db_err)?;
+        }
+        txn.commit().map_err(db_err)?;
+        Ok((info.clone(), false))
+    }
+
+    pub fn list_demos(&self) -> Result<Vec<DemoInfo>, Error> {
+        let txn = self.db.begin_read().map_err(db_err)?;
+        let infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
+        let mut out = Vec::new();
+        for row in infos.iter().map_err(db_err)? {
+            let (_, v) = row.map_err(db_err)?;
+            out.push(DemoInfo::decode(v.value()).map_err(db_err)?);
+        }
+        Ok(out)
+    }
+
+    pub fn get_demo(&self, id: &str) -> Result<Option<(DemoInfo, Vec<u8>)>, Error> {
+        let txn = self.db.begin_read().map_err(db_err)?;
+        let infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
+        let Some(info) = infos.get(id).map_err(db_err)? else {
+            return Ok(None);
+        };
+        let info = DemoInfo::decode(info.value()).map_err(db_err)?;
+        let blobs = txn.open_table(DEMO_DATA).map_err(db_err)?;
+        let data = blobs
+            .get(id)
+            .map_err(db_err)?
+            .ok_or_else(|| Error::Storage(format!("demonstration {id} has no data")))?
+            .value()
+            .to_vec();
+        Ok(Some((info, data)))
+    }
+
+    pub fn delete_demo(&self, id: &str) -> Result<bool, Error> {
+        let txn = self.db.begin_write().map_err(db_err)?;
+        let deleted = {
+            let mut infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
+            let mut blobs = txn.open_table(DEMO_DATA).map_err(db_err)?;
+            let had = infos.remove(id).map_err(db_err)?.is_some();
+            blobs.remove(id).map_err(db_err)?;
+            had
+        };
+        txn.commit().map_err(db_err)?;
+        Ok(deleted)
+    }
+
+    /// Stores a checkpoint; the same (run, version) with the same content is idempotent, with
+    /// other content it is refused (acknowledged data is never overwritten).
+    pub fn put_checkpoint(&self, info: &CheckpointInfo, data: &[u8]) -> Result<(CheckpointInfo, bool), Error> {
+        let key = (info.run_id.as_str(), info.version);
+        let txn = self.db.begin_write().map_err(db_err)?;
+        let existing = {
+            let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+            infos
+                .get(key)
+                .map_err(db_err)?
+                .map(|v| CheckpointInfo::decode(v.value()))
+                .transpose()
+                .map_err(db_err)?
+        };
+        if let Some(existing) = existing {
+            if existing.content_hash == info.content_hash {
+                return Ok((existing, true));
+            }
+            return Err(Error::Conflict(format!(
+                "run {} already has a different checkpoint version {}",
+                info.run_id, info.version
+            )));
+        }
+        {
+            let mut infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+            infos.insert(key, info.encode_to_vec().as_slice()).map_err(db_err)?;
+            let mut blobs = txn.open_table(CKPT_DATA).map_err(db_err)?;
+            blobs.insert(key, data).map_err(db_err)?;
+        }
+        txn.commit().map_err(db_err)?;
+        Ok((info.clone(), false))
+    }
+
+    /// Checkpoint infos of one run (every run when `run_id` is empty), by run then version.
+    pub fn list_checkpoints(&self, run_id: &str) -> Result<Vec<CheckpointInfo>, Error> {
+        let txn = self.db.begin_read().map_err(db_err)?;
+        let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+        let mut out = Vec::new();
+        let rows = if run_id.is_empty() {
+            infos.iter().map_err(db_err)?
+        } else {
+            infos.range((run_id, 0)..=(run_id, u64::MAX)).map_err(db_err)?
+        };
+        for row in rows {
+            let (_, v) = row.map_err(db_err)?;
+            out.push(CheckpointInfo::decode(v.value()).map_err(db_err)?);
+        }
+        Ok(out)
+    }
+
+    /// A checkpoint by version, or the run's newest.
+    pub fn get_checkpoint(&self, run_id: &str, version: Option<u64>) -> Result<Option<(CheckpointInfo, Vec<u8>)>, Error> {
+        let txn = self.db.begin_read().map_err(db_err)?;
+        let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+        let found = match version {
+            Some(v) => infos.get((run_id, v)).map_err(db_err)?.map(|i| (v, i.value().to_vec())),
+            None => infos
+                .range((run_id, 0)..=(run_id, u64::MAX))
+                .map_err(db_err)?
+                .next_back()
+                .transpose()
+                .map_err(db_err)?
+                .map(|(k, i)| (k.value().1, i.value().to_vec())),
+        };
+        let Some((v, info)) = found else {
+            return Ok(None);
+        };
+        let info = CheckpointInfo::decode(info.as_slice()).map_err(db_err)?;
+        let blobs = txn.open_table(CKPT_DATA).map_err(db_err)?;
+        let data = blobs
+            .get((run_id, v))
+            .map_err(db_err)?
+            .ok_or_else(|| Error::Storage(format!("checkpoint {run_id}/{v} has no data")))?
+            .value()
+            .to_vec();
+        Ok(Some((info, data)))
+    }
+}
