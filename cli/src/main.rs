@@ -6,6 +6,7 @@ mod envs;
 mod eval;
 mod plot;
 mod presets;
+mod store;
 mod train;
 
 use std::process::ExitCode;
@@ -33,6 +34,22 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
     Plot(plot::PlotArgs),
+    /// Run the demo store: a gRPC service for demonstrations and checkpoints.
+    DemoStore(store::ServeArgs),
+    /// Demonstrations in a demo store.
+    Demos {
+        #[command(flatten)]
+        store: store::StoreArgs,
+        #[command(subcommand)]
+        command: store::DemosCommand,
+    },
+    /// Checkpoints in a demo store.
+    Checkpoints {
+        #[command(flatten)]
+        store: store::StoreArgs,
+        #[command(subcommand)]
+        command: store::CheckpointsCommand,
+    },
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -45,6 +62,9 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::DemoStore(args) => store::serve(&args),
+        Command::Demos { store, command } => store::demos(&store, &command),
+        Command::Checkpoints { store, command } => store::checkpoints(&store, &command),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

@@ -1,0 +1,246 @@
+//! `pofd demo-store` (the server) and the client commands `pofd demos ...` and
+//! `pofd checkpoints ...`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use pofd_demo_store::auth::Auth;
+use pofd_demo_store::client;
+use pofd_proto::v1 as pb;
+
+#[derive(clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0 picks a free port; the chosen address is printed).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    listen: SocketAddr,
+    /// Data directory (the database lives in DIR/store.redb).
+    #[arg(long)]
+    data: PathBuf,
+    /// File holding a bearer token that every write must carry.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct StoreArgs {
+    /// The demo store's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051", global = true)]
+    store: String,
+    /// Bearer token file for writes.
+    #[arg(long, global = true)]
+    token_file: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long, global = true)]
+    json: bool,
+}
+
+#[derive(clap::Subcommand)]
+pub enum DemosCommand {
+    /// List demonstrations.
+    Ls {
+        #[arg(long)]
+        env: Option<String>,
+        #[arg(long)]
+        min_return: Option<f64>,
+        #[arg(long)]
+        max_return: Option<f64>,
+    },
+    /// Import a .npz demonstration (baselines or flat layout) for an env.
+    Import {
+        file: PathBuf,
+        #[arg(long)]
+        env: String,
+        /// Where it came from (default: the file name).
+        #[arg(long)]
+        source: Option<String>,
+    },
+    /// Export a demonstration as .npz (flat layout).
+    Export { id: String, file: PathBuf },
+    /// Delete a demonstration.
+    Rm { id: String },
+}
+
+#[derive(clap::Subcommand)]
+pub enum CheckpointsCommand {
+    /// List checkpoints (metadata only).
+    Ls {
+        #[arg(long)]
+        run: Option<String>,
+    },
+    /// Fetch a checkpoint (the newest of the run unless --version).
+    Get {
+        #[arg(long)]
+        run: String,
+        #[arg(long)]
+        version: Option<u64>,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    Ok(tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?)
+}
+
+pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    let auth = match &args.token_file {
+        Some(f) => Auth::from_file(f)?,
+        None => Auth::new(None),
+    };
+    runtime()?.block_on(async {
+        let listener = tokio::net::TcpListener::bind(args.listen)
+            .await
+            .with_context(|| format!("cannot listen on {}", args.listen))?;
+        let addr = listener.local_addr()?;
+        println!("pofd demo-store listening on {addr}, data in {}", args.data.display());
+        let shutdown = async {
+            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                .expect("SIGTERM handler");
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+            eprintln!("pofd demo-store: shutting down after in-flight requests");
+        };
+        pofd_demo_store::server::serve(listener, &args.data, auth, shutdown).await?;
+        Ok(())
+    })
+}
+
+fn token(args: &StoreArgs) -> anyhow::Result<Option<String>> {
+    match &args.token_file {
+        None => Ok(None),
+        Some(f) => Ok(Some(
+            std::fs::read_to_string(f)
+                .with_context(|| format!("cannot read --token-file {}", f.display()))?
+                .trim()
+                .to_string(),
+        )),
+    }
+}
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map_or_else(|| "-".into(), |v| format!("{v:.2}"))
+}
+
+fn demo_json(d: &pb::DemoInfo) -> serde_json::Value {
+    serde_json::json!({
+        "id": d.id, "env_id": d.env_id, "source": d.source, "dense_return": d.dense_return,
+        "sparse_return": d.sparse_return, "length": d.length, "episodes": d.episodes,
+        "created_at_unix_ms": d.created_at_unix_ms, "content_hash": d.content_hash,
+        "size_bytes": d.size_bytes,
+    })
+}
+
+fn checkpoint_json(c: &pb::CheckpointInfo) -> serde_json::Value {
+    serde_json::json!({
+        "run_id": c.run_id, "version": c.version, "env_id": c.env_id, "iteration": c.iteration,
+        "env_steps": c.env_steps, "recent_returns": c.recent_returns,
+        "created_at_unix_ms": c.created_at_unix_ms, "content_hash": c.content_hash,
+        "size_bytes": c.size_bytes,
+    })
+}
+
+fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
+    let token = token(args)?;
+    runtime()?.block_on(async {
+        let mut c = client::connect(&args.store).await?;
+        match cmd {
+            DemosCommand::Ls { env, min_return, max_return } => {
+                let req = pb::ListDemosRequest {
+                    env_id: env.clone().unwrap_or_default(),
+                    min_return: *min_return,
+                    max_return: *max_return,
+                };
+                let demos = c.list_demos(req).await.map_err(pofd_demo_store::Error::from)?.into_inner().demos;
+                if args.json {
+                    let rows: Vec<_> = demos.iter().map(demo_json).collect();
+                    println!("{}", serde_json::to_string_pretty(&rows)?);
+                } else {
+                    println!("{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  source", "id", "env", "episodes", "steps", "return", "sparse");
+                    for d in &demos {
+                        println!("{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  {}", d.id, d.env_id, d.episodes, d.length,
+                            fmt_opt(d.dense_return), fmt_opt(d.sparse_return), d.source);
+                    }
+                }
+            }
+            DemosCommand::Import { file, env, source } => {
+                let spec = pofd_core::env::spec(env)?;
+                let bytes = std::fs::read(file).with_context(|| format!("cannot read {}", file.display()))?;
+                let source = source.clone().unwrap_or_else(|| format!("import:{}", file.display()));
+                let (demo, notes) = pofd_demo_store::npz::import(&bytes, spec, &source)
+                    .with_context(|| format!("{}", file.display()))?;
+                let r = client::put_demo(&mut c, &demo, token.as_deref()).await?;
+                let info = r.info.unwrap_or_default();
+                if args.json {
+                    println!("{}", serde_json::json!({"id": info.id, "existed": r.existed, "read_as": notes}));
+                } else {
+                    for n in notes {
+                        eprintln!("read {}: {n}", file.display());
+                    }
+                    println!("{} {}", info.id, if r.existed { "(already stored)" } else { "stored" });
+                }
+            }
+            DemosCommand::Export { id, file } => {
+                let (_, demo) = client::get_demo(&mut c, id).await?;
+                write_atomically(file, &pofd_demo_store::npz::export(&demo)?)?;
+                if !args.json {
+                    println!("wrote {} ({} steps, {} episodes)", file.display(), demo.len(), demo.episode_lengths.len());
+                }
+            }
+            DemosCommand::Rm { id } => {
+                let deleted = client::delete_demo(&mut c, id, token.as_deref()).await?;
+                anyhow::ensure!(deleted, "no demonstration with id `{id}`");
+                if !args.json {
+                    println!("deleted {id}");
+                }
+            }
+        }
+        Ok(())
+    })
+}
+
+pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result<()> {
+    runtime()?.block_on(async {
+        let mut c = client::connect(&args.store).await?;
+        match cmd {
+            CheckpointsCommand::Ls { run } => {
+                let req = pb::ListCheckpointsRequest { run_id: run.clone().unwrap_or_default() };
+                let list = c.list_checkpoints(req).await.map_err(pofd_demo_store::Error::from)?.into_inner().checkpoints;
+                if args.json {
+                    let rows: Vec<_> = list.iter().map(checkpoint_json).collect();
+                    println!("{}", serde_json::to_string_pretty(&rows)?);
+                } else {
+                    println!("{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  env", "run", "version", "iteration", "env steps", "return", "bytes");
+                    for k in &list {
+                        let mean = (!k.recent_returns.is_empty())
+                            .then(|| k.recent_returns.iter().sum::<f64>() / k.recent_returns.len() as f64);
+                        println!("{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  {}", k.run_id, k.version, k.iteration,
+                            k.env_steps, fmt_opt(mean), k.size_bytes, k.env_id);
+                    }
+                }
+            }
+            CheckpointsCommand::Get { run, version, out } => {
+                let (info, data) = client::get_checkpoint(&mut c, run, *version).await?;
+                write_atomically(out, &data)?;
+                if args.json {
+                    println!("{}", checkpoint_json(&info));
+                } else {
+                    println!("wrote {} (run {}, version {}, {} bytes)", out.display(), info.run_id, info.version, data.len());
+                }
+            }
+        }
+        Ok(())
+    })
+}
