@@ -96,10 +96,14 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {}", args.listen))?;
         let addr = listener.local_addr()?;
-        println!("pofd demo-store listening on {addr}, data in {}", args.data.display());
+        println!(
+            "pofd demo-store listening on {addr}, data in {}",
+            args.data.display()
+        );
         let shutdown = async {
-            let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                .expect("SIGTERM handler");
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+                    .expect("SIGTERM handler");
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}
                 _ = term.recv() => {}
@@ -157,46 +161,85 @@ pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
     runtime()?.block_on(async {
         let mut c = client::connect(&args.store).await?;
         match cmd {
-            DemosCommand::Ls { env, min_return, max_return } => {
+            DemosCommand::Ls {
+                env,
+                min_return,
+                max_return,
+            } => {
                 let req = pb::ListDemosRequest {
                     env_id: env.clone().unwrap_or_default(),
                     min_return: *min_return,
                     max_return: *max_return,
                 };
-                let demos = c.list_demos(req).await.map_err(pofd_demo_store::Error::from)?.into_inner().demos;
+                let demos = c
+                    .list_demos(req)
+                    .await
+                    .map_err(pofd_demo_store::Error::from)?
+                    .into_inner()
+                    .demos;
                 if args.json {
                     let rows: Vec<_> = demos.iter().map(demo_json).collect();
                     println!("{}", serde_json::to_string_pretty(&rows)?);
                 } else {
-                    println!("{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  source", "id", "env", "episodes", "steps", "return", "sparse");
+                    println!(
+                        "{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  source",
+                        "id", "env", "episodes", "steps", "return", "sparse"
+                    );
                     for d in &demos {
-                        println!("{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  {}", d.id, d.env_id, d.episodes, d.length,
-                            fmt_opt(d.dense_return), fmt_opt(d.sparse_return), d.source);
+                        println!(
+                            "{:<17} {:<26} {:>8} {:>8} {:>10} {:>8}  {}",
+                            d.id,
+                            d.env_id,
+                            d.episodes,
+                            d.length,
+                            fmt_opt(d.dense_return),
+                            fmt_opt(d.sparse_return),
+                            d.source
+                        );
                     }
                 }
             }
             DemosCommand::Import { file, env, source } => {
                 let spec = pofd_core::env::spec(env)?;
-                let bytes = std::fs::read(file).with_context(|| format!("cannot read {}", file.display()))?;
-                let source = source.clone().unwrap_or_else(|| format!("import:{}", file.display()));
+                let bytes = std::fs::read(file)
+                    .with_context(|| format!("cannot read {}", file.display()))?;
+                let source = source
+                    .clone()
+                    .unwrap_or_else(|| format!("import:{}", file.display()));
                 let (demo, notes) = pofd_demo_store::npz::import(&bytes, spec, &source)
                     .with_context(|| format!("{}", file.display()))?;
                 let r = client::put_demo(&mut c, &demo, token.as_deref()).await?;
                 let info = r.info.unwrap_or_default();
                 if args.json {
-                    println!("{}", serde_json::json!({"id": info.id, "existed": r.existed, "read_as": notes}));
+                    println!(
+                        "{}",
+                        serde_json::json!({"id": info.id, "existed": r.existed, "read_as": notes})
+                    );
                 } else {
                     for n in notes {
                         eprintln!("read {}: {n}", file.display());
                     }
-                    println!("{} {}", info.id, if r.existed { "(already stored)" } else { "stored" });
+                    println!(
+                        "{} {}",
+                        info.id,
+                        if r.existed {
+                            "(already stored)"
+                        } else {
+                            "stored"
+                        }
+                    );
                 }
             }
             DemosCommand::Export { id, file } => {
                 let (_, demo) = client::get_demo(&mut c, id).await?;
                 write_atomically(file, &pofd_demo_store::npz::export(&demo)?)?;
                 if !args.json {
-                    println!("wrote {} ({} steps, {} episodes)", file.display(), demo.len(), demo.episode_lengths.len());
+                    println!(
+                        "wrote {} ({} steps, {} episodes)",
+                        file.display(),
+                        demo.len(),
+                        demo.episode_lengths.len()
+                    );
                 }
             }
             DemosCommand::Rm { id } => {
@@ -216,18 +259,37 @@ pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result
         let mut c = client::connect(&args.store).await?;
         match cmd {
             CheckpointsCommand::Ls { run } => {
-                let req = pb::ListCheckpointsRequest { run_id: run.clone().unwrap_or_default() };
-                let list = c.list_checkpoints(req).await.map_err(pofd_demo_store::Error::from)?.into_inner().checkpoints;
+                let req = pb::ListCheckpointsRequest {
+                    run_id: run.clone().unwrap_or_default(),
+                };
+                let list = c
+                    .list_checkpoints(req)
+                    .await
+                    .map_err(pofd_demo_store::Error::from)?
+                    .into_inner()
+                    .checkpoints;
                 if args.json {
                     let rows: Vec<_> = list.iter().map(checkpoint_json).collect();
                     println!("{}", serde_json::to_string_pretty(&rows)?);
                 } else {
-                    println!("{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  env", "run", "version", "iteration", "env steps", "return", "bytes");
+                    println!(
+                        "{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  env",
+                        "run", "version", "iteration", "env steps", "return", "bytes"
+                    );
                     for k in &list {
-                        let mean = (!k.recent_returns.is_empty())
-                            .then(|| k.recent_returns.iter().sum::<f64>() / k.recent_returns.len() as f64);
-                        println!("{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  {}", k.run_id, k.version, k.iteration,
-                            k.env_steps, fmt_opt(mean), k.size_bytes, k.env_id);
+                        let mean = (!k.recent_returns.is_empty()).then(|| {
+                            k.recent_returns.iter().sum::<f64>() / k.recent_returns.len() as f64
+                        });
+                        println!(
+                            "{:<24} {:>8} {:>10} {:>12} {:>12} {:>10}  {}",
+                            k.run_id,
+                            k.version,
+                            k.iteration,
+                            k.env_steps,
+                            fmt_opt(mean),
+                            k.size_bytes,
+                            k.env_id
+                        );
                     }
                 }
             }
@@ -237,7 +299,13 @@ pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result
                 if args.json {
                     println!("{}", checkpoint_json(&info));
                 } else {
-                    println!("wrote {} (run {}, version {}, {} bytes)", out.display(), info.run_id, info.version, data.len());
+                    println!(
+                        "wrote {} (run {}, version {}, {} bytes)",
+                        out.display(),
+                        info.run_id,
+                        info.version,
+                        data.len()
+                    );
                 }
             }
         }

@@ -3,8 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::env::{ActionSpec, EnvSpec};
 use crate::Error;
+use crate::env::{ActionSpec, EnvSpec};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Demonstration {
@@ -71,10 +71,16 @@ impl Demonstration {
         fn bad<T>(field: &str, msg: String) -> Result<T, Error> {
             Err(Error::Demo(format!("{field}: {msg}")))
         }
-        let spec = crate::env::spec(&self.env_id)
-            .map_err(|e| Error::Demo(format!("env_id: {e}")))?;
+        let spec =
+            crate::env::spec(&self.env_id).map_err(|e| Error::Demo(format!("env_id: {e}")))?;
         if self.obs_dim != spec.obs_dim {
-            return bad("obs_dim", format!("{} but {} observations have {}", self.obs_dim, spec.id, spec.obs_dim));
+            return bad(
+                "obs_dim",
+                format!(
+                    "{} but {} observations have {}",
+                    self.obs_dim, spec.id, spec.obs_dim
+                ),
+            );
         }
         let (discrete, action_dim) = match spec.action {
             ActionSpec::Discrete { .. } => (true, 1),
@@ -86,7 +92,11 @@ impl Demonstration {
                 format!(
                     "{} {} actions but {} has {}",
                     self.action_dim,
-                    if self.discrete { "discrete" } else { "continuous" },
+                    if self.discrete {
+                        "discrete"
+                    } else {
+                        "continuous"
+                    },
                     spec.id,
                     spec.action_space()
                 ),
@@ -94,10 +104,16 @@ impl Demonstration {
         }
         let steps = self.len();
         if steps == 0 || self.episode_lengths.iter().any(|&n| n == 0) {
-            return bad("episode_lengths", "a demonstration needs at least one step in every episode".into());
+            return bad(
+                "episode_lengths",
+                "a demonstration needs at least one step in every episode".into(),
+            );
         }
         if steps.saturating_mul(self.obs_dim) > MAX_DEMO_VALUES {
-            return bad("obs", format!("{steps} steps is over the size limit of {MAX_DEMO_VALUES} values"));
+            return bad(
+                "obs",
+                format!("{steps} steps is over the size limit of {MAX_DEMO_VALUES} values"),
+            );
         }
         let columns = [
             ("obs", self.obs.len(), steps * self.obs_dim),
@@ -105,7 +121,10 @@ impl Demonstration {
         ];
         for (field, got, want) in columns {
             if got != want {
-                return bad(field, format!("{got} values, but {steps} steps need {want}"));
+                return bad(
+                    field,
+                    format!("{got} values, but {steps} steps need {want}"),
+                );
             }
         }
         let episodes = self.episode_lengths.len();
@@ -114,7 +133,10 @@ impl Demonstration {
         {
             return bad("rewards", format!("{} values for {steps} steps", r.len()));
         }
-        for (field, v) in [("episode_returns", &self.episode_returns), ("sparse_returns", &self.sparse_returns)] {
+        for (field, v) in [
+            ("episode_returns", &self.episode_returns),
+            ("sparse_returns", &self.sparse_returns),
+        ] {
             if let Some(v) = v {
                 if v.len() != episodes {
                     return bad(field, format!("{} values for {episodes} episodes", v.len()));
@@ -134,9 +156,18 @@ impl Demonstration {
             finite("rewards", r)?;
         }
         if let ActionSpec::Discrete { n } = spec.action
-            && let Some(i) = self.actions.iter().position(|&a| a.fract() != 0.0 || a < 0.0 || a >= n as f32)
+            && let Some(i) = self
+                .actions
+                .iter()
+                .position(|&a| a.fract() != 0.0 || a < 0.0 || a >= n as f32)
         {
-            return bad("actions", format!("entry {i} = {} is not an action index in 0..{n}", self.actions[i]));
+            return bad(
+                "actions",
+                format!(
+                    "entry {i} = {} is not an action index in 0..{n}",
+                    self.actions[i]
+                ),
+            );
         }
         Ok(spec)
     }
@@ -175,12 +206,28 @@ mod tests {
             (Box::new(|d| d.env_id = "Nope-v0".into()), "env_id"),
             (Box::new(|d| d.obs_dim = 5), "obs_dim"),
             (Box::new(|d| d.discrete = false), "action_dim"),
-            (Box::new(|d| { d.obs.pop(); }), "obs"),
+            (
+                Box::new(|d| {
+                    d.obs.pop();
+                }),
+                "obs",
+            ),
             (Box::new(|d| d.actions[1] = 2.0), "actions"),
             (Box::new(|d| d.obs[3] = f32::NAN), "obs"),
             (Box::new(|d| d.rewards = Some(vec![1.0; 4])), "rewards"),
-            (Box::new(|d| d.episode_returns = Some(vec![1.0])), "episode_returns"),
-            (Box::new(|d| { d.episode_lengths = vec![]; d.obs.clear(); d.actions.clear(); d.rewards = None; }), "episode_lengths"),
+            (
+                Box::new(|d| d.episode_returns = Some(vec![1.0])),
+                "episode_returns",
+            ),
+            (
+                Box::new(|d| {
+                    d.episode_lengths = vec![];
+                    d.obs.clear();
+                    d.actions.clear();
+                    d.rewards = None;
+                }),
+                "episode_lengths",
+            ),
         ];
         for (mutate, field) in cases {
             let mut d = cartpole_demo();

@@ -19,7 +19,10 @@ impl Auth {
             .map_err(|e| crate::Error::Invalid(format!("--token-file {}: {e}", path.display())))?;
         let token = text.trim();
         if token.is_empty() {
-            return Err(crate::Error::Invalid(format!("--token-file {} is empty", path.display())));
+            return Err(crate::Error::Invalid(format!(
+                "--token-file {} is empty",
+                path.display()
+            )));
         }
         Ok(Auth::new(Some(token.to_string())))
     }

@@ -7,10 +7,10 @@ use pofd_proto::v1::demo_store_client::DemoStoreClient;
 use prost::Message;
 use tonic::transport::Channel;
 
+use crate::Error;
 use crate::convert::{demo_from_proto, encode_demo};
 use crate::server::MAX_MESSAGE_BYTES;
 use crate::service::PIECE_BYTES;
-use crate::Error;
 
 pub type Client = DemoStoreClient<Channel>;
 
@@ -26,9 +26,9 @@ pub async fn connect(url: &str) -> Result<Client, Error> {
 fn with_token<T>(msg: T, token: Option<&str>) -> Result<tonic::Request<T>, Error> {
     let mut req = tonic::Request::new(msg);
     if let Some(t) = token {
-        let value = format!("Bearer {t}")
-            .parse()
-            .map_err(|_| Error::Invalid("the token holds characters not allowed in a header".into()))?;
+        let value = format!("Bearer {t}").parse().map_err(|_| {
+            Error::Invalid("the token holds characters not allowed in a header".into())
+        })?;
         req.metadata_mut().insert("authorization", value);
     }
     Ok(req)
@@ -43,20 +43,37 @@ fn split(payload: Vec<u8>) -> Vec<Bytes> {
 }
 
 /// Streams a demonstration's encoding in pieces.
-pub async fn put_demo(client: &mut Client, demo: &Demonstration, token: Option<&str>) -> Result<pb::PutDemoResponse, Error> {
+pub async fn put_demo(
+    client: &mut Client,
+    demo: &Demonstration,
+    token: Option<&str>,
+) -> Result<pb::PutDemoResponse, Error> {
     put_demo_bytes(client, encode_demo(demo), token).await
 }
 
 /// Streams an already encoded demonstration (or anything claiming to be one).
-pub async fn put_demo_bytes(client: &mut Client, payload: Vec<u8>, token: Option<&str>) -> Result<pb::PutDemoResponse, Error> {
-    let pieces: Vec<pb::PutDemoChunk> = split(payload).into_iter().map(|data| pb::PutDemoChunk { data }).collect();
+pub async fn put_demo_bytes(
+    client: &mut Client,
+    payload: Vec<u8>,
+    token: Option<&str>,
+) -> Result<pb::PutDemoResponse, Error> {
+    let pieces: Vec<pb::PutDemoChunk> = split(payload)
+        .into_iter()
+        .map(|data| pb::PutDemoChunk { data })
+        .collect();
     let req = with_token(tokio_stream::iter(pieces), token)?;
     Ok(client.put_demo(req).await?.into_inner())
 }
 
-pub async fn get_demo(client: &mut Client, id: &str) -> Result<(pb::DemoInfo, Demonstration), Error> {
+pub async fn get_demo(
+    client: &mut Client,
+    id: &str,
+) -> Result<(pb::DemoInfo, Demonstration), Error> {
     use pb::get_demo_chunk::Part;
-    let mut stream = client.get_demo(pb::GetDemoRequest { id: id.into() }).await?.into_inner();
+    let mut stream = client
+        .get_demo(pb::GetDemoRequest { id: id.into() })
+        .await?
+        .into_inner();
     let mut info = None;
     let mut payload = Vec::new();
     while let Some(chunk) = stream.message().await? {
@@ -79,8 +96,12 @@ pub async fn put_checkpoint(
     token: Option<&str>,
 ) -> Result<pb::PutCheckpointResponse, Error> {
     use pb::put_checkpoint_chunk::Part;
-    let mut msgs = vec![pb::PutCheckpointChunk { part: Some(Part::Info(info)) }];
-    msgs.extend(split(payload).into_iter().map(|d| pb::PutCheckpointChunk { part: Some(Part::Data(d)) }));
+    let mut msgs = vec![pb::PutCheckpointChunk {
+        part: Some(Part::Info(info)),
+    }];
+    msgs.extend(split(payload).into_iter().map(|d| pb::PutCheckpointChunk {
+        part: Some(Part::Data(d)),
+    }));
     let req = with_token(tokio_stream::iter(msgs), token)?;
     Ok(client.put_checkpoint(req).await?.into_inner())
 }
@@ -91,7 +112,10 @@ pub async fn get_checkpoint(
     version: Option<u64>,
 ) -> Result<(pb::CheckpointInfo, Vec<u8>), Error> {
     use pb::get_checkpoint_chunk::Part;
-    let req = pb::GetCheckpointRequest { run_id: run_id.into(), version };
+    let req = pb::GetCheckpointRequest {
+        run_id: run_id.into(),
+        version,
+    };
     let mut stream = client.get_checkpoint(req).await?.into_inner();
     let mut info = None;
     let mut payload = Vec::new();
@@ -106,7 +130,11 @@ pub async fn get_checkpoint(
     Ok((info, payload))
 }
 
-pub async fn delete_demo(client: &mut Client, id: &str, token: Option<&str>) -> Result<bool, Error> {
+pub async fn delete_demo(
+    client: &mut Client,
+    id: &str,
+    token: Option<&str>,
+) -> Result<bool, Error> {
     let req = with_token(pb::DeleteDemoRequest { id: id.into() }, token)?;
     Ok(client.delete_demo(req).await?.into_inner().deleted)
 }

@@ -71,7 +71,9 @@ pub fn encode_demo(d: &Demonstration) -> Vec<u8> {
 /// the field.
 pub fn decode_demo(bytes: &[u8]) -> Result<Demonstration, Error> {
     if bytes.is_empty() {
-        return Err(Error::Invalid("data: the demonstration payload is empty".into()));
+        return Err(Error::Invalid(
+            "data: the demonstration payload is empty".into(),
+        ));
     }
     let p = pb::Demonstration::decode(bytes)
         .map_err(|e| Error::Invalid(format!("data: not an encoded pofd.v1.Demonstration ({e})")))?;

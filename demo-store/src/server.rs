@@ -6,12 +6,11 @@ use std::path::Path;
 
 use pofd_proto::v1::demo_store_server::DemoStoreServer;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 
+use crate::Error;
 use crate::auth::Auth;
 use crate::service::DemoStoreService;
 use crate::storage::Storage;
-use crate::Error;
 
 /// Largest gRPC message accepted or sent (payloads stream in 1 MiB pieces below it).
 pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
@@ -42,7 +41,12 @@ pub async fn serve(
         .add_service(health_service)
         .add_service(reflection)
         .add_service(store)
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        // Without TCP_NODELAY, Nagle's algorithm against delayed ACKs stalls each streamed
+        // response ~40 ms (seen here: 20 small gets took 0.8 s).
+        .serve_with_incoming_shutdown(
+            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
+            shutdown,
+        )
         .await
         .map_err(|e| Error::Transport(e.to_string()))
 }

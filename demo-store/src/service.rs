@@ -38,11 +38,7 @@ fn now_ms() -> i64 {
         .map_or(0, |d| d.as_millis() as i64)
 }
 
-fn pieces<T: Send + 'static>(
-    head: T,
-    data: Vec<u8>,
-    wrap: fn(Bytes) -> T,
-) -> PieceStream<T> {
+fn pieces<T: Send + 'static>(head: T, data: Vec<u8>, wrap: fn(Bytes) -> T) -> PieceStream<T> {
     let data = Bytes::from(data);
     let mut items = vec![Ok(head)];
     let mut at = 0;
@@ -66,7 +62,9 @@ async fn blocking<T: Send + 'static>(
 fn check_run_id(run_id: &str) -> Result<(), Status> {
     let ok = !run_id.is_empty()
         && run_id.len() <= MAX_RUN_ID
-        && run_id.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
+        && run_id
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "._-".contains(c));
     if ok {
         Ok(())
     } else {
@@ -128,10 +126,16 @@ impl DemoStore for DemoStoreService {
         let mut demos = blocking(move || storage.list_demos()).await?;
         demos.retain(|d| {
             (r.env_id.is_empty() || d.env_id == r.env_id)
-                && r.min_return.is_none_or(|lo| d.dense_return.is_some_and(|x| x >= lo))
-                && r.max_return.is_none_or(|hi| d.dense_return.is_some_and(|x| x <= hi))
+                && r.min_return
+                    .is_none_or(|lo| d.dense_return.is_some_and(|x| x >= lo))
+                && r.max_return
+                    .is_none_or(|hi| d.dense_return.is_some_and(|x| x <= hi))
         });
-        demos.sort_by(|a, b| a.created_at_unix_ms.cmp(&b.created_at_unix_ms).then(a.id.cmp(&b.id)));
+        demos.sort_by(|a, b| {
+            a.created_at_unix_ms
+                .cmp(&b.created_at_unix_ms)
+                .then(a.id.cmp(&b.id))
+        });
         Ok(Response::new(pb::ListDemosResponse { demos }))
     }
 
@@ -202,11 +206,17 @@ impl DemoStore for DemoStoreService {
                     }
                     payload.extend_from_slice(&d);
                 }
-                _ => return Err(Status::invalid_argument("data: only payload pieces may follow the info")),
+                _ => {
+                    return Err(Status::invalid_argument(
+                        "data: only payload pieces may follow the info",
+                    ));
+                }
             }
         }
         if payload.is_empty() {
-            return Err(Status::invalid_argument("data: the checkpoint payload is empty"));
+            return Err(Status::invalid_argument(
+                "data: the checkpoint payload is empty",
+            ));
         }
         info.content_hash = content_hash(&payload);
         info.size_bytes = payload.len() as u64;
@@ -240,8 +250,10 @@ impl DemoStore for DemoStoreService {
         let head = pb::GetCheckpointChunk {
             part: Some(pb::get_checkpoint_chunk::Part::Info(info)),
         };
-        Ok(Response::new(pieces(head, data, |b| pb::GetCheckpointChunk {
-            part: Some(pb::get_checkpoint_chunk::Part::Data(b)),
+        Ok(Response::new(pieces(head, data, |b| {
+            pb::GetCheckpointChunk {
+                part: Some(pb::get_checkpoint_chunk::Part::Data(b)),
+            }
         })))
     }
 

@@ -22,7 +22,10 @@ const CKPT_DATA: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("che
 
 /// Hex SHA-256.
 pub fn content_hash(bytes: &[u8]) -> String {
-    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }
 
 /// The demonstration id for a content hash.
@@ -42,9 +45,11 @@ fn db_err(e: impl std::fmt::Display) -> Error {
 impl Storage {
     /// Opens (or creates) `DIR/store.redb`.
     pub fn open(dir: &Path) -> Result<Storage, Error> {
-        std::fs::create_dir_all(dir).map_err(|e| Error::Storage(format!("{}: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Error::Storage(format!("{}: {e}", dir.display())))?;
         let db = Database::create(dir.join("store.redb")).map_err(db_err)?;
-        let txn = db.begin_write().map_err(db_err)?;
+        let mut txn = db.begin_write().map_err(db_err)?;
+        txn.set_quick_repair(true);
         txn.open_table(DEMO_INFO).map_err(db_err)?;
         txn.open_table(DEMO_DATA).map_err(db_err)?;
         txn.open_table(CKPT_INFO).map_err(db_err)?;
@@ -53,10 +58,19 @@ impl Storage {
         Ok(Storage { db: Arc::new(db) })
     }
 
+    /// A write transaction with quick repair: redb then saves its allocator state and commits
+    /// in two phases, so reopening after a crash is nearly instant instead of a walk over the
+    /// whole file (seen here: seconds per restart once the file holds a few hundred puts).
+    fn write(&self) -> Result<redb::WriteTransaction, Error> {
+        let mut txn = self.db.begin_write().map_err(db_err)?;
+        txn.set_quick_repair(true);
+        Ok(txn)
+    }
+
     /// Stores a demonstration whose info the caller filled (id and hash included); returns the
     /// stored info and whether it was already there.
     pub fn put_demo(&self, info: &DemoInfo, data: &[u8]) -> Result<(DemoInfo, bool), Error> {
-        let txn = self.db.begin_write().map_err(db_err)?;
+        let txn = self.write()?;
         let existing = {
             let infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
             infos
@@ -71,7 +85,9 @@ impl Storage {
         }
         {
             let mut infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
-            infos.insert(info.id.as_str(), info.encode_to_vec().as_slice()).map_err(db_err)?;
+            infos
+                .insert(info.id.as_str(), info.encode_to_vec().as_slice())
+                .map_err(db_err)?;
             let mut blobs = txn.open_table(DEMO_DATA).map_err(db_err)?;
             blobs.insert(info.id.as_str(), data).map_err(db_err)?;
         }
@@ -108,7 +124,7 @@ impl Storage {
     }
 
     pub fn delete_demo(&self, id: &str) -> Result<bool, Error> {
-        let txn = self.db.begin_write().map_err(db_err)?;
+        let txn = self.write()?;
         let deleted = {
             let mut infos = txn.open_table(DEMO_INFO).map_err(db_err)?;
             let mut blobs = txn.open_table(DEMO_DATA).map_err(db_err)?;
@@ -122,9 +138,13 @@ impl Storage {
 
     /// Stores a checkpoint; the same (run, version) with the same content is idempotent, with
     /// other content it is refused (acknowledged data is never overwritten).
-    pub fn put_checkpoint(&self, info: &CheckpointInfo, data: &[u8]) -> Result<(CheckpointInfo, bool), Error> {
+    pub fn put_checkpoint(
+        &self,
+        info: &CheckpointInfo,
+        data: &[u8],
+    ) -> Result<(CheckpointInfo, bool), Error> {
         let key = (info.run_id.as_str(), info.version);
-        let txn = self.db.begin_write().map_err(db_err)?;
+        let txn = self.write()?;
         let existing = {
             let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
             infos
@@ -145,7 +165,9 @@ impl Storage {
         }
         {
             let mut infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
-            infos.insert(key, info.encode_to_vec().as_slice()).map_err(db_err)?;
+            infos
+                .insert(key, info.encode_to_vec().as_slice())
+                .map_err(db_err)?;
             let mut blobs = txn.open_table(CKPT_DATA).map_err(db_err)?;
             blobs.insert(key, data).map_err(db_err)?;
         }
@@ -161,7 +183,9 @@ impl Storage {
         let rows = if run_id.is_empty() {
             infos.iter().map_err(db_err)?
         } else {
-            infos.range((run_id, 0)..=(run_id, u64::MAX)).map_err(db_err)?
+            infos
+                .range((run_id, 0)..=(run_id, u64::MAX))
+                .map_err(db_err)?
         };
         for row in rows {
             let (_, v) = row.map_err(db_err)?;
@@ -171,11 +195,18 @@ impl Storage {
     }
 
     /// A checkpoint by version, or the run's newest.
-    pub fn get_checkpoint(&self, run_id: &str, version: Option<u64>) -> Result<Option<(CheckpointInfo, Vec<u8>)>, Error> {
+    pub fn get_checkpoint(
+        &self,
+        run_id: &str,
+        version: Option<u64>,
+    ) -> Result<Option<(CheckpointInfo, Vec<u8>)>, Error> {
         let txn = self.db.begin_read().map_err(db_err)?;
         let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
         let found = match version {
-            Some(v) => infos.get((run_id, v)).map_err(db_err)?.map(|i| (v, i.value().to_vec())),
+            Some(v) => infos
+                .get((run_id, v))
+                .map_err(db_err)?
+                .map(|i| (v, i.value().to_vec())),
             None => infos
                 .range((run_id, 0)..=(run_id, u64::MAX))
                 .map_err(db_err)?

@@ -47,7 +47,12 @@ async fn start(token: Option<&str>) -> Server {
         .await
         .unwrap();
     });
-    Server { url, stop: Some(tx), task, _dir: dir }
+    Server {
+        url,
+        stop: Some(tx),
+        task,
+        _dir: dir,
+    }
 }
 
 impl Server {
@@ -61,7 +66,9 @@ impl Server {
 }
 
 fn hopper_demo(steps: usize, seed: u32, ret: f64) -> Demonstration {
-    let value = |i: usize| ((i as u32).wrapping_mul(2654435761).wrapping_add(seed) % 1000) as f32 / 500.0 - 1.0;
+    let value = |i: usize| {
+        ((i as u32).wrapping_mul(2654435761).wrapping_add(seed) % 1000) as f32 / 500.0 - 1.0
+    };
     Demonstration {
         env_id: "Hopper-v4".into(),
         source: format!("test seed {seed}"),
@@ -104,18 +111,28 @@ async fn demonstrations_and_checkpoints_round_trip_bit_exact() {
     let put = client::put_demo(&mut c, &demo, None).await.unwrap();
     let info = put.info.unwrap();
     assert!(!put.existed);
-    assert_eq!((info.length, info.episodes, info.dense_return), (1000, 1, Some(850.0)));
+    assert_eq!(
+        (info.length, info.episodes, info.dense_return),
+        (1000, 1, Some(850.0))
+    );
     assert_eq!(info.spec.unwrap().id, "Hopper-v4");
     let (got_info, got) = client::get_demo(&mut c, &info.id).await.unwrap();
     assert_eq!(got, demo, "bit-exact");
     assert_eq!(got_info.content_hash, info.content_hash);
 
     let payload: Vec<u8> = (0..1_000_000u32).map(|i| (i * 7 % 251) as u8).collect();
-    let put = client::put_checkpoint(&mut c, ckpt_info("run-a", 3), payload.clone(), None).await.unwrap();
+    let put = client::put_checkpoint(&mut c, ckpt_info("run-a", 3), payload.clone(), None)
+        .await
+        .unwrap();
     assert_eq!(put.info.unwrap().size_bytes, 1_000_000);
-    let (info, data) = client::get_checkpoint(&mut c, "run-a", Some(3)).await.unwrap();
+    let (info, data) = client::get_checkpoint(&mut c, "run-a", Some(3))
+        .await
+        .unwrap();
     assert_eq!(data, payload);
-    assert_eq!((info.iteration, info.env_steps, info.recent_returns), (30, 61440, vec![100.0, 200.0]));
+    assert_eq!(
+        (info.iteration, info.env_steps, info.recent_returns),
+        (30, 61440, vec![100.0, 200.0])
+    );
     server.stop().await;
 }
 
@@ -139,11 +156,21 @@ async fn payloads_over_4_mib_stream_in_pieces() {
         sparse_returns: None,
     };
     assert!(encode_demo(&demo).len() > 5 << 20);
-    let id = client::put_demo(&mut c, &demo, None).await.unwrap().info.unwrap().id;
+    let id = client::put_demo(&mut c, &demo, None)
+        .await
+        .unwrap()
+        .info
+        .unwrap()
+        .id;
     assert_eq!(client::get_demo(&mut c, &id).await.unwrap().1, demo);
     let big: Vec<u8> = (0..(9u32 << 20)).map(|i| (i % 253) as u8).collect();
-    client::put_checkpoint(&mut c, ckpt_info("big", 1), big.clone(), None).await.unwrap();
-    assert_eq!(client::get_checkpoint(&mut c, "big", None).await.unwrap().1, big);
+    client::put_checkpoint(&mut c, ckpt_info("big", 1), big.clone(), None)
+        .await
+        .unwrap();
+    assert_eq!(
+        client::get_checkpoint(&mut c, "big", None).await.unwrap().1,
+        big
+    );
     server.stop().await;
 }
 
@@ -152,7 +179,9 @@ async fn lists_filter_by_env_and_return_and_checkpoints_by_run() {
     let server = start(None).await;
     let mut c = server.client().await;
     for (seed, ret) in [(1, 100.0), (2, 500.0), (3, 900.0)] {
-        client::put_demo(&mut c, &hopper_demo(20, seed, ret), None).await.unwrap();
+        client::put_demo(&mut c, &hopper_demo(20, seed, ret), None)
+            .await
+            .unwrap();
     }
     let mut cartpole = hopper_demo(5, 9, 5.0);
     cartpole.env_id = "CartPole-v1".into();
@@ -162,26 +191,80 @@ async fn lists_filter_by_env_and_return_and_checkpoints_by_run() {
     cartpole.obs.truncate(20);
     cartpole.actions = vec![0.0, 1.0, 0.0, 1.0, 1.0];
     client::put_demo(&mut c, &cartpole, None).await.unwrap();
-    let list = |env: &str, lo: Option<f64>, hi: Option<f64>| pb::ListDemosRequest { env_id: env.into(), min_return: lo, max_return: hi };
+    let list = |env: &str, lo: Option<f64>, hi: Option<f64>| pb::ListDemosRequest {
+        env_id: env.into(),
+        min_return: lo,
+        max_return: hi,
+    };
     let returns = |r: pb::ListDemosResponse| {
         let mut v: Vec<f64> = r.demos.iter().map(|d| d.dense_return.unwrap()).collect();
         v.sort_by(f64::total_cmp);
         v
     };
-    assert_eq!(c.list_demos(list("", None, None)).await.unwrap().into_inner().demos.len(), 4);
-    assert_eq!(returns(c.list_demos(list("Hopper-v4", None, None)).await.unwrap().into_inner()), [100.0, 500.0, 900.0]);
-    assert_eq!(returns(c.list_demos(list("Hopper-v4", Some(200.0), Some(900.0))).await.unwrap().into_inner()), [500.0, 900.0]);
-    assert_eq!(returns(c.list_demos(list("CartPole-v1", None, Some(10.0))).await.unwrap().into_inner()), [5.0]);
+    assert_eq!(
+        c.list_demos(list("", None, None))
+            .await
+            .unwrap()
+            .into_inner()
+            .demos
+            .len(),
+        4
+    );
+    assert_eq!(
+        returns(
+            c.list_demos(list("Hopper-v4", None, None))
+                .await
+                .unwrap()
+                .into_inner()
+        ),
+        [100.0, 500.0, 900.0]
+    );
+    assert_eq!(
+        returns(
+            c.list_demos(list("Hopper-v4", Some(200.0), Some(900.0)))
+                .await
+                .unwrap()
+                .into_inner()
+        ),
+        [500.0, 900.0]
+    );
+    assert_eq!(
+        returns(
+            c.list_demos(list("CartPole-v1", None, Some(10.0)))
+                .await
+                .unwrap()
+                .into_inner()
+        ),
+        [5.0]
+    );
     let err = c.list_demos(list("Nope-v0", None, None)).await.unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument);
 
     for (run, v) in [("a", 1), ("a", 2), ("a", 10), ("b", 1)] {
-        client::put_checkpoint(&mut c, ckpt_info(run, v), vec![v as u8; 10], None).await.unwrap();
+        client::put_checkpoint(&mut c, ckpt_info(run, v), vec![v as u8; 10], None)
+            .await
+            .unwrap();
     }
-    let versions = |r: pb::ListCheckpointsResponse| r.checkpoints.iter().map(|k| (k.run_id.clone(), k.version)).collect::<Vec<_>>();
-    let a = c.list_checkpoints(pb::ListCheckpointsRequest { run_id: "a".into() }).await.unwrap().into_inner();
-    assert_eq!(versions(a), [("a".into(), 1), ("a".into(), 2), ("a".into(), 10)]);
-    let all = c.list_checkpoints(pb::ListCheckpointsRequest::default()).await.unwrap().into_inner();
+    let versions = |r: pb::ListCheckpointsResponse| {
+        r.checkpoints
+            .iter()
+            .map(|k| (k.run_id.clone(), k.version))
+            .collect::<Vec<_>>()
+    };
+    let a = c
+        .list_checkpoints(pb::ListCheckpointsRequest { run_id: "a".into() })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        versions(a),
+        [("a".into(), 1), ("a".into(), 2), ("a".into(), 10)]
+    );
+    let all = c
+        .list_checkpoints(pb::ListCheckpointsRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(all.checkpoints.len(), 4);
     let (latest, data) = client::get_checkpoint(&mut c, "a", None).await.unwrap();
     assert_eq!((latest.version, data), (10, vec![10u8; 10]));
@@ -197,15 +280,29 @@ async fn re_putting_the_same_content_is_idempotent() {
     let again = client::put_demo(&mut c, &demo, None).await.unwrap();
     assert!(!first.existed && again.existed);
     assert_eq!(first.info.unwrap().id, again.info.unwrap().id);
-    let all = c.list_demos(pb::ListDemosRequest::default()).await.unwrap().into_inner();
+    let all = c
+        .list_demos(pb::ListDemosRequest::default())
+        .await
+        .unwrap()
+        .into_inner();
     assert_eq!(all.demos.len(), 1);
-    let k1 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None).await.unwrap();
-    let k2 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None).await.unwrap();
+    let k1 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None)
+        .await
+        .unwrap();
+    let k2 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None)
+        .await
+        .unwrap();
     assert!(!k1.existed && k2.existed);
     // The same version with other content is refused; the stored one is untouched.
     let (code, msg) = code(client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![9], None).await);
     assert_eq!(code, Code::AlreadyExists, "{msg}");
-    assert_eq!(client::get_checkpoint(&mut c, "r", Some(1)).await.unwrap().1, vec![1, 2, 3]);
+    assert_eq!(
+        client::get_checkpoint(&mut c, "r", Some(1))
+            .await
+            .unwrap()
+            .1,
+        vec![1, 2, 3]
+    );
     server.stop().await;
 }
 
@@ -218,13 +315,31 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
         (Box::new(|d| d.env_id = "Hopper-v9".into()), "env_id"),
         (Box::new(|d| d.obs_dim = 12), "obs_dim"),
         (Box::new(|d| d.action_dim = 2), "action_dim"),
-        (Box::new(|d| { d.obs.pop(); }), "obs"),
+        (
+            Box::new(|d| {
+                d.obs.pop();
+            }),
+            "obs",
+        ),
         (Box::new(|d| d.actions[4] = f32::INFINITY), "actions"),
         (Box::new(|d| d.obs[0] = f32::NAN), "obs"),
         (Box::new(|d| d.rewards = Some(vec![0.0; 3])), "rewards"),
         (Box::new(|d| d.episode_lengths = vec![4, 5]), "obs"),
-        (Box::new(|d| d.episode_returns = Some(vec![f64::NAN])), "episode_returns"),
-        (Box::new(|d| { d.obs.clear(); d.actions.clear(); d.rewards = None; d.episode_lengths.clear(); d.episode_returns = None; d.sparse_returns = None; }), "episode_lengths"),
+        (
+            Box::new(|d| d.episode_returns = Some(vec![f64::NAN])),
+            "episode_returns",
+        ),
+        (
+            Box::new(|d| {
+                d.obs.clear();
+                d.actions.clear();
+                d.rewards = None;
+                d.episode_lengths.clear();
+                d.episode_returns = None;
+                d.sparse_returns = None;
+            }),
+            "episode_lengths",
+        ),
     ];
     for (mutate, field) in cases {
         let mut d = good.clone();
@@ -243,8 +358,22 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
     let bad_ckpts: Vec<(pb::CheckpointInfo, Vec<u8>, &str)> = vec![
         (ckpt_info("", 1), vec![1], "run_id"),
         (ckpt_info("a/b", 1), vec![1], "run_id"),
-        (pb::CheckpointInfo { env_id: "Nope".into(), ..ckpt_info("a", 1) }, vec![1], "env_id"),
-        (pb::CheckpointInfo { recent_returns: vec![f64::INFINITY], ..ckpt_info("a", 1) }, vec![1], "recent_returns"),
+        (
+            pb::CheckpointInfo {
+                env_id: "Nope".into(),
+                ..ckpt_info("a", 1)
+            },
+            vec![1],
+            "env_id",
+        ),
+        (
+            pb::CheckpointInfo {
+                recent_returns: vec![f64::INFINITY],
+                ..ckpt_info("a", 1)
+            },
+            vec![1],
+            "recent_returns",
+        ),
         (ckpt_info("a", 1), vec![], "data"),
     ];
     for (info, data, field) in bad_ckpts {
@@ -253,15 +382,40 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
         assert!(msg.contains(field), "{field}: {msg}");
     }
     // A stream that does not start with the info.
-    let data_first = vec![pb::PutCheckpointChunk { part: Some(pb::put_checkpoint_chunk::Part::Data(vec![1u8].into())) }];
-    let err = c.put_checkpoint(tokio_stream::iter(data_first)).await.unwrap_err();
+    let data_first = vec![pb::PutCheckpointChunk {
+        part: Some(pb::put_checkpoint_chunk::Part::Data(vec![1u8].into())),
+    }];
+    let err = c
+        .put_checkpoint(tokio_stream::iter(data_first))
+        .await
+        .unwrap_err();
     assert_eq!(err.code(), Code::InvalidArgument);
     assert!(err.message().contains("info"));
     // Nothing was stored, and missing things are NOT_FOUND.
-    assert!(c.list_demos(pb::ListDemosRequest::default()).await.unwrap().into_inner().demos.is_empty());
-    assert!(c.list_checkpoints(pb::ListCheckpointsRequest::default()).await.unwrap().into_inner().checkpoints.is_empty());
-    assert_eq!(code(client::get_demo(&mut c, "nope").await).0, Code::NotFound);
-    assert_eq!(code(client::get_checkpoint(&mut c, "nope", None).await).0, Code::NotFound);
+    assert!(
+        c.list_demos(pb::ListDemosRequest::default())
+            .await
+            .unwrap()
+            .into_inner()
+            .demos
+            .is_empty()
+    );
+    assert!(
+        c.list_checkpoints(pb::ListCheckpointsRequest::default())
+            .await
+            .unwrap()
+            .into_inner()
+            .checkpoints
+            .is_empty()
+    );
+    assert_eq!(
+        code(client::get_demo(&mut c, "nope").await).0,
+        Code::NotFound
+    );
+    assert_eq!(
+        code(client::get_checkpoint(&mut c, "nope", None).await).0,
+        Code::NotFound
+    );
     server.stop().await;
 }
 
@@ -272,14 +426,40 @@ async fn writes_need_the_token_and_reads_do_not() {
     let demo = hopper_demo(10, 6, 1.0);
     let (missing, msg) = code(client::put_demo(&mut c, &demo, None).await);
     assert_eq!(missing, Code::Unauthenticated, "{msg}");
-    assert_eq!(code(client::put_demo(&mut c, &demo, Some("wrong")).await).0, Code::Unauthenticated);
-    assert_eq!(code(client::put_checkpoint(&mut c, ckpt_info("a", 1), vec![1], None).await).0, Code::Unauthenticated);
-    let id = client::put_demo(&mut c, &demo, Some("s3cret")).await.unwrap().info.unwrap().id;
+    assert_eq!(
+        code(client::put_demo(&mut c, &demo, Some("wrong")).await).0,
+        Code::Unauthenticated
+    );
+    assert_eq!(
+        code(client::put_checkpoint(&mut c, ckpt_info("a", 1), vec![1], None).await).0,
+        Code::Unauthenticated
+    );
+    let id = client::put_demo(&mut c, &demo, Some("s3cret"))
+        .await
+        .unwrap()
+        .info
+        .unwrap()
+        .id;
     // Reads are open.
     assert_eq!(client::get_demo(&mut c, &id).await.unwrap().1, demo);
-    assert_eq!(c.list_demos(pb::ListDemosRequest::default()).await.unwrap().into_inner().demos.len(), 1);
-    assert_eq!(code(client::delete_demo(&mut c, &id, None).await).0, Code::Unauthenticated);
-    assert!(client::delete_demo(&mut c, &id, Some("s3cret")).await.unwrap());
+    assert_eq!(
+        c.list_demos(pb::ListDemosRequest::default())
+            .await
+            .unwrap()
+            .into_inner()
+            .demos
+            .len(),
+        1
+    );
+    assert_eq!(
+        code(client::delete_demo(&mut c, &id, None).await).0,
+        Code::Unauthenticated
+    );
+    assert!(
+        client::delete_demo(&mut c, &id, Some("s3cret"))
+            .await
+            .unwrap()
+    );
     assert_eq!(code(client::get_demo(&mut c, &id).await).0, Code::NotFound);
     server.stop().await;
 }
@@ -287,23 +467,47 @@ async fn writes_need_the_token_and_reads_do_not() {
 #[tokio::test]
 async fn health_and_reflection_answer() {
     let server = start(None).await;
-    let channel = tonic::transport::Channel::from_shared(server.url.clone()).unwrap().connect().await.unwrap();
+    let channel = tonic::transport::Channel::from_shared(server.url.clone())
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
     let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
     let status = health
-        .check(tonic_health::pb::HealthCheckRequest { service: "pofd.v1.DemoStore".into() })
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: "pofd.v1.DemoStore".into(),
+        })
         .await
         .unwrap()
         .into_inner()
         .status;
-    assert_eq!(status, tonic_health::pb::health_check_response::ServingStatus::Serving as i32);
+    assert_eq!(
+        status,
+        tonic_health::pb::health_check_response::ServingStatus::Serving as i32
+    );
     use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
-    use tonic_reflection::pb::v1::{server_reflection_request::MessageRequest, server_reflection_response::MessageResponse, ServerReflectionRequest};
+    use tonic_reflection::pb::v1::{
+        ServerReflectionRequest, server_reflection_request::MessageRequest,
+        server_reflection_response::MessageResponse,
+    };
     let mut refl = ServerReflectionClient::new(channel);
-    let req = ServerReflectionRequest { host: String::new(), message_request: Some(MessageRequest::ListServices(String::new())) };
-    let mut stream = refl.server_reflection_info(tokio_stream::iter(vec![req])).await.unwrap().into_inner();
+    let req = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut stream = refl
+        .server_reflection_info(tokio_stream::iter(vec![req]))
+        .await
+        .unwrap()
+        .into_inner();
     let resp = stream.message().await.unwrap().unwrap();
-    let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else { panic!("{resp:?}") };
+    let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+        panic!("{resp:?}")
+    };
     let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-    assert!(names.contains(&"pofd.v1.DemoStore".to_string()), "{names:?}");
+    assert!(
+        names.contains(&"pofd.v1.DemoStore".to_string()),
+        "{names:?}"
+    );
     server.stop().await;
 }
