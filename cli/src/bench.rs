@@ -10,6 +10,8 @@ pub enum BenchCommand {
     Train(TrainBenchArgs),
     /// Policy inference and PPO minibatch steps on the flex and ndarray backends.
     Backends(BackendBenchArgs),
+    /// Demo store puts and gets per second and MB/s on loopback.
+    Store(StoreBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -60,6 +62,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Envs(args) => env_bench(args),
         BenchCommand::Train(args) => train_bench(args),
         BenchCommand::Backends(args) => backend_bench(args),
+        BenchCommand::Store(args) => store_bench(args),
     }
 }
 
@@ -321,5 +324,124 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
         n.1[0] / f.1[0],
         n.1[1] / f.1[1]
     );
+    Ok(())
+}
+
+/// `pofd bench store`: puts and gets per second and MB/s against a demo store on loopback.
+#[derive(clap::Args)]
+pub struct StoreBenchArgs {
+    /// Operations of each kind.
+    #[arg(long, default_value_t = 50)]
+    reps: usize,
+}
+
+fn store_bench(args: &StoreBenchArgs) -> anyhow::Result<()> {
+    use pofd_demo_store::client;
+    use std::time::Instant;
+
+    anyhow::ensure!(args.reps > 0, "--reps must be at least 1");
+    let dir = std::env::temp_dir().join(format!("pofd-bench-store-{}", std::process::id()));
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let reps = args.reps;
+    let result = rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+        let url = format!("http://{}", listener.local_addr()?);
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let data = dir.clone();
+        let server = tokio::spawn(async move {
+            pofd_demo_store::server::serve(
+                listener,
+                &data,
+                pofd_demo_store::auth::Auth::new(None),
+                async {
+                    stopped.await.ok();
+                },
+            )
+            .await
+        });
+        let mut c = client::connect(&url).await?;
+        let steps = 1000;
+        let demo = |k: usize| pofd_core::demo::Demonstration {
+            env_id: "Hopper-v4".into(),
+            source: "bench".into(),
+            obs_dim: 11,
+            action_dim: 3,
+            discrete: false,
+            obs: (0..steps * 11)
+                .map(|i| ((i + k) % 1000) as f32 * 1e-3)
+                .collect(),
+            actions: vec![0.1; steps * 3],
+            rewards: Some(vec![1.0; steps]),
+            episode_lengths: vec![steps],
+            episode_returns: Some(vec![steps as f64]),
+            sparse_returns: None,
+        };
+        let demo_bytes = pofd_demo_store::convert::encode_demo(&demo(0)).len() as f64;
+        let demos: Vec<_> = (0..reps).map(demo).collect();
+        let t = Instant::now();
+        let mut ids = Vec::new();
+        for d in &demos {
+            ids.push(
+                client::put_demo(&mut c, d, None)
+                    .await?
+                    .info
+                    .unwrap_or_default()
+                    .id,
+            );
+        }
+        let put_demo_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for id in &ids {
+            client::get_demo(&mut c, id).await?;
+        }
+        let get_demo_s = t.elapsed().as_secs_f64();
+        let ckpt = vec![7u8; 1 << 20];
+        let t = Instant::now();
+        for v in 0..reps as u64 {
+            let info = pofd_proto::v1::CheckpointInfo {
+                run_id: "bench".into(),
+                version: v,
+                env_id: "Hopper-v4".into(),
+                ..Default::default()
+            };
+            let mut payload = ckpt.clone();
+            payload[0] = v as u8;
+            payload[1] = (v >> 8) as u8;
+            client::put_checkpoint(&mut c, info, payload, None).await?;
+        }
+        let put_ckpt_s = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for v in 0..reps as u64 {
+            client::get_checkpoint(&mut c, "bench", Some(v)).await?;
+        }
+        let get_ckpt_s = t.elapsed().as_secs_f64();
+        stop.send(()).ok();
+        server.await??;
+        Ok::<_, anyhow::Error>([
+            ("put demo (1,000-step Hopper)", put_demo_s, demo_bytes),
+            ("get demo (1,000-step Hopper)", get_demo_s, demo_bytes),
+            ("put checkpoint (1 MiB)", put_ckpt_s, (1 << 20) as f64),
+            ("get checkpoint (1 MiB)", get_ckpt_s, (1 << 20) as f64),
+        ])
+    });
+    std::fs::remove_dir_all(&dir).ok();
+    let rows = result?;
+    println!("demo store on loopback, {reps} operations each, one client, durable commits");
+    println!(
+        "{:<30} {:>10} {:>10} {:>10}",
+        "operation", "ops/s", "MB/s", "ms/op"
+    );
+    for (name, secs, bytes) in rows {
+        println!(
+            "{:<30} {:>10.1} {:>10.1} {:>10.2}",
+            name,
+            reps as f64 / secs,
+            reps as f64 * bytes / secs / 1e6,
+            1e3 * secs / reps as f64
+        );
+    }
     Ok(())
 }
