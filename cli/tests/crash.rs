@@ -57,7 +57,7 @@ fn demo(n: u32, steps: usize) -> Demonstration {
 }
 
 enum Acked {
-    Demo(String, Demonstration),
+    Demo(String, Box<Demonstration>),
     Checkpoint(u64, Vec<u8>),
 }
 
@@ -71,7 +71,7 @@ async fn verify(url: &str, acked: &[Acked]) {
                 let (_, got) = client::get_demo(&mut c, id)
                     .await
                     .unwrap_or_else(|e| panic!("acknowledged demo {id} lost: {e}"));
-                assert_eq!(&got, d, "demo {id} changed");
+                assert_eq!(&got, d.as_ref(), "demo {id} changed");
             }
             Acked::Checkpoint(v, data) => {
                 let (_, got) = client::get_checkpoint(&mut c, "crash", Some(*v))
@@ -138,7 +138,7 @@ async fn acknowledged_puts_survive_50_sigkills() {
             loop {
                 n += 1;
                 let steps = sizes[(n - start) as usize % sizes.len()];
-                let result = if n % 3 == 0 {
+                let result = if n.is_multiple_of(3) {
                     let data: Vec<u8> = (0..steps * 300).map(|i| (i as u32 ^ n) as u8).collect();
                     let info = pb::CheckpointInfo {
                         run_id: "crash".into(),
@@ -153,7 +153,7 @@ async fn acknowledged_puts_survive_50_sigkills() {
                     let d = demo(n, steps);
                     client::put_demo(&mut c, &d, None)
                         .await
-                        .map(|r| Acked::Demo(r.info.unwrap().id, d))
+                        .map(|r| Acked::Demo(r.info.unwrap().id, Box::new(d)))
                 };
                 match result {
                     Ok(a) => {
@@ -185,5 +185,48 @@ async fn acknowledged_puts_survive_50_sigkills() {
         acked.len() > kills,
         "the writer got puts through between kills"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_finishes_the_write_in_flight() {
+    let dir = std::env::temp_dir().join(format!("pofd-sigterm-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (mut server, url) = spawn_server(&dir);
+    let mut c = client::connect(&url).await.unwrap();
+    let payload: Vec<u8> = (0..(48u32 << 20)).map(|i| (i % 249) as u8).collect();
+    let expected = payload.clone();
+    let put = tokio::spawn(async move {
+        let info = pb::CheckpointInfo {
+            run_id: "term".into(),
+            version: 1,
+            env_id: "Hopper-v4".into(),
+            ..Default::default()
+        };
+        client::put_checkpoint(&mut c, info, payload, None).await
+    });
+    tokio::time::sleep(Duration::from_millis(30)).await;
+    let pid = server.id().to_string();
+    let term = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(term.success());
+    let acked = put.await.unwrap();
+    let status = server.wait().unwrap();
+    assert!(status.success(), "graceful exit, got {status:?}");
+    // Either the put was in flight and finished, or SIGTERM came first and it was refused;
+    // an acknowledged put must be there after the restart.
+    let (mut server, url) = spawn_server(&dir);
+    let mut c = client::connect(&url).await.unwrap();
+    match acked {
+        Ok(_) => assert_eq!(
+            client::get_checkpoint(&mut c, "term", Some(1))
+                .await
+                .unwrap()
+                .1,
+            expected
+        ),
+        Err(e) => println!("put refused before it started: {e}"),
+    }
+    server.kill().ok();
+    server.wait().ok();
     std::fs::remove_dir_all(&dir).ok();
 }

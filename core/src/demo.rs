@@ -103,7 +103,7 @@ impl Demonstration {
             );
         }
         let steps = self.len();
-        if steps == 0 || self.episode_lengths.iter().any(|&n| n == 0) {
+        if steps == 0 || self.episode_lengths.contains(&0) {
             return bad(
                 "episode_lengths",
                 "a demonstration needs at least one step in every episode".into(),
@@ -177,6 +177,8 @@ impl Demonstration {
 mod tests {
     use super::*;
 
+    type Mutation = Box<dyn Fn(&mut Demonstration)>;
+
     pub fn cartpole_demo() -> Demonstration {
         Demonstration {
             env_id: "CartPole-v1".into(),
@@ -202,7 +204,7 @@ mod tests {
 
     #[test]
     fn each_problem_names_its_field() {
-        let cases: Vec<(Box<dyn Fn(&mut Demonstration)>, &str)> = vec![
+        let cases: Vec<(Mutation, &str)> = vec![
             (Box::new(|d| d.env_id = "Nope-v0".into()), "env_id"),
             (Box::new(|d| d.obs_dim = 5), "obs_dim"),
             (Box::new(|d| d.discrete = false), "action_dim"),

@@ -19,6 +19,9 @@ fn npy(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
     out
 }
 
+/// (key, .npy bytes) pairs of an .npz.
+type Entries<'a> = Vec<(&'a str, Vec<u8>)>;
+
 fn npz(entries: &[(&str, Vec<u8>)]) -> Vec<u8> {
     use std::io::Write;
     let mut z = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
@@ -125,7 +128,7 @@ fn bad_files_name_the_key_and_the_numbers() {
     let obs = f32s(&[0.0; 4 * 11]);
     let acs = f32s(&[0.0; 4 * 3]);
     let lens = |v: &[i64]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-    let cases: Vec<(Vec<(&str, Vec<u8>)>, &str)> = vec![
+    let cases: Vec<(Entries, &str)> = vec![
         (vec![("acs", npy("<f4", &[4, 3], &acs))], "obs: missing"),
         (
             vec![

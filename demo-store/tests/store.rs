@@ -84,6 +84,9 @@ fn hopper_demo(steps: usize, seed: u32, ret: f64) -> Demonstration {
     }
 }
 
+/// A change that makes a demonstration invalid.
+type Mutation = Box<dyn Fn(&mut Demonstration)>;
+
 fn code<T: std::fmt::Debug>(r: Result<T, pofd_demo_store::Error>) -> (Code, String) {
     match r {
         Err(pofd_demo_store::Error::Status(s)) => (s.code(), s.message().to_string()),
@@ -311,7 +314,7 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
     let server = start(None).await;
     let mut c = server.client().await;
     let good = hopper_demo(10, 5, 1.0);
-    let cases: Vec<(Box<dyn Fn(&mut Demonstration)>, &str)> = vec![
+    let cases: Vec<(Mutation, &str)> = vec![
         (Box::new(|d| d.env_id = "Hopper-v9".into()), "env_id"),
         (Box::new(|d| d.obs_dim = 12), "obs_dim"),
         (Box::new(|d| d.action_dim = 2), "action_dim"),
