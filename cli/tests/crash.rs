@@ -2,8 +2,9 @@
 //! server is killed with SIGKILL at random moments, 50 times. After every restart each
 //! acknowledged put must be readable and intact, and everything listed must be whole.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
+mod common;
+
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use pofd_core::demo::Demonstration;
@@ -14,29 +15,7 @@ use pofd_proto::v1 as pb;
 use rand::{Rng, SeedableRng};
 
 fn spawn_server(dir: &std::path::Path) -> (Child, String) {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_pofd"))
-        .args([
-            "demo-store",
-            "--listen",
-            "127.0.0.1:0",
-            "--data",
-            dir.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("pofd demo-store starts");
-    let mut line = String::new();
-    BufReader::new(child.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .split_whitespace()
-        .find(|w| w.starts_with("127.0.0.1:"))
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
-        .trim_end_matches(',')
-        .to_string();
-    (child, format!("http://{addr}"))
+    common::spawn_store(dir, &[])
 }
 
 fn demo(n: u32, steps: usize) -> Demonstration {

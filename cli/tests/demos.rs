@@ -1,7 +1,8 @@
 //! `pofd demos` and `pofd checkpoints` against a real `pofd demo-store` process.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Output, Stdio};
+mod common;
+
+use std::process::{Command, Output};
 
 fn pofd(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pofd"))
@@ -58,30 +59,10 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
     std::fs::create_dir_all(&dir).unwrap();
     let token = dir.join("token");
     std::fs::write(&token, "t0ken\n").unwrap();
-    let mut server = Command::new(env!("CARGO_BIN_EXE_pofd"))
-        .args([
-            "demo-store",
-            "--listen",
-            "127.0.0.1:0",
-            "--data",
-            dir.join("data").to_str().unwrap(),
-            "--token-file",
-            token.to_str().unwrap(),
-        ])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut line = String::new();
-    BufReader::new(server.stdout.take().unwrap())
-        .read_line(&mut line)
-        .unwrap();
-    let addr = line
-        .split_whitespace()
-        .find(|w| w.starts_with("127.0.0.1:"))
-        .unwrap()
-        .trim_end_matches(',');
-    let store = format!("http://{addr}");
+    let (mut server, store) = common::spawn_store(
+        &dir.join("data"),
+        &["--token-file", token.to_str().unwrap()],
+    );
     let file = dir.join("demo.npz");
     cartpole_npz(&file);
     let (f, t) = (file.to_str().unwrap(), token.to_str().unwrap());

@@ -65,25 +65,44 @@ pub async fn put_demo_bytes(
     Ok(client.put_demo(req).await?.into_inner())
 }
 
+/// A streamed get: its info message, then the payload pieces.
+enum Piece<I> {
+    Info(I),
+    Data(Bytes),
+}
+
+async fn assemble<C, I>(
+    mut stream: tonic::Streaming<C>,
+    what: &str,
+    piece: fn(C) -> Option<Piece<I>>,
+) -> Result<(I, Vec<u8>), Error> {
+    let mut info = None;
+    let mut payload = Vec::new();
+    while let Some(chunk) = stream.message().await? {
+        match piece(chunk) {
+            Some(Piece::Info(i)) => info = Some(i),
+            Some(Piece::Data(d)) => payload.extend_from_slice(&d),
+            None => {}
+        }
+    }
+    let info = info.ok_or_else(|| Error::Transport(format!("{what} sent no info")))?;
+    Ok((info, payload))
+}
+
 pub async fn get_demo(
     client: &mut Client,
     id: &str,
 ) -> Result<(pb::DemoInfo, Demonstration), Error> {
     use pb::get_demo_chunk::Part;
-    let mut stream = client
+    let stream = client
         .get_demo(pb::GetDemoRequest { id: id.into() })
         .await?
         .into_inner();
-    let mut info = None;
-    let mut payload = Vec::new();
-    while let Some(chunk) = stream.message().await? {
-        match chunk.part {
-            Some(Part::Info(i)) => info = Some(i),
-            Some(Part::Data(d)) => payload.extend_from_slice(&d),
-            None => {}
-        }
-    }
-    let info = info.ok_or_else(|| Error::Transport("GetDemo sent no info".into()))?;
+    let (info, payload) = assemble(stream, "GetDemo", |c| match c.part? {
+        Part::Info(i) => Some(Piece::Info(i)),
+        Part::Data(d) => Some(Piece::Data(d)),
+    })
+    .await?;
     let demo = pb::Demonstration::decode(payload.as_slice())
         .map_err(|e| Error::Transport(format!("GetDemo payload: {e}")))?;
     Ok((info, demo_from_proto(demo)))
@@ -116,18 +135,12 @@ pub async fn get_checkpoint(
         run_id: run_id.into(),
         version,
     };
-    let mut stream = client.get_checkpoint(req).await?.into_inner();
-    let mut info = None;
-    let mut payload = Vec::new();
-    while let Some(chunk) = stream.message().await? {
-        match chunk.part {
-            Some(Part::Info(i)) => info = Some(i),
-            Some(Part::Data(d)) => payload.extend_from_slice(&d),
-            None => {}
-        }
-    }
-    let info = info.ok_or_else(|| Error::Transport("GetCheckpoint sent no info".into()))?;
-    Ok((info, payload))
+    let stream = client.get_checkpoint(req).await?.into_inner();
+    assemble(stream, "GetCheckpoint", |c| match c.part? {
+        Part::Info(i) => Some(Piece::Info(i)),
+        Part::Data(d) => Some(Piece::Data(d)),
+    })
+    .await
 }
 
 pub async fn delete_demo(
