@@ -80,7 +80,8 @@ fn default_steps(id: &str) -> usize {
     }
 }
 
-fn random_actions(spec: &EnvSpec, steps: usize, seed: u64) -> Vec<f64> {
+/// `steps` uniformly random actions of the env's space, flat (`steps x action_dim`).
+pub fn random_actions(spec: &EnvSpec, steps: usize, seed: u64) -> Vec<f64> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     match spec.action {
         ActionSpec::Discrete { n } => (0..steps).map(|_| rng.random_range(0..n) as f64).collect(),
@@ -154,7 +155,8 @@ fn run_bare(
     elapsed
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median of timings (the upper one for an even count).
+pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }

@@ -1,6 +1,6 @@
 //! `pofd bench ...`: benchmark tables.
 
-use pofd_actor::bench::{BenchParams, BenchRow, bench_env};
+use pofd_actor::bench::{BenchParams, BenchRow, bench_env, median};
 
 #[derive(clap::Subcommand)]
 pub enum BenchCommand {
@@ -130,7 +130,6 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     use pofd_actor::VecEnv;
     use pofd_actor::rollout::Rollout;
     use pofd_learner::Learner;
-    use rand::{Rng, SeedableRng};
     use std::time::Instant;
 
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
@@ -168,13 +167,7 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let spec = pofd_core::env::spec(&config.env)?;
     let mut venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
     venv.reset(0)?;
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let actions: Vec<f64> = (0..batch * spec.action_dim())
-        .map(|_| match spec.action {
-            pofd_core::ActionSpec::Discrete { n } => rng.random_range(0..n) as f64,
-            pofd_core::ActionSpec::Box { low, high, .. } => rng.random_range(low..high),
-        })
-        .collect();
+    let actions = pofd_actor::bench::random_actions(spec, batch, 0);
     let a = spec.action_dim() * config.envs;
     let t0 = Instant::now();
     for _ in 0..args.iterations {
@@ -222,11 +215,6 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
