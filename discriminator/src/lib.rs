@@ -14,5 +14,5 @@ pub mod shaping;
 pub mod train;
 
 pub use model::{Discriminator, DiscriminatorConfig};
-pub use shaping::{shaped_reward, softplus};
+pub use shaping::{shaped_reward, softplus, softplus_f64};
 pub use train::{DiscriminatorStats, DiscriminatorTrainer, Pairs};

@@ -1,32 +1,39 @@
 //! Training D: binary cross-entropy on logits (policy pairs labelled 1, expert pairs 0, as in
-//! the paper), Adam, `steps` updates per iteration on minibatches that mix both classes.
+//! the paper), Adam, `steps` updates per iteration on minibatches that mix both classes, with
+//! an optional gradient penalty.
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use pofd_core::Error;
 use pofd_core::policy::ActionKind;
 use rand::Rng;
+use serde::{Deserialize, Serialize};
 
 use crate::model::{Discriminator, DiscriminatorConfig, input_rows, input_tensor};
 use crate::shaping::{softplus, softplus_f64};
 
 /// (obs, action) pairs of one class: normalised obs `N x obs_dim`, actions `N x action_dim`.
-#[derive(Debug, Clone, Default)]
-pub struct Pairs {
-    pub obs: Vec<f32>,
-    pub actions: Vec<f32>,
+#[derive(Debug, Clone, Copy)]
+pub struct Pairs<'a> {
+    pub obs: &'a [f32],
+    pub actions: &'a [f32],
 }
 
-impl Pairs {
+impl Pairs<'_> {
     pub fn len(&self, obs_dim: usize) -> usize {
         self.obs.len() / obs_dim
     }
 }
 
-/// What one iteration's discriminator update measured.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+/// What one iteration's discriminator update measured (a row of metrics.jsonl).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct DiscriminatorStats {
+    /// Mean binary cross-entropy over the steps (without the penalty).
     pub loss: f64,
+    /// Mean gradient penalty term before its weight (0 when off).
+    pub gradient_penalty: f64,
     /// Share of policy pairs with D > 0.5, and of expert pairs with D < 0.5.
     pub policy_accuracy: f64,
     pub expert_accuracy: f64,
@@ -45,17 +52,26 @@ pub struct DiscriminatorTrainer {
     device: Device,
 }
 
-fn sample(p: &Pairs, count: usize, obs_dim: usize, a: usize, rng: &mut impl Rng) -> Pairs {
+/// `count` pairs drawn with replacement: (obs, actions).
+fn sample(
+    p: Pairs,
+    count: usize,
+    obs_dim: usize,
+    a: usize,
+    rng: &mut impl Rng,
+) -> (Vec<f32>, Vec<f32>) {
     let n = p.len(obs_dim);
-    let mut out = Pairs::default();
+    let (mut obs, mut actions) = (Vec::with_capacity(count * obs_dim), Vec::new());
     for _ in 0..count {
         let i = rng.random_range(0..n);
-        out.obs
-            .extend_from_slice(&p.obs[i * obs_dim..(i + 1) * obs_dim]);
-        out.actions
-            .extend_from_slice(&p.actions[i * a..(i + 1) * a]);
+        obs.extend_from_slice(&p.obs[i * obs_dim..(i + 1) * obs_dim]);
+        actions.extend_from_slice(&p.actions[i * a..(i + 1) * a]);
     }
-    out
+    (obs, actions)
+}
+
+fn adam() -> ModuleOptimizer {
+    AdamConfig::new().init()
 }
 
 impl DiscriminatorTrainer {
@@ -72,17 +88,42 @@ impl DiscriminatorTrainer {
             model,
             obs_dim,
             kind,
-            optimizer: AdamConfig::new().init(),
+            optimizer: adam(),
             device,
         }
     }
 
+    /// The network and the optimizer state as two byte buffers (for checkpoints).
+    pub fn to_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), Error> {
+        let state = |e: burn::store::RecordError| Error::Weights(format!("discriminator: {e}"));
+        let model = self
+            .model
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(state)?;
+        let optimizer = self.optimizer.into_bytes().map_err(state)?;
+        Ok((model.to_vec(), optimizer.to_vec()))
+    }
+
+    /// Restores what [`DiscriminatorTrainer::to_bytes`] wrote; fails if it does not fit.
+    pub fn restore(&mut self, model: &[u8], optimizer: &[u8]) -> Result<(), Error> {
+        let state = |e: burn::store::RecordError| Error::Weights(format!("discriminator: {e}"));
+        let record =
+            ModuleRecord::from_bytes(Bytes::from_bytes_vec(model.to_vec())).map_err(state)?;
+        self.model = self.model.clone().try_load_record(record).map_err(state)?;
+        self.optimizer = adam()
+            .from_bytes(Bytes::from_bytes_vec(optimizer.to_vec()))
+            .map_err(state)?;
+        Ok(())
+    }
+
     /// Logits of pairs under the current D (no gradient).
-    pub fn logits(&self, pairs: &Pairs) -> Vec<f64> {
+    pub fn logits(&self, pairs: Pairs) -> Vec<f64> {
         if pairs.obs.is_empty() {
             return Vec::new();
         }
-        let (rows, width) = input_rows(&pairs.obs, &pairs.actions, self.obs_dim, self.kind);
+        let (rows, width) = input_rows(pairs.obs, pairs.actions, self.obs_dim, self.kind);
         let model = self.model.valid();
         let device = model.net.layers[0].weight.device();
         let l: Vec<f32> = model
@@ -96,8 +137,8 @@ impl DiscriminatorTrainer {
     /// `config.steps` Adam steps on minibatches of policy and expert pairs.
     pub fn update(
         &mut self,
-        policy: &Pairs,
-        expert: &Pairs,
+        policy: Pairs,
+        expert: Pairs,
         rng: &mut impl Rng,
     ) -> DiscriminatorStats {
         let a = self.kind.action_dim();
@@ -105,24 +146,39 @@ impl DiscriminatorTrainer {
             as usize)
             .clamp(1, self.config.minibatch - 1);
         let n_policy = self.config.minibatch - n_expert;
-        let mut loss_sum = 0.0;
-        for _ in 0..self.config.steps.max(1) {
-            let p = sample(policy, n_policy, self.obs_dim, a, rng);
-            let e = sample(expert, n_expert, self.obs_dim, a, rng);
-            let (mut rows, width) = input_rows(&p.obs, &p.actions, self.obs_dim, self.kind);
-            rows.extend(input_rows(&e.obs, &e.actions, self.obs_dim, self.kind).0);
+        let (mut loss_sum, mut penalty_sum) = (0.0, 0.0);
+        let penalty_weight = self.config.gradient_penalty;
+        for _ in 0..self.config.steps {
+            let (p_obs, p_act) = sample(policy, n_policy, self.obs_dim, a, rng);
+            let (e_obs, e_act) = sample(expert, n_expert, self.obs_dim, a, rng);
+            let (mut rows, width) = input_rows(&p_obs, &p_act, self.obs_dim, self.kind);
+            rows.extend(input_rows(&e_obs, &e_act, self.obs_dim, self.kind).0);
             let mut labels = vec![1f32; n_policy];
             labels.extend(vec![0f32; n_expert]);
-            let logits = self.model.logits(input_tensor(rows, width, &self.device));
+            let input = input_tensor(rows, width, &self.device);
+            let (logits, penalty) = if penalty_weight > 0.0 {
+                let (logits, grad) = self.model.logits_and_input_gradients(input);
+                (logits, Some(grad.square().sum_dim(1).mean()))
+            } else {
+                (self.model.logits(input), None)
+            };
             let y = Tensor::<1>::from_data(
                 TensorData::new(labels, [n_policy + n_expert]),
                 &self.device,
             );
             // BCE with logits: y * softplus(-z) + (1 - y) * softplus(z).
-            let loss = (y.clone() * softplus(logits.clone().neg())
+            let bce = (y.clone() * softplus(logits.clone().neg())
                 + y.neg().add_scalar(1.0) * softplus(logits))
             .mean();
-            loss_sum += f64::from(loss.clone().into_scalar::<f32>());
+            loss_sum += f64::from(bce.clone().into_scalar::<f32>());
+            let loss = match penalty {
+                Some(p) => {
+                    let p = p.reshape([1]);
+                    penalty_sum += f64::from(p.clone().into_scalar::<f32>());
+                    bce + p.mul_scalar(penalty_weight)
+                }
+                None => bce,
+            };
             let grads = GradientsParams::from_grads(loss.backward(), &self.model);
             self.model = self
                 .optimizer
@@ -133,8 +189,10 @@ impl DiscriminatorTrainer {
         let mean = |v: &[f64], f: &dyn Fn(f64) -> f64| {
             v.iter().map(|&x| f(x)).sum::<f64>() / v.len().max(1) as f64
         };
+        let steps = self.config.steps as f64;
         DiscriminatorStats {
-            loss: loss_sum / self.config.steps.max(1) as f64,
+            loss: loss_sum / steps,
+            gradient_penalty: penalty_sum / steps,
             policy_accuracy: mean(&lp, &|z| f64::from(u8::from(z > 0.0))),
             expert_accuracy: mean(&le, &|z| f64::from(u8::from(z < 0.0))),
             mean_d_policy: mean(&lp, &d),
@@ -151,32 +209,66 @@ mod tests {
     use super::*;
     use crate::shaping::shaped_reward;
 
-    #[test]
-    fn after_training_on_separable_data_expert_pairs_earn_more() {
-        // Policy pairs around obs +1, expert pairs around obs -1 (2-d obs, 1-d action).
+    const KIND: ActionKind = ActionKind::Gaussian {
+        dim: 1,
+        low: -1.0,
+        high: 1.0,
+    };
+
+    /// Policy pairs around obs +1, expert pairs around obs -1 (2-d obs, 1-d action).
+    fn separable() -> [(Vec<f32>, Vec<f32>); 2] {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-        let mut make = |centre: f32| Pairs {
-            obs: (0..400)
-                .map(|_| centre + rng.random_range(-0.3..0.3))
-                .collect(),
-            actions: (0..200).map(|_| rng.random_range(-0.1..0.1)).collect(),
+        let mut make = |centre: f32| {
+            (
+                (0..400)
+                    .map(|_| centre + rng.random_range(-0.3..0.3))
+                    .collect(),
+                (0..200).map(|_| rng.random_range(-0.1..0.1)).collect(),
+            )
         };
-        let (policy, expert) = (make(1.0), make(-1.0));
+        [make(1.0), make(-1.0)]
+    }
+
+    fn trained(gradient_penalty: f64) -> (DiscriminatorTrainer, DiscriminatorStats) {
+        let [p, e] = separable();
         let device = Device::flex().autodiff();
         device.seed(0);
         let config = DiscriminatorConfig {
             steps: 200,
             minibatch: 64,
             lr: 1e-3,
+            gradient_penalty,
             ..DiscriminatorConfig::default()
         };
-        let kind = ActionKind::Gaussian {
-            dim: 1,
-            low: -1.0,
-            high: 1.0,
-        };
-        let mut trainer = DiscriminatorTrainer::new(2, kind, config, device);
-        let stats = trainer.update(&policy, &expert, &mut rand_pcg::Pcg64::seed_from_u64(1));
+        let mut trainer = DiscriminatorTrainer::new(2, KIND, config, device);
+        let stats = trainer.update(
+            Pairs {
+                obs: &p.0,
+                actions: &p.1,
+            },
+            Pairs {
+                obs: &e.0,
+                actions: &e.1,
+            },
+            &mut rand_pcg::Pcg64::seed_from_u64(1),
+        );
+        (trainer, stats)
+    }
+
+    #[test]
+    fn after_training_on_separable_data_expert_pairs_earn_more() {
+        let [p, e] = separable();
+        let (policy, expert) = (
+            Pairs {
+                obs: &p.0,
+                actions: &p.1,
+            },
+            Pairs {
+                obs: &e.0,
+                actions: &e.1,
+            },
+        );
+        let (trainer, stats) = trained(0.0);
         assert!(
             stats.policy_accuracy > 0.95 && stats.expert_accuracy > 0.95,
             "{stats:?}"
@@ -185,14 +277,57 @@ mod tests {
             stats.mean_d_policy > 0.5 && stats.mean_d_expert < 0.5,
             "D is P(policy): {stats:?}"
         );
-        let shaped = |p: &Pairs| {
+        let shaped = |p: Pairs| {
             let l = trainer.logits(p);
             l.iter().map(|&z| shaped_reward(0.0, z, 0.1)).sum::<f64>() / l.len() as f64
         };
         assert!(
-            shaped(&expert) > shaped(&policy),
+            shaped(expert) > shaped(policy),
             "expert pairs must earn the larger bonus"
         );
+    }
+
+    #[test]
+    fn the_gradient_penalty_keeps_d_smoother() {
+        let [p, _] = separable();
+        let slope = |t: &DiscriminatorTrainer| {
+            let (rows, width) = input_rows(&p.0, &p.1, 2, KIND);
+            let model = t.model.valid();
+            let device = model.net.layers[0].weight.device();
+            let (_, g) = model.logits_and_input_gradients(input_tensor(rows, width, &device));
+            f64::from(g.square().sum_dim(1).mean().into_scalar::<f32>())
+        };
+        let (free, free_stats) = trained(0.0);
+        let (smooth, smooth_stats) = trained(1.0);
+        assert_eq!(free_stats.gradient_penalty, 0.0);
+        assert!(smooth_stats.gradient_penalty > 0.0);
+        assert!(
+            slope(&smooth) < 0.5 * slope(&free),
+            "penalised {} vs free {}",
+            slope(&smooth),
+            slope(&free)
+        );
+        // Still the right way round.
+        assert!(smooth_stats.mean_d_policy > smooth_stats.mean_d_expert);
+    }
+
+    #[test]
+    fn state_round_trips_through_bytes_and_bad_bytes_are_refused() {
+        let (trainer, _) = trained(0.0);
+        let [p, _] = separable();
+        let pairs = Pairs {
+            obs: &p.0,
+            actions: &p.1,
+        };
+        let (model, optimizer) = trainer.to_bytes().unwrap();
+        let device = Device::flex().autodiff();
+        let mut fresh = DiscriminatorTrainer::new(2, KIND, trainer.config.clone(), device.clone());
+        assert_ne!(fresh.logits(pairs), trainer.logits(pairs));
+        fresh.restore(&model, &optimizer).unwrap();
+        assert_eq!(fresh.logits(pairs), trainer.logits(pairs));
+        let mut other = DiscriminatorTrainer::new(3, KIND, trainer.config.clone(), device);
+        assert!(other.restore(&model, &optimizer).is_err(), "wrong shapes");
+        assert!(fresh.restore(b"junk", &optimizer).is_err());
     }
 
     #[test]
