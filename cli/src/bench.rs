@@ -152,7 +152,7 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
         0,
         0,
     )?;
-    let mut learner = Learner::new(params);
+    let mut learner = Learner::new(params, None)?;
     crate::train::iterate(&mut rollout, &mut learner)?;
     let start = Instant::now();
     let (mut rollout_s, mut update_s) = (0.0, 0.0);

@@ -2,10 +2,12 @@
 //! crates; this file only parses the command line and reports errors.
 
 mod bench;
+mod demos;
 mod envs;
 mod eval;
 mod plot;
 mod presets;
+mod record;
 mod store;
 mod train;
 
@@ -28,8 +30,13 @@ struct Cli {
 enum Command {
     /// List the environments, their spaces and the paper's sparse reward for each.
     Envs(envs::EnvsArgs),
-    /// Train a policy in one process (PPO; rollouts and learner in memory).
+    /// Train a policy in one process (ppo, pofd or gail; rollouts and learner in memory).
     Train(train::TrainArgs),
+    /// Train a dense-reward PPO agent only until its mean return reaches a target: the
+    /// insufficient expert whose episodes become demonstrations.
+    Expert(train::ExpertArgs),
+    /// Record episodes of a checkpoint's policy as a demonstration file (.npz).
+    Record(record::RecordArgs),
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
@@ -60,6 +67,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Envs(args) => envs::run(&args),
         Command::Train(args) => train::run(&args),
+        Command::Expert(args) => train::expert(&args),
+        Command::Record(args) => record::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::DemoStore(args) => store::serve(&args),

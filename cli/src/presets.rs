@@ -1,10 +1,28 @@
 //! Presets: TOML training configurations embedded in the binary.
 
 /// (name, TOML text)
-pub const PRESETS: [(&str, &str); 2] = [
+pub const PRESETS: [(&str, &str); 5] = [
     ("cartpole", include_str!("../presets/cartpole.toml")),
+    (
+        "cartpole-sparse",
+        include_str!("../presets/cartpole-sparse.toml"),
+    ),
     ("hopper", include_str!("../presets/hopper.toml")),
+    ("mountaincar", include_str!("../presets/mountaincar.toml")),
+    (
+        "mountaincar-sparse",
+        include_str!("../presets/mountaincar-sparse.toml"),
+    ),
 ];
+
+/// The dense-reward preset for an env, if there is one (what `pofd expert` starts from).
+pub fn dense_for(env: &str) -> Option<&'static str> {
+    PRESETS.iter().find_map(|(name, text)| {
+        let c = pofd_learner::TrainConfig::from_toml(text).ok()?;
+        (c.env == env && c.sparse.is_none() && c.algo == pofd_learner::config::Algo::Ppo)
+            .then_some(*name)
+    })
+}
 
 pub fn preset(name: &str) -> anyhow::Result<&'static str> {
     PRESETS

@@ -9,30 +9,40 @@ use anyhow::Context;
 use pofd_actor::rollout::Rollout;
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::Backend;
+use pofd_core::demo::Demonstration;
 use pofd_learner::config::Algo;
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
 
 use crate::presets;
 
-#[derive(clap::Args)]
+#[derive(clap::Args, Clone)]
 pub struct TrainArgs {
-    /// A preset embedded in the binary (cartpole, hopper).
+    /// A preset embedded in the binary (an unknown name lists them).
     #[arg(long)]
-    preset: Option<String>,
+    pub preset: Option<String>,
     /// A TOML config file (same keys as the presets); applied after the preset.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Environment id.
     #[arg(long)]
-    env: Option<String>,
-    /// Algorithm: ppo.
+    pub env: Option<String>,
+    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only).
     #[arg(long)]
     algo: Option<String>,
+    /// Demonstrations: a .npz file (either layout of ../shared/demos/NPZ.md) or builtin:NAME.
+    #[arg(long)]
+    demos: Option<String>,
+    /// Weight of the shaping reward -log D (the paper's lambda1).
+    #[arg(long)]
+    lambda1: Option<f64>,
+    /// Epochs of behavioural cloning on the demonstrations before training (0: none).
+    #[arg(long)]
+    bc_epochs: Option<usize>,
     /// Train on a sparse reward: goal | survival:STEPS[:every] | progress:UNIT |
     /// threshold:OBS_INDEX:VALUE | reach:EPS:HOLD_STEPS.
     #[arg(long)]
     sparse: Option<String>,
-    /// Total env steps.
+    /// Total env steps (for `pofd expert`: the most it may use).
     #[arg(long)]
     steps: Option<u64>,
     #[arg(long)]
@@ -48,10 +58,10 @@ pub struct TrainArgs {
     checkpoint_every: Option<usize>,
     /// Output directory (metrics.jsonl, final.ckpt, config.toml).
     #[arg(long)]
-    out: PathBuf,
+    pub out: PathBuf,
     /// No progress line.
     #[arg(long)]
-    quiet: bool,
+    pub quiet: bool,
 }
 
 /// Defaults, then the preset, then the config file, then the flags.
@@ -76,10 +86,18 @@ pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<TrainConfig> {
         config.env = env.clone();
     }
     if let Some(algo) = &args.algo {
-        config.algo = match algo.as_str() {
-            "ppo" => Algo::Ppo,
-            other => anyhow::bail!("unknown --algo `{other}`; valid: ppo"),
-        };
+        config.algo = algo
+            .parse::<Algo>()
+            .map_err(|e| anyhow::anyhow!("--algo: {e}"))?;
+    }
+    if let Some(d) = &args.demos {
+        config.demos = Some(d.clone());
+    }
+    if let Some(l) = args.lambda1 {
+        config.pofd.lambda1 = l;
+    }
+    if let Some(e) = args.bc_epochs {
+        config.bc.epochs = e;
     }
     if let Some(s) = &args.sparse {
         config.sparse = Some(s.clone());
@@ -123,29 +141,103 @@ pub fn sparse_spec(config: &TrainConfig) -> anyhow::Result<Option<SparseSpec>> {
     Ok(Some(spec))
 }
 
+/// The config's demonstrations, read and checked against its env (None when it names none).
+pub fn load_demos(config: &TrainConfig) -> anyhow::Result<Option<Demonstration>> {
+    let Some(name) = &config.demos else {
+        return Ok(None);
+    };
+    let spec = pofd_core::env::spec(&config.env)?;
+    let bytes = match name.strip_prefix("builtin:") {
+        Some(builtin) => crate::demos::builtin(builtin)?.to_vec(),
+        None => {
+            std::fs::read(name).with_context(|| format!("cannot read demonstrations {name}"))?
+        }
+    };
+    let (demo, _notes) = pofd_demo_store::npz::import(&bytes, spec, name)
+        .with_context(|| format!("demonstrations {name}"))?;
+    Ok(Some(demo))
+}
+
 fn fmt_opt(x: Option<f64>) -> String {
     x.map_or_else(|| "-".into(), |v| format!("{v:.1}"))
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(args)?;
+    train(config, &args.out, args.quiet, None)
+}
+
+#[derive(clap::Args)]
+pub struct ExpertArgs {
+    #[command(flatten)]
+    train: TrainArgs,
+    /// Stop as soon as the mean dense return of the last 100 episodes reaches R.
+    #[arg(long, allow_hyphen_values = true)]
+    stop_at_return: f64,
+}
+
+/// `pofd expert`: dense-reward PPO (the env's dense preset when there is one) that stops at
+/// a target return.
+pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.stop_at_return.is_finite(),
+        "--stop-at-return must be a number"
+    );
+    let mut config = resolve_config(&args.train)?;
+    if args.train.preset.is_none()
+        && let Some(name) = presets::dense_for(&config.env)
+    {
+        let mut with_preset = args.train.clone();
+        with_preset.preset = Some(name.to_string());
+        config = resolve_config(&with_preset)?;
+    }
+    anyhow::ensure!(
+        config.sparse.is_none() && config.algo == Algo::Ppo,
+        "pofd expert trains ppo on the dense reward; drop --sparse / --algo (or pick a dense \
+         preset)"
+    );
+    train(
+        config,
+        &args.train.out,
+        args.train.quiet,
+        Some(args.stop_at_return),
+    )
+}
+
+/// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
+/// the recent episodes reaches it (the paper's insufficiently trained expert).
+pub fn train(
+    config: TrainConfig,
+    out: &Path,
+    quiet: bool,
+    stop_at_return: Option<f64>,
+) -> anyhow::Result<()> {
     let sparse = sparse_spec(&config)?;
+    let demos = load_demos(&config)?;
     let params = config.clone().check()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
     let venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
     let mut rollout = Rollout::new(venv, config.seed, 0)?;
-    let mut learner = Learner::new(params);
-    let mut metrics = std::fs::File::create(args.out.join("metrics.jsonl"))?;
-    let tty = std::io::stderr().is_terminal() && !args.quiet;
+    let mut learner = Learner::new(params, demos.as_ref())?;
+    if let (Some(r), false) = (learner.pretraining(), quiet) {
+        eprintln!(
+            "behavioural cloning: {} epochs, -log pi(a|s) {:.3} -> {:.3}",
+            r.epochs, r.first_nll, r.last_nll
+        );
+    }
+    let mut metrics = std::fs::File::create(out.join("metrics.jsonl"))?;
+    let tty = std::io::stderr().is_terminal() && !quiet;
     let total = config.steps;
     let started = Instant::now();
-    while !learner.is_done() {
+    let mut reached = false;
+    let mut last_return = None;
+    while !learner.is_done() && !reached {
         let m = iterate(&mut rollout, &mut learner)?;
+        last_return = m.mean_return;
         writeln!(metrics, "{}", serde_json::to_string(&m)?)?;
         let overall = m.env_steps as f64 / started.elapsed().as_secs_f64();
-        let line = format!(
+        let mut line = format!(
             "[{:>5.1}%] {}/{} steps  {:.0} steps/s  return {}  sparse {}",
             100.0 * m.env_steps as f64 / total as f64,
             m.env_steps,
@@ -154,28 +246,41 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             fmt_opt(m.mean_return),
             fmt_opt(m.mean_sparse_return)
         );
+        if let Some(d) = &m.discriminator {
+            line += &format!(
+                "  D(policy) {:.2} D(expert) {:.2}",
+                d.mean_d_policy, d.mean_d_expert
+            );
+        }
+        reached = matches!((stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
         if tty {
             eprint!("\r{line}   ");
-        } else if !args.quiet && (m.iteration % 10 == 0 || learner.is_done()) {
+        } else if !quiet && (m.iteration % 10 == 0 || learner.is_done() || reached) {
             eprintln!("{line}");
         }
         if config.checkpoint_every > 0 && m.iteration % config.checkpoint_every == 0 {
-            save(
-                &learner,
-                &args.out.join(format!("iter-{:06}.ckpt", m.iteration)),
-            )?;
+            save(&learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
         }
     }
     if tty {
         eprintln!();
     }
-    let final_path = args.out.join("final.ckpt");
+    let final_path = out.join("final.ckpt");
     save(&learner, &final_path)?;
-    if !args.quiet {
+    if !quiet {
         eprintln!(
             "trained {} env steps in {:.1} s; checkpoint {}",
             learner.env_steps(),
             started.elapsed().as_secs_f64(),
+            final_path.display()
+        );
+    }
+    if let (Some(r), false) = (stop_at_return, reached) {
+        anyhow::bail!(
+            "the mean return never reached {r} within {} env steps (last {}); the checkpoint \
+             is {}; raise --steps",
+            learner.env_steps(),
+            fmt_opt(last_return),
             final_path.display()
         );
     }

@@ -1,7 +1,11 @@
-//! Learning quality, through the binary: PPO on CartPole-v1 (dense) reaches a mean evaluation
-//! return of 475 within 100k env steps for each of three seeds. Fast in release builds
-//! (the test command builds release); the threshold sits well inside the spread of seeds,
-//! which all reach 500.
+//! Learning quality, through the binary, with seeded runs fast enough for the test set
+//! (release builds; the test command builds release). Thresholds sit well inside the spread
+//! of seeds: every seed of each run below reached 500 when the thresholds were set.
+//!
+//! - PPO on CartPole-v1 (dense) reaches a mean evaluation return of 475 within 100k steps.
+//! - POfD on CartPole-v1 with the TYPE2 sparse reward (+1 once at 200 steps) and the builtin
+//!   demonstration (one episode of dense return 48) reaches 475 within 150k steps, while PPO
+//!   on the same sparse reward stays far below.
 
 use std::process::Command;
 
@@ -18,37 +22,63 @@ fn pofd(args: &[&str]) -> std::process::Output {
     out
 }
 
-#[test]
-fn ppo_solves_cartpole_within_100k_steps_for_three_seeds() {
-    let dir = std::env::temp_dir().join(format!("pofd-cartpole-{}", std::process::id()));
+/// Trains seeds 0..3 with `args` in parallel; the mean dense return of a 100-episode
+/// deterministic evaluation of each final policy.
+fn train_and_evaluate(name: &str, args: &[&str]) -> Vec<f64> {
+    let dir = std::env::temp_dir().join(format!("pofd-{name}-{}", std::process::id()));
     let runs: Vec<_> = (0..3u64)
         .map(|seed| {
-            let out = dir.join(format!("seed{seed}"));
-            let out_s = out.to_str().unwrap().to_string();
+            let out = dir
+                .join(format!("seed{seed}"))
+                .to_str()
+                .unwrap()
+                .to_string();
+            let mut args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
             std::thread::spawn(move || {
-                pofd(&[
-                    "train",
-                    "--preset",
-                    "cartpole",
-                    "--steps",
-                    "100000",
-                    "--seed",
-                    &seed.to_string(),
-                    "--out",
-                    &out_s,
-                    "--quiet",
-                ]);
-                let ckpt = format!("{out_s}/final.ckpt");
+                let seed = seed.to_string();
+                args.extend(["--seed", &seed, "--out", &out, "--quiet"].map(String::from));
+                pofd(&args.iter().map(String::as_str).collect::<Vec<_>>());
+                let ckpt = format!("{out}/final.ckpt");
                 let eval = pofd(&["eval", "--checkpoint", &ckpt, "--episodes", "100", "--json"]);
                 let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
-                (seed, e["mean_return"].as_f64().unwrap())
+                e["mean_return"].as_f64().unwrap()
             })
         })
         .collect();
-    let results: Vec<(u64, f64)> = runs.into_iter().map(|h| h.join().unwrap()).collect();
-    println!("CartPole-v1 PPO, 100k steps, 100-episode eval: {results:?}");
+    let results = runs.into_iter().map(|h| h.join().unwrap()).collect();
     std::fs::remove_dir_all(&dir).ok();
-    for (seed, ret) in results {
-        assert!(ret >= 475.0, "seed {seed}: mean return {ret}");
+    results
+}
+
+#[test]
+fn ppo_solves_cartpole_within_100k_steps_for_three_seeds() {
+    let returns = train_and_evaluate("cartpole", &["train", "--preset", "cartpole"]);
+    println!("CartPole-v1 PPO, 100k steps, 100-episode eval, seeds 0-2: {returns:?}");
+    for (seed, ret) in returns.iter().enumerate() {
+        assert!(*ret >= 475.0, "seed {seed}: mean return {ret}");
     }
+}
+
+#[test]
+fn pofd_solves_sparse_cartpole_from_one_poor_demonstration_and_ppo_does_not() {
+    let pofd_returns = train_and_evaluate(
+        "cartpole-sparse-pofd",
+        &["train", "--preset", "cartpole-sparse"],
+    );
+    let ppo_returns = train_and_evaluate(
+        "cartpole-sparse-ppo",
+        &["train", "--preset", "cartpole-sparse", "--algo", "ppo"],
+    );
+    println!(
+        "CartPole-v1 TYPE2 sparse, 150k steps, 100-episode eval, seeds 0-2: pofd {pofd_returns:?}, \
+         ppo {ppo_returns:?}"
+    );
+    for (seed, ret) in pofd_returns.iter().enumerate() {
+        assert!(*ret >= 475.0, "pofd seed {seed}: mean return {ret}");
+    }
+    let ppo_mean = ppo_returns.iter().sum::<f64>() / 3.0;
+    assert!(
+        ppo_mean < 150.0,
+        "ppo on the sparse reward: {ppo_returns:?}"
+    );
 }

@@ -1,8 +1,12 @@
 //! Checkpoints: learner state in one file, written atomically (temporary file, fsync, rename)
 //! so a crash never leaves a torn checkpoint behind.
 //!
-//! Layout: `b"POFDCKPT"`, format u32, then three length-prefixed (u64) sections: metadata as
-//! JSON, the policy weights buffer, the optimizer state.
+//! Layout: `b"POFDCKPT"`, format u32, then length-prefixed (u64) sections: metadata as JSON,
+//! the policy weights buffer, the optimizer state, and (format 2) the training network as a
+//! burn record, the discriminator's network and its optimizer state (both empty when the run
+//! has no discriminator). The records carry burn's parameter ids, which key the optimizers'
+//! state: without them a resumed Adam would silently start from zero moments. Format 1 files
+//! (three sections) still load, with fresh optimizer moments.
 
 use std::io::Write;
 use std::path::Path;
@@ -14,7 +18,7 @@ use crate::Error;
 use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
-const FORMAT: u32 = 1;
+const FORMAT: u32 = 2;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -32,15 +36,32 @@ pub struct Checkpoint {
     /// A `PolicyWeights` buffer.
     pub weights: Vec<u8>,
     pub optimizer: Vec<u8>,
+    /// The training network as a burn record (empty in format 1 files).
+    pub network: Vec<u8>,
+    /// The discriminator's (network, optimizer state), when the run trains one.
+    pub discriminator: Option<(Vec<u8>, Vec<u8>)>,
 }
 
 impl Checkpoint {
     pub fn to_bytes(&self) -> Vec<u8> {
         let meta = serde_json::to_vec(&self.meta).expect("metadata serialises");
-        let mut b = Vec::with_capacity(32 + meta.len() + self.weights.len() + self.optimizer.len());
+        let empty = Vec::new();
+        let (d_model, d_optimizer) = match &self.discriminator {
+            Some((m, o)) => (m, o),
+            None => (&empty, &empty),
+        };
+        let sections = [
+            &meta,
+            &self.weights,
+            &self.optimizer,
+            &self.network,
+            d_model,
+            d_optimizer,
+        ];
+        let mut b = Vec::with_capacity(52 + sections.iter().map(|s| s.len()).sum::<usize>());
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&FORMAT.to_le_bytes());
-        for section in [&meta, &self.weights, &self.optimizer] {
+        for section in sections {
             b.extend_from_slice(&(section.len() as u64).to_le_bytes());
             b.extend_from_slice(section);
         }
@@ -56,9 +77,9 @@ impl Checkpoint {
             return Err(bad("not a pofd checkpoint (bad magic)".into()));
         }
         let format = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if format != FORMAT {
+        if format != 1 && format != FORMAT {
             return Err(bad(format!(
-                "checkpoint format {format}, this pofd reads {FORMAT}"
+                "checkpoint format {format}, this pofd reads formats 1 to {FORMAT}"
             )));
         }
         let mut at = 12;
@@ -76,12 +97,22 @@ impl Checkpoint {
         let meta = section()?;
         let weights = section()?.to_vec();
         let optimizer = section()?.to_vec();
+        let (network, discriminator) = if format >= 2 {
+            let network = section()?.to_vec();
+            let model = section()?.to_vec();
+            let optimizer = section()?.to_vec();
+            (network, (!model.is_empty()).then_some((model, optimizer)))
+        } else {
+            (Vec::new(), None)
+        };
         let meta: CheckpointMeta =
             serde_json::from_slice(meta).map_err(|e| bad(format!("metadata: {e}")))?;
         Ok(Checkpoint {
             meta,
             weights,
             optimizer,
+            network,
+            discriminator,
         })
     }
 

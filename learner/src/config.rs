@@ -4,15 +4,100 @@
 
 use pofd_core::policy::PolicyConfig;
 use pofd_core::{Backend, EnvSpec};
+use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
 
+/// What the policy is trained on. All three are the same trainer (METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
+    /// The environment reward alone (lambda1 = 0): with a sparse spec, the paper's
+    /// "PPO in sparse environments" baseline.
     #[default]
     Ppo,
+    /// POfD: the environment reward plus lambda1 * -log D(s, a).
+    Pofd,
+    /// GAIL: lambda1 * -log D(s, a) alone, the environment reward dropped.
+    Gail,
+}
+
+impl Algo {
+    pub const NAMES: &str = "ppo, pofd, gail";
+
+    /// Whether the algorithm trains a discriminator on demonstrations.
+    pub fn uses_discriminator(self) -> bool {
+        matches!(self, Algo::Pofd | Algo::Gail)
+    }
+}
+
+impl std::str::FromStr for Algo {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Algo, Error> {
+        match s {
+            "ppo" => Ok(Algo::Ppo),
+            "pofd" => Ok(Algo::Pofd),
+            "gail" => Ok(Algo::Gail),
+            other => Err(Error::Config(format!(
+                "unknown algo `{other}`; valid: {}",
+                Algo::NAMES
+            ))),
+        }
+    }
+}
+
+/// How lambda1 moves over the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Lambda1Schedule {
+    #[default]
+    Constant,
+    /// Linear from `lambda1` down to `lambda1_floor` over `decay_steps` env steps.
+    Linear,
+}
+
+/// The demonstration term of POfD.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PofdConfig {
+    /// Weight of the shaping reward -log D (the paper's lambda1). The entropy bonus (the
+    /// paper's lambda2) is `ppo.ent_coef`.
+    pub lambda1: f64,
+    pub schedule: Lambda1Schedule,
+    pub lambda1_floor: f64,
+    /// Env steps over which a linear schedule decays (0: the whole run).
+    pub decay_steps: u64,
+}
+
+impl Default for PofdConfig {
+    fn default() -> Self {
+        PofdConfig {
+            lambda1: 0.1,
+            schedule: Lambda1Schedule::Constant,
+            lambda1_floor: 0.0,
+            decay_steps: 0,
+        }
+    }
+}
+
+/// Behavioural cloning on the demonstrations before the first iteration (epochs 0: off).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BcConfig {
+    pub epochs: usize,
+    pub minibatch: usize,
+    pub lr: f64,
+}
+
+impl Default for BcConfig {
+    fn default() -> Self {
+        BcConfig {
+            epochs: 0,
+            minibatch: 64,
+            lr: 1e-3,
+        }
+    }
 }
 
 /// PPO hyperparameters (SB3 defaults, plus learning-rate annealing on).
@@ -85,6 +170,8 @@ pub struct TrainConfig {
     /// A sparse reward spec (`pofd_actor::SparseSpec` syntax); trains on it when set.
     pub sparse: Option<String>,
     pub algo: Algo,
+    /// Demonstrations: a `.npz` path, or `builtin:NAME` for one shipped with pofd.
+    pub demos: Option<String>,
     /// Total env steps.
     pub steps: u64,
     pub seed: u64,
@@ -96,6 +183,9 @@ pub struct TrainConfig {
     pub policy: PolicyConfig,
     pub ppo: PpoConfig,
     pub normalize: NormalizeConfig,
+    pub pofd: PofdConfig,
+    pub discriminator: DiscriminatorConfig,
+    pub bc: BcConfig,
 }
 
 impl Default for TrainConfig {
@@ -104,6 +194,7 @@ impl Default for TrainConfig {
             env: "CartPole-v1".into(),
             sparse: None,
             algo: Algo::Ppo,
+            demos: None,
             steps: 1_000_000,
             seed: 0,
             envs: 1,
@@ -112,6 +203,9 @@ impl Default for TrainConfig {
             policy: PolicyConfig::default(),
             ppo: PpoConfig::default(),
             normalize: NormalizeConfig::default(),
+            pofd: PofdConfig::default(),
+            discriminator: DiscriminatorConfig::default(),
+            bc: BcConfig::default(),
         }
     }
 }
@@ -126,10 +220,38 @@ pub struct TrainParams {
     pub iterations: usize,
 }
 
+impl TrainParams {
+    /// The weight of the shaping reward after `env_steps` (0 for `ppo`).
+    pub fn lambda1(&self, env_steps: u64) -> f64 {
+        let c = &self.config;
+        if !c.algo.uses_discriminator() {
+            return 0.0;
+        }
+        let d = &c.pofd;
+        match d.schedule {
+            Lambda1Schedule::Constant => d.lambda1,
+            Lambda1Schedule::Linear => {
+                let span = if d.decay_steps == 0 {
+                    c.steps
+                } else {
+                    d.decay_steps
+                };
+                let left = (1.0 - env_steps as f64 / span as f64).max(0.0);
+                d.lambda1_floor + (d.lambda1 - d.lambda1_floor) * left
+            }
+        }
+    }
+}
+
 impl TrainConfig {
     /// Parses TOML, refusing unknown keys and wrong types with the key named.
     pub fn from_toml(text: &str) -> Result<TrainConfig, Error> {
         toml::from_str(text).map_err(|e| Error::Config(e.to_string()))
+    }
+
+    /// Whether training reads demonstrations (a discriminator or behavioural cloning).
+    pub fn needs_demos(&self) -> bool {
+        self.algo.uses_discriminator() || self.bc.epochs > 0
     }
 
     pub fn check(self) -> Result<TrainParams, Error> {
@@ -171,6 +293,30 @@ impl TrainConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("{name} must be a non-negative number, got {v}"));
             }
+        }
+        let d = &self.pofd;
+        if !(d.lambda1.is_finite() && d.lambda1 >= 0.0) {
+            return bad(format!(
+                "pofd.lambda1 must be a non-negative number, got {}",
+                d.lambda1
+            ));
+        }
+        if !(d.lambda1_floor.is_finite() && (0.0..=d.lambda1).contains(&d.lambda1_floor)) {
+            return bad(format!(
+                "pofd.lambda1_floor must be in [0, pofd.lambda1 = {}], got {}",
+                d.lambda1, d.lambda1_floor
+            ));
+        }
+        if self.algo.uses_discriminator() {
+            self.discriminator.check()?;
+        }
+        if self.bc.epochs > 0
+            && (self.bc.minibatch == 0 || !(self.bc.lr.is_finite() && self.bc.lr > 0.0))
+        {
+            return bad(format!(
+                "bc.minibatch must be positive and bc.lr a positive number, got {} and {}",
+                self.bc.minibatch, self.bc.lr
+            ));
         }
         if self.steps < batch as u64 {
             return bad(format!(
@@ -229,5 +375,39 @@ mod tests {
         .check()
         .unwrap();
         assert_eq!((p.batch, p.iterations), (4096, 2));
+        let mut c = TrainConfig::default();
+        c.pofd.lambda1_floor = 0.5;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("pofd.lambda1_floor")
+        );
+        let mut c = TrainConfig {
+            algo: Algo::Pofd,
+            ..TrainConfig::default()
+        };
+        c.discriminator.lr = 0.0;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("discriminator.lr")
+        );
+        let err = "dqn".parse::<Algo>().unwrap_err().to_string();
+        assert!(err.contains("dqn") && err.contains("gail"), "{err}");
+    }
+
+    #[test]
+    fn lambda1_follows_its_schedule_and_is_zero_for_ppo() {
+        let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
+                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\nlambda1_floor = 0.2\n";
+        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        assert_eq!(p.lambda1(0), 1.0);
+        assert!((p.lambda1(5_000) - 0.6).abs() < 1e-12);
+        assert_eq!(p.lambda1(20_000), 0.2);
+        let mut c = p.config.clone();
+        c.algo = Algo::Ppo;
+        assert_eq!(c.check().unwrap().lambda1(0), 0.0);
     }
 }

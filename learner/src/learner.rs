@@ -1,9 +1,11 @@
 //! The learner: chunks in, policy updates out.
 //!
-//! Each [`Learner::update`] takes the chunks of one iteration, computes the training reward
-//! (sparse when configured, else dense; optionally scaled by the running std of the discounted
-//! return), advantages by GAE per chunk, runs the PPO update, folds the chunks' observation
-//! statistics into the normaliser, and publishes a new inference policy and version.
+//! Each [`Learner::update`] is one iteration of the paper's Algorithm 1 on the chunks of one
+//! rollout: the discriminator's update on the chunks' (s, a) pairs against the
+//! demonstrations (pofd, gail), the training reward of every step from the *updated* D on
+//! (s_t, a_t) (see [`training_reward`]; optionally scaled by the running std of the
+//! discounted return), advantages by GAE per chunk, the PPO update, the chunks' observation
+//! statistics folded into the normaliser, and a new inference policy and version.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
@@ -12,14 +14,17 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::Device;
 use pofd_core::chunk::{Chunk, EpisodeStats};
+use pofd_core::demo::Demonstration;
 use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
+use pofd_discriminator::{DiscriminatorStats, DiscriminatorTrainer, Pairs, shaped_reward};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::config::TrainParams;
+use crate::bc::{self, BcReport};
+use crate::config::{Algo, TrainParams};
 use crate::gae::gae;
 use crate::ppo::{self, Batch};
 
@@ -49,6 +54,28 @@ pub struct IterationMetrics {
     pub rollout_s: f64,
     pub update_s: f64,
     pub dropped_chunks: usize,
+    /// The shaping weight this iteration used (0 for ppo).
+    pub lambda1: f64,
+    /// The discriminator's update (pofd, gail).
+    pub discriminator: Option<DiscriminatorStats>,
+}
+
+/// The reward the policy is trained on for one step, before scaling: `ppo` reads only the
+/// environment reward, `gail` only the discriminator, `pofd` both (METHOD.md, baselines).
+pub fn training_reward(algo: Algo, env_reward: f64, logit: Option<f64>, lambda1: f64) -> f64 {
+    match algo {
+        Algo::Ppo => env_reward,
+        Algo::Pofd => logit.map_or(env_reward, |z| shaped_reward(env_reward, z, lambda1)),
+        Algo::Gail => logit.map_or(0.0, |z| shaped_reward(0.0, z, lambda1)),
+    }
+}
+
+/// The demonstrations as the discriminator and cloning read them.
+struct Expert {
+    /// Raw observations; normalised with the current normaliser each iteration, as the
+    /// policy's own observations are.
+    obs: Vec<f64>,
+    actions: Vec<f32>,
 }
 
 /// Scales rewards by the running std of each env's discounted return (VecNormalize).
@@ -94,6 +121,9 @@ pub struct Learner {
     env_steps: u64,
     recent: VecDeque<EpisodeStats>,
     rng: rand_pcg::Pcg64,
+    expert: Option<Expert>,
+    discriminator: Option<DiscriminatorTrainer>,
+    pretraining: Option<BcReport>,
 }
 
 fn adam() -> ModuleOptimizer {
@@ -102,20 +132,81 @@ fn adam() -> ModuleOptimizer {
 }
 
 impl Learner {
-    pub fn new(params: TrainParams) -> Learner {
+    /// A fresh learner. `demos` is required when the config trains a discriminator or clones
+    /// (it must be of the config's env); cloning, when configured, runs here.
+    pub fn new(params: TrainParams, demos: Option<&Demonstration>) -> Result<Learner, Error> {
+        let mut learner = Learner::untrained(params, demos)?;
+        let bc_config = learner.params.config.bc.clone();
+        if bc_config.epochs > 0
+            && let Some(expert) = &learner.expert
+        {
+            if learner.params.config.normalize.obs {
+                // Clone in the coordinates the policy will see: start the normaliser on the
+                // demonstrations rather than on nothing.
+                learner.normalizer.moments.update(&expert.obs);
+            }
+            let mut obs = Vec::new();
+            learner.normalizer.normalize(&expert.obs, &mut obs);
+            let (net, report) = bc::pretrain(
+                learner.net.clone(),
+                learner.kind,
+                &obs,
+                &expert.actions,
+                &bc_config,
+                &mut learner.rng,
+            );
+            learner.net = net;
+            learner.inference.net = learner.net.valid();
+            learner.pretraining = Some(report);
+        }
+        Ok(learner)
+    }
+
+    fn untrained(params: TrainParams, demos: Option<&Demonstration>) -> Result<Learner, Error> {
         let cfg = &params.config;
+        let expert = match demos {
+            Some(d) => {
+                let spec = d.validate()?;
+                if spec.id != params.spec.id {
+                    return Err(Error::Config(format!(
+                        "the demonstrations are of {} but the run trains {}",
+                        spec.id, params.spec.id
+                    )));
+                }
+                Some(Expert {
+                    obs: d.obs.iter().map(|&x| f64::from(x)).collect(),
+                    actions: d.actions.clone(),
+                })
+            }
+            None if cfg.needs_demos() => {
+                return Err(Error::Config(format!(
+                    "algo {:?} with bc.epochs = {} needs demonstrations (`--demos FILE` or \
+                     `demos` in the config)",
+                    cfg.algo, cfg.bc.epochs
+                )));
+            }
+            None => None,
+        };
         let inference_device = cfg.backend.device();
         inference_device.seed(cfg.seed);
         let device = cfg.backend.autodiff_device();
         let kind = ActionKind::of(params.spec);
         let net = ActorCritic::new(params.spec.obs_dim, kind, &cfg.policy, &device);
+        let discriminator = cfg.algo.uses_discriminator().then(|| {
+            DiscriminatorTrainer::new(
+                params.spec.obs_dim,
+                kind,
+                cfg.discriminator.clone(),
+                device.clone(),
+            )
+        });
         let normalizer = ObsNormalizer::new(params.spec.obs_dim, cfg.normalize.obs_clip);
         let inference = Agent {
             net: net.valid(),
             kind,
             obs_dim: params.spec.obs_dim,
         };
-        Learner {
+        Ok(Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,
             device,
@@ -129,7 +220,15 @@ impl Learner {
             iteration: 0,
             env_steps: 0,
             recent: VecDeque::new(),
-        }
+            expert,
+            discriminator,
+            pretraining: None,
+        })
+    }
+
+    /// What behavioural cloning did, when it ran.
+    pub fn pretraining(&self) -> Option<BcReport> {
+        self.pretraining
     }
 
     pub fn params(&self) -> &TrainParams {
@@ -177,25 +276,33 @@ impl Learner {
         }
     }
 
-    fn training_rewards(&mut self, chunk: &Chunk) -> Vec<f64> {
-        let cfg = &self.params.config;
-        let column = match (&cfg.sparse, &chunk.sparse_rewards) {
+    /// The environment reward column the run trains on: sparse when configured, else dense.
+    fn env_rewards<'c>(&self, chunk: &'c Chunk) -> &'c [f32] {
+        match (&self.params.config.sparse, &chunk.sparse_rewards) {
             (Some(_), Some(sparse)) => sparse,
             _ => &chunk.dense_rewards,
-        };
-        let mut rewards: Vec<f64> = column.iter().map(|&r| f64::from(r)).collect();
-        if cfg.normalize.reward {
-            self.reward_scaler.scale(
-                chunk,
-                &mut rewards,
-                cfg.ppo.gamma,
-                cfg.normalize.reward_clip,
-            );
         }
-        rewards
     }
 
-    /// One iteration: PPO on the chunks, then a new policy version.
+    /// Updates D on the batch's pairs against the demonstrations and returns the updated D's
+    /// logits on every (s_t, a_t) of the batch.
+    fn discriminate(&mut self, batch: &Batch) -> Option<(Vec<f64>, DiscriminatorStats)> {
+        let (d, expert) = (self.discriminator.as_mut()?, self.expert.as_ref()?);
+        let mut expert_obs = Vec::new();
+        self.normalizer.normalize(&expert.obs, &mut expert_obs);
+        let policy = Pairs {
+            obs: &batch.obs,
+            actions: &batch.actions,
+        };
+        let expert = Pairs {
+            obs: &expert_obs,
+            actions: &expert.actions,
+        };
+        let stats = d.update(policy, expert, &mut self.rng);
+        Some((d.logits(policy), stats))
+    }
+
+    /// One iteration of Algorithm 1 on the chunks, then a new policy version.
     pub fn update(&mut self, chunks: &[Chunk]) -> Result<IterationMetrics, Error> {
         let start = Instant::now();
         let ppo_cfg = self.params.config.ppo.clone();
@@ -204,7 +311,6 @@ impl Learner {
             action_dim: self.kind.action_dim(),
             ..Batch::default()
         };
-        let mut episodes = 0;
         for chunk in chunks {
             chunk.validate()?;
             if chunk.obs_dim != batch.obs_dim || chunk.action_dim != batch.action_dim {
@@ -214,7 +320,37 @@ impl Learner {
                 ))
                 .into());
             }
-            let rewards = self.training_rewards(chunk);
+            batch.obs.extend_from_slice(&chunk.obs);
+            batch.actions.extend_from_slice(&chunk.actions);
+            batch.log_probs.extend_from_slice(&chunk.log_probs);
+        }
+        let lambda1 = self.params.lambda1(self.env_steps);
+        let algo = self.params.config.algo;
+        let discriminated = self.discriminate(&batch);
+        let (logits, d_stats) = match discriminated {
+            Some((l, s)) => (Some(l), Some(s)),
+            None => (None, None),
+        };
+        let mut episodes = 0;
+        let mut offset = 0;
+        for chunk in chunks {
+            let env = self.env_rewards(chunk);
+            let mut rewards: Vec<f64> = (0..chunk.len())
+                .map(|i| {
+                    let logit = logits.as_ref().map(|l| l[offset + i]);
+                    training_reward(algo, f64::from(env[i]), logit, lambda1)
+                })
+                .collect();
+            offset += chunk.len();
+            let cfg = &self.params.config;
+            if cfg.normalize.reward {
+                self.reward_scaler.scale(
+                    chunk,
+                    &mut rewards,
+                    cfg.ppo.gamma,
+                    cfg.normalize.reward_clip,
+                );
+            }
             let (adv, ret) = gae(
                 chunk.num_envs,
                 &rewards,
@@ -226,9 +362,6 @@ impl Learner {
                 ppo_cfg.gamma,
                 ppo_cfg.gae_lambda,
             );
-            batch.obs.extend_from_slice(&chunk.obs);
-            batch.actions.extend_from_slice(&chunk.actions);
-            batch.log_probs.extend_from_slice(&chunk.log_probs);
             batch.advantages.extend(adv.iter().map(|&x| x as f32));
             batch.returns.extend(ret.iter().map(|&x| x as f32));
             for ep in &chunk.episodes {
@@ -283,6 +416,8 @@ impl Learner {
             rollout_s: 0.0,
             update_s: start.elapsed().as_secs_f64(),
             dropped_chunks: 0,
+            lambda1,
+            discriminator: d_stats,
         })
     }
 
@@ -292,6 +427,16 @@ impl Learner {
             .optimizer
             .into_bytes()
             .map_err(|e| Error::Optimizer(format!("{e:?}")))?;
+        let discriminator = match &self.discriminator {
+            Some(d) => Some(d.to_bytes()?),
+            None => None,
+        };
+        let network = self
+            .net
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| Error::Optimizer(format!("network record: {e}")))?;
         Ok(crate::checkpoint::Checkpoint {
             meta: crate::checkpoint::CheckpointMeta {
                 config: self.params.config.clone(),
@@ -303,19 +448,39 @@ impl Learner {
             },
             weights: self.weights().to_bytes(),
             optimizer: optimizer.to_vec(),
+            network: network.to_vec(),
+            discriminator,
         })
     }
 
-    /// A learner continuing from a checkpoint.
+    /// A learner continuing from a checkpoint (no cloning: that happened before it).
     pub fn resume(
         params: TrainParams,
         ckpt: &crate::checkpoint::Checkpoint,
+        demos: Option<&Demonstration>,
     ) -> Result<Learner, Error> {
-        let mut learner = Learner::new(params);
+        let mut learner = Learner::untrained(params, demos)?;
+        match (&mut learner.discriminator, &ckpt.discriminator) {
+            (Some(d), Some((model, optimizer))) => d.restore(model, optimizer)?,
+            (Some(_), None) => {
+                return Err(Error::Config(
+                    "the checkpoint holds no discriminator, the config trains one".into(),
+                ));
+            }
+            _ => {}
+        }
         let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
         weights.check_env(learner.params.spec)?;
-        let agent = weights.to_agent(&learner.device);
-        learner.net = agent.net;
+        learner.net = if ckpt.network.is_empty() {
+            weights.to_agent(&learner.device).net
+        } else {
+            let record = burn::store::ModuleRecord::from_bytes(
+                burn::tensor::Bytes::from_bytes_vec(ckpt.network.clone()),
+            )
+            .and_then(|r| learner.net.clone().try_load_record(r))
+            .map_err(|e| Error::Optimizer(format!("network record: {e}")))?;
+            record
+        };
         learner.optimizer = adam()
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(ckpt.optimizer.clone()))
             .map_err(|e| Error::Optimizer(format!("{e:?}")))?;
@@ -326,5 +491,151 @@ impl Learner {
         learner.env_steps = ckpt.meta.env_steps;
         learner.reward_scaler.moments = ckpt.meta.reward_moments.clone();
         Ok(learner)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use pofd_core::chunk::Chunk;
+    use pofd_core::normalizer::RunningMoments;
+
+    use super::*;
+    use crate::TrainConfig;
+
+    #[test]
+    fn gail_ignores_the_environment_reward_and_ppo_ignores_d() {
+        for logit in [-3.0, 0.0, 4.0] {
+            for env in [0.0, 1.0, -5.0] {
+                assert_eq!(training_reward(Algo::Ppo, env, Some(logit), 0.5), env);
+                assert_eq!(
+                    training_reward(Algo::Gail, env, Some(logit), 0.5),
+                    training_reward(Algo::Gail, 0.0, Some(logit), 0.5)
+                );
+                let pofd = training_reward(Algo::Pofd, env, Some(logit), 0.5);
+                let gail = training_reward(Algo::Gail, env, Some(logit), 0.5);
+                assert!((pofd - (env + gail)).abs() < 1e-12, "pofd = env + shaping");
+            }
+        }
+        // Expert-like pairs (negative logit: D near 0) earn more than policy-like ones.
+        assert!(
+            training_reward(Algo::Pofd, 0.0, Some(-3.0), 0.5)
+                > training_reward(Algo::Pofd, 0.0, Some(3.0), 0.5)
+        );
+    }
+
+    /// `steps` CartPole-shaped steps of one env, with observations around `centre`.
+    fn chunk(steps: usize, centre: f32) -> Chunk {
+        let obs: Vec<f32> = (0..steps * 4)
+            .map(|i| centre + 0.01 * (i % 7) as f32)
+            .collect();
+        let mut moments = RunningMoments::new(4);
+        moments.update(&obs.iter().map(|&x| f64::from(x)).collect::<Vec<_>>());
+        Chunk {
+            actor_id: 0,
+            sequence: 0,
+            policy_version: 0,
+            steps,
+            num_envs: 1,
+            obs_dim: 4,
+            action_dim: 1,
+            obs,
+            actions: (0..steps).map(|i| (i % 2) as f32).collect(),
+            log_probs: vec![-std::f32::consts::LN_2; steps],
+            values: vec![0.0; steps],
+            dense_rewards: vec![1.0; steps],
+            sparse_rewards: Some(vec![0.0; steps]),
+            terminated: vec![false; steps],
+            truncated: vec![false; steps],
+            bootstrap_values: vec![0.0; steps],
+            final_obs: Vec::new(),
+            last_values: vec![0.0],
+            obs_moments: moments,
+            episodes: Vec::new(),
+        }
+    }
+
+    fn demo() -> Demonstration {
+        let c = chunk(64, -1.0);
+        Demonstration {
+            env_id: "CartPole-v1".into(),
+            source: "test".into(),
+            obs_dim: 4,
+            action_dim: 1,
+            discrete: true,
+            obs: c.obs,
+            actions: c.actions,
+            rewards: None,
+            episode_lengths: vec![64],
+            episode_returns: None,
+            sparse_returns: None,
+        }
+    }
+
+    fn params(algo: &str) -> TrainParams {
+        TrainConfig::from_toml(&format!(
+            "algo = '{algo}'\nsparse = 'survival:200'\nsteps = 640\n\
+             [ppo]\nrollout_steps = 64\nminibatch = 32\nepochs = 2\n"
+        ))
+        .unwrap()
+        .check()
+        .unwrap()
+    }
+
+    #[test]
+    fn only_the_demonstration_algorithms_train_d_and_they_need_demos() {
+        let err = Learner::new(params("pofd"), None)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("needs demonstrations"), "{err}");
+        let mut other = demo();
+        other.env_id = "MountainCar-v0".into();
+        other.obs_dim = 2;
+        other.obs.truncate(128);
+        other.actions.iter_mut().for_each(|a| *a = 0.0);
+        let err = Learner::new(params("gail"), Some(&other))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("MountainCar-v0"), "{err}");
+
+        let demo = demo();
+        let mut ppo = Learner::new(params("ppo"), Some(&demo)).unwrap();
+        let m = ppo.update(&[chunk(64, 1.0)]).unwrap();
+        assert!(m.discriminator.is_none() && m.lambda1 == 0.0);
+        for algo in ["pofd", "gail"] {
+            let mut learner = Learner::new(params(algo), Some(&demo)).unwrap();
+            let m = learner.update(&[chunk(64, 1.0)]).unwrap();
+            let d = m.discriminator.expect("a discriminator update");
+            assert!(d.loss.is_finite() && m.lambda1 == 0.1, "{algo}: {m:?}");
+        }
+    }
+
+    #[test]
+    fn a_resumed_learner_carries_on_with_the_same_discriminator() {
+        let demo = demo();
+        let mut learner = Learner::new(params("pofd"), Some(&demo)).unwrap();
+        learner.update(&[chunk(64, 1.0)]).unwrap();
+        let ckpt = learner.checkpoint().unwrap();
+        let bytes = ckpt.to_bytes();
+        let loaded = crate::checkpoint::Checkpoint::from_bytes(&bytes, "mem").unwrap();
+        assert_eq!(loaded, ckpt);
+        let resumed = Learner::resume(params("pofd"), &loaded, Some(&demo)).unwrap();
+        assert_eq!(resumed.iteration(), 1);
+        assert!(resumed.checkpoint().unwrap().weights == ckpt.weights);
+        let pairs = Pairs {
+            obs: &demo.obs,
+            actions: &demo.actions,
+        };
+        let logits = |l: &Learner| l.discriminator.as_ref().unwrap().logits(pairs);
+        assert_eq!(logits(&resumed), logits(&learner));
+        // A ppo checkpoint cannot resume a pofd run: there is no D to carry on with.
+        let mut ppo = Learner::new(params("ppo"), None).unwrap();
+        ppo.update(&[chunk(64, 1.0)]).unwrap();
+        let err = Learner::resume(params("pofd"), &ppo.checkpoint().unwrap(), Some(&demo))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("no discriminator"), "{err}");
     }
 }

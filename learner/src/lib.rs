@@ -4,11 +4,13 @@
 //!   validated once into [`config::TrainParams`].
 //! - [`gae`]: generalised advantage estimation over chunks.
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
+//! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
 //! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
 //!   distributed learner share it.
 //! - [`checkpoint`]: learner state to and from a file.
 
+pub mod bc;
 pub mod checkpoint;
 pub mod config;
 mod error;
@@ -18,4 +20,4 @@ pub mod ppo;
 
 pub use config::{TrainConfig, TrainParams};
 pub use error::Error;
-pub use learner::{IterationMetrics, Learner};
+pub use learner::{IterationMetrics, Learner, training_reward};
