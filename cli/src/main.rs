@@ -37,6 +37,8 @@ enum Command {
     Expert(train::ExpertArgs),
     /// Record episodes of a checkpoint's policy as a demonstration file (.npz).
     Record(record::RecordArgs),
+    /// List the embedded presets.
+    Presets,
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
@@ -69,6 +71,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train::run(&args),
         Command::Expert(args) => train::expert(&args),
         Command::Record(args) => record::run(&args),
+        Command::Presets => presets::list(),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::DemoStore(args) => store::serve(&args),

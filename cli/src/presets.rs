@@ -37,3 +37,18 @@ pub fn preset(name: &str) -> anyhow::Result<&'static str> {
             )
         })
 }
+
+/// `pofd presets`: one line per preset (name, env, algo, sparse reward, steps).
+pub fn list() -> anyhow::Result<()> {
+    for (name, text) in PRESETS {
+        let c = pofd_learner::TrainConfig::from_toml(text)?;
+        println!(
+            "{name:<20} {:<16} {:<5} {:<14} {} steps",
+            c.env,
+            format!("{:?}", c.algo).to_lowercase(),
+            c.sparse.as_deref().unwrap_or("dense"),
+            c.steps
+        );
+    }
+    Ok(())
+}

@@ -53,7 +53,7 @@ impl std::str::FromStr for ReturnBand {
             lo.trim().parse().map_err(|_| bad())?,
             hi.trim().parse().map_err(|_| bad())?,
         );
-        if !(low <= high) {
+        if low.partial_cmp(&high).is_none_or(|o| o.is_gt()) {
             return Err(bad());
         }
         Ok(ReturnBand { low, high })

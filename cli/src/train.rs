@@ -17,7 +17,7 @@ use crate::presets;
 
 #[derive(clap::Args, Clone)]
 pub struct TrainArgs {
-    /// A preset embedded in the binary (an unknown name lists them).
+    /// A preset embedded in the binary (`pofd presets` lists them).
     #[arg(long)]
     pub preset: Option<String>,
     /// A TOML config file (same keys as the presets); applied after the preset.

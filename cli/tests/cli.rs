@@ -159,8 +159,18 @@ fn write_config(dir: &std::path::Path, text: &str) -> String {
 fn bad_training_input_names_what_is_wrong() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-bad-{}", std::process::id()));
     let out = dir.to_str().unwrap();
-    let cases: [(&[&str], &str); 6] = [
-        (&["--preset", "walker"], "cartpole, hopper"),
+    let cases: [(&[&str], &str); 10] = [
+        (&["--algo", "pofd"], "needs demonstrations"),
+        (
+            &["--algo", "gail", "--demos", "/nonexistent.npz"],
+            "/nonexistent.npz",
+        ),
+        (
+            &["--algo", "pofd", "--demos", "builtin:mountaincar-v0"],
+            "observation size 2, but CartPole-v1 has 4",
+        ),
+        (&["--demos", "builtin:walker"], "cartpole-v1"),
+        (&["--preset", "walker"], "cartpole-sparse"),
         (&["--algo", "sac"], "valid: ppo"),
         (&["--env", "Hopper-v4", "--sparse", "goal"], "goal"),
         (&["--sparse", "progress:"], "progress:UNIT"),
@@ -225,16 +235,33 @@ fn plot_draws_a_png_from_training_directories() {
 
 #[test]
 fn every_embedded_preset_is_a_valid_config() {
-    for preset in ["cartpole", "hopper"] {
+    let list = pofd(&["presets"]);
+    assert!(list.status.success(), "{}", stderr(&list));
+    let names: Vec<String> = stdout(&list)
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(String::from))
+        .collect();
+    for expected in [
+        "cartpole",
+        "cartpole-sparse",
+        "mountaincar-sparse",
+        "hopper",
+    ] {
+        assert!(
+            names.iter().any(|n| n == expected),
+            "{expected} in {names:?}"
+        );
+    }
+    for preset in &names {
         let dir = std::env::temp_dir().join(format!("pofd-preset-{preset}-{}", std::process::id()));
-        // One iteration's worth of steps runs the whole path, preset included.
-        let steps = if preset == "cartpole" { "256" } else { "2048" };
+        // One iteration's worth of steps (the largest batch of the presets) runs the whole
+        // path, preset and builtin demonstrations included.
         let o = pofd(&[
             "train",
             "--preset",
             preset,
             "--steps",
-            steps,
+            "2048",
             "--out",
             dir.to_str().unwrap(),
             "--quiet",
@@ -242,4 +269,106 @@ fn every_embedded_preset_is_a_valid_config() {
         assert!(o.status.success(), "{preset}: {}", stderr(&o));
         std::fs::remove_dir_all(&dir).ok();
     }
+}
+
+#[test]
+fn expert_then_record_then_pofd_from_the_recording() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-demos-{}", std::process::id()));
+    let path = |p: &str| dir.join(p).to_str().unwrap().to_string();
+    // The insufficient expert stops as soon as its recent mean return reaches 30.
+    let o = pofd(&[
+        "expert",
+        "--env",
+        "CartPole-v1",
+        "--stop-at-return",
+        "30",
+        "--out",
+        &path("expert"),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let metrics = std::fs::read_to_string(dir.join("expert/metrics.jsonl")).unwrap();
+    let last: serde_json::Value = serde_json::from_str(metrics.lines().last().unwrap()).unwrap();
+    assert!(last["mean_return"].as_f64().unwrap() >= 30.0, "{last}");
+    assert!(
+        last["env_steps"].as_u64().unwrap() < 100_000,
+        "stopped early: {last}"
+    );
+    let ckpt = path("expert/final.ckpt");
+    let o = pofd(&[
+        "record",
+        "--checkpoint",
+        &ckpt,
+        "--episodes",
+        "2",
+        "--return-band",
+        "15:80",
+        "--out",
+        &path("demo.npz"),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let file = std::fs::File::open(dir.join("demo.npz")).unwrap();
+    let mut npz = zip::ZipArchive::new(file).unwrap();
+    let mut bytes = Vec::new();
+    std::io::Read::read_to_end(&mut npz.by_name("ep_lens.npy").unwrap(), &mut bytes).unwrap();
+    let header = String::from_utf8_lossy(&bytes[..bytes.len().min(128)]).into_owned();
+    assert!(header.contains("(2,)"), "two episodes: {header}");
+    // No episode of a 30-return policy lasts 480 steps: a clear error, no file.
+    let o = pofd(&[
+        "record",
+        "--checkpoint",
+        &ckpt,
+        "--return-band",
+        "480:500",
+        "--max-tries",
+        "20",
+        "--out",
+        &path("never.npz"),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("after 20 tries"), "{}", stderr(&o));
+    assert!(!dir.join("never.npz").exists());
+    let o = pofd(&[
+        "record",
+        "--checkpoint",
+        &ckpt,
+        "--return-band",
+        "80:15",
+        "--out",
+        &path("never.npz"),
+    ]);
+    assert!(stderr(&o).contains("LO <= HI"), "{}", stderr(&o));
+    // POfD and GAIL train from the recording; D's statistics land in metrics.jsonl.
+    for algo in ["pofd", "gail"] {
+        let o = pofd(&[
+            "train",
+            "--preset",
+            "cartpole-sparse",
+            "--algo",
+            algo,
+            "--demos",
+            &path("demo.npz"),
+            "--bc-epochs",
+            "2",
+            "--steps",
+            "2560",
+            "--out",
+            &path(algo),
+        ]);
+        assert!(o.status.success(), "{algo}: {}", stderr(&o));
+        assert!(stderr(&o).contains("behavioural cloning"), "{}", stderr(&o));
+        let metrics = std::fs::read_to_string(dir.join(algo).join("metrics.jsonl")).unwrap();
+        let rows: Vec<serde_json::Value> = metrics
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(rows.len(), 10);
+        for row in &rows {
+            let d = &row["discriminator"];
+            for key in ["loss", "policy_accuracy", "expert_accuracy", "mean_shaping"] {
+                assert!(d[key].as_f64().unwrap().is_finite(), "{algo} {key}: {row}");
+            }
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

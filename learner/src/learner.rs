@@ -474,12 +474,10 @@ impl Learner {
         learner.net = if ckpt.network.is_empty() {
             weights.to_agent(&learner.device).net
         } else {
-            let record = burn::store::ModuleRecord::from_bytes(
-                burn::tensor::Bytes::from_bytes_vec(ckpt.network.clone()),
-            )
-            .and_then(|r| learner.net.clone().try_load_record(r))
-            .map_err(|e| Error::Optimizer(format!("network record: {e}")))?;
-            record
+            let bytes = burn::tensor::Bytes::from_bytes_vec(ckpt.network.clone());
+            burn::store::ModuleRecord::from_bytes(bytes)
+                .and_then(|r| learner.net.clone().try_load_record(r))
+                .map_err(|e| Error::Optimizer(format!("network record: {e}")))?
         };
         learner.optimizer = adam()
             .from_bytes(burn::tensor::Bytes::from_bytes_vec(ckpt.optimizer.clone()))
