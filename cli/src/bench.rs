@@ -94,8 +94,8 @@ fn env_bench(args: &EnvBenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `pofd bench train`: whole-process training throughput of the in-process trainer, and
-/// where the time goes.
+/// `pofd bench train`: whole-process training throughput of the in-process trainer per
+/// algorithm, in one run, and where the time goes.
 #[derive(clap::Args)]
 pub struct TrainBenchArgs {
     /// A preset to measure (its env and hyperparameters); without one, the defaults
@@ -105,6 +105,10 @@ pub struct TrainBenchArgs {
     /// The env (overrides the preset's).
     #[arg(long)]
     env: Option<String>,
+    /// Which trainers to time, in one run: ppo, pofd, gail, and gail-imitation (GAIL with
+    /// imitation's discriminator settings: 32x32, 4 steps of 1024 + 1024 pairs).
+    #[arg(long, default_value = "ppo", value_delimiter = ',')]
+    algos: Vec<String>,
     /// Iterations to time (after one untimed warm-up iteration).
     #[arg(long, default_value_t = 5)]
     iterations: usize,
@@ -126,10 +130,87 @@ pub struct BackendBenchArgs {
     reps: usize,
 }
 
-fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
+/// 2048 steps of uniformly random actions as a demonstration: its quality does not matter
+/// for throughput (imitation's GAIL benchmark uses the same).
+fn random_demo(env: &str) -> anyhow::Result<pofd_core::demo::Demonstration> {
+    let spec = pofd_core::env::spec(env)?;
+    let steps = 2048;
+    let mut venv = pofd_actor::VecEnv::new(env, None, 1)?;
+    venv.reset(0)?;
+    let actions = pofd_actor::bench::random_actions(spec, steps, 1);
+    let (mut obs, mut lengths, mut at) = (Vec::new(), Vec::new(), 0);
+    for row in actions.chunks_exact(spec.action_dim()) {
+        obs.extend(venv.obs().iter().map(|&x| x as f32));
+        venv.step(row)?;
+        for ep in venv.take_finished() {
+            lengths.push(ep.length);
+            at += ep.length;
+        }
+    }
+    if at < steps {
+        lengths.push(steps - at);
+    }
+    Ok(pofd_core::demo::Demonstration {
+        env_id: spec.id.into(),
+        source: "random actions".into(),
+        obs_dim: spec.obs_dim,
+        action_dim: spec.action_dim(),
+        discrete: matches!(spec.action, pofd_core::env::ActionSpec::Discrete { .. }),
+        obs,
+        actions: actions.iter().map(|&a| a as f32).collect(),
+        rewards: None,
+        episode_lengths: lengths,
+        episode_returns: None,
+        sparse_returns: None,
+    })
+}
+
+/// One trainer's throughput.
+struct TrainTiming {
+    steps_per_s: f64,
+    rollout_s: f64,
+    update_s: f64,
+    wall_s: f64,
+}
+
+fn time_training(
+    config: &pofd_learner::TrainConfig,
+    demo: Option<&pofd_core::demo::Demonstration>,
+    iterations: usize,
+) -> anyhow::Result<TrainTiming> {
     use pofd_actor::VecEnv;
     use pofd_actor::rollout::Rollout;
-    use pofd_learner::Learner;
+    use std::time::Instant;
+
+    let params = config.clone().check()?;
+    let sparse = crate::train::sparse_spec(config)?;
+    let mut rollout = Rollout::new(
+        VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
+        0,
+        0,
+    )?;
+    let mut learner = pofd_learner::Learner::new(params, demo)?;
+    crate::train::iterate(&mut rollout, &mut learner)?;
+    let start = Instant::now();
+    let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    for _ in 0..iterations {
+        let m = crate::train::iterate(&mut rollout, &mut learner)?;
+        rollout_s += m.rollout_s;
+        update_s += m.update_s;
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    let steps = (config.ppo.rollout_steps * config.envs * iterations) as f64;
+    Ok(TrainTiming {
+        steps_per_s: steps / wall_s,
+        rollout_s,
+        update_s,
+        wall_s,
+    })
+}
+
+fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
+    use pofd_actor::VecEnv;
+    use pofd_learner::config::Algo;
     use std::time::Instant;
 
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
@@ -137,38 +218,26 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
         Some(p) => crate::presets::preset(p)?,
         None => "",
     };
-    let mut config = pofd_learner::TrainConfig::from_toml(text)?;
+    let mut base = pofd_learner::TrainConfig::from_toml(text)?;
     if let Some(env) = &args.env {
-        config.env = env.clone();
+        base.env = env.clone();
     }
     let name = args.preset.clone().unwrap_or_else(|| "defaults".into());
-    config.backend = args.backend.parse()?;
-    let batch = config.ppo.rollout_steps * config.envs;
-    config.steps = (batch * (args.iterations + 1)) as u64;
-    let params = config.clone().check()?;
-    let sparse = crate::train::sparse_spec(&config)?;
-    let mut rollout = Rollout::new(
-        VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
-        0,
-        0,
-    )?;
-    let mut learner = Learner::new(params, None)?;
-    crate::train::iterate(&mut rollout, &mut learner)?;
-    let start = Instant::now();
-    let (mut rollout_s, mut update_s) = (0.0, 0.0);
-    for _ in 0..args.iterations {
-        let m = crate::train::iterate(&mut rollout, &mut learner)?;
-        rollout_s += m.rollout_s;
-        update_s += m.update_s;
-    }
-    let wall = start.elapsed().as_secs_f64();
+    base.backend = args.backend.parse()?;
+    let batch = base.ppo.rollout_steps * base.envs;
+    base.steps = (batch * (args.iterations + 1)) as u64;
     let steps = (batch * args.iterations) as f64;
+    let demo = match crate::train::load_demos(&base)? {
+        Some(d) => d,
+        None => random_demo(&base.env)?,
+    };
     // The env alone, same env count and steps, random actions.
-    let spec = pofd_core::env::spec(&config.env)?;
-    let mut venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
+    let spec = pofd_core::env::spec(&base.env)?;
+    let sparse = crate::train::sparse_spec(&base)?;
+    let mut venv = VecEnv::new(&base.env, sparse.as_ref(), base.envs)?;
     venv.reset(0)?;
     let actions = pofd_actor::bench::random_actions(spec, batch, 0);
-    let a = spec.action_dim() * config.envs;
+    let a = spec.action_dim() * base.envs;
     let t0 = Instant::now();
     for _ in 0..args.iterations {
         for row in actions.chunks_exact(a) {
@@ -177,41 +246,71 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     }
     let env_s = t0.elapsed().as_secs_f64();
     let per_step = |s: f64| 1e6 * s / steps;
-    let row = serde_json::json!({
-        "preset": name,
-        "env": config.env,
-        "backend": args.backend,
-        "envs": config.envs,
-        "batch": batch,
-        "iterations": args.iterations,
-        "steps_per_s": steps / wall,
-        "us_per_step": per_step(wall),
-        "env_us_per_step": per_step(env_s),
-        "inference_us_per_step": per_step((rollout_s - env_s).max(0.0)),
-        "update_us_per_step": per_step(update_s),
-    });
-    if args.json {
-        println!("{row}");
-    } else {
+    if !args.json {
         println!(
-            "{} ({}, {} envs, {} backend): {:.0} env steps/s over {} iterations of {} steps",
-            name,
-            config.env,
-            config.envs,
-            args.backend,
-            steps / wall,
-            args.iterations,
-            batch
+            "{name} ({}, {} envs, {} backend), {} iterations of {batch} steps; per env step in us:",
+            base.env, base.envs, args.backend, args.iterations
         );
         println!(
-            "per env step: total {:.1} us = env stepping {:.1} us + inference and bookkeeping {:.1} us + PPO update {:.1} us",
-            per_step(wall),
-            per_step(env_s),
-            per_step((rollout_s - env_s).max(0.0)),
-            per_step(update_s)
+            "{:<15} {:>12} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "trainer", "env steps/s", "vs ppo", "total", "env", "infer", "update"
         );
+    }
+    let mut ppo_rate = None;
+    for algo in &args.algos {
+        let mut config = base.clone();
+        let imitation_like = algo == "gail-imitation";
+        config.algo = if imitation_like {
+            Algo::Gail
+        } else {
+            algo.parse::<Algo>()
+                .map_err(|e| anyhow::anyhow!("--algos: {e}, gail-imitation"))?
+        };
+        if imitation_like {
+            config.discriminator.hidden = vec![32, 32];
+            config.discriminator.steps = 4;
+            config.discriminator.minibatch = 2048;
+        }
+        let uses_demo = config.needs_demos();
+        let t = time_training(&config, uses_demo.then_some(&demo), args.iterations)?;
+        if config.algo == Algo::Ppo {
+            ppo_rate.get_or_insert(t.steps_per_s);
+        }
+        let ratio = ppo_rate.map(|p| t.steps_per_s / p);
+        let row = serde_json::json!({
+            "preset": name,
+            "trainer": algo,
+            "env": base.env,
+            "backend": args.backend,
+            "envs": base.envs,
+            "batch": batch,
+            "iterations": args.iterations,
+            "steps_per_s": t.steps_per_s,
+            "ratio_to_ppo": ratio,
+            "us_per_step": per_step(t.wall_s),
+            "env_us_per_step": per_step(env_s),
+            "inference_us_per_step": per_step((t.rollout_s - env_s).max(0.0)),
+            "update_us_per_step": per_step(t.update_s),
+        });
+        if args.json {
+            println!("{row}");
+        } else {
+            println!(
+                "{:<15} {:>12.0} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+                algo,
+                t.steps_per_s,
+                ratio.map_or_else(|| "-".into(), |r| format!("{r:.3}")),
+                per_step(t.wall_s),
+                per_step(env_s),
+                per_step((t.rollout_s - env_s).max(0.0)),
+                per_step(t.update_s)
+            );
+        }
+    }
+    if !args.json {
         println!(
-            "Stable-Baselines3 PPO, same hyperparameters, this machine kind: 583-700 env steps/s (../shared/anchors/python-ecosystem.md)"
+            "anchors on this machine kind (../shared/anchors/README.md): Stable-Baselines3 PPO \
+             583-700 env steps/s, imitation GAIL ~520 env steps/s (Hopper-v4, same PPO settings)"
         );
     }
     Ok(())

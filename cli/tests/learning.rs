@@ -5,7 +5,7 @@
 //! - PPO on CartPole-v1 (dense) reaches a mean evaluation return of 475 within 100k steps.
 //! - POfD on CartPole-v1 with the TYPE2 sparse reward (+1 once at 200 steps) and the builtin
 //!   demonstration (one episode of dense return 48) reaches 475 within 150k steps, while PPO
-//!   on the same sparse reward stays far below.
+//!   on the same sparse reward stays far below on most seeds.
 
 use std::process::Command;
 

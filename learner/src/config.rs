@@ -221,16 +221,16 @@ pub struct TrainParams {
 }
 
 impl TrainParams {
-    /// The weight of the shaping reward after `env_steps` (0 for `ppo`).
+    /// The weight of the shaping reward after `env_steps` (0 for `ppo`). `gail` keeps
+    /// lambda1 constant: its reward is the shaping term alone, so a decay would only scale it
+    /// down to nothing.
     pub fn lambda1(&self, env_steps: u64) -> f64 {
         let c = &self.config;
-        if !c.algo.uses_discriminator() {
-            return 0.0;
-        }
         let d = &c.pofd;
-        match d.schedule {
-            Lambda1Schedule::Constant => d.lambda1,
-            Lambda1Schedule::Linear => {
+        match (c.algo, d.schedule) {
+            (Algo::Ppo, _) => 0.0,
+            (Algo::Gail, _) | (_, Lambda1Schedule::Constant) => d.lambda1,
+            (Algo::Pofd, Lambda1Schedule::Linear) => {
                 let span = if d.decay_steps == 0 {
                     c.steps
                 } else {
@@ -407,6 +407,8 @@ mod tests {
         assert!((p.lambda1(5_000) - 0.6).abs() < 1e-12);
         assert_eq!(p.lambda1(20_000), 0.2);
         let mut c = p.config.clone();
+        c.algo = Algo::Gail;
+        assert_eq!(c.clone().check().unwrap().lambda1(20_000), 1.0);
         c.algo = Algo::Ppo;
         assert_eq!(c.check().unwrap().lambda1(0), 0.0);
     }
