@@ -21,6 +21,7 @@ pub mod error;
 pub mod normalizer;
 pub mod policy;
 pub mod space;
+pub mod wire;
 
 pub use backend::Backend;
 pub use env::{ActionSpec, Env, EnvSpec, Info, SimState, SimWarning, Step, Termination};
