@@ -165,7 +165,7 @@ impl<'a> Reader<'a> {
             .map_err(|_| bad(format!("{what} is not UTF-8")))
     }
     fn f32s(&mut self, n: usize, what: &str) -> Result<Vec<f32>, Error> {
-        let b = self.take(n.checked_mul(4).unwrap_or(usize::MAX), what)?;
+        let b = self.take(n.saturating_mul(4), what)?;
         Ok(b.chunks_exact(4)
             .map(|x| f32::from_le_bytes(x.try_into().expect("4 bytes")))
             .collect())
