@@ -27,4 +27,6 @@ pub enum Error {
     },
     #[error("a vectorised env needs at least one env")]
     NoEnvs,
+    #[error(transparent)]
+    Transport(#[from] pofd_transport::Error),
 }

@@ -13,6 +13,7 @@ pub mod envs;
 mod error;
 pub mod mujoco;
 pub mod rollout;
+pub mod runner;
 pub mod sparse;
 pub mod vec_env;
 

@@ -6,12 +6,19 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use pofd_actor::rollout::Rollout;
+use pofd_actor::runner::{self, ActorOptions};
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::Backend;
 use pofd_core::demo::Demonstration;
+use pofd_core::wire::ChunkHeader;
 use pofd_learner::config::Algo;
+use pofd_learner::runner::{Gatherer, Hooks};
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
+use pofd_transport::inproc;
 
 use crate::presets;
 
@@ -217,8 +224,6 @@ pub fn train(
     let params = config.clone().check()?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
-    let venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
-    let mut rollout = Rollout::new(venv, config.seed, 0)?;
     let mut learner = Learner::new(params, demos.as_ref())?;
     if let (Some(r), false) = (learner.pretraining(), quiet) {
         eprintln!(
@@ -226,22 +231,129 @@ pub fn train(
             r.epochs, r.first_nll, r.last_nll
         );
     }
-    let mut metrics = std::fs::File::create(out.join("metrics.jsonl"))?;
-    let tty = std::io::stderr().is_terminal() && !quiet;
-    let total = config.steps;
-    let started = Instant::now();
-    let mut reached = false;
-    let mut last_return = None;
-    while !learner.is_done() && !reached {
-        let m = iterate(&mut rollout, &mut learner)?;
-        last_return = m.mean_return;
-        writeln!(metrics, "{}", serde_json::to_string(&m)?)?;
-        let overall = m.env_steps as f64 / started.elapsed().as_secs_f64();
+    // The actor runs on its own thread and talks to the learner over in-process channels,
+    // exactly as actor processes do over shared memory. In sync mode (policy lag 0) it
+    // waits for each update, so a seeded run is the same step for step as one actor
+    // process against a learner process.
+    let (mut chunk_tx, mut chunk_rx) = inproc::chunk_channel(16);
+    let (mut weights_tx, hub) = inproc::weights_channel();
+    let stop = Arc::new(AtomicBool::new(false));
+    let actor = {
+        let (config, stop, sparse) = (config.clone(), stop.clone(), sparse.clone());
+        std::thread::spawn(move || -> anyhow::Result<()> {
+            let venv = VecEnv::new(&config.env, sparse.as_ref(), config.envs)?;
+            let spec = venv.spec();
+            let mut rollout = Rollout::new(venv, config.seed, 0)?;
+            let opts = ActorOptions {
+                header: ChunkHeader {
+                    run_id: IN_PROCESS_RUN.into(),
+                    env_id: spec.id.into(),
+                },
+                rollout_steps: config.ppo.rollout_steps,
+                sync: true,
+                backend: config.backend,
+            };
+            let mut weights_rx = hub.subscribe();
+            runner::run(
+                &mut rollout,
+                spec,
+                &mut weights_rx,
+                &mut chunk_tx,
+                &opts,
+                &|| stop.load(Ordering::Relaxed),
+            )?;
+            Ok(())
+        })
+    };
+    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return)?;
+    let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, 0);
+    let checkpoint_every = config.checkpoint_every;
+    let reached = std::cell::Cell::new(false);
+    let outcome = pofd_learner::runner::run(
+        &mut learner,
+        &mut gatherer,
+        &mut chunk_rx,
+        &mut weights_tx,
+        Hooks {
+            on_iteration: &mut |learner, m, _| {
+                if checkpoint_every > 0 && m.iteration % checkpoint_every == 0 {
+                    save(learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))
+                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                }
+                progress
+                    .record(learner, m)
+                    .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                reached.set(progress.reached());
+                Ok(())
+            },
+            stop: &|| reached.get(),
+        },
+    );
+    stop.store(true, Ordering::Relaxed);
+    let actor_result = actor
+        .join()
+        .map_err(|_| anyhow::anyhow!("the actor thread panicked"))?;
+    outcome?;
+    actor_result?;
+    progress.finish(&learner, out)
+}
+
+/// Where the run name of in-process chunks comes from: there is only one run.
+const IN_PROCESS_RUN: &str = "in-process";
+
+/// metrics.jsonl, the progress line, and the expert's stop condition.
+pub struct Progress {
+    metrics: std::fs::File,
+    total: u64,
+    quiet: bool,
+    tty: bool,
+    started: Instant,
+    last: Instant,
+    last_steps: u64,
+    stop_at_return: Option<f64>,
+    reached: bool,
+    last_return: Option<f64>,
+}
+
+impl Progress {
+    pub fn new(
+        out: &Path,
+        total: u64,
+        quiet: bool,
+        stop_at_return: Option<f64>,
+    ) -> anyhow::Result<Progress> {
+        Ok(Progress {
+            metrics: std::fs::File::create(out.join("metrics.jsonl"))?,
+            total,
+            quiet,
+            tty: std::io::stderr().is_terminal() && !quiet,
+            started: Instant::now(),
+            last: Instant::now(),
+            last_steps: 0,
+            stop_at_return,
+            reached: false,
+            last_return: None,
+        })
+    }
+
+    /// Writes the iteration's row (with its wall-clock rate) and the progress line; says
+    /// whether the stop condition was met.
+    pub fn record(&mut self, learner: &Learner, m: &IterationMetrics) -> anyhow::Result<()> {
+        let mut m = m.clone();
+        let now = Instant::now();
+        let dt = now.duration_since(self.last).as_secs_f64();
+        m.steps_per_s = (m.env_steps - self.last_steps) as f64 / dt.max(1e-9);
+        m.rollout_s = (dt - m.update_s).max(0.0);
+        self.last = now;
+        self.last_steps = m.env_steps;
+        self.last_return = m.mean_return;
+        writeln!(self.metrics, "{}", serde_json::to_string(&m)?)?;
+        let overall = m.env_steps as f64 / self.started.elapsed().as_secs_f64();
         let mut line = format!(
             "[{:>5.1}%] {}/{} steps  {:.0} steps/s  return {}  sparse {}",
-            100.0 * m.env_steps as f64 / total as f64,
+            100.0 * m.env_steps as f64 / self.total as f64,
             m.env_steps,
-            total,
+            self.total,
             overall,
             fmt_opt(m.mean_return),
             fmt_opt(m.mean_sparse_return)
@@ -252,39 +364,45 @@ pub fn train(
                 d.mean_d_policy, d.mean_d_expert
             );
         }
-        reached = matches!((stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
-        if tty {
+        self.reached = matches!((self.stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
+        if self.tty {
             eprint!("\r{line}   ");
-        } else if !quiet && (m.iteration % 10 == 0 || learner.is_done() || reached) {
+        } else if !self.quiet && (m.iteration % 10 == 0 || learner.is_done() || self.reached) {
             eprintln!("{line}");
         }
-        if config.checkpoint_every > 0 && m.iteration % config.checkpoint_every == 0 {
-            save(&learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
+        Ok(())
+    }
+
+    pub fn reached(&self) -> bool {
+        self.reached
+    }
+
+    /// The final checkpoint, the closing line, and the expert's verdict.
+    pub fn finish(self, learner: &Learner, out: &Path) -> anyhow::Result<()> {
+        if self.tty {
+            eprintln!();
         }
+        let final_path = out.join("final.ckpt");
+        save(learner, &final_path)?;
+        if !self.quiet {
+            eprintln!(
+                "trained {} env steps in {:.1} s; checkpoint {}",
+                learner.env_steps(),
+                self.started.elapsed().as_secs_f64(),
+                final_path.display()
+            );
+        }
+        if let (Some(r), false) = (self.stop_at_return, self.reached) {
+            anyhow::bail!(
+                "the mean return never reached {r} within {} env steps (last {}); the \
+                 checkpoint is {}; raise --steps",
+                learner.env_steps(),
+                fmt_opt(self.last_return),
+                final_path.display()
+            );
+        }
+        Ok(())
     }
-    if tty {
-        eprintln!();
-    }
-    let final_path = out.join("final.ckpt");
-    save(&learner, &final_path)?;
-    if !quiet {
-        eprintln!(
-            "trained {} env steps in {:.1} s; checkpoint {}",
-            learner.env_steps(),
-            started.elapsed().as_secs_f64(),
-            final_path.display()
-        );
-    }
-    if let (Some(r), false) = (stop_at_return, reached) {
-        anyhow::bail!(
-            "the mean return never reached {r} within {} env steps (last {}); the checkpoint \
-             is {}; raise --steps",
-            learner.env_steps(),
-            fmt_opt(last_return),
-            final_path.display()
-        );
-    }
-    Ok(())
 }
 
 /// One iteration of the in-process trainer: collect a chunk with the current policy, update.

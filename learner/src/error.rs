@@ -10,4 +10,6 @@ pub enum Error {
     Checkpoint { path: String, reason: String },
     #[error("optimizer state: {0}")]
     Optimizer(String),
+    #[error(transparent)]
+    Transport(#[from] pofd_transport::Error),
 }

@@ -9,6 +9,7 @@
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
 //!   distributed learner share it.
 //! - [`checkpoint`]: learner state to and from a file.
+//! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
 
 pub mod bc;
 pub mod checkpoint;
@@ -17,6 +18,7 @@ mod error;
 pub mod gae;
 pub mod learner;
 pub mod ppo;
+pub mod runner;
 
 pub use config::{TrainConfig, TrainParams};
 pub use error::Error;

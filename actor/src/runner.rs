@@ -1,0 +1,101 @@
+//! The actor loop: take the newest weights at every chunk boundary, step the envs for one
+//! chunk, send it; over any transport. With `sync`, the actor waits for weights newer than
+//! those of its last chunk before collecting the next (policy lag 0: the run is the same,
+//! step for step, as the in-process trainer); without, it keeps stepping with what it has.
+
+use std::time::{Duration, Instant};
+
+use pofd_core::policy::Agent;
+use pofd_core::policy::weights::PolicyWeights;
+use pofd_core::wire::{self, ChunkHeader};
+use pofd_core::{Backend, EnvSpec};
+use pofd_transport::{ChunkTx, WeightsRx};
+
+use crate::Error;
+use crate::rollout::Rollout;
+
+pub struct ActorOptions {
+    pub header: ChunkHeader,
+    pub rollout_steps: usize,
+    pub sync: bool,
+    pub backend: Backend,
+}
+
+/// What an actor did, for its log line.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ActorStats {
+    pub chunks_sent: u64,
+    /// Chunks dropped because no learner listened for too long (it was restarting).
+    pub chunks_unheard: u64,
+    /// Weight messages refused (bad bytes or another env's spaces).
+    pub bad_weights: u64,
+    pub newest_version: u64,
+}
+
+/// How long an unheard chunk is retried before it is dropped as stale.
+const RETRY_UNHEARD: Duration = Duration::from_secs(2);
+
+/// Runs until `stop()` says so.
+pub fn run(
+    rollout: &mut Rollout,
+    spec: &'static EnvSpec,
+    weights_rx: &mut dyn WeightsRx,
+    chunk_tx: &mut dyn ChunkTx,
+    opts: &ActorOptions,
+    stop: &dyn Fn() -> bool,
+) -> Result<ActorStats, Error> {
+    let device = opts.backend.device();
+    let mut stats = ActorStats::default();
+    let mut current: Option<(Agent, PolicyWeights)> = None;
+    let mut last_sent: Option<u64> = None;
+    while !stop() {
+        while let Some(bytes) = weights_rx.newest()? {
+            match PolicyWeights::from_bytes(&bytes).and_then(|w| w.check_env(spec).map(|_| w)) {
+                Ok(w) => {
+                    stats.newest_version = w.version;
+                    // Not newer than what we last sent: the learner restarted from a
+                    // checkpoint and waits for chunks of this version.
+                    if last_sent.is_some_and(|v| w.version <= v) {
+                        last_sent = None;
+                    }
+                    current = Some((w.to_agent(&device), w));
+                }
+                Err(_) => stats.bad_weights += 1,
+            }
+        }
+        let ready = match (&current, last_sent) {
+            (None, _) => false,
+            (Some((_, w)), Some(v)) if opts.sync => w.version > v,
+            _ => true,
+        };
+        if !ready {
+            // Waiting for the learner: a short sleep, not a spin.
+            std::thread::sleep(Duration::from_millis(1));
+            continue;
+        }
+        let (agent, weights) = current.as_ref().expect("ready implies weights");
+        let chunk = rollout.collect(
+            agent,
+            &weights.normalizer,
+            weights.version,
+            opts.rollout_steps,
+        )?;
+        let bytes = wire::encode(&opts.header, &chunk);
+        let since = Instant::now();
+        loop {
+            if chunk_tx.send(&bytes)? > 0 {
+                stats.chunks_sent += 1;
+                last_sent = Some(weights.version);
+                break;
+            }
+            // No learner listens (not started yet, or restarting): retry, then give up on
+            // this chunk; the next one uses whatever weights the learner publishes.
+            if stop() || since.elapsed() > RETRY_UNHEARD {
+                stats.chunks_unheard += 1;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+    Ok(stats)
+}

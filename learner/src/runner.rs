@@ -1,0 +1,141 @@
+//! The learner loop over a transport: gather chunks from any number of actors into batches,
+//! refusing what cannot be trusted, run one [`Learner::update`] per batch, publish the new
+//! weights. The same loop runs over in-process channels and shared memory.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use pofd_core::chunk::Chunk;
+use pofd_core::wire;
+use pofd_transport::{ChunkRx, WeightsTx};
+use serde::{Deserialize, Serialize};
+
+use crate::{Error, IterationMetrics, Learner};
+
+/// What happened to the chunks that arrived (cumulative).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Intake {
+    pub accepted: u64,
+    /// Acted with a policy older than the lag allows.
+    pub stale: u64,
+    /// Bytes that do not decode to a valid chunk (the error names the column).
+    pub invalid: u64,
+    /// Of another run or env.
+    pub foreign: u64,
+    /// Missing from an actor's sequence (overwritten in a full buffer).
+    pub lost: u64,
+}
+
+/// Turns arriving bytes into batches for one run.
+pub struct Gatherer {
+    run_id: String,
+    env_id: String,
+    max_lag: u64,
+    next_sequence: HashMap<u32, u64>,
+    pending: Vec<Chunk>,
+    pub intake: Intake,
+    /// The last refusal, for logs.
+    pub last_refusal: Option<String>,
+}
+
+impl Gatherer {
+    pub fn new(run_id: &str, env_id: &str, max_lag: u64) -> Gatherer {
+        Gatherer {
+            run_id: run_id.into(),
+            env_id: env_id.into(),
+            max_lag,
+            next_sequence: HashMap::new(),
+            pending: Vec::new(),
+            intake: Intake::default(),
+            last_refusal: None,
+        }
+    }
+
+    fn refuse(&mut self, why: String) {
+        self.last_refusal = Some(why);
+    }
+
+    /// Takes one encoded chunk; `version` is the learner's current policy version.
+    pub fn offer(&mut self, bytes: &[u8], version: u64) {
+        let (header, chunk) = match wire::decode(bytes) {
+            Ok(x) => x,
+            Err(e) => {
+                self.intake.invalid += 1;
+                return self.refuse(e.to_string());
+            }
+        };
+        if header.run_id != self.run_id || header.env_id != self.env_id {
+            self.intake.foreign += 1;
+            return self.refuse(format!(
+                "chunk of run `{}` / {} refused by run `{}` / {}",
+                header.run_id, header.env_id, self.run_id, self.env_id
+            ));
+        }
+        let expected = self.next_sequence.entry(chunk.actor_id).or_insert(0);
+        if chunk.sequence > *expected {
+            self.intake.lost += chunk.sequence - *expected;
+        }
+        *expected = chunk.sequence + 1;
+        if chunk.policy_version + self.max_lag < version {
+            self.intake.stale += 1;
+            return;
+        }
+        self.intake.accepted += 1;
+        self.pending.push(chunk);
+    }
+
+    /// Drops pending chunks that became too old for `version`.
+    fn expire(&mut self, version: u64) {
+        let lag = self.max_lag;
+        let before = self.pending.len();
+        self.pending.retain(|c| c.policy_version + lag >= version);
+        self.intake.stale += (before - self.pending.len()) as u64;
+    }
+
+    /// Whole chunks adding up to at least `steps`, oldest first, if there are enough.
+    fn take(&mut self, steps: usize) -> Option<Vec<Chunk>> {
+        let mut total = 0;
+        let n = self.pending.iter().position(|c| {
+            total += c.len();
+            total >= steps
+        })?;
+        Some(self.pending.drain(..=n).collect())
+    }
+}
+
+/// How the loop reports and when it stops.
+pub struct Hooks<'a> {
+    /// After every iteration (metrics files, checkpoints, progress).
+    pub on_iteration: &'a mut dyn FnMut(&Learner, &IterationMetrics, &Intake) -> Result<(), Error>,
+    pub stop: &'a dyn Fn() -> bool,
+}
+
+/// Runs the learner until it is done or `hooks.stop()`; returns the intake counts.
+pub fn run(
+    learner: &mut Learner,
+    gatherer: &mut Gatherer,
+    chunks: &mut dyn ChunkRx,
+    weights: &mut dyn WeightsTx,
+    hooks: Hooks,
+) -> Result<Intake, Error> {
+    weights.publish(&learner.weights().to_bytes())?;
+    let batch = learner.params().batch;
+    while !learner.is_done() && !(hooks.stop)() {
+        let version = learner.version();
+        gatherer.expire(version);
+        let Some(batch_chunks) = gatherer.take(batch) else {
+            chunks.recv(Duration::from_millis(50), &mut |bytes| {
+                gatherer.offer(bytes, version)
+            })?;
+            // Late actors get the newest weights only when the publisher looks for them.
+            weights.refresh()?;
+            continue;
+        };
+        let mut m = learner.update(&batch_chunks)?;
+        m.dropped_chunks =
+            (gatherer.intake.stale + gatherer.intake.invalid + gatherer.intake.foreign) as usize;
+        weights.publish(&learner.weights().to_bytes())?;
+        (hooks.on_iteration)(learner, &m, &gatherer.intake)?;
+    }
+    Ok(gatherer.intake)
+}
