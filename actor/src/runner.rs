@@ -1,7 +1,9 @@
 //! The actor loop: take the newest weights at every chunk boundary, step the envs for one
-//! chunk, send it; over any transport. With `sync`, the actor waits for weights newer than
-//! those of its last chunk before collecting the next (policy lag 0: the run is the same,
-//! step for step, as the in-process trainer); without, it keeps stepping with what it has.
+//! chunk, send it; over any transport. An actor sends at most `max_lag + 1` chunks with one
+//! policy version, then waits for the next: chunks the learner would drop as too old are
+//! never stepped, so actors do not take cores from the learner for nothing. With
+//! `max_lag` 0 the actor waits for every update (the run is the same, step for step, as the
+//! in-process trainer).
 
 use std::time::{Duration, Instant};
 
@@ -17,7 +19,8 @@ use crate::rollout::Rollout;
 pub struct ActorOptions {
     pub header: ChunkHeader,
     pub rollout_steps: usize,
-    pub sync: bool,
+    /// The learner's max policy lag.
+    pub max_lag: u64,
     pub backend: Backend,
 }
 
@@ -47,28 +50,22 @@ pub fn run(
     let device = opts.backend.device();
     let mut stats = ActorStats::default();
     let mut current: Option<(Agent, PolicyWeights)> = None;
-    let mut last_sent: Option<u64> = None;
+    // Chunks sent with the current weights. Every weights message restarts the count, also
+    // one not newer than the last: the learner restarted from a checkpoint and waits for
+    // chunks of that version.
+    let mut sent_with_current = 0u64;
     while !stop() {
         while let Some(bytes) = weights_rx.newest()? {
             match PolicyWeights::from_bytes(&bytes).and_then(|w| w.check_env(spec).map(|_| w)) {
                 Ok(w) => {
                     stats.newest_version = w.version;
-                    // Not newer than what we last sent: the learner restarted from a
-                    // checkpoint and waits for chunks of this version.
-                    if last_sent.is_some_and(|v| w.version <= v) {
-                        last_sent = None;
-                    }
+                    sent_with_current = 0;
                     current = Some((w.to_agent(&device), w));
                 }
                 Err(_) => stats.bad_weights += 1,
             }
         }
-        let ready = match (&current, last_sent) {
-            (None, _) => false,
-            (Some((_, w)), Some(v)) if opts.sync => w.version > v,
-            _ => true,
-        };
-        if !ready {
+        if current.is_none() || sent_with_current > opts.max_lag {
             // Waiting for the learner: a short sleep, not a spin.
             std::thread::sleep(Duration::from_millis(1));
             continue;
@@ -85,7 +82,7 @@ pub fn run(
         loop {
             if chunk_tx.send(&bytes)? > 0 {
                 stats.chunks_sent += 1;
-                last_sent = Some(weights.version);
+                sent_with_current += 1;
                 break;
             }
             // No learner listens (not started yet, or restarting): retry, then give up on

@@ -3,6 +3,7 @@
 
 mod bench;
 mod demos;
+mod distributed;
 mod envs;
 mod eval;
 mod plot;
@@ -39,6 +40,13 @@ enum Command {
     Record(record::RecordArgs),
     /// List the embedded presets.
     Presets,
+    /// Train with separate processes on this host: a learner and N actors over shared
+    /// memory, supervised (restarted when they crash).
+    Up(distributed::UpArgs),
+    /// The learner process of a distributed run (started by `pofd up`).
+    Learner(distributed::LearnerArgs),
+    /// An actor process of a distributed run (started by `pofd up`).
+    Actor(distributed::ActorArgs),
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
@@ -72,6 +80,9 @@ fn main() -> ExitCode {
         Command::Expert(args) => train::expert(&args),
         Command::Record(args) => record::run(&args),
         Command::Presets => presets::list(),
+        Command::Up(args) => distributed::up(&args),
+        Command::Learner(args) => distributed::learner(&args),
+        Command::Actor(args) => distributed::actor(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::DemoStore(args) => store::serve(&args),

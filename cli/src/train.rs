@@ -24,6 +24,19 @@ use crate::presets;
 
 #[derive(clap::Args, Clone)]
 pub struct TrainArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Output directory (metrics.jsonl, final.ckpt, config.toml).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No progress line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The flags that make a training configuration (shared by train, expert, learner, actor, up).
+#[derive(clap::Args, Clone)]
+pub struct ConfigArgs {
     /// A preset embedded in the binary (`pofd presets` lists them).
     #[arg(long)]
     pub preset: Option<String>,
@@ -63,16 +76,10 @@ pub struct TrainArgs {
     /// Checkpoint every K iterations besides the final one.
     #[arg(long)]
     checkpoint_every: Option<usize>,
-    /// Output directory (metrics.jsonl, final.ckpt, config.toml).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// No progress line.
-    #[arg(long)]
-    pub quiet: bool,
 }
 
 /// Defaults, then the preset, then the config file, then the flags.
-pub fn resolve_config(args: &TrainArgs) -> anyhow::Result<TrainConfig> {
+pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
     let mut text = String::new();
     if let Some(name) = &args.preset {
         text = presets::preset(name)?.to_string();
@@ -170,7 +177,7 @@ fn fmt_opt(x: Option<f64>) -> String {
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    let config = resolve_config(args)?;
+    let config = resolve_config(&args.config)?;
     train(config, &args.out, args.quiet, None)
 }
 
@@ -190,11 +197,11 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
         args.stop_at_return.is_finite(),
         "--stop-at-return must be a number"
     );
-    let mut config = resolve_config(&args.train)?;
-    if args.train.preset.is_none()
+    let mut config = resolve_config(&args.train.config)?;
+    if args.train.config.preset.is_none()
         && let Some(name) = presets::dense_for(&config.env)
     {
-        let mut with_preset = args.train.clone();
+        let mut with_preset = args.train.config.clone();
         with_preset.preset = Some(name.to_string());
         config = resolve_config(&with_preset)?;
     }
@@ -250,7 +257,7 @@ pub fn train(
                     env_id: spec.id.into(),
                 },
                 rollout_steps: config.ppo.rollout_steps,
-                sync: true,
+                max_lag: 0,
                 backend: config.backend,
             };
             let mut weights_rx = hub.subscribe();
@@ -265,7 +272,7 @@ pub fn train(
             Ok(())
         })
     };
-    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return)?;
+    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return, false)?;
     let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, 0);
     let checkpoint_every = config.checkpoint_every;
     let reached = std::cell::Cell::new(false);
@@ -316,14 +323,22 @@ pub struct Progress {
 }
 
 impl Progress {
+    /// `append`: a resumed run continues its metrics.jsonl.
     pub fn new(
         out: &Path,
         total: u64,
         quiet: bool,
         stop_at_return: Option<f64>,
+        append: bool,
     ) -> anyhow::Result<Progress> {
+        let metrics = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(out.join("metrics.jsonl"))?;
         Ok(Progress {
-            metrics: std::fs::File::create(out.join("metrics.jsonl"))?,
+            metrics,
             total,
             quiet,
             tty: std::io::stderr().is_terminal() && !quiet,
@@ -367,7 +382,7 @@ impl Progress {
         self.reached = matches!((self.stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
         if self.tty {
             eprint!("\r{line}   ");
-        } else if !self.quiet && (m.iteration % 10 == 0 || learner.is_done() || self.reached) {
+        } else if !self.quiet && (m.iteration.is_multiple_of(10) || learner.is_done() || self.reached) {
             eprintln!("{line}");
         }
         Ok(())
@@ -422,7 +437,7 @@ pub fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<I
     Ok(m)
 }
 
-fn save(learner: &Learner, path: &Path) -> anyhow::Result<()> {
+pub fn save(learner: &Learner, path: &Path) -> anyhow::Result<()> {
     learner.checkpoint()?.save(path)?;
     Ok(())
 }

@@ -45,11 +45,16 @@ fn shm<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> Error {
     }
 }
 
+/// iceoryx2 warns on stdout about things that are normal here (no config file).
+fn quiet_logs() {
+    static QUIET: std::sync::Once = std::sync::Once::new();
+    QUIET.call_once(|| set_log_level(LogLevel::Error));
+}
+
 fn node(role: &str, run: &str) -> Result<Node<Ipc>, Error> {
     check_run_id(run)?;
     // iceoryx2 warns on stderr that it runs without a config file; that is the intent.
-    static QUIET: std::sync::Once = std::sync::Once::new();
-    QUIET.call_once(|| set_log_level(LogLevel::Error));
+    quiet_logs();
     let name: NodeName = format!("pofd-{role}-{run}")
         .as_str()
         .try_into()
@@ -72,6 +77,7 @@ fn service_name(run: &str, what: &str) -> Result<ServiceName, Error> {
 /// Removes what dead pofd processes (or any dead iceoryx2 node) left behind; returns how
 /// many dead nodes were cleaned.
 pub fn remove_stale() -> Result<usize, Error> {
+    quiet_logs();
     let mut dead = Vec::new();
     Node::<Ipc>::list(Config::global_config(), |state| {
         if let NodeState::Dead(view) = state {

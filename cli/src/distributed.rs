@@ -1,0 +1,476 @@
+//! The distributed run on one host: `pofd learner` and `pofd actor` processes talking over
+//! iceoryx2 shared memory, and `pofd up`, which starts and supervises them.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use pofd_actor::VecEnv;
+use pofd_actor::rollout::Rollout;
+use pofd_actor::runner::{self, ActorOptions};
+use pofd_core::wire::{self, ChunkHeader};
+use pofd_learner::Learner;
+use pofd_learner::checkpoint::Checkpoint;
+use pofd_learner::runner::{Gatherer, Hooks};
+use pofd_transport::shm;
+
+use crate::train::{ConfigArgs, Progress, load_demos, resolve_config, save, sparse_spec};
+
+/// Set by SIGINT or SIGTERM, or when the process that started this one is gone (so a
+/// killed supervisor never leaves orphans behind).
+fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    std::thread::spawn(move || {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .expect("signal runtime");
+        rt.block_on(async {
+            use tokio::signal::unix::{SignalKind, signal};
+            let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        });
+        f.store(true, Ordering::Relaxed);
+    });
+    if supervised {
+        let parent = std::os::unix::process::parent_id();
+        let f = flag.clone();
+        std::thread::spawn(move || {
+            while std::os::unix::process::parent_id() == parent {
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            f.store(true, Ordering::Relaxed);
+        });
+    }
+    flag
+}
+
+#[derive(clap::Args, Clone)]
+pub struct LearnerArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// The run id: names the shared-memory services and the run directory's checkpoints.
+    #[arg(long)]
+    run: String,
+    /// The run directory (metrics.jsonl, latest.ckpt, final.ckpt); a restarted learner
+    /// resumes from its latest.ckpt.
+    #[arg(long)]
+    out: PathBuf,
+    /// Oldest policy version a chunk may have acted with, behind the current one.
+    #[arg(long, default_value_t = 1)]
+    max_lag: u64,
+    #[arg(long)]
+    quiet: bool,
+    /// Started by `pofd up`: exit when it is gone.
+    #[arg(long, hide = true)]
+    supervised: bool,
+}
+
+pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
+    let mut config = resolve_config(&args.config)?;
+    if config.checkpoint_every == 0 {
+        config.checkpoint_every = 10;
+    }
+    let stop = shutdown_flag(args.supervised);
+    let demos = load_demos(&config)?;
+    let params = config.clone().check()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
+    let latest = args.out.join("latest.ckpt");
+    let mut learner = if latest.exists() {
+        let ckpt = Checkpoint::load(&latest)?;
+        let l = Learner::resume(params, &ckpt, demos.as_ref())?;
+        if !args.quiet {
+            eprintln!(
+                "learner: resumed run {} at iteration {}, {} env steps",
+                args.run,
+                l.iteration(),
+                l.env_steps()
+            );
+        }
+        l
+    } else {
+        Learner::new(params, demos.as_ref())?
+    };
+    shm::remove_stale()?;
+    let spec = pofd_core::env::spec(&config.env)?;
+    let mut chunks = shm::ShmChunkRx::open(&args.run)?;
+    let weights_len = learner.weights().to_bytes().len();
+    let mut weights = shm::ShmWeightsTx::open(&args.run, weights_len)?;
+    let mut progress = Progress::new(&args.out, config.steps, args.quiet, None, true)?;
+    let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
+    let every = config.checkpoint_every;
+    let out = args.out.clone();
+    let stopping = || stop.load(Ordering::Relaxed);
+    let intake = pofd_learner::runner::run(
+        &mut learner,
+        &mut gatherer,
+        &mut chunks,
+        &mut weights,
+        Hooks {
+            on_iteration: &mut |learner, m, _| {
+                let result = progress.record(learner, m).and_then(|_| {
+                    if m.iteration.is_multiple_of(every) {
+                        save(learner, &out.join("latest.ckpt"))?;
+                    }
+                    Ok(())
+                });
+                result.map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))
+            },
+            stop: &stopping,
+        },
+    )?;
+    save(&learner, &latest)?;
+    if !args.quiet {
+        eprintln!(
+            "learner: chunks accepted {}, stale {}, invalid {}, foreign {}, lost {}{}",
+            intake.accepted,
+            intake.stale,
+            intake.invalid,
+            intake.foreign,
+            intake.lost,
+            gatherer
+                .last_refusal
+                .as_ref()
+                .map(|r| format!(" (last refusal: {r})"))
+                .unwrap_or_default()
+        );
+    }
+    anyhow::ensure!(
+        learner.is_done(),
+        "stopped at iteration {}, {} env steps; {} holds it",
+        learner.iteration(),
+        learner.env_steps(),
+        latest.display()
+    );
+    progress.finish(&learner, &args.out)?;
+    Ok(())
+}
+
+#[derive(clap::Args, Clone)]
+pub struct ActorArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    #[arg(long)]
+    run: String,
+    /// This actor's number (its seed is the config's seed plus it).
+    #[arg(long, default_value_t = 0)]
+    actor_id: u32,
+    /// Envs this actor steps (default: the config's); the learner's batch stays the config's.
+    #[arg(long = "actor-envs", value_name = "E")]
+    actor_envs: Option<usize>,
+    /// The learner's max policy lag: at most lag + 1 chunks per policy version (0: wait
+    /// for every update, deterministic).
+    #[arg(long, default_value_t = 1)]
+    max_lag: u64,
+    #[arg(long, hide = true)]
+    supervised: bool,
+}
+
+pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args.config)?;
+    let sparse = sparse_spec(&config)?;
+    config.clone().check()?;
+    pofd_transport::check_run_id(&args.run)?;
+    let envs = args.actor_envs.unwrap_or(config.envs);
+    anyhow::ensure!(
+        (1..=4096).contains(&envs),
+        "--actor-envs must be in 1..=4096, got {envs}"
+    );
+    let stop = shutdown_flag(args.supervised);
+    let venv = VecEnv::new(&config.env, sparse.as_ref(), envs)?;
+    let spec = venv.spec();
+    let seed = config
+        .seed
+        .wrapping_add(u64::from(args.actor_id) * 1_000_003);
+    let mut rollout = Rollout::new(venv, seed, args.actor_id)?;
+    let chunk_bytes = wire::encoded_len(
+        config.ppo.rollout_steps,
+        envs,
+        spec.obs_dim,
+        spec.action_dim(),
+    );
+    let mut chunks = shm::ShmChunkTx::open(&args.run, args.actor_id, chunk_bytes)?;
+    let mut weights = shm::ShmWeightsRx::open(&args.run, args.actor_id)?;
+    let opts = ActorOptions {
+        header: ChunkHeader {
+            run_id: args.run.clone(),
+            env_id: spec.id.into(),
+        },
+        rollout_steps: config.ppo.rollout_steps,
+        max_lag: args.max_lag,
+        backend: config.backend,
+    };
+    let stats = runner::run(
+        &mut rollout,
+        spec,
+        &mut weights,
+        &mut chunks,
+        &opts,
+        &|| stop.load(Ordering::Relaxed),
+    )?;
+    eprintln!(
+        "actor {}: {} chunks sent, {} unheard, newest policy version {}",
+        args.actor_id, stats.chunks_sent, stats.chunks_unheard, stats.newest_version
+    );
+    Ok(())
+}
+
+#[derive(clap::Args, Clone)]
+pub struct UpArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Actor processes: a number, or `auto` (one per core left after the learner).
+    #[arg(long, default_value = "auto")]
+    actors: String,
+    /// Run id (default: the preset or env name and the start time).
+    #[arg(long)]
+    run: Option<String>,
+    /// Run directory (default runs/RUN).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Oldest policy version a chunk may have acted with, behind the current one (0: every
+    /// chunk acted with the newest policy).
+    #[arg(long, default_value_t = 1)]
+    max_lag: u64,
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// A supervised child: how to start it, and its restarts.
+struct Supervised {
+    name: String,
+    args: Vec<String>,
+    child: Option<Child>,
+    started: Instant,
+    restarts: u32,
+    /// Failures in a row within `QUICK_FAILURE` of starting: a child that cannot start
+    /// (bad config, missing library) is not restarted forever.
+    quick_failures: u32,
+    next_start: Instant,
+}
+
+const QUICK_FAILURE: Duration = Duration::from_secs(5);
+const MAX_QUICK_FAILURES: u32 = 5;
+
+impl Supervised {
+    fn new(name: String, args: Vec<String>) -> Supervised {
+        Supervised {
+            name,
+            args,
+            child: None,
+            started: Instant::now(),
+            restarts: 0,
+            quick_failures: 0,
+            next_start: Instant::now(),
+        }
+    }
+}
+
+impl Supervised {
+    fn start(&mut self, quiet: bool) -> anyhow::Result<()> {
+        let exe = std::env::current_exe()?;
+        let mut cmd = Command::new(exe);
+        cmd.args(&self.args).stdin(Stdio::null());
+        if quiet {
+            cmd.stderr(Stdio::null());
+        }
+        self.child = Some(
+            cmd.spawn()
+                .with_context(|| format!("cannot start {}", self.name))?,
+        );
+        self.started = Instant::now();
+        Ok(())
+    }
+
+    fn terminate(&mut self) {
+        if let Some(child) = &mut self.child {
+            // SIGTERM first (graceful), then SIGKILL after a grace period.
+            let _ = Command::new("kill")
+                .args(["-TERM", &child.id().to_string()])
+                .status();
+            let deadline = Instant::now() + Duration::from_secs(10);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = child.try_wait() {
+                    self.child = None;
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+            self.child = None;
+        }
+    }
+}
+
+fn actor_count(spec: &str) -> anyhow::Result<usize> {
+    if spec == "auto" {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        return Ok((cores - 1).max(1));
+    }
+    let n: usize = spec
+        .parse()
+        .map_err(|_| anyhow::anyhow!("--actors `{spec}`: a number or `auto`"))?;
+    anyhow::ensure!(
+        (1..=shm::MAX_ACTORS).contains(&n),
+        "--actors must be in 1..={}",
+        shm::MAX_ACTORS
+    );
+    Ok(n)
+}
+
+pub fn up(args: &UpArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args.config)?;
+    config.clone().check()?;
+    load_demos(&config)?;
+    let n = actor_count(&args.actors)?;
+    let base = args
+        .config
+        .preset
+        .clone()
+        .unwrap_or_else(|| config.env.to_lowercase().replace(['.', '_'], "-"));
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_secs();
+    let run = args
+        .run
+        .clone()
+        .unwrap_or_else(|| format!("{base}-{stamp}"));
+    pofd_transport::check_run_id(&run)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    // Envs are shared out among the actors, rounded up so that one chunk from each fills
+    // a batch (with max lag 0 an actor sends one chunk per version).
+    let per_actor = config.envs.div_ceil(n);
+    let lag_flags = vec!["--max-lag".to_string(), args.max_lag.to_string()];
+    let learner_dir = out.clone();
+    let config_path = out.join("up.toml");
+    std::fs::write(&config_path, toml::to_string(&config)?)?;
+    let config_flags = vec!["--config".to_string(), config_path.display().to_string()];
+    let mut children = vec![Supervised::new(
+        "learner".into(),
+        [
+            vec!["learner".into(), "--run".into(), run.clone()],
+            config_flags.clone(),
+            lag_flags.clone(),
+            vec![
+                "--out".into(),
+                learner_dir.display().to_string(),
+                "--supervised".into(),
+            ],
+        ]
+        .concat(),
+    )];
+    for i in 0..n {
+        children.push(Supervised::new(
+            format!("actor {i}"),
+            [
+                vec![
+                    "actor".into(),
+                    "--run".into(),
+                    run.clone(),
+                    "--actor-id".into(),
+                    i.to_string(),
+                    "--actor-envs".into(),
+                    per_actor.to_string(),
+                ],
+                config_flags.clone(),
+                lag_flags.clone(),
+                vec!["--supervised".into()],
+            ]
+            .concat(),
+        ));
+    }
+    if !args.quiet {
+        eprintln!(
+            "pofd up: run {run}, {} on {}, learner + {n} actors x {per_actor} envs, in {}",
+            format!("{:?}", config.algo).to_lowercase(),
+            config.env,
+            out.display()
+        );
+    }
+    let stop = shutdown_flag(false);
+    let result = supervise(&mut children, &stop, args.quiet);
+    for c in children.iter_mut().rev() {
+        c.terminate();
+    }
+    shm::remove_stale()?;
+    match result? {
+        Outcome::Finished => {
+            if !args.quiet {
+                eprintln!("pofd up: done; {}", out.display());
+            }
+            Ok(())
+        }
+        Outcome::Interrupted => anyhow::bail!(
+            "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags",
+            out.display()
+        ),
+    }
+}
+
+enum Outcome {
+    Finished,
+    Interrupted,
+}
+
+/// Starts every child, restarts crashed ones with exponential backoff (0.5 s doubling to
+/// 10 s), and returns when the learner has finished or on Ctrl-C / SIGTERM.
+fn supervise(
+    children: &mut [Supervised],
+    stop: &AtomicBool,
+    quiet: bool,
+) -> anyhow::Result<Outcome> {
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok(Outcome::Interrupted);
+        }
+        for (i, c) in children.iter_mut().enumerate() {
+            if c.child.is_none() {
+                if Instant::now() >= c.next_start {
+                    c.start(quiet && i > 0)?;
+                }
+                continue;
+            }
+            let status = c.child.as_mut().expect("running").try_wait()?;
+            let Some(status) = status else { continue };
+            c.child = None;
+            if i == 0 && status.success() {
+                return Ok(Outcome::Finished);
+            }
+            if c.started.elapsed() < QUICK_FAILURE {
+                c.quick_failures += 1;
+                anyhow::ensure!(
+                    c.quick_failures < MAX_QUICK_FAILURES,
+                    "{} failed {MAX_QUICK_FAILURES} times in a row right after starting ({status}); its error is above",
+                    c.name
+                );
+            } else {
+                c.quick_failures = 0;
+            }
+            c.restarts += 1;
+            let backoff =
+                Duration::from_millis(500 * (1 << c.restarts.min(5))).min(Duration::from_secs(10));
+            c.next_start = Instant::now() + backoff;
+            eprintln!(
+                "pofd up: {} exited ({status}); restart {} in {:.1} s",
+                c.name,
+                c.restarts,
+                backoff.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
