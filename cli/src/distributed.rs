@@ -1,6 +1,7 @@
 //! The distributed run on one host: `pofd learner` and `pofd actor` processes talking over
 //! iceoryx2 shared memory, and `pofd up`, which starts and supervises them.
 
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
@@ -11,13 +12,16 @@ use anyhow::Context;
 use pofd_actor::VecEnv;
 use pofd_actor::rollout::Rollout;
 use pofd_actor::runner::{self, ActorOptions};
+use pofd_core::demo::Demonstration;
 use pofd_core::wire::{self, ChunkHeader};
-use pofd_learner::Learner;
 use pofd_learner::checkpoint::Checkpoint;
+use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
 use pofd_learner::runner::{Gatherer, Hooks};
+use pofd_learner::{Learner, TrainConfig};
 use pofd_transport::shm;
 
-use crate::train::{ConfigArgs, Progress, load_demos, resolve_config, save, sparse_spec};
+use crate::store_link::{STORE_PREFIX, StoreLink};
+use crate::train::{ConfigArgs, Progress, load_demos, resolve_config, sparse_spec};
 
 /// Set by SIGINT or SIGTERM, or when the process that started this one is gone (so a
 /// killed supervisor never leaves orphans behind).
@@ -56,13 +60,21 @@ fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
 pub struct LearnerArgs {
     #[command(flatten)]
     config: ConfigArgs,
-    /// The run id: names the shared-memory services and the run directory's checkpoints.
+    /// The run id: names the shared-memory services and the run's checkpoints.
     #[arg(long)]
     run: String,
-    /// The run directory (metrics.jsonl, latest.ckpt, final.ckpt); a restarted learner
-    /// resumes from its latest.ckpt.
+    /// The run directory (metrics.jsonl, latest.ckpt, final.ckpt).
     #[arg(long)]
     out: PathBuf,
+    /// The demo store: demonstrations named `store:ID` come from it, checkpoints go to it,
+    /// and a restarted learner resumes from the run's newest one there (without a store:
+    /// from DIR/latest.ckpt).
+    #[arg(long)]
+    store: Option<String>,
+    /// Address of the PolicyService (port 0 picks one; the address is written to
+    /// DIR/policy.addr).
+    #[arg(long, default_value = "127.0.0.1:50052")]
+    listen: SocketAddr,
     /// Oldest policy version a chunk may have acted with, behind the current one.
     #[arg(long, default_value_t = 1)]
     max_lag: u64,
@@ -73,42 +85,103 @@ pub struct LearnerArgs {
     supervised: bool,
 }
 
+/// The demonstrations of a config, from the store when it names one there.
+fn learner_demos(
+    config: &TrainConfig,
+    store: Option<&mut StoreLink>,
+) -> anyhow::Result<Option<Demonstration>> {
+    let Some(id) = config
+        .demos
+        .as_deref()
+        .and_then(|d| d.strip_prefix(STORE_PREFIX))
+    else {
+        return load_demos(config);
+    };
+    let store = store.ok_or_else(|| {
+        anyhow::anyhow!("demos = `{STORE_PREFIX}{id}` needs a demo store: pass --store URL")
+    })?;
+    let demo = store.demo(id)?;
+    anyhow::ensure!(
+        demo.env_id == config.env,
+        "demonstration `{id}` is of {}, the run trains {}",
+        demo.env_id,
+        config.env
+    );
+    Ok(Some(demo))
+}
+
+/// Writes the local latest checkpoint and, with a store, uploads it.
+fn checkpoint(
+    learner: &Learner,
+    path: &std::path::Path,
+    store: Option<&mut StoreLink>,
+    run: &str,
+) -> anyhow::Result<()> {
+    let ckpt = learner.checkpoint()?;
+    ckpt.save(path)?;
+    if let Some(store) = store {
+        store.put_checkpoint(run, &ckpt)?;
+    }
+    Ok(())
+}
+
 pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let mut config = resolve_config(&args.config)?;
     if config.checkpoint_every == 0 {
         config.checkpoint_every = 10;
     }
+    pofd_transport::check_run_id(&args.run)?;
     let stop = shutdown_flag(args.supervised);
-    let demos = load_demos(&config)?;
+    let mut store = args.store.as_deref().map(StoreLink::connect).transpose()?;
+    let demos = learner_demos(&config, store.as_mut())?;
     let params = config.clone().check()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
     let latest = args.out.join("latest.ckpt");
-    let mut learner = if latest.exists() {
-        let ckpt = Checkpoint::load(&latest)?;
-        let l = Learner::resume(params, &ckpt, demos.as_ref())?;
-        if !args.quiet {
-            eprintln!(
-                "learner: resumed run {} at iteration {}, {} env steps",
-                args.run,
-                l.iteration(),
-                l.env_steps()
-            );
+    let resume_from = match store.as_mut() {
+        Some(s) => s.newest_checkpoint(&args.run)?,
+        None => None,
+    };
+    let resume_from = match resume_from {
+        Some(c) => Some(c),
+        None if latest.exists() => Some(Checkpoint::load(&latest)?),
+        None => None,
+    };
+    let mut learner = match &resume_from {
+        Some(ckpt) => {
+            let l = Learner::resume(params, ckpt, demos.as_ref())?;
+            truncate_metrics(&args.out.join("metrics.jsonl"), l.iteration())?;
+            if !args.quiet {
+                eprintln!(
+                    "learner: resumed run {} at iteration {}, {} env steps",
+                    args.run,
+                    l.iteration(),
+                    l.env_steps()
+                );
+            }
+            l
         }
-        l
-    } else {
-        Learner::new(params, demos.as_ref())?
+        None => Learner::new(params, demos.as_ref())?,
     };
     shm::remove_stale()?;
     let spec = pofd_core::env::spec(&config.env)?;
+    let live = LivePolicy::new(Snapshot::of(&learner));
+    let algo = format!("{:?}", config.algo).to_lowercase();
+    let endpoint = PolicyEndpoint::start(
+        args.listen,
+        PolicyServer::new(&args.run, &algo, spec, config.backend, &live),
+    )?;
+    std::fs::write(args.out.join("policy.addr"), endpoint.addr.to_string())?;
+    if !args.quiet {
+        eprintln!("learner: PolicyService on http://{}", endpoint.addr);
+    }
     let mut chunks = shm::ShmChunkRx::open(&args.run)?;
     let weights_len = learner.weights().to_bytes().len();
     let mut weights = shm::ShmWeightsTx::open(&args.run, weights_len)?;
     let mut progress = Progress::new(&args.out, config.steps, args.quiet, None, true)?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
     let every = config.checkpoint_every;
-    let out = args.out.clone();
     let stopping = || stop.load(Ordering::Relaxed);
     let intake = pofd_learner::runner::run(
         &mut learner,
@@ -117,9 +190,10 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         &mut weights,
         Hooks {
             on_iteration: &mut |learner, m, _| {
+                live.publish(Snapshot::of(learner));
                 let result = progress.record(learner, m).and_then(|_| {
                     if m.iteration.is_multiple_of(every) {
-                        save(learner, &out.join("latest.ckpt"))?;
+                        checkpoint(learner, &latest, store.as_mut(), &args.run)?;
                     }
                     Ok(())
                 });
@@ -128,7 +202,8 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
             stop: &stopping,
         },
     )?;
-    save(&learner, &latest)?;
+    checkpoint(&learner, &latest, store.as_mut(), &args.run)?;
+    drop(endpoint);
     if !args.quiet {
         eprintln!(
             "learner: chunks accepted {}, stale {}, invalid {}, foreign {}, lost {}{}",
@@ -152,6 +227,33 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         latest.display()
     );
     progress.finish(&learner, &args.out)?;
+    let png = args.out.join("learning-curve.png");
+    crate::plot::curve(&args.out, &png, &args.run)?;
+    if !args.quiet {
+        eprintln!("learner: learning curve {}", png.display());
+    }
+    Ok(())
+}
+
+/// A resumed run's metrics keep the rows up to its checkpoint: the iterations after it
+/// are trained again.
+fn truncate_metrics(path: &std::path::Path, iteration: usize) -> anyhow::Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|line| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i as usize <= iteration)
+        })
+        .map(|line| format!("{line}\n"))
+        .collect();
+    let tmp = path.with_extension("jsonl.partial");
+    std::fs::write(&tmp, kept)?;
+    std::fs::rename(&tmp, path)?;
     Ok(())
 }
 
@@ -234,9 +336,18 @@ pub struct UpArgs {
     /// Run id (default: the preset or env name and the start time).
     #[arg(long)]
     run: Option<String>,
-    /// Run directory (default runs/RUN).
+    /// Run directory (default runs/RUN; the demo store's data is in DIR/store).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Use this demo store instead of starting one.
+    #[arg(long)]
+    store: Option<String>,
+    /// Address of the demo store `pofd up` starts (port 0: a free one).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    store_listen: SocketAddr,
+    /// Address of the learner's PolicyService (port 0: a free one).
+    #[arg(long, default_value = "127.0.0.1:50052")]
+    policy_listen: SocketAddr,
     /// Oldest policy version a chunk may have acted with, behind the current one (0: every
     /// chunk acted with the newest policy).
     #[arg(long, default_value_t = 1)]
@@ -256,6 +367,8 @@ struct Supervised {
     /// (bad config, missing library) is not restarted forever.
     quick_failures: u32,
     next_start: Instant,
+    /// Its successful exit ends the run (the learner).
+    finishes_run: bool,
 }
 
 const QUICK_FAILURE: Duration = Duration::from_secs(5);
@@ -271,7 +384,13 @@ impl Supervised {
             restarts: 0,
             quick_failures: 0,
             next_start: Instant::now(),
+            finishes_run: false,
         }
+    }
+
+    fn finishing_the_run(mut self) -> Supervised {
+        self.finishes_run = true;
+        self
     }
 }
 
@@ -280,6 +399,9 @@ impl Supervised {
         let exe = std::env::current_exe()?;
         let mut cmd = Command::new(exe);
         cmd.args(&self.args).stdin(Stdio::null());
+        if !self.finishes_run {
+            cmd.stdout(Stdio::null());
+        }
         if quiet {
             cmd.stderr(Stdio::null());
         }
@@ -328,10 +450,27 @@ fn actor_count(spec: &str) -> anyhow::Result<usize> {
     Ok(n)
 }
 
+/// Port 0 becomes a free port now, so that a restarted child keeps its address.
+fn fixed_port(addr: SocketAddr) -> anyhow::Result<SocketAddr> {
+    if addr.port() != 0 {
+        return Ok(addr);
+    }
+    let probe = std::net::TcpListener::bind(addr)
+        .with_context(|| format!("cannot find a free port on {}", addr.ip()))?;
+    Ok(probe.local_addr()?)
+}
+
+fn flags(pairs: &[(&str, String)]) -> Vec<String> {
+    pairs
+        .iter()
+        .flat_map(|(k, v)| [format!("--{k}"), v.clone()])
+        .collect()
+}
+
 pub fn up(args: &UpArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args.config)?;
+    let mut config = resolve_config(&args.config)?;
     config.clone().check()?;
-    load_demos(&config)?;
+    let demos = load_demos(&config)?;
     let n = actor_count(&args.actors)?;
     let base = args
         .config
@@ -351,58 +490,96 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&run));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    // Envs are shared out among the actors, rounded up so that one chunk from each fills
-    // a batch (with max lag 0 an actor sends one chunk per version).
-    let per_actor = config.envs.div_ceil(n);
-    let lag_flags = vec!["--max-lag".to_string(), args.max_lag.to_string()];
-    let learner_dir = out.clone();
-    let config_path = out.join("up.toml");
-    std::fs::write(&config_path, toml::to_string(&config)?)?;
-    let config_flags = vec!["--config".to_string(), config_path.display().to_string()];
-    let mut children = vec![Supervised::new(
-        "learner".into(),
-        [
-            vec!["learner".into(), "--run".into(), run.clone()],
-            config_flags.clone(),
-            lag_flags.clone(),
-            vec![
-                "--out".into(),
-                learner_dir.display().to_string(),
-                "--supervised".into(),
-            ],
+    let policy_addr = fixed_port(args.policy_listen)?;
+    let mut children = Vec::new();
+    let store_url = match &args.store {
+        Some(url) => url.clone(),
+        None => {
+            let addr = fixed_port(args.store_listen)?;
+            let data = out.join("store");
+            let mut store = Supervised::new(
+                "demo store".into(),
+                [
+                    vec!["demo-store".to_string()],
+                    flags(&[
+                        ("listen", addr.to_string()),
+                        ("data", data.display().to_string()),
+                    ]),
+                ]
+                .concat(),
+            );
+            store.start(args.quiet)?;
+            children.push(store);
+            format!("http://{addr}")
+        }
+    };
+    let stop = shutdown_flag(false);
+    let result = (|| {
+        // The preset's demonstration goes into the store (idempotent: the same content keeps
+        // its id), and the learner reads it from there.
+        if let Some(demo) = &demos {
+            let mut store = StoreLink::connect_within(&store_url, Duration::from_secs(20))
+                .with_context(|| format!("the demo store at {store_url} did not come up"))?;
+            let id = store.put_demo(demo)?;
+            config.demos = Some(format!("{STORE_PREFIX}{id}"));
+        }
+        let config_path = out.join("up.toml");
+        std::fs::write(&config_path, toml::to_string(&config)?)?;
+        std::fs::write(
+            out.join("endpoints.json"),
+            serde_json::to_string_pretty(&serde_json::json!({
+                "run": run, "store": store_url, "policy": format!("http://{policy_addr}"),
+            }))?,
+        )?;
+        // Envs are shared out among the actors, rounded up so that one chunk from each fills
+        // a batch (with max lag 0 an actor sends one chunk per version).
+        let per_actor = config.envs.div_ceil(n);
+        let common = flags(&[
+            ("run", run.clone()),
+            ("config", config_path.display().to_string()),
+            ("max-lag", args.max_lag.to_string()),
+        ]);
+        let learner = [
+            vec!["learner".to_string()],
+            common.clone(),
+            flags(&[
+                ("out", out.display().to_string()),
+                ("store", store_url.clone()),
+                ("listen", policy_addr.to_string()),
+            ]),
+            vec!["--supervised".into()],
+            if args.quiet {
+                vec!["--quiet".into()]
+            } else {
+                vec![]
+            },
         ]
-        .concat(),
-    )];
-    for i in 0..n {
-        children.push(Supervised::new(
-            format!("actor {i}"),
-            [
-                vec![
-                    "actor".into(),
-                    "--run".into(),
-                    run.clone(),
-                    "--actor-id".into(),
-                    i.to_string(),
-                    "--actor-envs".into(),
-                    per_actor.to_string(),
-                ],
-                config_flags.clone(),
-                lag_flags.clone(),
+        .concat();
+        children.push(Supervised::new("learner".into(), learner).finishing_the_run());
+        for i in 0..n {
+            let actor = [
+                vec!["actor".to_string()],
+                common.clone(),
+                flags(&[
+                    ("actor-id", i.to_string()),
+                    ("actor-envs", per_actor.to_string()),
+                ]),
                 vec!["--supervised".into()],
             ]
-            .concat(),
-        ));
-    }
-    if !args.quiet {
-        eprintln!(
-            "pofd up: run {run}, {} on {}, learner + {n} actors x {per_actor} envs, in {}",
-            format!("{:?}", config.algo).to_lowercase(),
-            config.env,
-            out.display()
-        );
-    }
-    let stop = shutdown_flag(false);
-    let result = supervise(&mut children, &stop, args.quiet);
+            .concat();
+            children.push(Supervised::new(format!("actor {i}"), actor));
+        }
+        if !args.quiet {
+            eprintln!(
+                "pofd up: run {run}, {} on {}, learner + {n} actors x {per_actor} envs, store {store_url}, policy http://{policy_addr}, in {}",
+                format!("{:?}", config.algo).to_lowercase(),
+                config.env,
+                out.display()
+            );
+        }
+        supervise(&mut children, &stop, args.quiet)
+    })();
+    // Actors first, the store last: the learner's final checkpoint goes to it.
     for c in children.iter_mut().rev() {
         c.terminate();
     }
@@ -437,17 +614,17 @@ fn supervise(
         if stop.load(Ordering::Relaxed) {
             return Ok(Outcome::Interrupted);
         }
-        for (i, c) in children.iter_mut().enumerate() {
+        for c in children.iter_mut() {
             if c.child.is_none() {
                 if Instant::now() >= c.next_start {
-                    c.start(quiet && i > 0)?;
+                    c.start(quiet)?;
                 }
                 continue;
             }
             let status = c.child.as_mut().expect("running").try_wait()?;
             let Some(status) = status else { continue };
             c.child = None;
-            if i == 0 && status.success() {
+            if c.finishes_run && status.success() {
                 return Ok(Outcome::Finished);
             }
             if c.started.elapsed() < QUICK_FAILURE {

@@ -7,9 +7,11 @@ mod distributed;
 mod envs;
 mod eval;
 mod plot;
+mod policy;
 mod presets;
 mod record;
 mod store;
+mod store_link;
 mod train;
 
 use std::process::ExitCode;
@@ -43,6 +45,11 @@ enum Command {
     /// Train with separate processes on this host: a learner and N actors over shared
     /// memory, supervised (restarted when they crash).
     Up(distributed::UpArgs),
+    /// Ask a live policy (a learner's PolicyService): info, act, watch.
+    Policy(policy::PolicyArgs),
+    /// The PolicyService alone, over a checkpoint (a file, or the newest of a run in a
+    /// demo store).
+    Serve(policy::ServeArgs),
     /// The learner process of a distributed run (started by `pofd up`).
     Learner(distributed::LearnerArgs),
     /// An actor process of a distributed run (started by `pofd up`).
@@ -82,6 +89,8 @@ fn main() -> ExitCode {
         Command::Presets => presets::list(),
         Command::Up(args) => distributed::up(&args),
         Command::Learner(args) => distributed::learner(&args),
+        Command::Policy(args) => policy::client(&args),
+        Command::Serve(args) => policy::serve(&args),
         Command::Actor(args) => distributed::actor(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),

@@ -114,6 +114,16 @@ fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
         .collect()
 }
 
+/// The learning curve of one run directory.
+pub fn curve(dir: &Path, png: &Path, title: &str) -> anyhow::Result<()> {
+    run(&PlotArgs {
+        dirs: vec![dir.to_path_buf()],
+        out: png.to_path_buf(),
+        sparse: false,
+        title: Some(title.to_string()),
+    })
+}
+
 pub fn run(args: &PlotArgs) -> anyhow::Result<()> {
     let runs = args
         .dirs

@@ -160,6 +160,10 @@ pub fn load_demos(config: &TrainConfig) -> anyhow::Result<Option<Demonstration>>
     let Some(name) = &config.demos else {
         return Ok(None);
     };
+    anyhow::ensure!(
+        !name.starts_with(crate::store_link::STORE_PREFIX),
+        "demos = `{name}` lives in a demo store: train with `pofd up` or `pofd learner --store URL`"
+    );
     let spec = pofd_core::env::spec(&config.env)?;
     let bytes = match name.strip_prefix("builtin:") {
         Some(builtin) => crate::demos::builtin(builtin)?.to_vec(),
@@ -382,7 +386,9 @@ impl Progress {
         self.reached = matches!((self.stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
         if self.tty {
             eprint!("\r{line}   ");
-        } else if !self.quiet && (m.iteration.is_multiple_of(10) || learner.is_done() || self.reached) {
+        } else if !self.quiet
+            && (m.iteration.is_multiple_of(10) || learner.is_done() || self.reached)
+        {
             eprintln!("{line}");
         }
         Ok(())

@@ -12,4 +12,6 @@ pub enum Error {
     Optimizer(String),
     #[error(transparent)]
     Transport(#[from] pofd_transport::Error),
+    #[error("policy service: {0}")]
+    Serve(String),
 }

@@ -257,6 +257,11 @@ impl Learner {
         self.env_steps
     }
 
+    /// Dense returns of the most recent training episodes.
+    pub fn recent_returns(&self) -> Vec<f64> {
+        self.recent.iter().map(|e| e.dense_return).collect()
+    }
+
     pub fn is_done(&self) -> bool {
         self.iteration >= self.params.iterations
     }
@@ -443,7 +448,7 @@ impl Learner {
                 iteration: self.iteration,
                 env_steps: self.env_steps,
                 policy_version: self.version,
-                recent_returns: self.recent.iter().map(|e| e.dense_return).collect(),
+                recent_returns: self.recent_returns(),
                 reward_moments: self.reward_scaler.moments.clone(),
             },
             weights: self.weights().to_bytes(),

@@ -10,6 +10,7 @@
 //!   distributed learner share it.
 //! - [`checkpoint`]: learner state to and from a file.
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
+//! - [`policy_service`]: the live policy over gRPC (info, act, watch), fed by the loop.
 
 pub mod bc;
 pub mod checkpoint;
@@ -17,6 +18,7 @@ pub mod config;
 mod error;
 pub mod gae;
 pub mod learner;
+pub mod policy_service;
 pub mod ppo;
 pub mod runner;
 
