@@ -288,6 +288,8 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
         "--actor-envs must be in 1..=4096, got {envs}"
     );
     let stop = shutdown_flag(args.supervised);
+    // A restarted actor cleans up after the one that was killed.
+    shm::remove_stale()?;
     let venv = VecEnv::new(&config.env, sparse.as_ref(), envs)?;
     let spec = venv.spec();
     let seed = config

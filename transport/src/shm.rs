@@ -94,6 +94,23 @@ pub fn remove_stale() -> Result<usize, Error> {
     Ok(n)
 }
 
+/// The names of run `run`'s services that exist now (none once the run has ended and its
+/// dead nodes are cleaned).
+pub fn services_of(run: &str) -> Result<Vec<String>, Error> {
+    quiet_logs();
+    let prefix = format!("pofd/{run}/");
+    let mut names = Vec::new();
+    iceoryx2::service::ipc::Service::list(Config::global_config(), |service| {
+        let name = service.static_details.name().to_string();
+        if name.starts_with(&prefix) {
+            names.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(shm("service list"))?;
+    Ok(names)
+}
+
 type ChunkService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, [u8], ()>;
 
 fn chunk_service(node: &Node<Ipc>, run: &str) -> Result<ChunkService, Error> {

@@ -1,0 +1,134 @@
+//! What the end-to-end tests share: the `pofd` binary of this build, the processes a
+//! process started (from /proc), and waiting for files and conditions.
+//!
+//! The binary is the one cargo builds beside the test executables (`cargo nextest run
+//! --workspace` builds it for the cli crate's own tests).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// `target/<profile>/pofd`, next to `target/<profile>/deps/<this test>`.
+pub fn pofd_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let bin = exe
+        .parent()
+        .and_then(Path::parent)
+        .map(|profile| profile.join("pofd"))
+        .expect("target directory");
+    assert!(
+        bin.exists(),
+        "{} is missing: build it first (cargo build --release -p pofd) or run the whole workspace",
+        bin.display()
+    );
+    bin
+}
+
+pub fn pofd() -> Command {
+    Command::new(pofd_bin())
+}
+
+/// Runs pofd to completion; panics with its stderr when it fails.
+pub fn pofd_ok(args: &[&str]) -> std::process::Output {
+    let out = pofd().args(args).output().expect("pofd runs");
+    assert!(
+        out.status.success(),
+        "pofd {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// Direct children of `pid` with their command lines.
+pub fn children(pid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return out;
+    };
+    for task in tasks.flatten() {
+        let Ok(list) = std::fs::read_to_string(task.path().join("children")) else {
+            continue;
+        };
+        for child in list
+            .split_whitespace()
+            .filter_map(|c| c.parse::<u32>().ok())
+        {
+            let cmdline = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+            let cmdline = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            out.push((child, cmdline));
+        }
+    }
+    out
+}
+
+/// The child of `pid` whose command line contains every one of `words`.
+pub fn child_with(pid: u32, words: &[&str]) -> Option<u32> {
+    children(pid)
+        .into_iter()
+        .find(|(_, cmd)| words.iter().all(|w| cmd.contains(w)))
+        .map(|(p, _)| p)
+}
+
+pub fn alive(pid: u32) -> bool {
+    // A zombie has exited: only its parent's wait is missing.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .map(|s| {
+            !s.rsplit(')')
+                .next()
+                .unwrap_or("")
+                .trim_start()
+                .starts_with('Z')
+        })
+        .unwrap_or(false)
+}
+
+pub fn kill(pid: u32, signal: &str) {
+    let ok = Command::new("kill")
+        .args([&format!("-{signal}"), &pid.to_string()])
+        .status()
+        .expect("kill runs")
+        .success();
+    assert!(ok, "kill -{signal} {pid}");
+}
+
+/// Polls `f` every 20 ms until it gives a value or `timeout` passes.
+pub fn wait_for<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The metrics rows written so far.
+pub fn metrics(dir: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// The newest iteration in the metrics.
+pub fn last_iteration(dir: &Path) -> u64 {
+    metrics(dir)
+        .last()
+        .and_then(|m| m["iteration"].as_u64())
+        .unwrap_or(0)
+}
+
+/// A fresh scratch directory for one test.
+pub fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("pofd-e2e-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// The shared-memory services of `run` that still exist.
+pub fn services_of(run: &str) -> Vec<String> {
+    pofd_transport::shm::services_of(run).expect("iceoryx2 service list")
+}

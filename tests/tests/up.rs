@@ -1,0 +1,169 @@
+//! `pofd up` end to end: a demo store, a learner and two actors as real processes on this
+//! host, over real shared memory and real gRPC, through crashes.
+
+use std::io::{BufRead, BufReader};
+use std::process::Stdio;
+use std::time::Duration;
+
+use pofd_e2e::*;
+
+fn act_version(policy: &str) -> Option<u64> {
+    let out = pofd()
+        .args([
+            "policy",
+            "--learner",
+            policy,
+            "--json",
+            "act",
+            "--obs",
+            "0.01,0,0.02,0",
+        ])
+        .output()
+        .ok()?;
+    if !out.status.success() {
+        return None; // the learner is restarting
+    }
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).ok()?;
+    let action = v["actions"][0][0].as_f64()?;
+    assert!(action == 0.0 || action == 1.0, "a CartPole action: {v}");
+    v["version"].as_u64()
+}
+
+#[test]
+fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
+    let dir = scratch("up");
+    let run = format!("e2e-up-{}", std::process::id());
+    let mut up = pofd()
+        .args([
+            "up",
+            "--preset",
+            "cartpole-sparse",
+            "--actors",
+            "2",
+            "--run",
+            &run,
+            "--store-listen",
+            "127.0.0.1:0",
+            "--policy-listen",
+            "127.0.0.1:0",
+            "--out",
+        ])
+        .arg(&dir)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("pofd up starts");
+    let up_pid = up.id();
+    // Keep its log (progress, restarts, the learner's resume line) for the assertions.
+    let stderr = up.stderr.take().unwrap();
+    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let reader = {
+        let log = log.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).split(b'\n').flatten() {
+                let text = String::from_utf8_lossy(&line).into_owned();
+                for part in text.split('\r') {
+                    log.lock().unwrap().push(part.to_string());
+                }
+            }
+        })
+    };
+    let endpoints: serde_json::Value = wait_for(Duration::from_secs(60), "endpoints.json", || {
+        serde_json::from_str(&std::fs::read_to_string(dir.join("endpoints.json")).ok()?).ok()
+    });
+    let policy = endpoints["policy"].as_str().unwrap().to_string();
+
+    // The live policy answers with increasing versions while the run trains.
+    let mut versions = Vec::new();
+    wait_for(Duration::from_secs(120), "three policy versions", || {
+        if let Some(v) = act_version(&policy) {
+            if versions.last() != Some(&v) {
+                versions.push(v);
+            }
+        }
+        (versions.len() >= 3 && last_iteration(&dir) >= 100).then_some(())
+    });
+    assert!(
+        versions.windows(2).all(|w| w[0] < w[1]),
+        "versions answered in order: {versions:?}"
+    );
+
+    // SIGKILL of one actor: the run goes on and the supervisor starts a new one.
+    let actor = child_with(up_pid, &["actor", "--actor-id 1"]).expect("actor 1 runs");
+    kill(actor, "KILL");
+    let before = last_iteration(&dir);
+    let restarted = wait_for(Duration::from_secs(30), "a new actor 1", || {
+        child_with(up_pid, &["actor", "--actor-id 1"]).filter(|&p| p != actor)
+    });
+    wait_for(
+        Duration::from_secs(60),
+        "iterations after the actor kill",
+        || (last_iteration(&dir) >= before + 20).then_some(()),
+    );
+
+    // SIGKILL of the learner: its successor resumes from the newest checkpoint in the store.
+    let learner = child_with(up_pid, &["learner"]).expect("the learner runs");
+    wait_for(Duration::from_secs(60), "iteration 300", || {
+        (last_iteration(&dir) >= 300).then_some(())
+    });
+    kill(learner, "KILL");
+    let killed_at = last_iteration(&dir);
+    let status = wait_for(Duration::from_secs(300), "pofd up to finish", || {
+        up.try_wait().unwrap()
+    });
+    reader.join().unwrap();
+    let log = log.lock().unwrap().clone();
+    let tail = log[log.len().saturating_sub(30)..].join("\n");
+    assert!(status.success(), "pofd up failed:\n{tail}");
+    assert!(
+        log.iter()
+            .any(|l| l.contains("actor 1 exited") && l.contains("signal: 9")),
+        "the supervisor saw the actor die:\n{tail}"
+    );
+    let resumed: u64 = log
+        .iter()
+        .find_map(|l| {
+            l.strip_prefix(&format!("learner: resumed run {run} at iteration "))
+                .and_then(|rest| rest.split(',').next())
+                .and_then(|n| n.parse().ok())
+        })
+        .unwrap_or_else(|| panic!("no resume line:\n{tail}"));
+    assert!(
+        resumed + 10 >= killed_at && resumed <= killed_at && resumed >= 290,
+        "resumed at {resumed}, killed at {killed_at} (checkpoints every 10 iterations)"
+    );
+    // The counters continued: one row per iteration, in order, to the end.
+    let rows = metrics(&dir);
+    let iterations: Vec<u64> = rows
+        .iter()
+        .map(|m| m["iteration"].as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        iterations,
+        (1..=iterations.len() as u64).collect::<Vec<_>>()
+    );
+    let steps: Vec<u64> = rows
+        .iter()
+        .map(|m| m["env_steps"].as_u64().unwrap())
+        .collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]) && *steps.last().unwrap() >= 149_000);
+
+    // Nothing is left behind: no child processes, no shared memory of the run.
+    assert!(!alive(restarted) && !alive(learner));
+    assert!(children(up_pid).is_empty());
+    assert_eq!(services_of(&run), Vec::<String>::new());
+    assert!(dir.join("learning-curve.png").exists());
+
+    let eval = pofd_ok(&[
+        "eval",
+        "--checkpoint",
+        dir.join("final.ckpt").to_str().unwrap(),
+        "--episodes",
+        "100",
+        "--json",
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let mean = e["mean_return"].as_f64().unwrap();
+    println!("pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed: {mean}");
+    assert!(mean >= 475.0, "mean dense return {mean}");
+    std::fs::remove_dir_all(&dir).ok();
+}
