@@ -1,0 +1,113 @@
+//! What the learner loop does with chunks it cannot trust, over real iceoryx2 shared memory:
+//! wrong headers, wrong sizes, non-finite values, another run or env, too old. Each is
+//! dropped and counted; only the good chunks are trained on.
+
+use std::cell::Cell;
+use std::time::{Duration, Instant};
+
+use pofd_actor::VecEnv;
+use pofd_actor::rollout::Rollout;
+use pofd_core::chunk::Chunk;
+use pofd_core::wire::{self, ChunkHeader};
+use pofd_learner::runner::{Gatherer, Hooks, Intake};
+use pofd_learner::{Learner, TrainConfig};
+use pofd_transport::ChunkTx;
+use pofd_transport::shm::{ShmChunkRx, ShmChunkTx, ShmWeightsTx};
+
+fn header(run: &str, env: &str) -> ChunkHeader {
+    ChunkHeader {
+        run_id: run.into(),
+        env_id: env.into(),
+    }
+}
+
+/// Sends until the learner's subscriber is connected (iceoryx2 drops samples sent before).
+fn send(tx: &mut ShmChunkTx, bytes: &[u8]) {
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while tx.send(bytes).unwrap() == 0 {
+        assert!(Instant::now() < deadline, "no subscriber");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Runs the learner loop until one more update.
+fn one_iteration(
+    learner: &mut Learner,
+    gatherer: &mut Gatherer,
+    rx: &mut ShmChunkRx,
+    weights: &mut ShmWeightsTx,
+) -> Intake {
+    let target = learner.iteration() + 1;
+    let done = Cell::new(false);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let stop = || done.get() || Instant::now() > deadline;
+    pofd_learner::runner::run(
+        learner,
+        gatherer,
+        rx,
+        weights,
+        Hooks {
+            on_iteration: &mut |l, _, _| {
+                done.set(l.iteration() >= target);
+                Ok(())
+            },
+            stop: &stop,
+        },
+    )
+    .unwrap()
+}
+
+#[test]
+fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
+    let run = format!("intake-{}", std::process::id());
+    let config = TrainConfig {
+        envs: 2,
+        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
+    };
+    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let env = "CartPole-v1";
+    let mut rollout = Rollout::new(VecEnv::new(env, None, 2).unwrap(), 0, 0).unwrap();
+    let collect = |rollout: &mut Rollout, learner: &Learner, version: u64| -> Chunk {
+        let w = learner.weights();
+        rollout
+            .collect(&w.to_agent(&Default::default()), &w.normalizer, version, 32)
+            .unwrap()
+    };
+    let mut rx = ShmChunkRx::open(&run).unwrap();
+    let weights_len = learner.weights().to_bytes().len();
+    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
+    let mut gatherer = Gatherer::new(&run, env, 0);
+
+    let good = collect(&mut rollout, &learner, 0);
+    let bytes = wire::encode(&header(&run, env), &good);
+    send(&mut tx, b"not a chunk at all");
+    send(&mut tx, &bytes[..bytes.len() - 9]); // wrong sizes
+    let mut nan = good.clone();
+    nan.obs[5] = f32::NAN;
+    send(&mut tx, &wire::encode(&header(&run, env), &nan));
+    send(&mut tx, &wire::encode(&header("another-run", env), &good));
+    send(&mut tx, &wire::encode(&header(&run, "Pendulum-v1"), &good));
+    send(&mut tx, &bytes);
+    let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    assert_eq!(learner.iteration(), 1, "the good chunk trained: {intake:?}");
+    assert_eq!((intake.invalid, intake.foreign, intake.accepted), (3, 2, 1));
+    assert!(
+        gatherer
+            .last_refusal
+            .as_deref()
+            .unwrap()
+            .contains("Pendulum-v1"),
+        "{:?}",
+        gatherer.last_refusal
+    );
+
+    // With max lag 0, a chunk that acted with version 0 is too old for version 1.
+    let stale = collect(&mut rollout, &learner, 0);
+    let fresh = collect(&mut rollout, &learner, 1);
+    send(&mut tx, &wire::encode(&header(&run, env), &stale));
+    send(&mut tx, &wire::encode(&header(&run, env), &fresh));
+    let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    assert_eq!(learner.iteration(), 2);
+    assert_eq!((intake.stale, intake.accepted), (1, 2));
+}
