@@ -82,6 +82,9 @@ impl LivePolicy {
     }
 }
 
+/// An agent and the policy version it was built from.
+type VersionedAgent = (u64, Arc<Agent>);
+
 /// The service over the newest snapshot.
 pub struct PolicyServer {
     run_id: String,
@@ -90,7 +93,7 @@ pub struct PolicyServer {
     backend: pofd_core::Backend,
     live: watch::Receiver<Arc<Snapshot>>,
     /// The agent built from the newest weights, rebuilt when the version changes.
-    agent: Arc<Mutex<Option<(u64, Arc<Agent>)>>>,
+    agent: Arc<Mutex<Option<VersionedAgent>>>,
     fresh_seeds: Arc<AtomicU64>,
 }
 
@@ -146,7 +149,7 @@ impl PolicyService for PolicyServer {
         let req = request.into_inner();
         let dim = self.spec.obs_dim;
         let n = req.observations.len();
-        if n == 0 || n % dim != 0 {
+        if n == 0 || !n.is_multiple_of(dim) {
             return Err(invalid(format!(
                 "observations: {n} values is not a whole number of rows of {dim} (the observation size of {})",
                 self.spec.id

@@ -75,10 +75,10 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     // The live policy answers with increasing versions while the run trains.
     let mut versions = Vec::new();
     wait_for(Duration::from_secs(120), "three policy versions", || {
-        if let Some(v) = act_version(&policy) {
-            if versions.last() != Some(&v) {
-                versions.push(v);
-            }
+        if let Some(v) = act_version(&policy)
+            && versions.last() != Some(&v)
+        {
+            versions.push(v);
         }
         (versions.len() >= 3 && last_iteration(&dir) >= 100).then_some(())
     });
