@@ -12,6 +12,8 @@ pub enum BenchCommand {
     Backends(BackendBenchArgs),
     /// Demo store puts and gets per second and MB/s on loopback.
     Store(StoreBenchArgs),
+    /// `pofd up` with 1 and 2 actors against `pofd train`, the physics limit, the transports.
+    Up(crate::bench_up::UpBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -63,6 +65,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Train(args) => train_bench(args),
         BenchCommand::Backends(args) => backend_bench(args),
         BenchCommand::Store(args) => store_bench(args),
+        BenchCommand::Up(args) => crate::bench_up::run(args),
     }
 }
 
