@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
-# The main job, for now: list the environments, then train POfD on CartPole-v1 with the
-# paper's TYPE2 sparse reward from one poor demonstration (dense return 48), next to PPO on
-# the same reward, and evaluate both. Installs what is missing first.
+# The main job: `pofd up` on the embedded default preset (POfD on CartPole-v1 with the
+# paper's TYPE2 sparse reward, from one poor demonstration of dense return 48): a demo store,
+# a learner and actor processes on this host over shared memory; then evaluates the policy.
+# Installs what is missing first.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
@@ -10,11 +11,8 @@ target=${CARGO_TARGET_DIR:-target}
 pofd=$target/release/pofd
 "$pofd" envs
 echo
-out=$(mktemp -d)
-# About 25 s each.
-"$pofd" train --preset cartpole-sparse --seed 0 --out "$out/pofd"
-"$pofd" train --preset cartpole-sparse --algo ppo --seed 0 --out "$out/ppo"
-for algo in pofd ppo; do
-  printf '%s on the sparse reward: ' "$algo"
-  "$pofd" eval --checkpoint "$out/$algo/final.ckpt" --episodes 500 | head -1
-done
+out=${1:-runs/main-$(date +%Y%m%d-%H%M%S)}
+"$pofd" up --out "$out" "${@:2}"
+printf 'POfD on the sparse reward, 500 evaluation episodes: '
+"$pofd" eval --checkpoint "$out/final.ckpt" --episodes 500 | head -1
+echo "run directory: $out (metrics.jsonl, learning-curve.png, final.ckpt, store/)"

@@ -469,13 +469,20 @@ fn flags(pairs: &[(&str, String)]) -> Vec<String> {
         .collect()
 }
 
+/// What `pofd up` trains when told nothing: POfD on sparse CartPole from the builtin
+/// demonstration (a minute on two cores).
+pub const DEFAULT_PRESET: &str = "cartpole-sparse";
+
 pub fn up(args: &UpArgs) -> anyhow::Result<()> {
-    let mut config = resolve_config(&args.config)?;
+    let mut config_args = args.config.clone();
+    if config_args.names_nothing() {
+        config_args.preset = Some(DEFAULT_PRESET.into());
+    }
+    let mut config = resolve_config(&config_args)?;
     config.clone().check()?;
     let demos = load_demos(&config)?;
     let n = actor_count(&args.actors)?;
-    let base = args
-        .config
+    let base = config_args
         .preset
         .clone()
         .unwrap_or_else(|| config.env.to_lowercase().replace(['.', '_'], "-"));
@@ -573,9 +580,10 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
         }
         if !args.quiet {
             eprintln!(
-                "pofd up: run {run}, {} on {}, learner + {n} actors x {per_actor} envs, store {store_url}, policy http://{policy_addr}, in {}",
+                "pofd up: run {run}, {} on {}, learner + {n} actor{} x {per_actor} envs, store {store_url}, policy http://{policy_addr}, in {}",
                 format!("{:?}", config.algo).to_lowercase(),
                 config.env,
+                if n == 1 { "" } else { "s" },
                 out.display()
             );
         }

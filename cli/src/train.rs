@@ -42,7 +42,7 @@ pub struct ConfigArgs {
     pub preset: Option<String>,
     /// A TOML config file (same keys as the presets); applied after the preset.
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub config: Option<PathBuf>,
     /// Environment id.
     #[arg(long)]
     pub env: Option<String>,
@@ -76,6 +76,13 @@ pub struct ConfigArgs {
     /// Checkpoint every K iterations besides the final one.
     #[arg(long)]
     checkpoint_every: Option<usize>,
+}
+
+impl ConfigArgs {
+    /// Neither a preset, a config file nor an env: the defaults alone.
+    pub fn names_nothing(&self) -> bool {
+        self.preset.is_none() && self.config.is_none() && self.env.is_none()
+    }
 }
 
 /// Defaults, then the preset, then the config file, then the flags.
