@@ -18,7 +18,9 @@ use pofd_learner::checkpoint::Checkpoint;
 use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
 use pofd_learner::runner::{Gatherer, Hooks};
 use pofd_learner::{Learner, TrainConfig};
-use pofd_transport::shm;
+use pofd_proto::auth::{Auth, read_token_file};
+use pofd_transport::mix::{FanoutTx, MergedRx};
+use pofd_transport::{ChunkTx, WeightsRx, grpc, shm};
 
 use crate::store_link::{STORE_PREFIX, StoreLink};
 use crate::train::{ConfigArgs, Progress, load_demos, resolve_config, sparse_spec};
@@ -78,6 +80,10 @@ pub struct LearnerArgs {
     /// Oldest policy version a chunk may have acted with, behind the current one.
     #[arg(long, default_value_t = 1)]
     max_lag: u64,
+    /// Bearer token file that gRPC actors must present (shared-memory actors, on this host,
+    /// need none).
+    #[arg(long)]
+    actor_token_file: Option<PathBuf>,
     #[arg(long)]
     quiet: bool,
     /// Started by `pofd up`: exit when it is gone.
@@ -168,17 +174,34 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let spec = pofd_core::env::spec(&config.env)?;
     let live = LivePolicy::new(Snapshot::of(&learner));
     let algo = format!("{:?}", config.algo).to_lowercase();
+    let auth = match &args.actor_token_file {
+        Some(f) => Auth::from_file(f)?,
+        None => Auth::new(None),
+    };
+    let (actor_service, grpc_chunks, grpc_weights) =
+        grpc::actor_service(&args.run, auth, shm::CHUNK_BUFFER);
     let endpoint = PolicyEndpoint::start(
         args.listen,
         PolicyServer::new(&args.run, &algo, spec, config.backend, &live),
+        Some(actor_service),
     )?;
     std::fs::write(args.out.join("policy.addr"), endpoint.addr.to_string())?;
     if !args.quiet {
-        eprintln!("learner: PolicyService on http://{}", endpoint.addr);
+        eprintln!(
+            "learner: PolicyService and ActorService on http://{}",
+            endpoint.addr
+        );
     }
-    let mut chunks = shm::ShmChunkRx::open(&args.run)?;
+    // Shared-memory actors on this host and gRPC actors anywhere, in one run.
+    let mut chunks = MergedRx(vec![
+        Box::new(shm::ShmChunkRx::open(&args.run)?),
+        Box::new(grpc_chunks),
+    ]);
     let weights_len = learner.weights().to_bytes().len();
-    let mut weights = shm::ShmWeightsTx::open(&args.run, weights_len)?;
+    let mut weights = FanoutTx(vec![
+        Box::new(shm::ShmWeightsTx::open(&args.run, weights_len)?),
+        Box::new(grpc_weights),
+    ]);
     let mut progress = Progress::new(&args.out, config.steps, args.quiet, None, true)?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
     let every = config.checkpoint_every;
@@ -203,6 +226,9 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         },
     )?;
     checkpoint(&learner, &latest, store.as_mut(), &args.run)?;
+    // Ending the weights and policy streams lets the server's graceful shutdown finish.
+    drop(weights);
+    drop(live);
     drop(endpoint);
     if !args.quiet {
         eprintln!(
@@ -273,6 +299,15 @@ pub struct ActorArgs {
     /// for every update, deterministic).
     #[arg(long, default_value_t = 1)]
     max_lag: u64,
+    /// shm (the learner on this host) or grpc (the learner at --learner, anywhere).
+    #[arg(long, default_value = "shm")]
+    transport: String,
+    /// The learner's URL, for --transport grpc.
+    #[arg(long)]
+    learner: Option<String>,
+    /// Bearer token file for a learner that requires one (--transport grpc).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
     #[arg(long, hide = true)]
     supervised: bool,
 }
@@ -302,8 +337,39 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
         spec.obs_dim,
         spec.action_dim(),
     );
-    let mut chunks = shm::ShmChunkTx::open(&args.run, args.actor_id, chunk_bytes)?;
-    let mut weights = shm::ShmWeightsRx::open(&args.run, args.actor_id)?;
+    let (mut chunks, mut weights): (Box<dyn ChunkTx>, Box<dyn WeightsRx>) =
+        match args.transport.as_str() {
+            "shm" => {
+                anyhow::ensure!(
+                    args.learner.is_none() && args.token_file.is_none(),
+                    "--learner and --token-file are for --transport grpc"
+                );
+                (
+                    Box::new(shm::ShmChunkTx::open(
+                        &args.run,
+                        args.actor_id,
+                        chunk_bytes,
+                    )?),
+                    Box::new(shm::ShmWeightsRx::open(&args.run, args.actor_id)?),
+                )
+            }
+            "grpc" => {
+                let url = args
+                    .learner
+                    .as_deref()
+                    .ok_or_else(|| anyhow::anyhow!("--transport grpc needs --learner URL"))?;
+                let token = args
+                    .token_file
+                    .as_deref()
+                    .map(read_token_file)
+                    .transpose()?;
+                (
+                    Box::new(grpc::GrpcChunkTx::connect(url, token.clone())?),
+                    Box::new(grpc::GrpcWeightsRx::connect(url, &args.run, token)?),
+                )
+            }
+            other => anyhow::bail!("--transport `{other}`: shm or grpc"),
+        };
     let opts = ActorOptions {
         header: ChunkHeader {
             run_id: args.run.clone(),
@@ -316,8 +382,8 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
     let stats = runner::run(
         &mut rollout,
         spec,
-        &mut weights,
-        &mut chunks,
+        weights.as_mut(),
+        chunks.as_mut(),
         &opts,
         &|| stop.load(Ordering::Relaxed),
     )?;
@@ -347,9 +413,12 @@ pub struct UpArgs {
     /// Address of the demo store `pofd up` starts (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50051")]
     store_listen: SocketAddr,
-    /// Address of the learner's PolicyService (port 0: a free one).
+    /// Address of the learner's PolicyService and ActorService (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50052")]
     policy_listen: SocketAddr,
+    /// Bearer token file that gRPC actors joining the run must present.
+    #[arg(long)]
+    actor_token_file: Option<PathBuf>,
     /// Oldest policy version a chunk may have acted with, behind the current one (0: every
     /// chunk acted with the newest policy).
     #[arg(long, default_value_t = 1)]
@@ -561,6 +630,10 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
                 vec!["--quiet".into()]
             } else {
                 vec![]
+            },
+            match &args.actor_token_file {
+                Some(f) => flags(&[("actor-token-file", f.display().to_string())]),
+                None => vec![],
             },
         ]
         .concat();

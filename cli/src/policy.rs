@@ -222,7 +222,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                 _ = term.recv() => {}
             }
         };
-        policy_service::serve(listener, server, shutdown).await?;
+        policy_service::serve(listener, server, None, shutdown).await?;
         Ok(())
     })
 }

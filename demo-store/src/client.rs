@@ -25,12 +25,7 @@ pub async fn connect(url: &str) -> Result<Client, Error> {
 
 fn with_token<T>(msg: T, token: Option<&str>) -> Result<tonic::Request<T>, Error> {
     let mut req = tonic::Request::new(msg);
-    if let Some(t) = token {
-        let value = format!("Bearer {t}").parse().map_err(|_| {
-            Error::Invalid("the token holds characters not allowed in a header".into())
-        })?;
-        req.metadata_mut().insert("authorization", value);
-    }
+    pofd_proto::auth::bearer(&mut req, token).map_err(|e| Error::Invalid(e.to_string()))?;
     Ok(req)
 }
 

@@ -1,7 +1,8 @@
 //! PolicyService: the live policy over gRPC. The learner loop publishes a [`Snapshot`]
 //! after every update into a [`LivePolicy`] (a watch channel, so the loop never waits on a
 //! client); `GetPolicyInfo`, `Act` and `WatchPolicy` read the newest one. `pofd serve`
-//! runs the same service over a checkpoint's fixed snapshot.
+//! runs the same service over a checkpoint's fixed snapshot. The learner serves the
+//! ActorService (gRPC actors, `pofd_transport::grpc`) on the same address.
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -13,7 +14,9 @@ use pofd_core::policy::Agent;
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_proto::v1 as pb;
+use pofd_proto::v1::actor_service_server::ActorServiceServer;
 use pofd_proto::v1::policy_service_server::{PolicyService, PolicyServiceServer};
+use pofd_transport::grpc::ActorServer;
 use rand::SeedableRng;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -236,6 +239,7 @@ impl PolicyService for PolicyServer {
 pub async fn serve(
     listener: TcpListener,
     server: PolicyServer,
+    actors: Option<ActorServiceServer<ActorServer>>,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -250,6 +254,7 @@ pub async fn serve(
         .add_service(health_service)
         .add_service(reflection)
         .add_service(PolicyServiceServer::new(server))
+        .add_optional_service(actors)
         .serve_with_incoming_shutdown(
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
             shutdown,
@@ -258,16 +263,24 @@ pub async fn serve(
         .map_err(|e| Error::Serve(e.to_string()))
 }
 
+/// How long a stopping server waits for open streams.
+const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// The service on its own runtime thread, for the synchronous learner loop; dropping it
 /// stops the server.
 pub struct PolicyEndpoint {
     pub addr: SocketAddr,
-    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    stop: Option<tokio::sync::watch::Sender<bool>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl PolicyEndpoint {
-    pub fn start(listen: SocketAddr, server: PolicyServer) -> Result<PolicyEndpoint, Error> {
+    /// Serves the policy, and the actor service for gRPC actors when given.
+    pub fn start(
+        listen: SocketAddr,
+        server: PolicyServer,
+        actors: Option<ActorServiceServer<ActorServer>>,
+    ) -> Result<PolicyEndpoint, Error> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()
@@ -279,14 +292,29 @@ impl PolicyEndpoint {
         let addr = listener
             .local_addr()
             .map_err(|e| Error::Serve(e.to_string()))?;
-        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let (stop, stopped) = tokio::sync::watch::channel(false);
         let thread = std::thread::spawn(move || {
-            let shutdown = async {
-                let _ = stopped.await;
+            let mut graceful = stopped.clone();
+            let shutdown = async move {
+                let _ = graceful.changed().await;
             };
-            if let Err(e) = runtime.block_on(serve(listener, server, shutdown)) {
+            // Streams that outlive the stop (a client watching) get a grace period, then
+            // the runtime goes with them.
+            let mut hard = stopped;
+            let deadline = async move {
+                let _ = hard.changed().await;
+                tokio::time::sleep(SHUTDOWN_GRACE).await;
+            };
+            let result = runtime.block_on(async {
+                tokio::select! {
+                    r = serve(listener, server, actors, shutdown) => r,
+                    () = deadline => Ok(()),
+                }
+            });
+            if let Err(e) = result {
                 eprintln!("pofd: {e}");
             }
+            runtime.shutdown_background();
         });
         Ok(PolicyEndpoint {
             addr,
@@ -299,7 +327,7 @@ impl PolicyEndpoint {
 impl Drop for PolicyEndpoint {
     fn drop(&mut self) {
         if let Some(stop) = self.stop.take() {
-            let _ = stop.send(());
+            let _ = stop.send(true);
         }
         if let Some(t) = self.thread.take() {
             let _ = t.join();

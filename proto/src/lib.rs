@@ -3,6 +3,8 @@
 
 #![allow(clippy::all)]
 
+pub mod auth;
+
 pub mod v1 {
     tonic::include_proto!("pofd.v1");
 

@@ -16,6 +16,8 @@ struct Queue {
 #[derive(Clone)]
 struct Shared(Arc<(Mutex<Queue>, Condvar)>);
 
+/// Clone it for more senders (the gRPC actor service hands one to each stream).
+#[derive(Clone)]
 pub struct InprocChunkTx(Shared);
 pub struct InprocChunkRx(Shared);
 

@@ -9,8 +9,12 @@
 //! - [`inproc`]: in-process channels (`pofd train`, deterministic tests).
 //! - [`shm`]: iceoryx2 shared memory between processes on one host, service names scoped by
 //!   run id, event wake-ups instead of busy polling.
+//! - [`grpc`]: actors on other hosts, through the learner's ActorService.
+//! - [`mix`]: several transports as one (shared-memory and gRPC actors in one run).
 
+pub mod grpc;
 pub mod inproc;
+pub mod mix;
 pub mod shm;
 
 use std::time::Duration;
@@ -19,6 +23,8 @@ use std::time::Duration;
 pub enum Error {
     #[error("shared memory ({what}): {detail}")]
     Shm { what: &'static str, detail: String },
+    #[error("gRPC ({what}): {detail}")]
+    Grpc { what: &'static str, detail: String },
     #[error("invalid run id `{0}`: use 1 to 64 of [A-Za-z0-9_-]")]
     RunId(String),
     #[error("the other side of the {0} channel is gone")]

@@ -1,0 +1,108 @@
+//! Actors on "other hosts": two `pofd actor --transport grpc` processes against a learner on
+//! 127.0.0.1, next to one shared-memory actor of `pofd up`, in one run; a remote actor with
+//! the wrong token is refused.
+
+use std::process::Stdio;
+use std::time::Duration;
+
+use pofd_e2e::*;
+
+#[test]
+fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
+    let dir = scratch("grpc");
+    let run = format!("e2e-grpc-{}", std::process::id());
+    let (token, wrong) = (dir.join("token"), dir.join("wrong"));
+    std::fs::write(&token, "s3cret-token\n").unwrap();
+    std::fs::write(&wrong, "not-the-token\n").unwrap();
+    let out = dir.join("run");
+    let mut up = pofd()
+        .args([
+            "up",
+            "--preset",
+            "cartpole-sparse",
+            "--actors",
+            "1",
+            "--run",
+            &run,
+        ])
+        .args([
+            "--store-listen",
+            "127.0.0.1:0",
+            "--policy-listen",
+            "127.0.0.1:0",
+        ])
+        .arg("--actor-token-file")
+        .arg(&token)
+        .arg("--out")
+        .arg(&out)
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let endpoints: serde_json::Value = wait_for(Duration::from_secs(60), "endpoints.json", || {
+        serde_json::from_str(&std::fs::read_to_string(out.join("endpoints.json")).ok()?).ok()
+    });
+    let learner = endpoints["policy"].as_str().unwrap().to_string();
+    let config = out.join("up.toml");
+    let remote = |id: &str, token: &std::path::Path| {
+        let mut cmd = pofd();
+        cmd.args([
+            "actor",
+            "--run",
+            &run,
+            "--transport",
+            "grpc",
+            "--learner",
+            &learner,
+        ])
+        .args(["--actor-id", id, "--actor-envs", "4", "--config"])
+        .arg(&config)
+        .arg("--token-file")
+        .arg(token);
+        cmd
+    };
+
+    let refused = remote("9", &wrong).output().unwrap();
+    let why = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success(), "a wrong token is refused");
+    assert!(why.contains("wrong bearer token"), "{why}");
+
+    let actors: Vec<_> = ["1", "2"]
+        .iter()
+        .map(|id| remote(id, &token).stderr(Stdio::piped()).spawn().unwrap())
+        .collect();
+    let status = wait_for(Duration::from_secs(300), "the run to finish", || {
+        up.try_wait().unwrap()
+    });
+    assert!(status.success());
+    let mut sent = Vec::new();
+    for actor in actors {
+        kill(actor.id(), "TERM");
+        let out = actor.wait_with_output().unwrap();
+        let text = String::from_utf8_lossy(&out.stderr).into_owned();
+        let n: u64 = text
+            .split_whitespace()
+            .skip_while(|w| !w.ends_with(':'))
+            .nth(1)
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no chunk count in {text:?}"));
+        sent.push(n);
+    }
+    assert!(
+        sent.iter().all(|&n| n > 10),
+        "chunks each gRPC actor sent: {sent:?}"
+    );
+    assert!(services_of(&run).is_empty());
+    let eval = pofd_ok(&[
+        "eval",
+        "--checkpoint",
+        out.join("final.ckpt").to_str().unwrap(),
+        "--episodes",
+        "100",
+        "--json",
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let mean = e["mean_return"].as_f64().unwrap();
+    println!("1 shm actor + 2 gRPC actors, cartpole-sparse: {mean}; gRPC chunks {sent:?}");
+    assert!(mean >= 475.0, "mean dense return {mean}");
+    std::fs::remove_dir_all(&dir).ok();
+}
