@@ -2,12 +2,14 @@
 //!
 //! - Whole runs as real processes: `pofd train` (one process: an actor thread and the
 //!   learner over in-process channels) and `pofd up` with 1 and 2 actors over iceoryx2, same
-//!   config and steps; env steps per second of wall time, and the peak RSS (VmHWM) of the
-//!   learner and of each actor.
+//!   config and steps, and the learner with one actor over gRPC on loopback; env steps per
+//!   second of wall time, and the peak RSS (VmHWM) of the learner and of each actor.
 //! - The physics limit: the bare `mj_step` loop of the env on this machine, times the cores.
 //! - The transports alone: send then receive one chunk of the config's size, over shared
-//!   memory and in-process, in one thread (the CPU cost, no wake-up), in us per chunk and MB/s.
+//!   memory and in-process, in one thread (the CPU cost, no wake-up), and over gRPC on
+//!   loopback (one network hop each), in us per chunk and MB/s.
 
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -68,8 +70,11 @@ fn children(pid: u32) -> Vec<(u32, String)> {
     out
 }
 
-/// Runs `pofd ARGS` to the end, sampling the peak RSS of it and its children.
-fn time_process(args: &[String]) -> anyhow::Result<Timed> {
+/// Runs `pofd ARGS` to the end, sampling the peak RSS of it and its children. With a
+/// companion (`pofd actor --transport grpc ...` args, and the run directory whose
+/// endpoints.json gives the learner's URL), starts it once the learner is up and stops it at
+/// the end.
+fn time_process(args: &[String], companion: Option<(&[String], &Path)>) -> anyhow::Result<Timed> {
     let start = Instant::now();
     let mut child = Command::new(std::env::current_exe()?)
         .args(args)
@@ -77,6 +82,7 @@ fn time_process(args: &[String]) -> anyhow::Result<Timed> {
         .stderr(Stdio::piped())
         .spawn()?;
     let me = child.id();
+    let mut remote = None;
     let mut peak: Vec<(String, f64)> = Vec::new();
     let mut note = |role: &str, mib: f64| match peak.iter_mut().find(|(r, _)| r == role) {
         Some((_, m)) => *m = m.max(mib),
@@ -89,6 +95,21 @@ fn time_process(args: &[String]) -> anyhow::Result<Timed> {
         if let Some(m) = vm_hwm_mib(me) {
             note(&args[0], m);
         }
+        if let (None, Some((actor, dir))) = (&remote, companion)
+            && let Ok(text) = std::fs::read_to_string(dir.join("endpoints.json"))
+            && let Ok(e) = serde_json::from_str::<serde_json::Value>(&text)
+            && let Some(url) = e["policy"].as_str()
+        {
+            let spawned = Command::new(std::env::current_exe()?)
+                .args(actor)
+                .args(["--learner", url])
+                .stderr(Stdio::null())
+                .spawn()?;
+            remote = Some(spawned);
+        }
+        if let Some(m) = remote.as_ref().and_then(|r| vm_hwm_mib(r.id())) {
+            note("grpc actor", m);
+        }
         for (pid, role) in children(me) {
             if let Some(m) = vm_hwm_mib(pid) {
                 note(&role, m);
@@ -97,6 +118,10 @@ fn time_process(args: &[String]) -> anyhow::Result<Timed> {
         std::thread::sleep(Duration::from_millis(50));
     };
     let wall_s = start.elapsed().as_secs_f64();
+    if let Some(mut r) = remote {
+        r.kill()?;
+        r.wait()?;
+    }
     if !status.success() {
         let mut err = String::new();
         use std::io::Read;
@@ -137,6 +162,35 @@ fn transport_cost(
     Ok((1e6 * s / n as f64, (bytes * n) as f64 / s / 1e6))
 }
 
+/// The same over the learner's ActorService on loopback (one hop through HTTP/2 per chunk).
+fn grpc_transport_cost(run: &str, bytes: usize, n: usize) -> anyhow::Result<(f64, f64)> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()?;
+    let (service, mut rx, _weights) =
+        pofd_transport::grpc::actor_service(run, Default::default(), 16);
+    let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
+    let url = format!("http://{}", listener.local_addr()?);
+    let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    runtime.spawn(
+        tonic::transport::Server::builder()
+            .add_service(service)
+            .serve_with_incoming_shutdown(
+                tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
+                async {
+                    let _ = stopped.await;
+                },
+            ),
+    );
+    let mut tx = pofd_transport::grpc::GrpcChunkTx::connect(&url, None)?;
+    let cost = transport_cost(&mut tx, &mut rx, bytes, n);
+    drop(tx);
+    let _ = stop.send(());
+    runtime.shutdown_background();
+    cost
+}
+
 pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
     config.clone().check()?;
@@ -154,7 +208,10 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     let out_of = |name: &str| [s("--out"), dir.join(name).display().to_string()];
 
     let mut rows = Vec::new();
-    let train = time_process(&[&[s("train")][..], &common, &out_of("train")].concat())?;
+    let train = time_process(
+        &[&[s("train")][..], &common, &out_of("train")].concat(),
+        None,
+    )?;
     rows.push(("train (in-process)".to_string(), train));
     for &n in &args.actors {
         let up = [
@@ -177,9 +234,39 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
         .concat();
         rows.push((
             format!("up, {n} actor{}", if n == 1 { "" } else { "s" }),
-            time_process(&up)?,
+            time_process(&up, None)?,
         ));
     }
+    // The learner alone, its one actor over gRPC on loopback.
+    let grpc_run = format!("bench-up-{}-grpc", std::process::id());
+    let grpc_dir = dir.join("up-grpc");
+    let up = [
+        &[s("up"), s("--actors"), s("0"), s("--run"), grpc_run.clone()][..],
+        &[
+            s("--store-listen"),
+            s("127.0.0.1:0"),
+            s("--policy-listen"),
+            s("127.0.0.1:0"),
+        ],
+        &common,
+        &[s("--out"), grpc_dir.display().to_string()],
+    ]
+    .concat();
+    let actor = [
+        &[
+            s("actor"),
+            s("--run"),
+            grpc_run,
+            s("--transport"),
+            s("grpc"),
+        ][..],
+        &[s("--config"), config_path.display().to_string()],
+    ]
+    .concat();
+    rows.push((
+        "up, 1 gRPC actor".into(),
+        time_process(&up, Some((&actor, &grpc_dir)))?,
+    ));
     let steps = config.steps as f64;
     let base = steps / rows[0].1.wall_s;
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
@@ -210,6 +297,7 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     let (mut in_tx, mut in_rx) = pofd_transport::inproc::chunk_channel(16);
     let inproc =
         transport_cost(&mut in_tx, &mut in_rx, chunk_bytes, args.chunks).context("in-process")?;
+    let grpc = grpc_transport_cost(&run, chunk_bytes, args.chunks).context("gRPC")?;
     std::fs::remove_dir_all(&dir).ok();
 
     if args.json {
@@ -229,7 +317,8 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
             "{}",
             serde_json::json!({
                 "transport": {"chunk_bytes": chunk_bytes, "shm_us_per_chunk": shm.0, "shm_mb_per_s": shm.1,
-                "inproc_us_per_chunk": inproc.0, "inproc_mb_per_s": inproc.1},
+                "inproc_us_per_chunk": inproc.0, "inproc_mb_per_s": inproc.1,
+                "grpc_us_per_chunk": grpc.0, "grpc_mb_per_s": grpc.1},
                 "bare_mj_step_per_s": bare, "cores": cores,
             })
         );
@@ -273,6 +362,10 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     println!(
         "  in-process     {:>8.1} us/chunk {:>9.0} MB/s",
         inproc.0, inproc.1
+    );
+    println!(
+        "  gRPC loopback  {:>8.1} us/chunk {:>9.0} MB/s",
+        grpc.0, grpc.1
     );
     Ok(())
 }

@@ -398,7 +398,8 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
 pub struct UpArgs {
     #[command(flatten)]
     config: ConfigArgs,
-    /// Actor processes: a number, or `auto` (one per core left after the learner).
+    /// Actor processes: a number, or `auto` (one per core left after the learner); 0 starts
+    /// none (actors join over gRPC: `pofd actor --transport grpc --learner URL`).
     #[arg(long, default_value = "auto")]
     actors: String,
     /// Run id (default: the preset or env name and the start time).
@@ -514,8 +515,8 @@ fn actor_count(spec: &str) -> anyhow::Result<usize> {
         .parse()
         .map_err(|_| anyhow::anyhow!("--actors `{spec}`: a number or `auto`"))?;
     anyhow::ensure!(
-        (1..=shm::MAX_ACTORS).contains(&n),
-        "--actors must be in 1..={}",
+        n <= shm::MAX_ACTORS,
+        "--actors must be in 0..={} (0: actors join over gRPC only)",
         shm::MAX_ACTORS
     );
     Ok(n)
@@ -611,7 +612,7 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
         )?;
         // Envs are shared out among the actors, rounded up so that one chunk from each fills
         // a batch (with max lag 0 an actor sends one chunk per version).
-        let per_actor = config.envs.div_ceil(n);
+        let per_actor = config.envs.div_ceil(n.max(1));
         let common = flags(&[
             ("run", run.clone()),
             ("config", config_path.display().to_string()),
