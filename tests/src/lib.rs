@@ -39,6 +39,29 @@ pub fn pofd_ok(args: &[&str]) -> std::process::Output {
     out
 }
 
+/// A child process killed (and reaped) when the test ends, passed or failed.
+pub struct Reaped(pub std::process::Child);
+
+impl std::ops::Deref for Reaped {
+    type Target = std::process::Child;
+    fn deref(&self) -> &std::process::Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Reaped {
+    fn deref_mut(&mut self) -> &mut std::process::Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 /// Direct children of `pid` with their command lines.
 pub fn children(pid: u32) -> Vec<(u32, String)> {
     let mut out = Vec::new();

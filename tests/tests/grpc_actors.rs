@@ -15,29 +15,31 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     std::fs::write(&token, "s3cret-token\n").unwrap();
     std::fs::write(&wrong, "not-the-token\n").unwrap();
     let out = dir.join("run");
-    let mut up = pofd()
-        .args([
-            "up",
-            "--preset",
-            "cartpole-sparse",
-            "--actors",
-            "1",
-            "--run",
-            &run,
-        ])
-        .args([
-            "--store-listen",
-            "127.0.0.1:0",
-            "--policy-listen",
-            "127.0.0.1:0",
-        ])
-        .arg("--actor-token-file")
-        .arg(&token)
-        .arg("--out")
-        .arg(&out)
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut up = Reaped(
+        pofd()
+            .args([
+                "up",
+                "--preset",
+                "cartpole-sparse",
+                "--actors",
+                "1",
+                "--run",
+                &run,
+            ])
+            .args([
+                "--store-listen",
+                "127.0.0.1:0",
+                "--policy-listen",
+                "127.0.0.1:0",
+            ])
+            .arg("--actor-token-file")
+            .arg(&token)
+            .arg("--out")
+            .arg(&out)
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
     let endpoints: serde_json::Value = wait_for(Duration::from_secs(60), "endpoints.json", || {
         serde_json::from_str(&std::fs::read_to_string(out.join("endpoints.json")).ok()?).ok()
     });

@@ -33,25 +33,27 @@ fn act_version(policy: &str) -> Option<u64> {
 fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     let dir = scratch("up");
     let run = format!("e2e-up-{}", std::process::id());
-    let mut up = pofd()
-        .args([
-            "up",
-            "--preset",
-            "cartpole-sparse",
-            "--actors",
-            "2",
-            "--run",
-            &run,
-            "--store-listen",
-            "127.0.0.1:0",
-            "--policy-listen",
-            "127.0.0.1:0",
-            "--out",
-        ])
-        .arg(&dir)
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("pofd up starts");
+    let mut up = Reaped(
+        pofd()
+            .args([
+                "up",
+                "--preset",
+                "cartpole-sparse",
+                "--actors",
+                "2",
+                "--run",
+                &run,
+                "--store-listen",
+                "127.0.0.1:0",
+                "--policy-listen",
+                "127.0.0.1:0",
+                "--out",
+            ])
+            .arg(&dir)
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("pofd up starts"),
+    );
     let up_pid = up.id();
     // Keep its log (progress, restarts, the learner's resume line) for the assertions.
     let stderr = up.stderr.take().unwrap();
@@ -165,5 +167,67 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     let mean = e["mean_return"].as_f64().unwrap();
     println!("pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed: {mean}");
     assert!(mean >= 475.0, "mean dense return {mean}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
+    let dir = scratch("up-interrupt");
+    let run = format!("e2e-interrupt-{}", std::process::id());
+    let args = |steps: &str| {
+        let mut cmd = pofd();
+        cmd.args([
+            "up",
+            "--preset",
+            "cartpole-sparse",
+            "--actors",
+            "2",
+            "--run",
+            &run,
+        ])
+        .args([
+            "--store-listen",
+            "127.0.0.1:0",
+            "--policy-listen",
+            "127.0.0.1:0",
+        ])
+        .args(["--steps", steps, "--out"])
+        .arg(&dir);
+        cmd
+    };
+    let up = args("1000000").stderr(Stdio::piped()).spawn().unwrap();
+    wait_for(Duration::from_secs(60), "iteration 30", || {
+        (last_iteration(&dir) >= 30).then_some(())
+    });
+    let pids: Vec<u32> = children(up.id()).into_iter().map(|(p, _)| p).collect();
+    assert_eq!(pids.len(), 4, "store, learner, 2 actors");
+    kill(up.id(), "INT");
+    let out = up.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "an interrupted run is not a finished one"
+    );
+    assert!(err.contains("interrupted"), "{err}");
+    for p in pids {
+        assert!(!alive(p), "child {p} outlived pofd up");
+    }
+    assert!(services_of(&run).is_empty(), "{:?}", services_of(&run));
+    let stopped_at = last_iteration(&dir);
+    assert!(stopped_at >= 30);
+
+    // The same command carries on from the last checkpoint (every 10 iterations) to the end.
+    let out = args("25600").output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let resumed = format!("learner: resumed run {run} at iteration ");
+    let at: u64 = err
+        .lines()
+        .find_map(|l| l.strip_prefix(&resumed)?.split(',').next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no resume line in {err}"));
+    assert!(
+        at + 10 >= stopped_at && at <= stopped_at,
+        "resumed at {at}, stopped at {stopped_at}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
