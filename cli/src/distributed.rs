@@ -122,13 +122,48 @@ fn checkpoint(
     path: &std::path::Path,
     store: Option<&mut StoreLink>,
     run: &str,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Checkpoint> {
     let ckpt = learner.checkpoint()?;
     ckpt.save(path)?;
     if let Some(store) = store {
         store.put_checkpoint(run, &ckpt)?;
     }
-    Ok(())
+    Ok(ckpt)
+}
+
+/// The best policy so far, by the mean dense return of the recent training episodes at
+/// checkpoint time (SB3's best model, without a separate evaluation): `DIR/best.ckpt`.
+struct Best {
+    path: PathBuf,
+    mean_return: f64,
+}
+
+/// Fewer recent episodes than this say too little about a policy to call it the best.
+const BEST_MIN_EPISODES: usize = 20;
+
+fn mean_return(ckpt: &Checkpoint) -> Option<f64> {
+    let r = &ckpt.meta.recent_returns;
+    (r.len() >= BEST_MIN_EPISODES).then(|| r.iter().sum::<f64>() / r.len() as f64)
+}
+
+impl Best {
+    /// Continues from the run's best.ckpt when it has one.
+    fn open(dir: &std::path::Path) -> Best {
+        let path = dir.join("best.ckpt");
+        let mean_return = Checkpoint::load(&path)
+            .ok()
+            .and_then(|c| mean_return(&c))
+            .unwrap_or(f64::NEG_INFINITY);
+        Best { path, mean_return }
+    }
+
+    fn offer(&mut self, ckpt: &Checkpoint) -> anyhow::Result<()> {
+        if let Some(m) = mean_return(ckpt).filter(|&m| m > self.mean_return) {
+            ckpt.save(&self.path)?;
+            self.mean_return = m;
+        }
+        Ok(())
+    }
 }
 
 pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
@@ -205,6 +240,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let mut progress = Progress::new(&args.out, config.steps, args.quiet, None, true)?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
     let every = config.checkpoint_every;
+    let mut best = Best::open(&args.out);
     let stopping = || stop.load(Ordering::Relaxed);
     let intake = pofd_learner::runner::run(
         &mut learner,
@@ -216,7 +252,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
                 live.publish(Snapshot::of(learner));
                 let result = progress.record(learner, m).and_then(|_| {
                     if m.iteration.is_multiple_of(every) {
-                        checkpoint(learner, &latest, store.as_mut(), &args.run)?;
+                        best.offer(&checkpoint(learner, &latest, store.as_mut(), &args.run)?)?;
                     }
                     Ok(())
                 });
@@ -225,7 +261,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
             stop: &stopping,
         },
     )?;
-    checkpoint(&learner, &latest, store.as_mut(), &args.run)?;
+    best.offer(&checkpoint(&learner, &latest, store.as_mut(), &args.run)?)?;
     // Ending the weights and policy streams lets the server's graceful shutdown finish.
     drop(weights);
     drop(live);

@@ -39,6 +39,20 @@ pub fn pofd_ok(args: &[&str]) -> std::process::Output {
     out
 }
 
+/// The mean dense return of a checkpoint's deterministic policy over 100 episodes.
+pub fn eval_mean(ckpt: &Path) -> f64 {
+    let out = pofd_ok(&[
+        "eval",
+        "--checkpoint",
+        ckpt.to_str().unwrap(),
+        "--episodes",
+        "100",
+        "--json",
+    ]);
+    let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    e["mean_return"].as_f64().unwrap()
+}
+
 /// A child process killed (and reaped) when the test ends, passed or failed.
 pub struct Reaped(pub std::process::Child);
 
