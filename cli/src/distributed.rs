@@ -325,9 +325,10 @@ pub struct ActorArgs {
     config: ConfigArgs,
     #[arg(long)]
     run: String,
-    /// This actor's number (its seed is the config's seed plus it).
-    #[arg(long, default_value_t = 0)]
-    actor_id: u32,
+    /// This actor's number (its seed derives from it), or `auto`: one derived from the host
+    /// name, for replicas that cannot be numbered (`docker compose --scale`).
+    #[arg(long, default_value = "0")]
+    actor_id: String,
     /// Envs this actor steps (default: the config's); the learner's batch stays the config's.
     #[arg(long = "actor-envs", value_name = "E")]
     actor_envs: Option<usize>,
@@ -363,10 +364,9 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
     shm::remove_stale()?;
     let venv = VecEnv::new(&config.env, sparse.as_ref(), envs)?;
     let spec = venv.spec();
-    let seed = config
-        .seed
-        .wrapping_add(u64::from(args.actor_id) * 1_000_003);
-    let mut rollout = Rollout::new(venv, seed, args.actor_id)?;
+    let actor_id = parse_actor_id(&args.actor_id)?;
+    let seed = config.seed.wrapping_add(u64::from(actor_id) * 1_000_003);
+    let mut rollout = Rollout::new(venv, seed, actor_id)?;
     let chunk_bytes = wire::encoded_len(
         config.ppo.rollout_steps,
         envs,
@@ -381,12 +381,8 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
                     "--learner and --token-file are for --transport grpc"
                 );
                 (
-                    Box::new(shm::ShmChunkTx::open(
-                        &args.run,
-                        args.actor_id,
-                        chunk_bytes,
-                    )?),
-                    Box::new(shm::ShmWeightsRx::open(&args.run, args.actor_id)?),
+                    Box::new(shm::ShmChunkTx::open(&args.run, actor_id, chunk_bytes)?),
+                    Box::new(shm::ShmWeightsRx::open(&args.run, actor_id)?),
                 )
             }
             "grpc" => {
@@ -425,9 +421,27 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
     )?;
     eprintln!(
         "actor {}: {} chunks sent, {} unheard, newest policy version {}",
-        args.actor_id, stats.chunks_sent, stats.chunks_unheard, stats.newest_version
+        actor_id, stats.chunks_sent, stats.chunks_unheard, stats.newest_version
     );
     Ok(())
+}
+
+/// `auto`: FNV-1a of the host name, in 1000..2^31 (away from `pofd up`'s 0..N).
+fn parse_actor_id(text: &str) -> anyhow::Result<u32> {
+    if text != "auto" {
+        return text
+            .parse()
+            .map_err(|_| anyhow::anyhow!("--actor-id `{text}`: a number or `auto`"));
+    }
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .unwrap_or_default()
+        .trim()
+        .to_string();
+    anyhow::ensure!(!host.is_empty(), "--actor-id auto: this host has no name");
+    let h = host.bytes().fold(0x811c_9dc5u32, |h, b| {
+        (h ^ u32::from(b)).wrapping_mul(0x0100_0193)
+    });
+    Ok(1000 + h % ((1 << 31) - 1000))
 }
 
 #[derive(clap::Args, Clone)]

@@ -51,6 +51,8 @@ enum Command {
     /// The PolicyService alone, over a checkpoint (a file, or the newest of a run in a
     /// demo store).
     Serve(policy::ServeArgs),
+    /// The gRPC health check of a pofd service (exit 0 when serving).
+    Health(policy::HealthArgs),
     /// The learner process of a distributed run (started by `pofd up`).
     Learner(distributed::LearnerArgs),
     /// An actor process of a distributed run (started by `pofd up`).
@@ -92,6 +94,7 @@ fn main() -> ExitCode {
         Command::Learner(args) => distributed::learner(&args),
         Command::Policy(args) => policy::client(&args),
         Command::Serve(args) => policy::serve(&args),
+        Command::Health(args) => policy::health(&args),
         Command::Actor(args) => distributed::actor(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),

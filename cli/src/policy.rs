@@ -164,6 +164,42 @@ pub fn client(args: &PolicyArgs) -> anyhow::Result<()> {
     })
 }
 
+/// `pofd health URL`: the gRPC health check of a pofd service (for container health checks).
+#[derive(clap::Args)]
+pub struct HealthArgs {
+    /// The service's URL, e.g. http://127.0.0.1:50051.
+    url: String,
+    /// The service name to ask about (default: the server as a whole).
+    #[arg(long, default_value = "")]
+    service: String,
+}
+
+pub fn health(args: &HealthArgs) -> anyhow::Result<()> {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    runtime()?.block_on(async {
+        let channel = tonic::transport::Endpoint::from_shared(args.url.clone())?
+            .connect_timeout(std::time::Duration::from_secs(2))
+            .connect()
+            .await
+            .with_context(|| format!("cannot reach {}", args.url))?;
+        let status = tonic_health::pb::health_client::HealthClient::new(channel)
+            .check(tonic_health::pb::HealthCheckRequest {
+                service: args.service.clone(),
+            })
+            .await
+            .map_err(status)?
+            .into_inner()
+            .status;
+        anyhow::ensure!(
+            status == ServingStatus::Serving as i32,
+            "{} is not serving (status {status})",
+            args.url
+        );
+        println!("serving");
+        Ok(())
+    })
+}
+
 #[derive(clap::Args)]
 pub struct ServeArgs {
     /// A checkpoint file.

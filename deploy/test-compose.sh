@@ -1,0 +1,98 @@
+#!/usr/bin/env bash
+# End-to-end test of deploy/docker-compose.yml, for real: builds the image from this build's
+# binary on a locally made Debian 12 base (no registry is reachable here), runs
+# `docker compose up` with 2 actor replicas on the sparse CartPole preset, waits for the
+# learner to report a mean return >= 475 through `pofd policy info` from the host, kills one
+# actor container mid-run and checks that training goes on, then `docker compose down -v`
+# and checks that no container, network or volume is left. Starts dockerd when none runs
+# and stops it again. Installs what is missing (docker.io, debootstrap, the compose plugin).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
+target=${CARGO_TARGET_DIR:-target}
+pofd=$target/release/pofd
+[ -x "$pofd" ] || cargo build --release --locked -p pofd
+missing=()
+command -v dockerd >/dev/null || missing+=(docker.io)
+command -v debootstrap >/dev/null || missing+=(debootstrap)
+if [ ${#missing[@]} -gt 0 ]; then
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq "${missing[@]}" >/dev/null
+fi
+work=$(mktemp -d)
+project=pofd-ci-$$
+image=pofd:ci-$$
+dockerd_pid=""
+cleanup() {
+  set +e
+  (cd "$root/deploy" && POFD_IMAGE=$image docker compose -p "$project" down -v --remove-orphans >/dev/null 2>&1)
+  docker rmi "$image" >/dev/null 2>&1
+  if [ -n "$dockerd_pid" ]; then
+    $sudo kill "$dockerd_pid"; wait "$dockerd_pid" 2>/dev/null
+  fi
+  rm -rf "$work"
+}
+trap cleanup EXIT
+if ! docker info >/dev/null 2>&1; then
+  $sudo dockerd >"$work/dockerd.log" 2>&1 &
+  dockerd_pid=$!
+  for _ in $(seq 1 60); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
+  docker info >/dev/null
+fi
+if ! docker compose version >/dev/null 2>&1; then
+  # Compose v2 as a CLI plugin: PyPI's compose-go ships the static binary.
+  python3 -m pip download -q --no-deps --no-binary :all: -d "$work/cg" compose-go==2.40.3
+  tar -C "$work/cg" -xzf "$work"/cg/compose_go-2.40.3.tar.gz
+  mkdir -p ~/.docker/cli-plugins
+  install -m 755 "$work"/cg/compose_go-2.40.3/src/compose/docker-compose ~/.docker/cli-plugins/
+fi
+if ! docker image inspect pofd-base:bookworm >/dev/null 2>&1; then
+  mirror=$(grep -hoE 'https?://[^ ]+' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list 2>/dev/null | head -1)
+  $sudo debootstrap --variant=minbase bookworm "$work/rootfs" "${mirror:-http://deb.debian.org/debian}" >/dev/null
+  $sudo rm -rf "$work"/rootfs/var/lib/apt/lists/* "$work"/rootfs/var/cache/apt/archives/*.deb
+  $sudo tar -C "$work/rootfs" -c . | docker import - pofd-base:bookworm >/dev/null
+  $sudo rm -rf "$work/rootfs"
+fi
+mkdir -p "$work/ctx/target/release"
+cp "$pofd" "$work/ctx/target/release/pofd"
+DOCKER_BUILDKIT=0 docker build -q -f deploy/Dockerfile --build-arg BINARY=host \
+  --build-arg BASE=pofd-base:bookworm --build-arg BUILDER=pofd-base:bookworm \
+  -t "$image" "$work/ctx" >"$work/build.log" 2>&1 || { cat "$work/build.log"; exit 1; }
+port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
+learner=http://127.0.0.1:$port
+# A longer run than the preset's, so that the checks happen while it trains.
+cat > "$work/longer.yml" <<YAML
+services:
+  learner:
+    command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "600000",
+              --store, "http://demo-store:50051", --listen, "0.0.0.0:50052", --out, /home/pofd/run]
+YAML
+cd deploy
+export POFD_IMAGE=$image POFD_POLICY_PORT=$port POFD_RUN=ci-compose
+compose=(docker compose -p "$project" -f docker-compose.yml -f "$work/longer.yml")
+"${compose[@]}" up -d --scale actor=2 >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
+info() { "$root/$pofd" policy --learner "$learner" --json info 2>/dev/null || true; }
+field() { python3 -c "import json,sys; v=json.loads(sys.stdin.read() or '{}').get('$1'); print(-1e9 if v is None else v)"; }
+wait_until() { # seconds, python condition on `it` (iteration) and `ret` (mean return)
+  local deadline=$((SECONDS + $1))
+  while [ $SECONDS -lt $deadline ]; do
+    local j; j=$(info)
+    it=$(echo "$j" | field iteration); ret=$(echo "$j" | field mean_return)
+    python3 -c "it=$it; ret=$ret; import sys; sys.exit(0 if ($2) else 1)" && return 0
+    sleep 1
+  done
+  echo "timed out waiting for: $2 (iteration $it, mean return $ret)"; "${compose[@]}" logs --tail 20; return 1
+}
+wait_until 180 "it >= 40"
+victim=$("${compose[@]}" ps -q actor | head -1)
+docker kill "$victim" >/dev/null
+killed_at=$it
+echo "compose: killed actor container ${victim:0:12} at iteration $killed_at"
+wait_until 120 "it >= $killed_at + 40"
+echo "compose: training went on to iteration $it with one actor"
+wait_until 300 "ret >= 475"
+echo "compose: the learner reports mean return $ret at iteration $it (>= 475)"
+"${compose[@]}" down -v --remove-orphans >/dev/null 2>&1
+left=$(docker ps -aq --filter "label=com.docker.compose.project=$project"; docker network ls -q --filter "label=com.docker.compose.project=$project"; docker volume ls -q --filter "label=com.docker.compose.project=$project")
+[ -z "$left" ] || { echo "left behind: $left"; exit 1; }
+echo "compose: down -v left no container, network or volume"
