@@ -72,7 +72,7 @@ export POFD_IMAGE=$image POFD_POLICY_PORT=$port POFD_RUN=ci-compose
 compose=(docker compose -p "$project" -f docker-compose.yml -f "$work/longer.yml")
 "${compose[@]}" up -d --scale actor=2 >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
 info() { "$root/$pofd" policy --learner "$learner" --json info 2>/dev/null || true; }
-field() { python3 -c "import json,sys; v=json.loads(sys.stdin.read() or '{}').get('$1'); print(-1e9 if v is None else v)"; }
+field() { python3 -c "import json,sys; v=json.loads(sys.stdin.read().strip() or '{}').get('$1'); print(-1e9 if v is None else v)"; }
 wait_until() { # seconds, python condition on `it` (iteration) and `ret` (mean return)
   local deadline=$((SECONDS + $1))
   while [ $SECONDS -lt $deadline ]; do
