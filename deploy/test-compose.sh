@@ -13,6 +13,7 @@ sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
 target=${CARGO_TARGET_DIR:-target}
 pofd=$target/release/pofd
 [ -x "$pofd" ] || cargo build --release --locked -p pofd
+pofd=$(cd "$(dirname "$pofd")" && pwd)/pofd # absolute: the script changes directory
 missing=()
 command -v dockerd >/dev/null || missing+=(docker.io)
 command -v debootstrap >/dev/null || missing+=(debootstrap)
@@ -64,14 +65,14 @@ learner=http://127.0.0.1:$port
 cat > "$work/longer.yml" <<YAML
 services:
   learner:
-    command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "600000",
+    command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "300000",
               --store, "http://demo-store:50051", --listen, "0.0.0.0:50052", --out, /home/pofd/run]
 YAML
 cd deploy
 export POFD_IMAGE=$image POFD_POLICY_PORT=$port POFD_RUN=ci-compose
 compose=(docker compose -p "$project" -f docker-compose.yml -f "$work/longer.yml")
 "${compose[@]}" up -d --scale actor=2 >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
-info() { "$root/$pofd" policy --learner "$learner" --json info 2>/dev/null || true; }
+info() { "$pofd" policy --learner "$learner" --json info 2>/dev/null || true; }
 field() { python3 -c "import json,sys; v=json.loads(sys.stdin.read().strip() or '{}').get('$1'); print(-1e9 if v is None else v)"; }
 wait_until() { # seconds, python condition on `it` (iteration) and `ret` (mean return)
   local deadline=$((SECONDS + $1))
