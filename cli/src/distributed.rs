@@ -35,14 +35,7 @@ fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
             .enable_all()
             .build()
             .expect("signal runtime");
-        rt.block_on(async {
-            use tokio::signal::unix::{SignalKind, signal};
-            let mut term = signal(SignalKind::terminate()).expect("SIGTERM handler");
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        });
+        rt.block_on(crate::signals::interrupted());
         f.store(true, Ordering::Relaxed);
     });
     if supervised {
@@ -207,7 +200,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     };
     shm::remove_stale()?;
     let spec = pofd_core::env::spec(&config.env)?;
-    let live = LivePolicy::new(Snapshot::of(&learner));
+    let live = LivePolicy::new(Snapshot::of(&learner, learner.weights()));
     let algo = format!("{:?}", config.algo).to_lowercase();
     let auth = match &args.actor_token_file {
         Some(f) => Auth::from_file(f)?,
@@ -248,8 +241,8 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         &mut chunks,
         &mut weights,
         Hooks {
-            on_iteration: &mut |learner, m, _| {
-                live.publish(Snapshot::of(learner));
+            on_iteration: &mut |learner, m, published| {
+                live.publish(Snapshot::of(learner, published.clone()));
                 let result = progress.record(learner, m).and_then(|_| {
                     if m.iteration.is_multiple_of(every) {
                         best.offer(&checkpoint(learner, &latest, store.as_mut(), &args.run)?)?;

@@ -11,6 +11,7 @@ mod plot;
 mod policy;
 mod presets;
 mod record;
+mod signals;
 mod store;
 mod store_link;
 mod train;

@@ -249,16 +249,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             spec.id,
             listener.local_addr()?
         );
-        let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                    .expect("SIGTERM handler");
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-        };
-        policy_service::serve(listener, server, None, shutdown).await?;
+        policy_service::serve(listener, server, None, crate::signals::interrupted()).await?;
         Ok(())
     })
 }

@@ -101,13 +101,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             args.data.display()
         );
         let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-                    .expect("SIGTERM handler");
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
+            crate::signals::interrupted().await;
             eprintln!("pofd demo-store: shutting down after in-flight requests");
         };
         pofd_demo_store::server::serve(listener, &args.data, auth, shutdown).await?;

@@ -39,9 +39,10 @@ pub struct Snapshot {
 }
 
 impl Snapshot {
-    pub fn of(learner: &Learner) -> Snapshot {
+    /// Where `learner` stands, with `weights` (its current ones, already extracted).
+    pub fn of(learner: &Learner, weights: PolicyWeights) -> Snapshot {
         Snapshot {
-            weights: learner.weights(),
+            weights,
             iteration: learner.iteration() as u64,
             env_steps: learner.env_steps(),
             recent_returns: learner.recent_returns(),

@@ -6,6 +6,7 @@ use std::collections::HashMap;
 use std::time::Duration;
 
 use pofd_core::chunk::Chunk;
+use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire;
 use pofd_transport::{ChunkRx, WeightsTx};
 use serde::{Deserialize, Serialize};
@@ -105,8 +106,10 @@ impl Gatherer {
 
 /// How the loop reports and when it stops.
 pub struct Hooks<'a> {
-    /// After every iteration (metrics files, checkpoints, progress).
-    pub on_iteration: &'a mut dyn FnMut(&Learner, &IterationMetrics, &Intake) -> Result<(), Error>,
+    /// After every iteration (metrics files, checkpoints, progress), with the weights just
+    /// published (so that nobody extracts them from the network twice).
+    pub on_iteration:
+        &'a mut dyn FnMut(&Learner, &IterationMetrics, &PolicyWeights) -> Result<(), Error>,
     pub stop: &'a dyn Fn() -> bool,
 }
 
@@ -134,8 +137,9 @@ pub fn run(
         let mut m = learner.update(&batch_chunks)?;
         m.dropped_chunks =
             (gatherer.intake.stale + gatherer.intake.invalid + gatherer.intake.foreign) as usize;
-        weights.publish(&learner.weights().to_bytes())?;
-        (hooks.on_iteration)(learner, &m, &gatherer.intake)?;
+        let published = learner.weights();
+        weights.publish(&published.to_bytes())?;
+        (hooks.on_iteration)(learner, &m, &published)?;
     }
     Ok(gatherer.intake)
 }

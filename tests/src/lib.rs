@@ -28,6 +28,15 @@ pub fn pofd() -> Command {
     Command::new(pofd_bin())
 }
 
+/// `pofd up` flags that put its demo store and PolicyService on free ports, so tests can
+/// run side by side (the addresses are in the run directory's endpoints.json).
+pub const ON_FREE_PORTS: [&str; 4] = [
+    "--store-listen",
+    "127.0.0.1:0",
+    "--policy-listen",
+    "127.0.0.1:0",
+];
+
 /// Runs pofd to completion; panics with its stderr when it fails.
 pub fn pofd_ok(args: &[&str]) -> std::process::Output {
     let out = pofd().args(args).output().expect("pofd runs");
@@ -51,6 +60,20 @@ pub fn eval_mean(ckpt: &Path) -> f64 {
     ]);
     let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     e["mean_return"].as_f64().unwrap()
+}
+
+/// Asserts that a `pofd up` run directory holds a policy with a mean dense return of at
+/// least `target`: its best.ckpt (by recent training return at checkpoints) or its
+/// final.ckpt. best.ckpt is chosen by stochastic training returns, so it is not always the
+/// better of the two, and the run reaches the target when either does.
+pub fn assert_a_policy_reaches(dir: &Path, target: f64, run: &str) {
+    let best = eval_mean(&dir.join("best.ckpt"));
+    let last = eval_mean(&dir.join("final.ckpt"));
+    println!("{run}: best {best}, final {last}");
+    assert!(
+        best.max(last) >= target,
+        "mean dense return: best.ckpt {best}, final {last}"
+    );
 }
 
 /// A child process killed (and reaped) when the test ends, passed or failed.

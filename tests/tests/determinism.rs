@@ -40,12 +40,7 @@ fn one_actor_over_shared_memory_learns_the_same_curve_as_the_in_process_trainer(
     pofd_ok(
         &[
             &["up", "--actors", "1", "--max-lag", "0", "--run", &run][..],
-            &[
-                "--store-listen",
-                "127.0.0.1:0",
-                "--policy-listen",
-                "127.0.0.1:0",
-            ],
+            &ON_FREE_PORTS,
             &common[..],
             &["--out", shm.to_str().unwrap()],
         ]

@@ -26,12 +26,7 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
                 "--run",
                 &run,
             ])
-            .args([
-                "--store-listen",
-                "127.0.0.1:0",
-                "--policy-listen",
-                "127.0.0.1:0",
-            ])
+            .args(ON_FREE_PORTS)
             .arg("--actor-token-file")
             .arg(&token)
             .arg("--out")
@@ -94,17 +89,10 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
         "chunks each gRPC actor sent: {sent:?}"
     );
     assert!(services_of(&run).is_empty());
-    // The run's best policy (by recent training return at checkpoints) and its last: best.ckpt
-    // is chosen by stochastic training returns, so it is not always the better of the two, and
-    // the run reaches the target when either does.
-    let best = eval_mean(&out.join("best.ckpt"));
-    let last = eval_mean(&out.join("final.ckpt"));
-    println!(
-        "1 shm actor + 2 gRPC actors, cartpole-sparse: best {best}, final {last}; gRPC chunks {sent:?}"
-    );
-    assert!(
-        best.max(last) >= 475.0,
-        "mean dense return: best.ckpt {best}, final {last}"
+    assert_a_policy_reaches(
+        &out,
+        475.0,
+        &format!("1 shm actor + 2 gRPC actors (chunks {sent:?}), cartpole-sparse"),
     );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -43,12 +43,9 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
                 "2",
                 "--run",
                 &run,
-                "--store-listen",
-                "127.0.0.1:0",
-                "--policy-listen",
-                "127.0.0.1:0",
-                "--out",
             ])
+            .args(ON_FREE_PORTS)
+            .arg("--out")
             .arg(&dir)
             .stderr(Stdio::piped())
             .spawn()
@@ -155,17 +152,10 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     assert_eq!(services_of(&run), Vec::<String>::new());
     assert!(dir.join("learning-curve.png").exists());
 
-    // The run's best policy (by recent training return at checkpoints) and its last: best.ckpt
-    // is chosen by stochastic training returns, so it is not always the better of the two, and
-    // the run reaches the target when either does.
-    let best = eval_mean(&dir.join("best.ckpt"));
-    let last = eval_mean(&dir.join("final.ckpt"));
-    println!(
-        "pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed: best {best}, final {last}"
-    );
-    assert!(
-        best.max(last) >= 475.0,
-        "mean dense return: best.ckpt {best}, final {last}"
+    assert_a_policy_reaches(
+        &dir,
+        475.0,
+        "pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed",
     );
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -185,12 +175,7 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
             "--run",
             &run,
         ])
-        .args([
-            "--store-listen",
-            "127.0.0.1:0",
-            "--policy-listen",
-            "127.0.0.1:0",
-        ])
+        .args(ON_FREE_PORTS)
         .args(["--steps", steps, "--out"])
         .arg(&dir);
         cmd
