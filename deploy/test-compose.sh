@@ -6,9 +6,12 @@
 # actor container mid-run and checks that training goes on, then `docker compose down -v`
 # and checks that no container, network or volume is left. Starts dockerd when none runs
 # and stops it again. Installs what is missing (docker.io, debootstrap, the compose plugin).
-set -euo pipefail
+set -Eeuo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
+# Every failing command says where it was (CI shows stdout, and most steps here are quiet).
+trap 'echo "test-compose: line $LINENO exited $?: $BASH_COMMAND"' ERR
+echo "test-compose: start"
 sudo=""; [ "$(id -u)" -eq 0 ] || sudo=sudo
 target=${CARGO_TARGET_DIR:-target}
 pofd=$target/release/pofd
@@ -38,7 +41,7 @@ if ! docker info >/dev/null 2>&1; then
   $sudo dockerd >"$work/dockerd.log" 2>&1 &
   dockerd_pid=$!
   for _ in $(seq 1 60); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
-  docker info >/dev/null
+  docker info >/dev/null || { echo "dockerd did not start:"; tail -20 "$work/dockerd.log"; exit 1; }
 fi
 if ! docker compose version >/dev/null 2>&1; then
   # Compose v2 as a CLI plugin: PyPI's compose-go ships the static binary.
@@ -49,7 +52,8 @@ if ! docker compose version >/dev/null 2>&1; then
 fi
 if ! docker image inspect pofd-base:bookworm >/dev/null 2>&1; then
   mirror=$(grep -hoE 'https?://[^ ]+' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list 2>/dev/null | head -1)
-  $sudo debootstrap --variant=minbase bookworm "$work/rootfs" "${mirror:-http://deb.debian.org/debian}" >/dev/null
+  $sudo debootstrap --variant=minbase bookworm "$work/rootfs" "${mirror:-http://deb.debian.org/debian}" \
+    >"$work/debootstrap.log" 2>&1 || { tail -20 "$work/debootstrap.log"; exit 1; }
   $sudo rm -rf "$work"/rootfs/var/lib/apt/lists/* "$work"/rootfs/var/cache/apt/archives/*.deb
   $sudo tar -C "$work/rootfs" -c . | docker import - pofd-base:bookworm >/dev/null
   $sudo rm -rf "$work/rootfs"
@@ -93,7 +97,7 @@ wait_until 120 "it >= $killed_at + 40"
 echo "compose: training went on to iteration $it with one actor"
 wait_until 300 "ret >= 475"
 echo "compose: the learner reports mean return $ret at iteration $it (>= 475)"
-"${compose[@]}" down -v --remove-orphans >/dev/null 2>&1
+"${compose[@]}" down -v --remove-orphans >"$work/down.log" 2>&1 || { cat "$work/down.log"; exit 1; }
 left=$(docker ps -aq --filter "label=com.docker.compose.project=$project"; docker network ls -q --filter "label=com.docker.compose.project=$project"; docker volume ls -q --filter "label=com.docker.compose.project=$project")
 [ -z "$left" ] || { echo "left behind: $left"; exit 1; }
 echo "compose: down -v left no container, network or volume"

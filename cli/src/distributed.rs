@@ -66,6 +66,9 @@ pub struct LearnerArgs {
     /// from DIR/latest.ckpt).
     #[arg(long)]
     store: Option<String>,
+    /// Bearer token file for the demo store's writes (checkpoints), when it requires one.
+    #[arg(long)]
+    store_token_file: Option<PathBuf>,
     /// Address of the PolicyService (port 0 picks one; the address is written to
     /// DIR/policy.addr).
     #[arg(long, default_value = "127.0.0.1:50052")]
@@ -166,7 +169,15 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     }
     pofd_transport::check_run_id(&args.run)?;
     let stop = shutdown_flag(args.supervised);
-    let mut store = args.store.as_deref().map(StoreLink::connect).transpose()?;
+    let store_token = args
+        .store_token_file
+        .as_deref()
+        .map(read_token_file)
+        .transpose()?;
+    let mut store = match &args.store {
+        Some(url) => Some(StoreLink::connect(url)?.with_token(store_token)),
+        None => None,
+    };
     let demos = learner_demos(&config, store.as_mut())?;
     let params = config.clone().check()?;
     std::fs::create_dir_all(&args.out)
@@ -454,6 +465,10 @@ pub struct UpArgs {
     /// Use this demo store instead of starting one.
     #[arg(long)]
     store: Option<String>,
+    /// Bearer token file of the demo store: the one `pofd up` starts requires it for writes,
+    /// one named by --store gets it with them.
+    #[arg(long)]
+    store_token_file: Option<PathBuf>,
     /// Address of the demo store `pofd up` starts (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50051")]
     store_listen: SocketAddr,
@@ -614,6 +629,15 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let policy_addr = fixed_port(args.policy_listen)?;
     let mut children = Vec::new();
+    let store_token = args
+        .store_token_file
+        .as_deref()
+        .map(read_token_file)
+        .transpose()?;
+    let store_token_flag = |name: &str| match &args.store_token_file {
+        Some(f) => flags(&[(name, f.display().to_string())]),
+        None => vec![],
+    };
     let store_url = match &args.store {
         Some(url) => url.clone(),
         None => {
@@ -627,6 +651,7 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
                         ("listen", addr.to_string()),
                         ("data", data.display().to_string()),
                     ]),
+                    store_token_flag("token-file"),
                 ]
                 .concat(),
             );
@@ -641,7 +666,8 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
         // its id), and the learner reads it from there.
         if let Some(demo) = &demos {
             let mut store = StoreLink::connect_within(&store_url, Duration::from_secs(20))
-                .with_context(|| format!("the demo store at {store_url} did not come up"))?;
+                .with_context(|| format!("the demo store at {store_url} did not come up"))?
+                .with_token(store_token);
             let id = store.put_demo(demo)?;
             config.demos = Some(format!("{STORE_PREFIX}{id}"));
         }
@@ -679,6 +705,7 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
                 Some(f) => flags(&[("actor-token-file", f.display().to_string())]),
                 None => vec![],
             },
+            store_token_flag("store-token-file"),
         ]
         .concat();
         children.push(Supervised::new("learner".into(), learner).finishing_the_run());

@@ -13,6 +13,8 @@ pub struct StoreLink {
     runtime: tokio::runtime::Runtime,
     client: Client,
     pub url: String,
+    /// The store's bearer token, for writes to a store that requires one.
+    token: Option<String>,
 }
 
 impl StoreLink {
@@ -25,7 +27,13 @@ impl StoreLink {
             runtime,
             client,
             url: url.into(),
+            token: None,
         })
+    }
+
+    /// Writes carry this bearer token.
+    pub fn with_token(self, token: Option<String>) -> StoreLink {
+        StoreLink { token, ..self }
     }
 
     /// Connects, retrying while a just-started store comes up.
@@ -50,9 +58,11 @@ impl StoreLink {
 
     /// Stores a demonstration (idempotent: the same content keeps its id); returns the id.
     pub fn put_demo(&mut self, demo: &Demonstration) -> anyhow::Result<String> {
-        let r = self
-            .runtime
-            .block_on(client::put_demo(&mut self.client, demo, None))?;
+        let r = self.runtime.block_on(client::put_demo(
+            &mut self.client,
+            demo,
+            self.token.as_deref(),
+        ))?;
         Ok(r.info.unwrap_or_default().id)
     }
 
@@ -87,7 +97,7 @@ impl StoreLink {
             &mut self.client,
             info,
             ckpt.to_bytes(),
-            None,
+            self.token.as_deref(),
         ))?;
         Ok(())
     }

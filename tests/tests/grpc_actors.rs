@@ -1,6 +1,8 @@
 //! Actors on "other hosts": two `pofd actor --transport grpc` processes against a learner on
 //! 127.0.0.1, next to one shared-memory actor of `pofd up`, in one run; a remote actor with
-//! the wrong token is refused.
+//! the wrong token is refused. One token guards both the learner's actors and the demo
+//! store's writes, as in deploy/k8s: the learner checkpoints to the store with it, and a
+//! write without it is refused.
 
 use std::process::Stdio;
 use std::time::Duration;
@@ -29,6 +31,8 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
             .args(ON_FREE_PORTS)
             .arg("--actor-token-file")
             .arg(&token)
+            .arg("--store-token-file")
+            .arg(&token)
             .arg("--out")
             .arg(&out)
             .stderr(Stdio::null())
@@ -39,6 +43,7 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
         serde_json::from_str(&std::fs::read_to_string(out.join("endpoints.json")).ok()?).ok()
     });
     let learner = endpoints["policy"].as_str().unwrap().to_string();
+    let store = endpoints["store"].as_str().unwrap().to_string();
     let config = out.join("up.toml");
     let remote = |id: &str, token: &std::path::Path| {
         let mut cmd = pofd();
@@ -67,6 +72,36 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
         .iter()
         .map(|id| remote(id, &token).stderr(Stdio::piped()).spawn().unwrap())
         .collect();
+    wait_for(
+        Duration::from_secs(120),
+        "a checkpoint written with the token",
+        || {
+            let listed = pofd()
+                .args([
+                    "checkpoints",
+                    "--store",
+                    &store,
+                    "--json",
+                    "ls",
+                    "--run",
+                    &run,
+                ])
+                .output()
+                .unwrap();
+            let rows: serde_json::Value = serde_json::from_slice(&listed.stdout).ok()?;
+            (!rows.as_array()?.is_empty()).then_some(())
+        },
+    );
+    let untokened = pofd()
+        .args(["demos", "rm", "--store", &store, "any-id"])
+        .output()
+        .unwrap();
+    let why = String::from_utf8_lossy(&untokened.stderr);
+    assert!(
+        !untokened.status.success(),
+        "a write without the token is refused"
+    );
+    assert!(why.contains("needs `authorization: Bearer"), "{why}");
     let status = wait_for(Duration::from_secs(300), "the run to finish", || {
         up.try_wait().unwrap()
     });

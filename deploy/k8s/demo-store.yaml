@@ -1,0 +1,82 @@
+# The demo store: demonstrations and checkpoints on a persistent volume, one replica (its
+# files are the single source of truth; writes are atomic renames on that volume).
+apiVersion: v1
+kind: Service
+metadata:
+  name: pofd-demo-store
+  labels:
+    app.kubernetes.io/name: pofd-demo-store
+    app.kubernetes.io/part-of: pofd
+spec:
+  selector:
+    app.kubernetes.io/name: pofd-demo-store
+  ports:
+    - name: grpc
+      port: 50051
+      targetPort: grpc
+---
+apiVersion: apps/v1
+kind: StatefulSet
+metadata:
+  name: pofd-demo-store
+  labels:
+    app.kubernetes.io/name: pofd-demo-store
+    app.kubernetes.io/part-of: pofd
+spec:
+  serviceName: pofd-demo-store
+  replicas: 1
+  selector:
+    matchLabels:
+      app.kubernetes.io/name: pofd-demo-store
+  template:
+    metadata:
+      labels:
+        app.kubernetes.io/name: pofd-demo-store
+        app.kubernetes.io/part-of: pofd
+    spec:
+      securityContext:
+        runAsUser: 10001
+        runAsGroup: 10001
+        fsGroup: 10001
+      containers:
+        - name: demo-store
+          image: pofd:latest
+          args: [demo-store, --listen, "0.0.0.0:50051", --data, /data,
+                 --token-file, /etc/pofd/token/token]
+          ports:
+            - name: grpc
+              containerPort: 50051
+          # The store serves the standard gRPC health service.
+          readinessProbe:
+            grpc:
+              port: 50051
+            periodSeconds: 2
+          livenessProbe:
+            grpc:
+              port: 50051
+            periodSeconds: 10
+            failureThreshold: 6
+          resources:
+            requests:
+              cpu: 100m
+              memory: 64Mi
+            limits:
+              memory: 512Mi
+          volumeMounts:
+            - name: data
+              mountPath: /data
+            - name: token
+              mountPath: /etc/pofd/token
+              readOnly: true
+      volumes:
+        - name: token
+          secret:
+            secretName: pofd-token
+  volumeClaimTemplates:
+    - metadata:
+        name: data
+      spec:
+        accessModes: [ReadWriteOnce]
+        resources:
+          requests:
+            storage: 1Gi
