@@ -13,7 +13,7 @@ pub enum BenchCommand {
     /// Demo store puts and gets per second and MB/s on loopback.
     Store(StoreBenchArgs),
     /// `pofd up` with 1 and 2 actors against `pofd train`, the physics limit, the transports.
-    Up(crate::bench_up::UpBenchArgs),
+    Up(Box<crate::bench_up::UpBenchArgs>),
 }
 
 #[derive(clap::Args)]

@@ -15,7 +15,7 @@ use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::Backend;
 use pofd_core::demo::Demonstration;
 use pofd_core::wire::ChunkHeader;
-use pofd_learner::config::Algo;
+use pofd_learner::config::{Algo, Optimizer};
 use pofd_learner::runner::{Gatherer, Hooks};
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
 use pofd_transport::inproc;
@@ -49,6 +49,10 @@ pub struct ConfigArgs {
     /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only).
     #[arg(long)]
     algo: Option<String>,
+    /// The policy optimiser: ppo (clipped surrogate) or trpo (natural gradient in a KL trust
+    /// region, `[trpo]` in a config).
+    #[arg(long)]
+    optimizer: Option<String>,
     /// Demonstrations: a .npz file (either layout of ../shared/demos/NPZ.md) or builtin:NAME.
     #[arg(long)]
     demos: Option<String>,
@@ -110,6 +114,11 @@ pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
         config.algo = algo
             .parse::<Algo>()
             .map_err(|e| anyhow::anyhow!("--algo: {e}"))?;
+    }
+    if let Some(o) = &args.optimizer {
+        config.optimizer = o
+            .parse::<Optimizer>()
+            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
     }
     if let Some(d) = &args.demos {
         config.demos = Some(d.clone());

@@ -159,7 +159,7 @@ fn write_config(dir: &std::path::Path, text: &str) -> String {
 fn bad_training_input_names_what_is_wrong() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-bad-{}", std::process::id()));
     let out = dir.to_str().unwrap();
-    let cases: [(&[&str], &str); 10] = [
+    let cases: [(&[&str], &str); 11] = [
         (&["--algo", "pofd"], "needs demonstrations"),
         (
             &["--algo", "gail", "--demos", "/nonexistent.npz"],
@@ -172,6 +172,7 @@ fn bad_training_input_names_what_is_wrong() {
         (&["--demos", "builtin:walker"], "cartpole-v1"),
         (&["--preset", "walker"], "cartpole-sparse"),
         (&["--algo", "sac"], "valid: ppo"),
+        (&["--optimizer", "sgd"], "valid: ppo, trpo"),
         (&["--env", "Hopper-v4", "--sparse", "goal"], "goal"),
         (&["--sparse", "progress:"], "progress:UNIT"),
         (&["--env", "Hoper-v4"], "Hopper-v4"),
@@ -188,6 +189,10 @@ fn bad_training_input_names_what_is_wrong() {
     let o = pofd(&["train", "--out", out, "--config", &cfg]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("learning_rate"), "{}", stderr(&o));
+    let cfg = write_config(&dir, "optimizer = \"trpo\"\n[trpo]\nmax_kl = -1\n");
+    let o = pofd(&["train", "--out", out, "--config", &cfg]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("trpo.max_kl"), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -6,6 +6,7 @@
 //! - POfD on CartPole-v1 with the TYPE2 sparse reward (+1 once at 200 steps) and the builtin
 //!   demonstration (one episode of dense return 48) reaches 475 within 150k steps, while PPO
 //!   on the same sparse reward stays far below on most seeds.
+//! - The same POfD run with TRPO as the policy optimiser (the paper's) reaches 475 too.
 
 use std::process::Command;
 
@@ -81,4 +82,22 @@ fn pofd_solves_sparse_cartpole_from_one_poor_demonstration_and_ppo_does_not() {
         ppo_mean < 150.0,
         "ppo on the sparse reward: {ppo_returns:?}"
     );
+}
+
+#[test]
+fn pofd_with_trpo_solves_sparse_cartpole_for_three_seeds() {
+    let returns = train_and_evaluate(
+        "cartpole-sparse-trpo",
+        &[
+            "train",
+            "--preset",
+            "cartpole-sparse",
+            "--optimizer",
+            "trpo",
+        ],
+    );
+    println!("CartPole-v1 TYPE2 sparse, POfD with TRPO, 150k steps, seeds 0-2: {returns:?}");
+    for (seed, ret) in returns.iter().enumerate() {
+        assert!(*ret >= 475.0, "seed {seed}: mean return {ret}");
+    }
 }

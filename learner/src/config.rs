@@ -8,6 +8,7 @@ use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+pub use crate::trpo::TrpoConfig;
 
 /// What the policy is trained on. All three are the same trainer (METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -42,6 +43,29 @@ impl std::str::FromStr for Algo {
             other => Err(Error::Config(format!(
                 "unknown algo `{other}`; valid: {}",
                 Algo::NAMES
+            ))),
+        }
+    }
+}
+
+/// The policy optimiser: PPO's clipped surrogate, or TRPO's natural-gradient step in a KL
+/// trust region (the paper's choice; `[trpo]` holds its settings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Optimizer {
+    #[default]
+    Ppo,
+    Trpo,
+}
+
+impl std::str::FromStr for Optimizer {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Optimizer, Error> {
+        match s {
+            "ppo" => Ok(Optimizer::Ppo),
+            "trpo" => Ok(Optimizer::Trpo),
+            other => Err(Error::Config(format!(
+                "unknown optimizer `{other}`; valid: ppo, trpo"
             ))),
         }
     }
@@ -170,6 +194,7 @@ pub struct TrainConfig {
     /// A sparse reward spec (`pofd_actor::SparseSpec` syntax); trains on it when set.
     pub sparse: Option<String>,
     pub algo: Algo,
+    pub optimizer: Optimizer,
     /// Demonstrations: a `.npz` path, or `builtin:NAME` for one shipped with pofd.
     pub demos: Option<String>,
     /// Total env steps.
@@ -181,7 +206,9 @@ pub struct TrainConfig {
     /// Checkpoint every K iterations (0: only at the end).
     pub checkpoint_every: usize,
     pub policy: PolicyConfig,
+    /// The rollout, GAE and entropy settings of both optimisers, and PPO's update.
     pub ppo: PpoConfig,
+    pub trpo: TrpoConfig,
     pub normalize: NormalizeConfig,
     pub pofd: PofdConfig,
     pub discriminator: DiscriminatorConfig,
@@ -194,6 +221,7 @@ impl Default for TrainConfig {
             env: "CartPole-v1".into(),
             sparse: None,
             algo: Algo::Ppo,
+            optimizer: Optimizer::Ppo,
             demos: None,
             steps: 1_000_000,
             seed: 0,
@@ -202,6 +230,7 @@ impl Default for TrainConfig {
             checkpoint_every: 0,
             policy: PolicyConfig::default(),
             ppo: PpoConfig::default(),
+            trpo: TrpoConfig::default(),
             normalize: NormalizeConfig::default(),
             pofd: PofdConfig::default(),
             discriminator: DiscriminatorConfig::default(),
@@ -258,6 +287,9 @@ impl TrainConfig {
         let spec = pofd_core::env::spec(&self.env)?;
         let bad = |msg: String| Err(Error::Config(msg));
         self.policy.check()?;
+        if let Some(problem) = self.trpo.problem() {
+            return bad(problem);
+        }
         let p = &self.ppo;
         if self.envs == 0 || self.envs > 4096 {
             return bad(format!("envs must be in 1..=4096, got {}", self.envs));

@@ -24,9 +24,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::bc::{self, BcReport};
-use crate::config::{Algo, TrainParams};
+use crate::config::{Algo, Optimizer, TrainParams};
 use crate::gae::gae;
 use crate::ppo::{self, Batch};
+use crate::trpo;
 
 /// Recent episodes the reported returns average over.
 const RECENT_EPISODES: usize = 100;
@@ -271,9 +272,13 @@ impl Learner {
     }
 
     /// The learning rate of the next update (linear annealing to 0 when configured).
+    /// PPO's learning rate now, or TRPO's critic learning rate (its policy step is set by
+    /// the KL radius, not a rate).
     pub fn lr(&self) -> f64 {
         let ppo = &self.params.config.ppo;
-        if ppo.anneal_lr {
+        if self.params.config.optimizer == Optimizer::Trpo {
+            self.params.config.trpo.value_lr
+        } else if ppo.anneal_lr {
             let frac = 1.0 - self.iteration as f64 / self.params.iterations as f64;
             ppo.lr * frac.max(0.0)
         } else {
@@ -379,15 +384,26 @@ impl Learner {
         }
         let lr = self.lr();
         let net = self.net.clone();
-        let (net, stats) = ppo::update(
-            net,
-            self.kind,
-            &mut self.optimizer,
-            &batch,
-            &ppo_cfg,
-            lr,
-            &mut self.rng,
-        );
+        let (net, stats) = match self.params.config.optimizer {
+            Optimizer::Ppo => ppo::update(
+                net,
+                self.kind,
+                &mut self.optimizer,
+                &batch,
+                &ppo_cfg,
+                lr,
+                &mut self.rng,
+            ),
+            Optimizer::Trpo => trpo::update(
+                net,
+                self.kind,
+                &mut self.optimizer,
+                &batch,
+                &ppo_cfg,
+                &self.params.config.trpo,
+                &mut self.rng,
+            ),
+        };
         self.net = net;
         if self.params.config.normalize.obs {
             for chunk in chunks {

@@ -4,6 +4,7 @@
 //!   validated once into [`config::TrainParams`].
 //! - [`gae`]: generalised advantage estimation over chunks.
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
+//! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
 //! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
 //! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
@@ -21,6 +22,7 @@ pub mod learner;
 pub mod policy_service;
 pub mod ppo;
 pub mod runner;
+pub mod trpo;
 
 pub use config::{TrainConfig, TrainParams};
 pub use error::Error;

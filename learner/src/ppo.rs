@@ -50,16 +50,17 @@ pub struct UpdateStats {
 }
 
 /// The minibatch tensors.
-struct Minibatch {
-    obs: Tensor<2>,
+pub(crate) struct Minibatch {
+    pub obs: Tensor<2>,
     /// Gaussian: the actions; categorical: one-hot rows.
-    actions: Tensor<2>,
-    old_log_probs: Tensor<1>,
-    advantages: Tensor<1>,
-    returns: Tensor<1>,
+    pub actions: Tensor<2>,
+    pub old_log_probs: Tensor<1>,
+    pub advantages: Tensor<1>,
+    pub returns: Tensor<1>,
 }
 
-fn gather(
+/// The steps `idx` of `batch` as tensors (advantages normalised over them when asked).
+pub(crate) fn gather(
     batch: &Batch,
     kind: ActionKind,
     idx: &[usize],
@@ -131,7 +132,7 @@ fn parameters(net: &ActorCritic) -> Vec<(ParamId, usize)> {
     ids
 }
 
-fn scalar(t: Tensor<1>) -> f64 {
+pub(crate) fn scalar(t: Tensor<1>) -> f64 {
     f64::from(t.into_scalar::<f32>())
 }
 

@@ -1,0 +1,643 @@
+//! The TRPO update (Schulman et al. 2015, the optimiser the POfD paper used): the natural
+//! gradient of the surrogate (plus the entropy bonus) by conjugate gradient on Fisher-vector
+//! products, scaled to the KL radius, then a backtracking line search that keeps a step only
+//! when the surrogate improves and the mean KL stays within the bound; the value network is
+//! fitted separately by Adam on the returns.
+//!
+//! burn has no double backward, so the Fisher-vector product is not the Hessian of the KL by
+//! autodiff. It is computed exactly as `J^T M J v`: `J v` by forward-mode differentiation of
+//! the tanh MLP (written out here), `M` the Fisher of the action distribution in its own
+//! parameters (logits: `diag(p) - p p^T`; Gaussian mean: `1 / sigma^2`; log-std: 2), and
+//! `J^T u` by one ordinary backward pass. At the old policy that is the KL's Hessian.
+
+use burn::module::{Module, Param};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor, TensorData};
+use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
+use pofd_core::policy::mlp::Mlp;
+use pofd_core::policy::{ActionKind, ActorCritic};
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use crate::config::PpoConfig;
+use crate::ppo::{Batch, Minibatch, UpdateStats, gather, scalar};
+
+/// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
+/// `[ppo]` section's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrpoConfig {
+    /// The trust region: the mean KL(old || new) over the batch a step may reach.
+    pub max_kl: f64,
+    pub cg_iterations: usize,
+    /// Added to the Fisher (times the identity) for a well-conditioned solve.
+    pub damping: f64,
+    pub line_search_steps: usize,
+    /// The step shrinks by this factor per line-search try.
+    pub backtrack: f64,
+    /// Epochs of Adam on the value loss per update.
+    pub value_epochs: usize,
+    pub value_minibatch: usize,
+    pub value_lr: f64,
+}
+
+impl Default for TrpoConfig {
+    fn default() -> Self {
+        // max-KL, CG iterations and damping as in the original TRPO code; the critic's
+        // settings are sb3-contrib's (10 epochs, minibatch 128, lr 1e-3).
+        TrpoConfig {
+            max_kl: 0.01,
+            cg_iterations: 10,
+            damping: 0.1,
+            line_search_steps: 10,
+            backtrack: 0.5,
+            value_epochs: 10,
+            value_minibatch: 128,
+            value_lr: 1e-3,
+        }
+    }
+}
+
+impl TrpoConfig {
+    /// The first bad setting, named.
+    pub fn problem(&self) -> Option<String> {
+        for (name, v) in [
+            ("trpo.max_kl", self.max_kl),
+            ("trpo.value_lr", self.value_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Some(format!("{name} must be a positive number, got {v}"));
+            }
+        }
+        if !(self.damping.is_finite() && self.damping >= 0.0) {
+            return Some(format!(
+                "trpo.damping must be a non-negative number, got {}",
+                self.damping
+            ));
+        }
+        if !(self.backtrack > 0.0 && self.backtrack < 1.0) {
+            return Some(format!(
+                "trpo.backtrack must be in (0, 1), got {}",
+                self.backtrack
+            ));
+        }
+        if self.cg_iterations == 0 || self.line_search_steps == 0 || self.value_minibatch == 0 {
+            return Some(
+                "trpo.cg_iterations, trpo.line_search_steps and trpo.value_minibatch must be positive"
+                    .into(),
+            );
+        }
+        None
+    }
+}
+
+/// Solves `A x = b` for a symmetric positive definite `A` given as its product with a
+/// vector, by at most `iterations` steps of conjugate gradient from x = 0.
+pub fn conjugate_gradient(
+    mut product: impl FnMut(&[f64]) -> Vec<f64>,
+    b: &[f64],
+    iterations: usize,
+) -> Vec<f64> {
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut x = vec![0.0; b.len()];
+    let mut r = b.to_vec();
+    let mut p = b.to_vec();
+    let mut rr = dot(&r, &r);
+    for _ in 0..iterations {
+        if rr < 1e-20 {
+            break;
+        }
+        let ap = product(&p);
+        let alpha = rr / dot(&p, &ap);
+        for i in 0..x.len() {
+            x[i] += alpha * p[i];
+            r[i] -= alpha * ap[i];
+        }
+        let rr_next = dot(&r, &r);
+        let beta = rr_next / rr;
+        for i in 0..p.len() {
+            p[i] = r[i] + beta * p[i];
+        }
+        rr = rr_next;
+    }
+    x
+}
+
+/// The policy's parameters in one fixed order (each layer's weight then bias, then the
+/// log-std): the coordinates of TRPO's flat vectors.
+struct PolicyParams {
+    shapes: Vec<Vec<usize>>,
+}
+
+impl PolicyParams {
+    fn of(net: &ActorCritic) -> PolicyParams {
+        let mut shapes = Vec::new();
+        for layer in &net.policy.layers {
+            shapes.push(layer.weight.dims().to_vec());
+            shapes.push(vec![layer.weight.dims()[1]]);
+        }
+        if let Some(ls) = &net.log_std {
+            shapes.push(ls.dims().to_vec());
+        }
+        PolicyParams { shapes }
+    }
+
+    fn len(&self) -> usize {
+        self.shapes
+            .iter()
+            .map(|s| s.iter().product::<usize>())
+            .sum()
+    }
+
+    /// Splits a flat vector into per-parameter pieces.
+    fn split<'a>(&self, flat: &'a [f64]) -> Vec<&'a [f64]> {
+        let mut out = Vec::with_capacity(self.shapes.len());
+        let mut at = 0;
+        for s in &self.shapes {
+            let n: usize = s.iter().product();
+            out.push(&flat[at..at + n]);
+            at += n;
+        }
+        out
+    }
+
+    fn values(net: &ActorCritic) -> Vec<f64> {
+        let mut flat = Vec::new();
+        let mut push = |data: TensorData| {
+            flat.extend(data.iter::<f32>().map(f64::from));
+        };
+        for layer in &net.policy.layers {
+            push(layer.weight.val().into_data());
+            push(layer.bias.as_ref().expect("bias").val().into_data());
+        }
+        if let Some(ls) = &net.log_std {
+            push(ls.val().into_data());
+        }
+        flat
+    }
+
+    /// The gradient of `objective` in these coordinates.
+    fn gradient(&self, net: &ActorCritic, objective: Tensor<1>) -> Vec<f64> {
+        let grads = GradientsParams::from_grads(objective.backward(), net);
+        let mut flat = Vec::with_capacity(self.len());
+        let mut push = |g: Option<TensorData>, n: usize| match g {
+            Some(d) => flat.extend(d.iter::<f32>().map(f64::from)),
+            None => flat.extend(std::iter::repeat_n(0.0, n)),
+        };
+        for (layer, s) in net.policy.layers.iter().zip(self.shapes.chunks(2)) {
+            push(
+                grads.get::<2>(layer.weight.id).map(|g| g.into_data()),
+                s[0].iter().product(),
+            );
+            let bias = layer.bias.as_ref().expect("bias");
+            push(grads.get::<1>(bias.id).map(|g| g.into_data()), s[1][0]);
+        }
+        if let Some(ls) = &net.log_std {
+            push(grads.get::<1>(ls.id).map(|g| g.into_data()), ls.dims()[0]);
+        }
+        flat
+    }
+
+    /// The net with its policy parameters replaced by `flat` (ids kept: the value network
+    /// and the optimiser's state are untouched).
+    fn with_values(&self, mut net: ActorCritic, flat: &[f64]) -> ActorCritic {
+        let device = net.value.layers[0].weight.device();
+        let pieces = self.split(flat);
+        let tensor = |i: usize| {
+            let data: Vec<f32> = pieces[i].iter().map(|&x| x as f32).collect();
+            TensorData::new(data, self.shapes[i].clone())
+        };
+        let set2 = |p: Param<Tensor<2>>, d: TensorData| {
+            p.map(|_| Tensor::from_data(d, &device).require_grad())
+        };
+        let set1 = |p: Param<Tensor<1>>, d: TensorData| {
+            p.map(|_| Tensor::from_data(d, &device).require_grad())
+        };
+        for (l, layer) in net.policy.layers.iter_mut().enumerate() {
+            layer.weight = set2(layer.weight.clone(), tensor(2 * l));
+            let bias = layer.bias.take().expect("bias");
+            layer.bias = Some(set1(bias, tensor(2 * l + 1)));
+        }
+        if let Some(ls) = net.log_std.take() {
+            net.log_std = Some(set1(ls, tensor(self.shapes.len() - 1)));
+        }
+        net
+    }
+
+    /// The direction `flat` as per-layer (weight, bias) tangents on `device`.
+    fn tangents(
+        &self,
+        flat: &[f64],
+        layers: usize,
+        device: &Device,
+    ) -> Vec<(Tensor<2>, Tensor<1>)> {
+        let pieces = self.split(flat);
+        (0..layers)
+            .map(|l| {
+                let t = |i: usize| {
+                    let data: Vec<f32> = pieces[i].iter().map(|&x| x as f32).collect();
+                    TensorData::new(data, self.shapes[i].clone())
+                };
+                (
+                    Tensor::from_data(t(2 * l), device),
+                    Tensor::from_data(t(2 * l + 1), device),
+                )
+            })
+            .collect()
+    }
+}
+
+/// The MLP's output and its directional derivative along per-layer (weight, bias) tangents:
+/// forward-mode differentiation through `x W + b` and tanh.
+fn mlp_jvp(mlp: &Mlp, x: Tensor<2>, tangents: &[(Tensor<2>, Tensor<1>)]) -> Tensor<2> {
+    let last = mlp.layers.len() - 1;
+    let mut h = x;
+    let mut dh: Option<Tensor<2>> = None;
+    for (i, (layer, (dw, db))) in mlp.layers.iter().zip(tangents).enumerate() {
+        let w = layer.weight.val();
+        let b = layer.bias.as_ref().expect("bias").val();
+        let [n, _] = h.dims();
+        let out = w.dims()[1];
+        let a = h.clone().matmul(w.clone()) + b.reshape([1, out]).expand([n, out]);
+        let mut da = h.clone().matmul(dw.clone()) + db.clone().reshape([1, out]).expand([n, out]);
+        if let Some(dh) = dh {
+            da = da + dh.matmul(w);
+        }
+        if i == last {
+            return da;
+        }
+        h = pofd_core::policy::mlp::fast_tanh(a);
+        // d tanh(a) = (1 - tanh(a)^2) da
+        dh = Some(h.clone().square().neg().add_scalar(1.0) * da);
+    }
+    unreachable!("an MLP has an output layer")
+}
+
+/// What the surrogate and the KL need of the policy at the old parameters.
+struct OldPolicy {
+    /// Logits or Gaussian means, `[N, k]`, detached.
+    out: Tensor<2>,
+    log_std: Option<Tensor<1>>,
+}
+
+/// The surrogate objective `mean(ratio * advantage) + ent_coef * entropy` (to maximise).
+fn surrogate(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, ent_coef: f64) -> Tensor<1> {
+    let out = net.policy.forward(mb.obs.clone());
+    let (log_probs, entropy) = match kind {
+        ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(
+            out,
+            net.log_std.as_ref().expect("Gaussian policy").val(),
+            mb.actions.clone(),
+        ),
+        ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions.clone()),
+    };
+    let ratio = (log_probs - mb.old_log_probs.clone()).exp();
+    (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(ent_coef)
+}
+
+/// Mean KL(old || net) over the batch's observations.
+fn mean_kl(net: &ActorCritic, kind: ActionKind, obs: Tensor<2>, old: &OldPolicy) -> f64 {
+    let out = net.policy.forward(obs);
+    let [n, _] = out.dims();
+    let kl = match kind {
+        ActionKind::Discrete { .. } => {
+            let p_old = softmax(old.out.clone(), 1);
+            let log_p_old = burn::tensor::activation::log_softmax(old.out.clone(), 1);
+            let log_p = burn::tensor::activation::log_softmax(out, 1);
+            (p_old * (log_p_old - log_p)).sum()
+        }
+        ActionKind::Gaussian { dim, .. } => {
+            let ls_old = old.log_std.clone().expect("Gaussian policy");
+            let ls = net.log_std.as_ref().expect("Gaussian policy").val();
+            // sum_i ls_i - ls_old_i + (sigma_old_i^2 + (mu_old - mu)^2) / (2 sigma_i^2) - 1/2
+            let per_dim = (ls.clone() - ls_old.clone()).sum().mul_scalar(n as f64);
+            let inv_var: Tensor<2> = ls.clone().mul_scalar(-2.0).exp().reshape([1, dim]);
+            let var_old: Tensor<2> = ls_old.mul_scalar(2.0).exp().reshape([1, dim]);
+            let quad = ((old.out.clone() - out).square() + var_old.expand([n, dim]))
+                * inv_var.expand([n, dim]);
+            per_dim + quad.sum().mul_scalar(0.5) - (0.5 * (n * dim) as f64)
+        }
+    };
+    scalar(kl) / n as f64
+}
+
+/// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
+/// averaged over the batch.
+fn fisher_product(
+    net: &ActorCritic,
+    params: &PolicyParams,
+    kind: ActionKind,
+    obs: &Tensor<2>,
+    old: &OldPolicy,
+    damping: f64,
+    v: &[f64],
+) -> Vec<f64> {
+    let device = obs.device();
+    let plain = net.policy.valid();
+    let tangents = params.tangents(v, plain.layers.len(), &device);
+    let d_out = mlp_jvp(&plain, obs.clone().inner(), &tangents);
+    let [n, k] = d_out.dims();
+    let scale = 1.0 / n as f64;
+    let u = match kind {
+        ActionKind::Discrete { .. } => {
+            let p = softmax(old.out.clone().inner(), 1);
+            let pd = (p.clone() * d_out.clone()).sum_dim(1).expand([n, k]);
+            p * (d_out - pd)
+        }
+        ActionKind::Gaussian { dim, .. } => {
+            let ls = old.log_std.clone().expect("Gaussian policy").inner();
+            let inv_var: Tensor<2> = ls.mul_scalar(-2.0).exp().reshape([1, dim]);
+            d_out * inv_var.expand([n, dim])
+        }
+    }
+    .mul_scalar(scale);
+    // J^T u: the gradient of sum(out * u) with u held fixed.
+    let out = net.policy.forward(obs.clone());
+    let u = Tensor::from_data(u.into_data(), &out.device());
+    let mut fv = params.gradient(net, (out * u).sum());
+    if let ActionKind::Gaussian { dim, .. } = kind {
+        // The log-std block of the Fisher is 2 I (the mean over states of a constant).
+        let start = fv.len() - dim;
+        for i in 0..dim {
+            fv[start + i] += 2.0 * v[start + i];
+        }
+    }
+    for (f, x) in fv.iter_mut().zip(v) {
+        *f += damping * x;
+    }
+    fv
+}
+
+/// One TRPO update of `net` on `batch`: the policy by a natural-gradient step inside the KL
+/// trust region, the value network by Adam (`optimizer`).
+pub fn update(
+    net: ActorCritic,
+    kind: ActionKind,
+    optimizer: &mut ModuleOptimizer,
+    batch: &Batch,
+    ppo: &PpoConfig,
+    cfg: &TrpoConfig,
+    rng: &mut impl rand::Rng,
+) -> (ActorCritic, UpdateStats) {
+    let device = net.value.layers[0].weight.device();
+    let params = PolicyParams::of(&net);
+    let all: Vec<usize> = (0..batch.len()).collect();
+    let mb = gather(batch, kind, &all, ppo.normalize_advantage, &device);
+    let old = OldPolicy {
+        out: net.policy.forward(mb.obs.clone()).detach(),
+        log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
+    };
+    let theta_old = PolicyParams::values(&net);
+    let objective = surrogate(&net, kind, &mb, ppo.ent_coef);
+    let before = scalar(objective.clone());
+    let g = params.gradient(&net, objective);
+    let grad_norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let mut stats = UpdateStats {
+        grad_norm,
+        ..UpdateStats::default()
+    };
+    let mut net = net;
+    if grad_norm > 0.0 {
+        let direction = conjugate_gradient(
+            |v| fisher_product(&net, &params, kind, &mb.obs, &old, cfg.damping, v),
+            &g,
+            cfg.cg_iterations,
+        );
+        let f_dir = fisher_product(&net, &params, kind, &mb.obs, &old, cfg.damping, &direction);
+        let curvature: f64 = direction.iter().zip(&f_dir).map(|(a, b)| a * b).sum();
+        if curvature > 0.0 {
+            let beta = (2.0 * cfg.max_kl / curvature).sqrt();
+            let mut fraction = 1.0;
+            for _ in 0..cfg.line_search_steps {
+                let theta: Vec<f64> = theta_old
+                    .iter()
+                    .zip(&direction)
+                    .map(|(t, d)| t + fraction * beta * d)
+                    .collect();
+                let candidate = params.with_values(net.clone(), &theta);
+                let kl = mean_kl(&candidate, kind, mb.obs.clone(), &old);
+                let after = scalar(surrogate(&candidate, kind, &mb, ppo.ent_coef));
+                if kl.is_finite() && kl <= cfg.max_kl && after > before {
+                    net = candidate;
+                    stats.approx_kl = kl;
+                    break;
+                }
+                fraction *= cfg.backtrack;
+            }
+        }
+    }
+    // Reported as a loss (lower is better), like PPO's.
+    stats.policy_loss = -before;
+    stats.entropy = match kind {
+        ActionKind::Gaussian { dim, .. } => {
+            let ls = net.log_std.as_ref().expect("Gaussian policy").val();
+            scalar(ls.sum()) + 0.5 * dim as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln())
+        }
+        ActionKind::Discrete { .. } => {
+            let (_, entropy) = categorical_log_prob_entropy(
+                net.policy.forward(mb.obs.clone()),
+                mb.actions.clone(),
+            );
+            scalar(entropy.mean())
+        }
+    };
+    // The critic, separately: epochs of shuffled minibatches of the value loss.
+    let mut order = all;
+    for _ in 0..cfg.value_epochs {
+        order.shuffle(rng);
+        for idx in order.chunks(cfg.value_minibatch) {
+            let vmb = gather(batch, kind, idx, false, &device);
+            let (_, values) = net.forward(vmb.obs.clone());
+            let loss = (values - vmb.returns.clone()).square().mean();
+            stats.value_loss += scalar(loss.clone());
+            stats.minibatches += 1;
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = optimizer.step(cfg.value_lr, net, grads);
+        }
+    }
+    stats.value_loss /= stats.minibatches.max(1) as f64;
+    (net, stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::optim::AdamConfig;
+    use pofd_core::policy::PolicyConfig;
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+
+    #[test]
+    fn conjugate_gradient_solves_a_known_spd_system() {
+        // A = [[4, 1, 0], [1, 3, 1], [0, 1, 2]], x = [1, -2, 3]: b = A x = [2, -2, 4].
+        let a = [[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]];
+        let product = |v: &[f64]| -> Vec<f64> {
+            a.iter()
+                .map(|row| row.iter().zip(v).map(|(x, y)| x * y).sum())
+                .collect()
+        };
+        let x = conjugate_gradient(product, &[2.0, -2.0, 4.0], 3);
+        for (got, want) in x.iter().zip([1.0, -2.0, 3.0]) {
+            assert!((got - want).abs() < 1e-10, "{x:?}");
+        }
+        // Fewer iterations than the dimension: not yet the answer.
+        let partial = conjugate_gradient(product, &[2.0, -2.0, 4.0], 1);
+        assert!((partial[0] - 1.0).abs() > 1e-3, "{partial:?}");
+    }
+
+    fn kinds() -> [ActionKind; 2] {
+        [
+            ActionKind::Discrete { n: 3 },
+            ActionKind::Gaussian {
+                dim: 2,
+                low: -1.0,
+                high: 1.0,
+            },
+        ]
+    }
+
+    /// A batch of `n` random steps whose actions were sampled from the net.
+    fn batch(net: &ActorCritic, kind: ActionKind, n: usize, device: &Device) -> Batch {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let obs: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let actions: Vec<f32> = match kind {
+            ActionKind::Discrete { n: k } => {
+                (0..n).map(|_| rng.random_range(0..k) as f32).collect()
+            }
+            ActionKind::Gaussian { dim, .. } => {
+                (0..n * dim).map(|_| rng.random_range(-1.0..1.0)).collect()
+            }
+        };
+        let mut b = Batch {
+            obs_dim: 4,
+            action_dim: kind.action_dim(),
+            obs,
+            actions,
+            log_probs: vec![0.0; n],
+            advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            returns: (0..n).map(|_| rng.random_range(0.0..2.0)).collect(),
+        };
+        // Behaviour log-probabilities of the net itself: the ratio starts at 1.
+        let all: Vec<usize> = (0..n).collect();
+        let mb = gather(&b, kind, &all, false, device);
+        let out = net.policy.forward(mb.obs);
+        let (lp, _) = match kind {
+            ActionKind::Gaussian { .. } => {
+                gaussian_log_prob_entropy(out, net.log_std.as_ref().unwrap().val(), mb.actions)
+            }
+            ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions),
+        };
+        b.log_probs = lp.into_data().iter::<f32>().collect();
+        b
+    }
+
+    #[test]
+    fn the_fisher_product_is_the_curvature_of_the_kl() {
+        // KL(old || old + eps v) = eps^2 / 2 v^T F v + O(eps^3), for directions in every
+        // parameter and in the first layer alone (whose effect passes through every tanh).
+        let device = Device::flex().autodiff();
+        for kind in kinds() {
+            let config = PolicyConfig {
+                hidden: vec![8, 8],
+                init_log_std: -0.5,
+            };
+            let net = ActorCritic::new(4, kind, &config, &device);
+            let params = PolicyParams::of(&net);
+            // A trained-looking output layer (the init's gain 0.01 would hide the hidden
+            // layers' part of the product).
+            let mut theta = PolicyParams::values(&net);
+            let out_layer = 2 * (net.policy.layers.len() - 1);
+            let start: usize = params.shapes[..out_layer]
+                .iter()
+                .map(|s| s.iter().product::<usize>())
+                .sum();
+            let width: usize = params.shapes[out_layer].iter().product();
+            theta[start..start + width]
+                .iter_mut()
+                .for_each(|w| *w *= 50.0);
+            let net = params.with_values(net, &theta);
+            let b = batch(&net, kind, 64, &device);
+            let mb = gather(&b, kind, &(0..64).collect::<Vec<_>>(), false, &device);
+            let old = OldPolicy {
+                out: net.policy.forward(mb.obs.clone()).detach(),
+                log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
+            };
+            let first_layer: usize = params.shapes[..2]
+                .iter()
+                .map(|s| s.iter().product::<usize>())
+                .sum();
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+            for support in [params.len(), first_layer] {
+                let v: Vec<f64> = (0..params.len())
+                    .map(|i| {
+                        if i < support {
+                            rng.random_range(-1.0..1.0)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                let fv = fisher_product(&net, &params, kind, &mb.obs, &old, 0.0, &v);
+                let vfv: f64 = v.iter().zip(&fv).map(|(a, b)| a * b).sum();
+                let eps = 1e-2;
+                let moved: Vec<f64> = theta.iter().zip(&v).map(|(t, d)| t + eps * d).collect();
+                let moved = params.with_values(net.clone(), &moved);
+                let kl = mean_kl(&moved, kind, mb.obs.clone(), &old);
+                let predicted = 0.5 * eps * eps * vfv;
+                assert!(
+                    (kl - predicted).abs() < 0.05 * predicted,
+                    "{kind:?}, {support} of {} coordinates: KL {kl} vs 0.5 eps^2 v'Fv {predicted}",
+                    params.len()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_step_stays_inside_the_kl_bound_and_improves_the_surrogate() {
+        let device = Device::flex().autodiff();
+        for kind in kinds() {
+            let net = ActorCritic::new(4, kind, &PolicyConfig::default(), &device);
+            let b = batch(&net, kind, 256, &device);
+            let ppo = PpoConfig::default();
+            let cfg = TrpoConfig::default();
+            let all: Vec<usize> = (0..b.len()).collect();
+            let mb = gather(&b, kind, &all, ppo.normalize_advantage, &device);
+            let old = OldPolicy {
+                out: net.policy.forward(mb.obs.clone()).detach(),
+                log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
+            };
+            let before = scalar(surrogate(&net, kind, &mb, 0.0));
+            let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+            let value_before = net.value.layers[0].weight.val().into_data();
+            let (new, stats) = update(net, kind, &mut optim, &b, &ppo, &cfg, &mut rng);
+            let kl = mean_kl(&new, kind, mb.obs.clone(), &old);
+            let after = scalar(surrogate(&new, kind, &mb, 0.0));
+            assert!(kl > 1e-4 && kl <= cfg.max_kl, "{kind:?}: KL {kl}");
+            assert!((kl - stats.approx_kl).abs() < 1e-6, "{kind:?}");
+            assert!(after > before, "{kind:?}: surrogate {before} -> {after}");
+            assert_ne!(
+                new.value.layers[0].weight.val().into_data(),
+                value_before,
+                "the critic is fitted"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_settings_are_named() {
+        let bad = TrpoConfig {
+            max_kl: 0.0,
+            ..TrpoConfig::default()
+        };
+        assert!(bad.problem().unwrap().contains("trpo.max_kl"));
+        let bad = TrpoConfig {
+            backtrack: 1.0,
+            ..TrpoConfig::default()
+        };
+        assert!(bad.problem().unwrap().contains("trpo.backtrack"));
+        assert_eq!(TrpoConfig::default().problem(), None);
+    }
+}
