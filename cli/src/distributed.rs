@@ -23,7 +23,9 @@ use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{ChunkTx, WeightsRx, grpc, shm};
 
 use crate::store_link::{STORE_PREFIX, StoreLink};
-use crate::train::{ConfigArgs, Progress, load_demos, resolve_config, sparse_spec};
+use crate::train::{
+    ConfigArgs, Progress, load_demos, resolve_config, sparse_spec, truncate_metrics,
+};
 
 /// Set by SIGINT or SIGTERM, or when the process that started this one is gone (so a
 /// killed supervisor never leaves orphans behind).
@@ -298,28 +300,6 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     if !args.quiet {
         eprintln!("learner: learning curve {}", png.display());
     }
-    Ok(())
-}
-
-/// A resumed run's metrics keep the rows up to its checkpoint: the iterations after it
-/// are trained again.
-fn truncate_metrics(path: &std::path::Path, iteration: usize) -> anyhow::Result<()> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let kept: String = text
-        .lines()
-        .filter(|line| {
-            serde_json::from_str::<serde_json::Value>(line)
-                .ok()
-                .and_then(|v| v["iteration"].as_u64())
-                .is_some_and(|i| i as usize <= iteration)
-        })
-        .map(|line| format!("{line}\n"))
-        .collect();
-    let tmp = path.with_extension("jsonl.partial");
-    std::fs::write(&tmp, kept)?;
-    std::fs::rename(&tmp, path)?;
     Ok(())
 }
 

@@ -31,7 +31,21 @@ pub struct EvalArgs {
     json: bool,
 }
 
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+impl EvalArgs {
+    /// The defaults of `pofd eval --checkpoint F --episodes N`.
+    pub fn of(checkpoint: PathBuf, episodes: usize) -> EvalArgs {
+        EvalArgs {
+            checkpoint,
+            episodes,
+            envs: 8,
+            seed: 1_000_000,
+            stochastic: false,
+            json: true,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Evaluation {
     pub env: String,
     pub episodes: usize,

@@ -11,6 +11,7 @@ mod plot;
 mod policy;
 mod presets;
 mod record;
+mod reproduce;
 mod signals;
 mod store;
 mod store_link;
@@ -62,6 +63,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
     Plot(plot::PlotArgs),
+    /// The paper's Table 1 on this project's envs: demonstrator, demonstration, every method
+    /// and seed, evaluation, DIR/table.md and learning-curve PNGs (resumable).
+    Reproduce(reproduce::ReproduceArgs),
     /// Run the demo store: a gRPC service for demonstrations and checkpoints.
     DemoStore(store::ServeArgs),
     /// Demonstrations in a demo store.
@@ -99,6 +103,7 @@ fn main() -> ExitCode {
         Command::Actor(args) => distributed::actor(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::Reproduce(args) => reproduce::run(&args),
         Command::DemoStore(args) => store::serve(&args),
         Command::Demos { store, command } => store::demos(&store, &command),
         Command::Checkpoints { store, command } => store::checkpoints(&store, &command),

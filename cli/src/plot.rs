@@ -114,14 +114,25 @@ fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
         .collect()
 }
 
+impl PlotArgs {
+    pub fn of(dirs: Vec<PathBuf>, out: PathBuf, sparse: bool, title: String) -> PlotArgs {
+        PlotArgs {
+            dirs,
+            out,
+            sparse,
+            title: Some(title),
+        }
+    }
+}
+
 /// The learning curve of one run directory.
 pub fn curve(dir: &Path, png: &Path, title: &str) -> anyhow::Result<()> {
-    run(&PlotArgs {
-        dirs: vec![dir.to_path_buf()],
-        out: png.to_path_buf(),
-        sparse: false,
-        title: Some(title.to_string()),
-    })
+    run(&PlotArgs::of(
+        vec![dir.to_path_buf()],
+        png.to_path_buf(),
+        false,
+        title.to_string(),
+    ))
 }
 
 pub fn run(args: &PlotArgs) -> anyhow::Result<()> {

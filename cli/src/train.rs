@@ -15,6 +15,7 @@ use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::Backend;
 use pofd_core::demo::Demonstration;
 use pofd_core::wire::ChunkHeader;
+use pofd_learner::checkpoint::Checkpoint;
 use pofd_learner::config::{Algo, Optimizer};
 use pofd_learner::runner::{Gatherer, Hooks};
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
@@ -32,6 +33,10 @@ pub struct TrainArgs {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Keep DIR/latest.ckpt current (every `checkpoint_every` iterations, 20 when that is 0)
+    /// and continue from it when it exists: an interrupted run resumes where it stopped.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 /// The flags that make a training configuration (shared by train, expert, learner, actor, up).
@@ -198,7 +203,7 @@ fn fmt_opt(x: Option<f64>) -> String {
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
-    train(config, &args.out, args.quiet, None)
+    train(config, &args.out, args.quiet, None, args.resume)
 }
 
 #[derive(clap::Args)]
@@ -235,23 +240,54 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
         &args.train.out,
         args.train.quiet,
         Some(args.stop_at_return),
+        args.train.resume,
     )
 }
 
 /// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
-/// the recent episodes reaches it (the paper's insufficiently trained expert).
+/// the recent episodes reaches it (the paper's insufficiently trained expert). `resume`:
+/// continue from `out/latest.ckpt` when there is one, and keep it current.
 pub fn train(
     config: TrainConfig,
     out: &Path,
     quiet: bool,
     stop_at_return: Option<f64>,
+    resume: bool,
 ) -> anyhow::Result<()> {
     let sparse = sparse_spec(&config)?;
     let demos = load_demos(&config)?;
     let params = config.clone().check()?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let latest = out.join("latest.ckpt");
+    let resumed = if resume && latest.exists() {
+        let ckpt = Checkpoint::load(&latest)?;
+        anyhow::ensure!(
+            ckpt.meta.config == config,
+            "{} was trained with another configuration than this run's; remove it to start \
+             over",
+            latest.display()
+        );
+        Some(ckpt)
+    } else {
+        None
+    };
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
-    let mut learner = Learner::new(params, demos.as_ref())?;
+    let mut learner = match &resumed {
+        Some(ckpt) => {
+            let l = Learner::resume(params, ckpt, demos.as_ref())?;
+            truncate_metrics(&out.join("metrics.jsonl"), l.iteration())?;
+            if !quiet {
+                eprintln!(
+                    "resumed from {} at iteration {}, {} env steps",
+                    latest.display(),
+                    l.iteration(),
+                    l.env_steps()
+                );
+            }
+            l
+        }
+        None => Learner::new(params, demos.as_ref())?,
+    };
     if let (Some(r), false) = (learner.pretraining(), quiet) {
         eprintln!(
             "behavioural cloning: {} epochs, -log pi(a|s) {:.3} -> {:.3}",
@@ -292,7 +328,12 @@ pub fn train(
             Ok(())
         })
     };
-    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return, false)?;
+    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return, resumed.is_some())?;
+    let latest_every = match (resume, config.checkpoint_every) {
+        (false, _) => 0,
+        (true, 0) => 20,
+        (true, k) => k,
+    };
     let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, 0);
     let checkpoint_every = config.checkpoint_every;
     let reached = std::cell::Cell::new(false);
@@ -305,6 +346,10 @@ pub fn train(
             on_iteration: &mut |learner, m, _| {
                 if checkpoint_every > 0 && m.iteration % checkpoint_every == 0 {
                     save(learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))
+                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                }
+                if latest_every > 0 && m.iteration % latest_every == 0 {
+                    save(learner, &latest)
                         .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
                 }
                 progress
@@ -457,6 +502,28 @@ pub fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<I
     m.rollout_s = rollout_s;
     m.steps_per_s = learner.params().batch as f64 / (rollout_s + m.update_s);
     Ok(m)
+}
+
+/// A resumed run's metrics keep the rows up to its checkpoint: the iterations after it
+/// are trained again.
+pub fn truncate_metrics(path: &std::path::Path, iteration: usize) -> anyhow::Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: String = text
+        .lines()
+        .filter(|line| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .and_then(|v| v["iteration"].as_u64())
+                .is_some_and(|i| i as usize <= iteration)
+        })
+        .map(|line| format!("{line}\n"))
+        .collect();
+    let tmp = path.with_extension("jsonl.partial");
+    std::fs::write(&tmp, kept)?;
+    std::fs::rename(&tmp, path)?;
+    Ok(())
 }
 
 pub fn save(learner: &Learner, path: &Path) -> anyhow::Result<()> {

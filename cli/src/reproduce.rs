@@ -1,0 +1,420 @@
+//! `pofd reproduce`: the paper's Table 1 on this project's envs, with one command. Per env:
+//! the insufficiently trained demonstrator and its one recorded demonstration, then every
+//! method and seed, each final policy evaluated on the paper's protocol (500 episodes, dense
+//! return; Reacher sparse), DIR/table.md with the paper's columns beside ours, and one
+//! learning-curve PNG per env.
+//!
+//! Layout (what makes it resumable): DIR/ENV/demonstrator/, DIR/ENV/demo.npz,
+//! DIR/ENV/METHOD/seedS/ (a training directory, resumed from its latest.ckpt when
+//! interrupted) and DIR/ENV/METHOD/seedS/result.json once evaluated: a run with a result is
+//! never redone, so the table can be built across several sittings.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use pofd_learner::checkpoint::Checkpoint;
+use pofd_learner::config::{Algo, Optimizer};
+use pofd_learner::{IterationMetrics, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::eval::{EvalArgs, Evaluation, evaluate};
+use crate::record::{ReturnBand, record};
+use crate::{plot, presets, train};
+
+/// One row of the paper's Table 1 and how this project reproduces it.
+struct Task {
+    /// The directory name and the `--env` spelling.
+    key: &'static str,
+    env: &'static str,
+    /// Dense PPO: the expert column, and the demonstrator (stopped early).
+    dense_preset: &'static str,
+    /// The sparse-reward POfD preset; ppo-sparse and gail are its other algos.
+    sparse_preset: &'static str,
+    /// The demonstrator stops once its recent mean dense return reaches this.
+    demonstrator_stop: f64,
+    /// The recorded demonstration's dense return lies here (about the paper's demo column,
+    /// never above its expert).
+    demo_band: ReturnBand,
+    /// The paper's demonstration, expert and POfD columns, as printed.
+    paper: [&'static str; 3],
+    /// Reacher is reported on its sparse return.
+    report_sparse: bool,
+}
+
+const TASKS: [Task; 2] = [
+    Task {
+        key: "cartpole",
+        env: "CartPole-v1",
+        dense_preset: "cartpole",
+        sparse_preset: "cartpole-sparse",
+        demonstrator_stop: 45.0,
+        demo_band: ReturnBand {
+            low: 40.0,
+            high: 55.0,
+        },
+        paper: ["49", "500", "500 +- 0"],
+        report_sparse: false,
+    },
+    Task {
+        key: "mountaincar",
+        env: "MountainCar-v0",
+        dense_preset: "mountaincar",
+        sparse_preset: "mountaincar-sparse",
+        demonstrator_stop: -165.0,
+        demo_band: ReturnBand {
+            low: -170.0,
+            high: -160.0,
+        },
+        paper: ["-165.0", "-98.75", "-98.35 +- 9.35"],
+        report_sparse: false,
+    },
+];
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Method {
+    /// Dense-reward training to the budget: the paper's expert column.
+    Expert,
+    PpoSparse,
+    Gail,
+    Pofd,
+}
+
+impl Method {
+    const ALL: [Method; 4] = [
+        Method::Expert,
+        Method::PpoSparse,
+        Method::Gail,
+        Method::Pofd,
+    ];
+
+    fn name(self) -> &'static str {
+        match self {
+            Method::Expert => "expert",
+            Method::PpoSparse => "ppo-sparse",
+            Method::Gail => "gail",
+            Method::Pofd => "pofd",
+        }
+    }
+
+    fn parse(s: &str) -> anyhow::Result<Method> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--methods: unknown method `{s}`; valid: expert, ppo-sparse, gail, pofd"
+                )
+            })
+    }
+}
+
+#[derive(clap::Args)]
+pub struct ReproduceArgs {
+    /// An env (cartpole, mountaincar, or its id) or `all`.
+    #[arg(long, default_value = "all")]
+    env: String,
+    /// Comma-separated: expert, ppo-sparse, gail, pofd.
+    #[arg(long, default_value = "expert,ppo-sparse,gail,pofd")]
+    methods: String,
+    /// Seeds per method (0..N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Env steps per run (default: each preset's).
+    #[arg(long)]
+    budget: Option<u64>,
+    /// Evaluation episodes per final policy (the paper's 500).
+    #[arg(long, default_value_t = 500)]
+    episodes: usize,
+    /// The policy optimiser of every run: ppo or trpo (default: the presets', ppo).
+    #[arg(long)]
+    optimizer: Option<String>,
+    #[arg(long)]
+    out: PathBuf,
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// What one finished run contributes to the table.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct RunResult {
+    method: String,
+    seed: u64,
+    evaluation: Evaluation,
+    env_steps: u64,
+    /// Training time, summed over the sittings it took (rollout + update of every iteration).
+    wall_s: f64,
+}
+
+fn select_tasks(spec: &str) -> anyhow::Result<Vec<&'static Task>> {
+    if spec == "all" {
+        return Ok(TASKS.iter().collect());
+    }
+    spec.split(',')
+        .map(|name| {
+            TASKS
+                .iter()
+                .find(|t| t.key == name || t.env == name)
+                .ok_or_else(|| {
+                    let known: Vec<&str> = TASKS.iter().map(|t| t.key).collect();
+                    anyhow::anyhow!(
+                        "--env `{name}`: no reproduction task for it yet; available: {}, all",
+                        known.join(", ")
+                    )
+                })
+        })
+        .collect()
+}
+
+fn preset_config(name: &str) -> anyhow::Result<TrainConfig> {
+    Ok(TrainConfig::from_toml(presets::preset(name)?)?)
+}
+
+/// The demonstration of `task`: made once (demonstrator, then one recorded episode in the
+/// band), then read back.
+fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBuf, f64)> {
+    let path = dir.join("demo.npz");
+    if !path.exists() {
+        let demonstrator = dir.join("demonstrator");
+        let done = demonstrator.join("final.ckpt");
+        if !done.exists() {
+            let config = preset_config(task.dense_preset)?;
+            train::train(
+                config,
+                &demonstrator,
+                quiet,
+                Some(task.demonstrator_stop),
+                true,
+            )
+            .with_context(|| format!("{}: the demonstrator", task.env))?;
+        }
+        let ckpt = Checkpoint::load(&done)?;
+        let recording = record(
+            &ckpt,
+            &format!("pofd reproduce {}", done.display()),
+            1,
+            Some(task.demo_band),
+            200,
+            0,
+            false,
+        )
+        .with_context(|| format!("{}: recording the demonstration", task.env))?;
+        let bytes = pofd_demo_store::npz::export(&recording.demo)?;
+        let tmp = path.with_extension("npz.tmp");
+        std::fs::write(&tmp, bytes)?;
+        std::fs::rename(&tmp, &path)?;
+    }
+    let config = TrainConfig {
+        env: task.env.into(),
+        demos: Some(path.display().to_string()),
+        ..TrainConfig::default()
+    };
+    let demo = train::load_demos(&config)?.context("demo.npz")?;
+    let ret = demo
+        .mean_return()
+        .context("demo.npz has no episode return")?;
+    Ok((path, ret))
+}
+
+fn method_config(
+    task: &Task,
+    method: Method,
+    seed: u64,
+    demo: &Path,
+    args: &ReproduceArgs,
+) -> anyhow::Result<TrainConfig> {
+    let mut config = match method {
+        Method::Expert => preset_config(task.dense_preset)?,
+        _ => preset_config(task.sparse_preset)?,
+    };
+    match method {
+        Method::Expert | Method::PpoSparse => {
+            config.algo = Algo::Ppo;
+            config.demos = None;
+        }
+        Method::Gail | Method::Pofd => {
+            config.algo = if method == Method::Gail {
+                Algo::Gail
+            } else {
+                Algo::Pofd
+            };
+            config.demos = Some(demo.display().to_string());
+        }
+    }
+    config.seed = seed;
+    if let Some(b) = args.budget {
+        config.steps = b;
+    }
+    if let Some(o) = &args.optimizer {
+        config.optimizer = o
+            .parse::<Optimizer>()
+            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
+    }
+    Ok(config)
+}
+
+fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl"))?;
+    let (mut steps, mut wall) = (0, 0.0);
+    for line in text.lines() {
+        let m: IterationMetrics = serde_json::from_str(line)?;
+        steps = m.env_steps;
+        wall += m.rollout_s + m.update_s;
+    }
+    Ok((steps, wall))
+}
+
+/// Trains and evaluates one run unless it already has a result.
+fn run_one(
+    task: &Task,
+    method: Method,
+    seed: u64,
+    demo: &Path,
+    dir: &Path,
+    args: &ReproduceArgs,
+) -> anyhow::Result<RunResult> {
+    let result_path = dir.join("result.json");
+    if let Ok(text) = std::fs::read_to_string(&result_path) {
+        return serde_json::from_str(&text)
+            .with_context(|| format!("{}: remove it to redo the run", result_path.display()));
+    }
+    let config = method_config(task, method, seed, demo, args)?;
+    if !args.quiet {
+        eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
+    }
+    train::train(config, dir, args.quiet, None, true)
+        .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+    let ckpt = Checkpoint::load(&dir.join("final.ckpt"))?;
+    let evaluation = evaluate(&ckpt, &EvalArgs::of(dir.join("final.ckpt"), args.episodes))?;
+    let (env_steps, wall_s) = training_seconds(dir)?;
+    let result = RunResult {
+        method: method.name().into(),
+        seed,
+        evaluation,
+        env_steps,
+        wall_s,
+    };
+    let tmp = result_path.with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&result)?)?;
+    std::fs::rename(&tmp, &result_path)?;
+    Ok(result)
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
+    (m, var.sqrt())
+}
+
+/// One env's table row: ours beside the paper's.
+fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult]) -> String {
+    let score = |r: &RunResult| {
+        if task.report_sparse {
+            r.evaluation.mean_sparse_return.unwrap_or(f64::NAN)
+        } else {
+            r.evaluation.mean_return
+        }
+    };
+    let mut cells = vec![
+        task.env.to_string(),
+        format!("{} / {demo_return:.2}", task.paper[0]),
+        task.paper[1].to_string(),
+        task.paper[2].to_string(),
+    ];
+    let (mut steps, mut wall) = (Vec::new(), 0.0);
+    for m in Method::ALL {
+        if !methods.contains(&m) {
+            cells.push("-".into());
+            continue;
+        }
+        let of: Vec<&RunResult> = results.iter().filter(|r| r.method == m.name()).collect();
+        let scores: Vec<f64> = of.iter().map(|r| score(r)).collect();
+        let (mean, std) = mean_std(&scores);
+        cells.push(format!("{mean:.2} +- {std:.2} ({})", of.len()));
+        steps.extend(of.iter().map(|r| r.env_steps));
+        wall += of.iter().map(|r| r.wall_s).sum::<f64>();
+    }
+    let max_steps = steps.iter().max().copied().unwrap_or(0);
+    cells.push(format!("{max_steps}"));
+    cells.push(format!("{:.0}", wall));
+    format!("| {} |", cells.join(" | "))
+}
+
+pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
+    let tasks = select_tasks(&args.env)?;
+    let methods = args
+        .methods
+        .split(',')
+        .map(|m| Method::parse(m.trim()))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    anyhow::ensure!(args.seeds > 0, "--seeds must be at least 1");
+    anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(
+        args.budget != Some(0),
+        "--budget must be at least 1 env step"
+    );
+    if let Some(o) = &args.optimizer {
+        o.parse::<Optimizer>()
+            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut rows = Vec::new();
+    for task in tasks {
+        let dir = args.out.join(task.key);
+        std::fs::create_dir_all(&dir)?;
+        let (demo, demo_return) = demonstration(task, &dir, args.quiet)?;
+        let mut results = Vec::new();
+        let mut run_dirs = Vec::new();
+        for &method in &methods {
+            for seed in 0..args.seeds {
+                let run_dir = dir.join(method.name()).join(format!("seed{seed}"));
+                results.push(run_one(task, method, seed, &demo, &run_dir, args)?);
+                run_dirs.push(run_dir);
+            }
+        }
+        plot::run(&plot::PlotArgs::of(
+            run_dirs,
+            dir.join("learning-curves.png"),
+            task.report_sparse,
+            format!(
+                "{}: dense return during training (demonstration {demo_return:.1})",
+                task.env
+            ),
+        ))?;
+        rows.push(row(task, demo_return, &methods, &results));
+    }
+    let table = format!(
+        "# pofd reproduce: the paper's Table 1, ours beside it\n\n\
+         Command: `pofd reproduce {}`\n\n\
+         Each of ours: mean +- std over seeds (seed count in brackets) of each final policy's \
+         mean dense return (Reacher: sparse) over {} evaluation episodes (deterministic actions). Demo: the paper's \
+         / ours. Env steps: the longest run; wall: the training seconds of all runs of the \
+         row.\n\n\
+         | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
+         | pofd | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n{}\n",
+        command_line(args),
+        args.episodes,
+        rows.join("\n")
+    );
+    std::fs::write(args.out.join("table.md"), &table)?;
+    println!("{table}");
+    Ok(())
+}
+
+fn command_line(args: &ReproduceArgs) -> String {
+    let mut parts = vec![
+        format!("--env {}", args.env),
+        format!("--methods {}", args.methods),
+        format!("--seeds {}", args.seeds),
+    ];
+    if let Some(b) = args.budget {
+        parts.push(format!("--budget {b}"));
+    }
+    parts.push(format!("--episodes {}", args.episodes));
+    if let Some(o) = &args.optimizer {
+        parts.push(format!("--optimizer {o}"));
+    }
+    parts.push(format!("--out {}", args.out.display()));
+    parts.join(" ")
+}

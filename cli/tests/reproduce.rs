@@ -1,0 +1,120 @@
+//! `pofd reproduce`, small: one env, one seed, a short budget. It makes the demonstration,
+//! trains and evaluates every method, writes the table and the PNG; a run killed in the
+//! middle resumes from its latest checkpoint (its metrics continue, one row per iteration),
+//! and a finished run is not redone.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn reproduce(out: &str, methods: &str) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_pofd"));
+    cmd.args([
+        "reproduce",
+        "--env",
+        "cartpole",
+        "--methods",
+        methods,
+        "--seeds",
+        "1",
+        "--budget",
+        "40000",
+        "--episodes",
+        "20",
+        "--quiet",
+        "--out",
+        out,
+    ]);
+    cmd
+}
+
+fn iterations(metrics: &std::path::Path) -> Vec<u64> {
+    std::fs::read_to_string(metrics)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_one() {
+    let dir = std::env::temp_dir().join(format!("pofd-reproduce-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let run = dir.join("cartpole/pofd/seed0");
+
+    // Kill the pofd run once it has a checkpoint to resume from.
+    let mut first = reproduce(out, "pofd").spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !run.join("latest.ckpt").exists() {
+        assert!(Instant::now() < deadline, "no latest.ckpt");
+        assert!(
+            first.try_wait().unwrap().is_none(),
+            "finished before the kill"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert!(!run.join("result.json").exists());
+    let before = iterations(&run.join("metrics.jsonl")).len();
+    // The rows up to the checkpoint (iteration 20) carry wall-clock timings: a resumed run
+    // keeps them as they were, a restarted one would write them anew.
+    let head = |text: String| text.lines().take(20).collect::<Vec<_>>().join("\n");
+    let kept = head(std::fs::read_to_string(run.join("metrics.jsonl")).unwrap());
+
+    let second = reproduce(out, "ppo-sparse,pofd").output().unwrap();
+    assert!(
+        second.status.success(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    let rows = iterations(&run.join("metrics.jsonl"));
+    let expected: Vec<u64> = (1..=rows.len() as u64).collect();
+    assert_eq!(rows, expected, "one row per iteration across the kill");
+    assert!(rows.len() > before && rows.len() == 40000 / 256);
+    let metrics = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
+    assert_eq!(
+        head(metrics),
+        kept,
+        "resumed from the checkpoint, not restarted"
+    );
+
+    let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    let line = table
+        .lines()
+        .find(|l| l.starts_with("| CartPole-v1"))
+        .unwrap();
+    assert!(line.contains("| 49 / "), "the paper's demo column: {line}");
+    assert!(line.contains("(1) |"), "one seed each: {line}");
+    assert!(dir.join("cartpole/learning-curves.png").exists());
+    let demo_return: f64 = line
+        .split(" / ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((40.0..=55.0).contains(&demo_return), "{line}");
+
+    // Everything is done: a third sitting retrains nothing.
+    let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let result = run.join("result.json");
+    let done_at = stamp(&result);
+    let third = reproduce(out, "ppo-sparse,pofd").output().unwrap();
+    assert!(third.status.success());
+    assert_eq!(stamp(&result), done_at);
+    assert_eq!(
+        std::fs::read_to_string(dir.join("table.md")).unwrap(),
+        table
+    );
+
+    let bad = reproduce(out, "pofd,dqfd").output().unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method `dqfd`"));
+    std::fs::remove_dir_all(&dir).ok();
+}
