@@ -3,12 +3,18 @@
 //! commands.
 
 /// (name, .npz bytes)
-pub const BUILTIN: [(&str, &[u8]); 2] = [
+pub const BUILTIN: [(&str, &[u8]); 5] = [
     ("cartpole-v1", include_bytes!("../../demos/cartpole-v1.npz")),
+    ("hopper-v4", include_bytes!("../../demos/hopper-v4.npz")),
+    (
+        "inverteddoublependulum-v4",
+        include_bytes!("../../demos/inverteddoublependulum-v4.npz"),
+    ),
     (
         "mountaincar-v0",
         include_bytes!("../../demos/mountaincar-v0.npz"),
     ),
+    ("reacher-v4", include_bytes!("../../demos/reacher-v4.npz")),
 ];
 
 pub fn builtin(name: &str) -> anyhow::Result<&'static [u8]> {

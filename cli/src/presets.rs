@@ -1,18 +1,23 @@
 //! Presets: TOML training configurations embedded in the binary.
 
 /// (name, TOML text)
-pub const PRESETS: [(&str, &str); 5] = [
+pub const PRESETS: [(&str, &str); 7] = [
     ("cartpole", include_str!("../presets/cartpole.toml")),
     (
         "cartpole-sparse",
         include_str!("../presets/cartpole-sparse.toml"),
     ),
     ("hopper", include_str!("../presets/hopper.toml")),
+    (
+        "inverteddoublependulum",
+        include_str!("../presets/inverteddoublependulum.toml"),
+    ),
     ("mountaincar", include_str!("../presets/mountaincar.toml")),
     (
         "mountaincar-sparse",
         include_str!("../presets/mountaincar-sparse.toml"),
     ),
+    ("reacher", include_str!("../presets/reacher.toml")),
 ];
 
 /// The dense-reward preset for an env, if there is one (what `pofd expert` starts from).

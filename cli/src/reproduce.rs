@@ -35,13 +35,15 @@ struct Task {
     /// The recorded demonstration's dense return lies here (about the paper's demo column,
     /// never above its expert).
     demo_band: ReturnBand,
+    /// Episodes in the demonstration (the paper: one; Reacher 15).
+    demo_episodes: usize,
     /// The paper's demonstration, expert and POfD columns, as printed.
     paper: [&'static str; 3],
     /// Reacher is reported on its sparse return.
     report_sparse: bool,
 }
 
-const TASKS: [Task; 2] = [
+const TASKS: [Task; 5] = [
     Task {
         key: "cartpole",
         env: "CartPole-v1",
@@ -52,6 +54,7 @@ const TASKS: [Task; 2] = [
             low: 40.0,
             high: 55.0,
         },
+        demo_episodes: 1,
         paper: ["49", "500", "500 +- 0"],
         report_sparse: false,
     },
@@ -65,8 +68,48 @@ const TASKS: [Task; 2] = [
             low: -170.0,
             high: -160.0,
         },
+        demo_episodes: 1,
         paper: ["-165.0", "-98.75", "-98.35 +- 9.35"],
         report_sparse: false,
+    },
+    Task {
+        key: "hopper",
+        env: "Hopper-v4",
+        dense_preset: "hopper",
+        sparse_preset: "hopper-sparse",
+        demonstrator_stop: 800.0,
+        demo_band: ReturnBand {
+            low: 700.0,
+            high: 900.0,
+        },
+        demo_episodes: 1,
+        paper: ["793.86", "3571.38", "3652.23 +- 263.62"],
+        report_sparse: false,
+    },
+    Task {
+        key: "inverteddoublependulum",
+        env: "InvertedDoublePendulum-v4",
+        dense_preset: "inverteddoublependulum",
+        sparse_preset: "inverteddoublependulum-sparse",
+        demonstrator_stop: 520.0,
+        demo_band: ReturnBand {
+            low: 450.0,
+            high: 600.0,
+        },
+        demo_episodes: 1,
+        paper: ["520.23", "8399.86", "9116.08 +- 1290.74"],
+        report_sparse: false,
+    },
+    Task {
+        key: "reacher",
+        env: "Reacher-v4",
+        dense_preset: "reacher",
+        sparse_preset: "reacher-sparse",
+        demonstrator_stop: -10.0,
+        demo_band: ReturnBand { low: -12.0, high: -6.0 },
+        demo_episodes: 15,
+        paper: ["0.73", "0.75", "0.86 +- 0.34"],
+        report_sparse: true,
     },
 ];
 
@@ -169,11 +212,19 @@ fn preset_config(name: &str) -> anyhow::Result<TrainConfig> {
     Ok(TrainConfig::from_toml(presets::preset(name)?)?)
 }
 
-/// The demonstration of `task`: made once (demonstrator, then one recorded episode in the
-/// band), then read back.
+/// The recorded demonstration's returns (the .npz layout has no sparse return).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct DemoReturns {
+    dense: f64,
+    sparse: Option<f64>,
+}
+
+/// The demonstration of `task`: made once (demonstrator, then the recorded episodes in the
+/// band), then read back. Returns its path and its reported return.
 fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBuf, f64)> {
     let path = dir.join("demo.npz");
-    if !path.exists() {
+    let returns_path = dir.join("demo.json");
+    if !returns_path.exists() {
         let demonstrator = dir.join("demonstrator");
         let done = demonstrator.join("final.ckpt");
         if !done.exists() {
@@ -191,28 +242,36 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
         let recording = record(
             &ckpt,
             &format!("pofd reproduce {}", done.display()),
-            1,
+            task.demo_episodes,
             Some(task.demo_band),
-            200,
+            200 * task.demo_episodes,
             0,
             false,
         )
         .with_context(|| format!("{}: recording the demonstration", task.env))?;
-        let bytes = pofd_demo_store::npz::export(&recording.demo)?;
-        let tmp = path.with_extension("npz.tmp");
-        std::fs::write(&tmp, bytes)?;
-        std::fs::rename(&tmp, &path)?;
+        let demo = &recording.demo;
+        let returns = DemoReturns {
+            dense: demo.mean_return().context("the recording has no return")?,
+            sparse: demo.mean_sparse_return(),
+        };
+        write_atomically(&path, &pofd_demo_store::npz::export(demo)?)?;
+        write_atomically(&returns_path, serde_json::to_string(&returns)?.as_bytes())?;
     }
-    let config = TrainConfig {
-        env: task.env.into(),
-        demos: Some(path.display().to_string()),
-        ..TrainConfig::default()
+    let returns: DemoReturns = serde_json::from_str(&std::fs::read_to_string(&returns_path)?)
+        .with_context(|| format!("{}: remove it to record again", returns_path.display()))?;
+    let reported = if task.report_sparse {
+        returns.sparse.context("the demonstration has no sparse return")?
+    } else {
+        returns.dense
     };
-    let demo = train::load_demos(&config)?.context("demo.npz")?;
-    let ret = demo
-        .mean_return()
-        .context("demo.npz has no episode return")?;
-    Ok((path, ret))
+    Ok((path, reported))
+}
+
+fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
 }
 
 fn method_config(
@@ -293,9 +352,7 @@ fn run_one(
         env_steps,
         wall_s,
     };
-    let tmp = result_path.with_extension("json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&result)?)?;
-    std::fs::rename(&tmp, &result_path)?;
+    write_atomically(&result_path, serde_json::to_string_pretty(&result)?.as_bytes())?;
     Ok(result)
 }
 
