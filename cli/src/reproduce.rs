@@ -106,7 +106,10 @@ const TASKS: [Task; 5] = [
         dense_preset: "reacher",
         sparse_preset: "reacher-sparse",
         demonstrator_stop: -10.0,
-        demo_band: ReturnBand { low: -12.0, high: -6.0 },
+        demo_band: ReturnBand {
+            low: -12.0,
+            high: -6.0,
+        },
         demo_episodes: 15,
         paper: ["0.73", "0.75", "0.86 +- 0.34"],
         report_sparse: true,
@@ -260,7 +263,9 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
     let returns: DemoReturns = serde_json::from_str(&std::fs::read_to_string(&returns_path)?)
         .with_context(|| format!("{}: remove it to record again", returns_path.display()))?;
     let reported = if task.report_sparse {
-        returns.sparse.context("the demonstration has no sparse return")?
+        returns
+            .sparse
+            .context("the demonstration has no sparse return")?
     } else {
         returns.dense
     };
@@ -352,7 +357,10 @@ fn run_one(
         env_steps,
         wall_s,
     };
-    write_atomically(&result_path, serde_json::to_string_pretty(&result)?.as_bytes())?;
+    write_atomically(
+        &result_path,
+        serde_json::to_string_pretty(&result)?.as_bytes(),
+    )?;
     Ok(result)
 }
 
