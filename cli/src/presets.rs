@@ -1,7 +1,7 @@
 //! Presets: TOML training configurations embedded in the binary.
 
 /// (name, TOML text)
-pub const PRESETS: [(&str, &str); 7] = [
+pub const PRESETS: [(&str, &str); 10] = [
     ("cartpole", include_str!("../presets/cartpole.toml")),
     (
         "cartpole-sparse",
@@ -9,8 +9,16 @@ pub const PRESETS: [(&str, &str); 7] = [
     ),
     ("hopper", include_str!("../presets/hopper.toml")),
     (
+        "hopper-sparse",
+        include_str!("../presets/hopper-sparse.toml"),
+    ),
+    (
         "inverteddoublependulum",
         include_str!("../presets/inverteddoublependulum.toml"),
+    ),
+    (
+        "inverteddoublependulum-sparse",
+        include_str!("../presets/inverteddoublependulum-sparse.toml"),
     ),
     ("mountaincar", include_str!("../presets/mountaincar.toml")),
     (
@@ -18,6 +26,10 @@ pub const PRESETS: [(&str, &str); 7] = [
         include_str!("../presets/mountaincar-sparse.toml"),
     ),
     ("reacher", include_str!("../presets/reacher.toml")),
+    (
+        "reacher-sparse",
+        include_str!("../presets/reacher-sparse.toml"),
+    ),
 ];
 
 /// The dense-reward preset for an env, if there is one (what `pofd expert` starts from).
