@@ -17,7 +17,7 @@ use pofd_learner::config::{Algo, Optimizer};
 use pofd_learner::{IterationMetrics, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{EvalArgs, Evaluation, evaluate};
+use crate::eval::{EvalArgs, Evaluation, evaluate, mean_std};
 use crate::record::{ReturnBand, record};
 use crate::{plot, presets, train};
 
@@ -362,12 +362,6 @@ fn run_one(
         serde_json::to_string_pretty(&result)?.as_bytes(),
     )?;
     Ok(result)
-}
-
-fn mean_std(v: &[f64]) -> (f64, f64) {
-    let m = v.iter().sum::<f64>() / v.len() as f64;
-    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
-    (m, var.sqrt())
 }
 
 /// One env's table row: ours beside the paper's.

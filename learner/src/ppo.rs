@@ -171,6 +171,24 @@ pub fn clip_global_norm(
     norm
 }
 
+/// Per-row log-probabilities of `actions` (one-hot rows for categorical policies) and
+/// entropies of the policy whose outputs are `out`.
+pub(crate) fn log_prob_entropy(
+    net: &ActorCritic,
+    kind: ActionKind,
+    out: Tensor<2>,
+    actions: Tensor<2>,
+) -> (Tensor<1>, Tensor<1>) {
+    match kind {
+        ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(
+            out,
+            net.log_std.as_ref().expect("Gaussian policy").val(),
+            actions,
+        ),
+        ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, actions),
+    }
+}
+
 /// The PPO loss of one minibatch and its parts (policy, value, entropy) and the ratio.
 fn loss(
     net: &ActorCritic,
@@ -179,14 +197,7 @@ fn loss(
     cfg: &PpoConfig,
 ) -> (Tensor<1>, [Tensor<1>; 3], Tensor<1>) {
     let (out, values) = net.forward(mb.obs.clone());
-    let (log_probs, entropy) = match kind {
-        ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(
-            out,
-            net.log_std.as_ref().expect("Gaussian policy").val(),
-            mb.actions.clone(),
-        ),
-        ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions.clone()),
-    };
+    let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
     let ratio = (log_probs - mb.old_log_probs.clone()).exp();
     let surrogate = ratio.clone() * mb.advantages.clone();
     let clipped = ratio.clone().clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * mb.advantages.clone();
@@ -282,12 +293,7 @@ mod tests {
     fn log_probs(net: &ActorCritic, kind: ActionKind, batch: &Batch, device: &Device) -> Vec<f32> {
         let mb = gather(batch, kind, &[0, 1, 2, 3], false, device);
         let (out, _) = net.forward(mb.obs);
-        let (lp, _) = match kind {
-            ActionKind::Gaussian { .. } => {
-                gaussian_log_prob_entropy(out, net.log_std.as_ref().unwrap().val(), mb.actions)
-            }
-            ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions),
-        };
+        let (lp, _) = log_prob_entropy(net, kind, out, mb.actions);
         lp.into_data().try_to_vec::<f32>().unwrap()
     }
 

@@ -14,14 +14,13 @@ use burn::module::{Module, Param};
 use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
-use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
 use pofd_core::policy::mlp::Mlp;
 use pofd_core::policy::{ActionKind, ActorCritic};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PpoConfig;
-use crate::ppo::{Batch, Minibatch, UpdateStats, gather, scalar};
+use crate::ppo::{Batch, Minibatch, UpdateStats, gather, log_prob_entropy, scalar};
 
 /// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
 /// `[ppo]` section's.
@@ -284,14 +283,7 @@ struct OldPolicy {
 /// The surrogate objective `mean(ratio * advantage) + ent_coef * entropy` (to maximise).
 fn surrogate(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, ent_coef: f64) -> Tensor<1> {
     let out = net.policy.forward(mb.obs.clone());
-    let (log_probs, entropy) = match kind {
-        ActionKind::Gaussian { .. } => gaussian_log_prob_entropy(
-            out,
-            net.log_std.as_ref().expect("Gaussian policy").val(),
-            mb.actions.clone(),
-        ),
-        ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions.clone()),
-    };
+    let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
     let ratio = (log_probs - mb.old_log_probs.clone()).exp();
     (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(ent_coef)
 }
@@ -429,19 +421,12 @@ pub fn update(
     }
     // Reported as a loss (lower is better), like PPO's.
     stats.policy_loss = -before;
-    stats.entropy = match kind {
-        ActionKind::Gaussian { dim, .. } => {
-            let ls = net.log_std.as_ref().expect("Gaussian policy").val();
-            scalar(ls.sum()) + 0.5 * dim as f64 * (1.0 + (2.0 * std::f64::consts::PI).ln())
-        }
-        ActionKind::Discrete { .. } => {
-            let (_, entropy) = categorical_log_prob_entropy(
-                net.policy.forward(mb.obs.clone()),
-                mb.actions.clone(),
-            );
-            scalar(entropy.mean())
-        }
-    };
+    let out = net.policy.forward(mb.obs.clone());
+    stats.entropy = scalar(
+        log_prob_entropy(&net, kind, out, mb.actions.clone())
+            .1
+            .mean(),
+    );
     // The critic, separately: epochs of shuffled minibatches of the value loss.
     let mut order = all;
     for _ in 0..cfg.value_epochs {
@@ -522,12 +507,7 @@ mod tests {
         let all: Vec<usize> = (0..n).collect();
         let mb = gather(&b, kind, &all, false, device);
         let out = net.policy.forward(mb.obs);
-        let (lp, _) = match kind {
-            ActionKind::Gaussian { .. } => {
-                gaussian_log_prob_entropy(out, net.log_std.as_ref().unwrap().val(), mb.actions)
-            }
-            ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, mb.actions),
-        };
+        let (lp, _) = log_prob_entropy(net, kind, out, mb.actions);
         b.log_probs = lp.into_data().iter::<f32>().collect();
         b
     }
