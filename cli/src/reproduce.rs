@@ -105,10 +105,10 @@ const TASKS: [Task; 5] = [
         env: "Reacher-v4",
         dense_preset: "reacher",
         sparse_preset: "reacher-sparse",
-        demonstrator_stop: -10.0,
+        demonstrator_stop: -5.0,
         demo_band: ReturnBand {
-            low: -12.0,
-            high: -6.0,
+            low: -6.0,
+            high: -3.0,
         },
         demo_episodes: 15,
         paper: ["0.73", "0.75", "0.86 +- 0.34"],
