@@ -337,11 +337,21 @@ fn run_one(
     args: &ReproduceArgs,
 ) -> anyhow::Result<RunResult> {
     let result_path = dir.join("result.json");
+    let config = method_config(task, method, seed, demo, args)?;
     if let Ok(text) = std::fs::read_to_string(&result_path) {
+        // A result stands for its configuration only: a changed preset or flag is a new run.
+        let trained = std::fs::read_to_string(dir.join("config.toml"))
+            .ok()
+            .and_then(|t| TrainConfig::from_toml(&t).ok());
+        anyhow::ensure!(
+            trained.as_ref() == Some(&config),
+            "{} was trained with another configuration than this command gives (a changed \
+             preset, --budget or --optimizer); remove the directory to redo it",
+            dir.display()
+        );
         return serde_json::from_str(&text)
             .with_context(|| format!("{}: remove it to redo the run", result_path.display()));
     }
-    let config = method_config(task, method, seed, demo, args)?;
     if !args.quiet {
         eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
     }

@@ -7,6 +7,10 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn reproduce(out: &str, methods: &str) -> Command {
+    reproduce_with_budget(out, methods, "40000")
+}
+
+fn reproduce_with_budget(out: &str, methods: &str, budget: &str) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_pofd"));
     cmd.args([
         "reproduce",
@@ -17,7 +21,7 @@ fn reproduce(out: &str, methods: &str) -> Command {
         "--seeds",
         "1",
         "--budget",
-        "40000",
+        budget,
         "--episodes",
         "20",
         "--quiet",
@@ -111,6 +115,17 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert_eq!(
         std::fs::read_to_string(dir.join("table.md")).unwrap(),
         table
+    );
+
+    // Another budget is another run: the finished one is not passed off as it.
+    let refused = reproduce_with_budget(out, "pofd", "50000")
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("another configuration"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
     );
 
     let bad = reproduce(out, "pofd,dqfd").output().unwrap();
