@@ -355,10 +355,20 @@ fn run_one(
     if !args.quiet {
         eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
     }
-    train::train(config, dir, args.quiet, None, true)
-        .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
-    let ckpt = Checkpoint::load(&dir.join("final.ckpt"))?;
-    let evaluation = evaluate(&ckpt, &EvalArgs::of(dir.join("final.ckpt"), args.episodes))?;
+    let final_path = dir.join("final.ckpt");
+    // final.ckpt is written once training is over: then only the evaluation is left.
+    let trained = Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config);
+    if !trained {
+        train::train(config, dir, args.quiet, None, true)
+            .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+    }
+    let mut ckpt = Checkpoint::load(&final_path)?;
+    if task.report_sparse && ckpt.meta.config.sparse.is_none() {
+        // The dense expert is scored on the sparse reward too (the env is the same; the
+        // sparse spec only adds the column).
+        ckpt.meta.config.sparse = preset_config(task.sparse_preset)?.sparse;
+    }
+    let evaluation = evaluate(&ckpt, &EvalArgs::of(final_path, args.episodes))?;
     let (env_steps, wall_s) = training_seconds(dir)?;
     let result = RunResult {
         method: method.name().into(),

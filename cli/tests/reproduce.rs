@@ -117,6 +117,14 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         table
     );
 
+    // A trained run whose evaluation is missing is evaluated again, not retrained.
+    let trained_at = stamp(&run.join("final.ckpt"));
+    std::fs::remove_file(&result).unwrap();
+    let fourth = reproduce(out, "ppo-sparse,pofd").output().unwrap();
+    assert!(fourth.status.success());
+    assert!(result.exists());
+    assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
+
     // Another budget is another run: the finished one is not passed off as it.
     let refused = reproduce_with_budget(out, "pofd", "50000")
         .output()
