@@ -454,7 +454,8 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         plot::run(&plot::PlotArgs::of(
             run_dirs,
             dir.join("learning-curves.png"),
-            task.report_sparse,
+            // Dense for every env: the expert's training has no sparse column to plot.
+            false,
             format!(
                 "{}: dense return during training (demonstration {demo_return:.1})",
                 task.env
