@@ -14,4 +14,6 @@ pub enum Error {
     Transport(#[from] pofd_transport::Error),
     #[error("policy service: {0}")]
     Serve(String),
+    #[error("training diverged: {0}")]
+    Diverged(String),
 }

@@ -404,6 +404,17 @@ impl Learner {
                 &mut self.rng,
             ),
         };
+        // A non-finite loss means non-finite weights: the rollouts they would act in are
+        // refused as invalid, so stop here, loudly, with the network of the last iteration.
+        if !(stats.policy_loss.is_finite() && stats.value_loss.is_finite()) {
+            return Err(Error::Diverged(format!(
+                "iteration {}: policy loss {}, value loss {}; the learner keeps the previous \
+                 weights (a lower learning rate or max_kl may help)",
+                self.iteration + 1,
+                stats.policy_loss,
+                stats.value_loss
+            )));
+        }
         self.net = net;
         if self.params.config.normalize.obs {
             for chunk in chunks {

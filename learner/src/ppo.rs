@@ -116,7 +116,7 @@ pub(crate) fn gather(
 }
 
 /// Every parameter of the net with its tensor rank, for global gradient clipping.
-fn parameters(net: &ActorCritic) -> Vec<(ParamId, usize)> {
+pub(crate) fn parameters(net: &ActorCritic) -> Vec<(ParamId, usize)> {
     let mut ids = Vec::new();
     for mlp in [&net.policy, &net.value] {
         for layer in &mlp.layers {

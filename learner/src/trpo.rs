@@ -20,7 +20,9 @@ use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
 use crate::config::PpoConfig;
-use crate::ppo::{Batch, Minibatch, UpdateStats, gather, log_prob_entropy, scalar};
+use crate::ppo::{
+    Batch, Minibatch, UpdateStats, clip_global_norm, gather, log_prob_entropy, parameters, scalar,
+};
 
 /// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
 /// `[ppo]` section's.
@@ -428,6 +430,7 @@ pub fn update(
             .mean(),
     );
     // The critic, separately: epochs of shuffled minibatches of the value loss.
+    let all_params = parameters(&net);
     let mut order = all;
     for _ in 0..cfg.value_epochs {
         order.shuffle(rng);
@@ -437,7 +440,9 @@ pub fn update(
             let loss = (values - vmb.returns.clone()).square().mean();
             stats.value_loss += scalar(loss.clone());
             stats.minibatches += 1;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            let mut grads = GradientsParams::from_grads(loss.backward(), &net);
+            // The policy has no gradient here, so this clips the critic's alone (as PPO does).
+            clip_global_norm(&mut grads, &all_params, ppo.max_grad_norm);
             net = optimizer.step(cfg.value_lr, net, grads);
         }
     }
