@@ -438,6 +438,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut rows = Vec::new();
+    let mut failures = Vec::new();
     for task in tasks {
         let dir = args.out.join(task.key);
         std::fs::create_dir_all(&dir)?;
@@ -447,8 +448,15 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         for &method in &methods {
             for seed in 0..args.seeds {
                 let run_dir = dir.join(method.name()).join(format!("seed{seed}"));
-                results.push(run_one(task, method, seed, &demo, &run_dir, args)?);
-                run_dirs.push(run_dir);
+                // A failed run (a diverged one, say) is reported, not fatal: the other runs
+                // still make the table, and the next sitting tries it again.
+                match run_one(task, method, seed, &demo, &run_dir, args) {
+                    Ok(r) => results.push(r),
+                    Err(e) => failures.push(format!("{e:#}")),
+                }
+                if run_dir.join("metrics.jsonl").exists() {
+                    run_dirs.push(run_dir);
+                }
             }
         }
         plot::run(&plot::PlotArgs::of(
@@ -477,8 +485,27 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         args.episodes,
         rows.join("\n")
     );
+    let failed = if failures.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "\nRuns that failed (left out of the means; the next sitting retries them):\n\n{}\n",
+            failures
+                .iter()
+                .map(|f| format!("- {f}"))
+                .collect::<Vec<_>>()
+                .join("\n")
+        )
+    };
+    let table = table + &failed;
     std::fs::write(args.out.join("table.md"), &table)?;
     println!("{table}");
+    anyhow::ensure!(
+        failures.is_empty(),
+        "{} run(s) failed; see {}",
+        failures.len(),
+        args.out.join("table.md").display()
+    );
     Ok(())
 }
 
