@@ -129,11 +129,14 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     let refused = reproduce_with_budget(out, "pofd", "50000")
         .output()
         .unwrap();
+    // The refusal is listed under the table (the other runs still make it) and fails the
+    // command.
     assert_eq!(refused.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("1 run(s) failed"));
+    let listed = std::fs::read_to_string(dir.join("table.md")).unwrap();
     assert!(
-        String::from_utf8_lossy(&refused.stderr).contains("another configuration"),
-        "{}",
-        String::from_utf8_lossy(&refused.stderr)
+        listed.contains("Runs that failed") && listed.contains("another configuration"),
+        "{listed}"
     );
 
     let bad = reproduce(out, "pofd,dqfd").output().unwrap();
