@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::demo::Demonstration;
 use pofd_core::policy::agent::Decision;
@@ -167,11 +166,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         args.seed,
         args.deterministic,
     )?;
-    let bytes = pofd_demo_store::npz::export(&r.demo)?;
-    let tmp = args.out.with_extension("npz.tmp");
-    std::fs::write(&tmp, &bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &args.out)
-        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    crate::store::write_atomically(&args.out, &pofd_demo_store::npz::export(&r.demo)?)?;
     let returns = r.demo.episode_returns.as_deref().unwrap_or_default();
     eprintln!(
         "kept {} of {} sampled episodes ({} steps), dense returns {:?}; wrote {}",

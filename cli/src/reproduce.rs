@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::{EvalArgs, Evaluation, evaluate, mean_std};
 use crate::record::{ReturnBand, record};
+use crate::store::write_atomically;
 use crate::{plot, presets, train};
 
 /// One row of the paper's Table 1 and how this project reproduces it.
@@ -270,13 +271,6 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
         returns.dense
     };
     Ok((path, reported))
-}
-
-fn write_atomically(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
 }
 
 fn method_config(

@@ -151,16 +151,18 @@ impl PolicyParams {
             .sum()
     }
 
-    /// Splits a flat vector into per-parameter pieces.
-    fn split<'a>(&self, flat: &'a [f64]) -> Vec<&'a [f64]> {
-        let mut out = Vec::with_capacity(self.shapes.len());
+    /// A flat vector as one f32 tensor's data per parameter.
+    fn pieces(&self, flat: &[f64]) -> Vec<TensorData> {
         let mut at = 0;
-        for s in &self.shapes {
-            let n: usize = s.iter().product();
-            out.push(&flat[at..at + n]);
-            at += n;
-        }
-        out
+        self.shapes
+            .iter()
+            .map(|s| {
+                let n: usize = s.iter().product();
+                let data: Vec<f32> = flat[at..at + n].iter().map(|&x| x as f32).collect();
+                at += n;
+                TensorData::new(data, s.clone())
+            })
+            .collect()
     }
 
     fn values(net: &ActorCritic) -> Vec<f64> {
@@ -204,24 +206,21 @@ impl PolicyParams {
     /// and the optimiser's state are untouched).
     fn with_values(&self, mut net: ActorCritic, flat: &[f64]) -> ActorCritic {
         let device = net.value.layers[0].weight.device();
-        let pieces = self.split(flat);
-        let tensor = |i: usize| {
-            let data: Vec<f32> = pieces[i].iter().map(|&x| x as f32).collect();
-            TensorData::new(data, self.shapes[i].clone())
-        };
+        let mut pieces = self.pieces(flat).into_iter();
         let set2 = |p: Param<Tensor<2>>, d: TensorData| {
             p.map(|_| Tensor::from_data(d, &device).require_grad())
         };
         let set1 = |p: Param<Tensor<1>>, d: TensorData| {
             p.map(|_| Tensor::from_data(d, &device).require_grad())
         };
-        for (l, layer) in net.policy.layers.iter_mut().enumerate() {
-            layer.weight = set2(layer.weight.clone(), tensor(2 * l));
+        // Pieces come in the coordinates' order: each layer's weight and bias, then log-std.
+        for layer in net.policy.layers.iter_mut() {
+            layer.weight = set2(layer.weight.clone(), pieces.next().expect("weight"));
             let bias = layer.bias.take().expect("bias");
-            layer.bias = Some(set1(bias, tensor(2 * l + 1)));
+            layer.bias = Some(set1(bias, pieces.next().expect("bias")));
         }
         if let Some(ls) = net.log_std.take() {
-            net.log_std = Some(set1(ls, tensor(self.shapes.len() - 1)));
+            net.log_std = Some(set1(ls, pieces.next().expect("log-std")));
         }
         net
     }
@@ -233,17 +232,12 @@ impl PolicyParams {
         layers: usize,
         device: &Device,
     ) -> Vec<(Tensor<2>, Tensor<1>)> {
-        let pieces = self.split(flat);
+        let mut pieces = self.pieces(flat).into_iter();
         (0..layers)
-            .map(|l| {
-                let t = |i: usize| {
-                    let data: Vec<f32> = pieces[i].iter().map(|&x| x as f32).collect();
-                    TensorData::new(data, self.shapes[i].clone())
-                };
-                (
-                    Tensor::from_data(t(2 * l), device),
-                    Tensor::from_data(t(2 * l + 1), device),
-                )
+            .map(|_| {
+                let w = pieces.next().expect("weight");
+                let b = pieces.next().expect("bias");
+                (Tensor::from_data(w, device), Tensor::from_data(b, device))
             })
             .collect()
     }
@@ -275,11 +269,37 @@ fn mlp_jvp(mlp: &Mlp, x: Tensor<2>, tangents: &[(Tensor<2>, Tensor<1>)]) -> Tens
     unreachable!("an MLP has an output layer")
 }
 
-/// What the surrogate and the KL need of the policy at the old parameters.
+/// What the KL and the Fisher products need of the policy at the old parameters, computed
+/// once per update (conjugate gradient and the line search read it many times).
 struct OldPolicy {
     /// Logits or Gaussian means, `[N, k]`, detached.
     out: Tensor<2>,
     log_std: Option<Tensor<1>>,
+    /// The policy network without autodiff, for forward-mode products.
+    plain: Mlp,
+    /// The distribution's Fisher in its own parameters, without autodiff: the softmax
+    /// probabilities `[N, n]` (M = diag(p) - p p^T), or `1 / sigma^2` as a `[1, dim]` row.
+    fisher: Tensor<2>,
+}
+
+impl OldPolicy {
+    fn of(net: &ActorCritic, kind: ActionKind, obs: &Tensor<2>) -> OldPolicy {
+        let out = net.policy.forward(obs.clone()).detach();
+        let log_std = net.log_std.as_ref().map(|ls| ls.val().detach());
+        let fisher = match kind {
+            ActionKind::Discrete { .. } => softmax(out.clone().inner(), 1),
+            ActionKind::Gaussian { dim, .. } => {
+                let ls = log_std.clone().expect("Gaussian policy").inner();
+                ls.mul_scalar(-2.0).exp().reshape([1, dim])
+            }
+        };
+        OldPolicy {
+            out,
+            log_std,
+            plain: net.policy.valid(),
+            fisher,
+        }
+    }
 }
 
 /// The surrogate objective `mean(ratio * advantage) + ent_coef * entropy` (to maximise).
@@ -328,22 +348,17 @@ fn fisher_product(
     v: &[f64],
 ) -> Vec<f64> {
     let device = obs.device();
-    let plain = net.policy.valid();
-    let tangents = params.tangents(v, plain.layers.len(), &device);
-    let d_out = mlp_jvp(&plain, obs.clone().inner(), &tangents);
+    let tangents = params.tangents(v, old.plain.layers.len(), &device);
+    let d_out = mlp_jvp(&old.plain, obs.clone().inner(), &tangents);
     let [n, k] = d_out.dims();
     let scale = 1.0 / n as f64;
     let u = match kind {
         ActionKind::Discrete { .. } => {
-            let p = softmax(old.out.clone().inner(), 1);
+            let p = old.fisher.clone();
             let pd = (p.clone() * d_out.clone()).sum_dim(1).expand([n, k]);
             p * (d_out - pd)
         }
-        ActionKind::Gaussian { dim, .. } => {
-            let ls = old.log_std.clone().expect("Gaussian policy").inner();
-            let inv_var: Tensor<2> = ls.mul_scalar(-2.0).exp().reshape([1, dim]);
-            d_out * inv_var.expand([n, dim])
-        }
+        ActionKind::Gaussian { .. } => d_out * old.fisher.clone().expand([n, k]),
     }
     .mul_scalar(scale);
     // J^T u: the gradient of sum(out * u) with u held fixed.
@@ -378,10 +393,7 @@ pub fn update(
     let params = PolicyParams::of(&net);
     let all: Vec<usize> = (0..batch.len()).collect();
     let mb = gather(batch, kind, &all, ppo.normalize_advantage, &device);
-    let old = OldPolicy {
-        out: net.policy.forward(mb.obs.clone()).detach(),
-        log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
-    };
+    let old = OldPolicy::of(&net, kind, &mb.obs);
     let theta_old = PolicyParams::values(&net);
     let objective = surrogate(&net, kind, &mb, ppo.ent_coef);
     let before = scalar(objective.clone());
@@ -544,10 +556,7 @@ mod tests {
             let net = params.with_values(net, &theta);
             let b = batch(&net, kind, 64, &device);
             let mb = gather(&b, kind, &(0..64).collect::<Vec<_>>(), false, &device);
-            let old = OldPolicy {
-                out: net.policy.forward(mb.obs.clone()).detach(),
-                log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
-            };
+            let old = OldPolicy::of(&net, kind, &mb.obs);
             let first_layer: usize = params.shapes[..2]
                 .iter()
                 .map(|s| s.iter().product::<usize>())
@@ -589,10 +598,7 @@ mod tests {
             let cfg = TrpoConfig::default();
             let all: Vec<usize> = (0..b.len()).collect();
             let mb = gather(&b, kind, &all, ppo.normalize_advantage, &device);
-            let old = OldPolicy {
-                out: net.policy.forward(mb.obs.clone()).detach(),
-                log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
-            };
+            let old = OldPolicy::of(&net, kind, &mb.obs);
             let before = scalar(surrogate(&net, kind, &mb, 0.0));
             let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);

@@ -38,6 +38,17 @@ pub const ON_FREE_PORTS: [&str; 4] = [
 ];
 
 /// Runs pofd to completion; panics with its stderr when it fails.
+/// `pofd up --preset cartpole-sparse --actors N --run RUN` on free ports: the run the
+/// end-to-end tests make (they add the run directory and what else they need).
+pub fn up_cartpole_sparse(run: &str, actors: usize) -> Command {
+    let mut cmd = pofd();
+    cmd.args(["up", "--preset", "cartpole-sparse", "--actors"])
+        .arg(actors.to_string())
+        .args(["--run", run])
+        .args(ON_FREE_PORTS);
+    cmd
+}
+
 pub fn pofd_ok(args: &[&str]) -> std::process::Output {
     let out = pofd().args(args).output().expect("pofd runs");
     assert!(

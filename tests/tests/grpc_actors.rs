@@ -18,17 +18,7 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     std::fs::write(&wrong, "not-the-token\n").unwrap();
     let out = dir.join("run");
     let mut up = Reaped(
-        pofd()
-            .args([
-                "up",
-                "--preset",
-                "cartpole-sparse",
-                "--actors",
-                "1",
-                "--run",
-                &run,
-            ])
-            .args(ON_FREE_PORTS)
+        up_cartpole_sparse(&run, 1)
             .arg("--actor-token-file")
             .arg(&token)
             .arg("--store-token-file")

@@ -34,17 +34,7 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     let dir = scratch("up");
     let run = format!("e2e-up-{}", std::process::id());
     let mut up = Reaped(
-        pofd()
-            .args([
-                "up",
-                "--preset",
-                "cartpole-sparse",
-                "--actors",
-                "2",
-                "--run",
-                &run,
-            ])
-            .args(ON_FREE_PORTS)
+        up_cartpole_sparse(&run, 2)
             .arg("--out")
             .arg(&dir)
             .stderr(Stdio::piped())
@@ -165,19 +155,8 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
     let dir = scratch("up-interrupt");
     let run = format!("e2e-interrupt-{}", std::process::id());
     let args = |steps: &str| {
-        let mut cmd = pofd();
-        cmd.args([
-            "up",
-            "--preset",
-            "cartpole-sparse",
-            "--actors",
-            "2",
-            "--run",
-            &run,
-        ])
-        .args(ON_FREE_PORTS)
-        .args(["--steps", steps, "--out"])
-        .arg(&dir);
+        let mut cmd = up_cartpole_sparse(&run, 2);
+        cmd.args(["--steps", steps, "--out"]).arg(&dir);
         cmd
     };
     let up = args("1000000").stderr(Stdio::piped()).spawn().unwrap();
