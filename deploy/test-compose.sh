@@ -65,11 +65,12 @@ DOCKER_BUILDKIT=0 docker build -q -f deploy/Dockerfile --build-arg BINARY=host \
   -t "$image" "$work/ctx" >"$work/build.log" 2>&1 || { cat "$work/build.log"; exit 1; }
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 learner=http://127.0.0.1:$port
-# A longer run than the preset's, so that the checks happen while it trains.
+# A longer run than the preset's, so that the checks happen while it trains: the check reads
+# sampled training returns, which can take 276k steps to pass 475 (seen in the k8s check).
 cat > "$work/longer.yml" <<YAML
 services:
   learner:
-    command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "300000",
+    command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "500000",
               --store, "http://demo-store:50051", --listen, "0.0.0.0:50052", --out, /home/pofd/run]
 YAML
 cd deploy

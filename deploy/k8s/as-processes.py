@@ -51,6 +51,12 @@ def main():
     config = dict(by_kind["ConfigMap"]["pofd-config"]["data"])
     # A run id of its own, so that this never meets another run's shared memory or checkpoints.
     config["run"] = f"k8s-local-{os.getpid()}"
+    # The preset's 150k steps reach the target from the deterministic policy, but the check
+    # here reads the learner's recent (sampled) training returns, which reached 475 in most
+    # runs, peaked at 458 in one, and took 1077 iterations (276k steps) in another: a longer
+    # budget, as the compose test gives its learner.
+    # Before the ConfigMap's own lines, so that it stays a top-level key whatever they hold.
+    config["config.toml"] = "steps = 500_000\n" + config["config.toml"]
     secrets = {n: s.get("stringData", {}) for n, s in by_kind["Secret"].items()}
     work = tempfile.mkdtemp(prefix="pofd-k8s-")
 
