@@ -3,8 +3,12 @@
 //! commands.
 
 /// (name, .npz bytes)
-pub const BUILTIN: [(&str, &[u8]); 5] = [
+pub const BUILTIN: [(&str, &[u8]); 7] = [
     ("cartpole-v1", include_bytes!("../../demos/cartpole-v1.npz")),
+    (
+        "halfcheetah-v4",
+        include_bytes!("../../demos/halfcheetah-v4.npz"),
+    ),
     ("hopper-v4", include_bytes!("../../demos/hopper-v4.npz")),
     (
         "inverteddoublependulum-v4",
@@ -15,6 +19,7 @@ pub const BUILTIN: [(&str, &[u8]); 5] = [
         include_bytes!("../../demos/mountaincar-v0.npz"),
     ),
     ("reacher-v4", include_bytes!("../../demos/reacher-v4.npz")),
+    ("walker2d-v4", include_bytes!("../../demos/walker2d-v4.npz")),
 ];
 
 pub fn builtin(name: &str) -> anyhow::Result<&'static [u8]> {

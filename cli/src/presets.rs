@@ -1,11 +1,16 @@
 //! Presets: TOML training configurations embedded in the binary.
 
 /// (name, TOML text)
-pub const PRESETS: [(&str, &str); 10] = [
+pub const PRESETS: [(&str, &str); 14] = [
     ("cartpole", include_str!("../presets/cartpole.toml")),
     (
         "cartpole-sparse",
         include_str!("../presets/cartpole-sparse.toml"),
+    ),
+    ("halfcheetah", include_str!("../presets/halfcheetah.toml")),
+    (
+        "halfcheetah-sparse",
+        include_str!("../presets/halfcheetah-sparse.toml"),
     ),
     ("hopper", include_str!("../presets/hopper.toml")),
     (
@@ -29,6 +34,11 @@ pub const PRESETS: [(&str, &str); 10] = [
     (
         "reacher-sparse",
         include_str!("../presets/reacher-sparse.toml"),
+    ),
+    ("walker2d", include_str!("../presets/walker2d.toml")),
+    (
+        "walker2d-sparse",
+        include_str!("../presets/walker2d-sparse.toml"),
     ),
 ];
 
@@ -55,12 +65,17 @@ pub fn preset(name: &str) -> anyhow::Result<&'static str> {
         })
 }
 
-/// `pofd presets`: one line per preset (name, env, algo, sparse reward, steps).
+/// `pofd presets`: one line per preset (name, env, algo, sparse reward, steps), in columns.
 pub fn list() -> anyhow::Result<()> {
-    for (name, text) in PRESETS {
-        let c = pofd_learner::TrainConfig::from_toml(text)?;
+    let configs = PRESETS
+        .iter()
+        .map(|(name, text)| Ok((*name, pofd_learner::TrainConfig::from_toml(text)?)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let name_width = configs.iter().map(|(n, _)| n.len()).max().unwrap_or(0);
+    let env_width = configs.iter().map(|(_, c)| c.env.len()).max().unwrap_or(0);
+    for (name, c) in &configs {
         println!(
-            "{name:<20} {:<16} {:<5} {:<14} {} steps",
+            "{name:<name_width$}  {:<env_width$}  {:<5} {:<16} {} steps",
             c.env,
             format!("{:?}", c.algo).to_lowercase(),
             c.sparse.as_deref().unwrap_or("dense"),

@@ -44,7 +44,7 @@ struct Task {
     report_sparse: bool,
 }
 
-const TASKS: [Task; 5] = [
+const TASKS: [Task; 7] = [
     Task {
         key: "cartpole",
         env: "CartPole-v1",
@@ -114,6 +114,34 @@ const TASKS: [Task; 5] = [
         demo_episodes: 15,
         paper: ["0.73", "0.75", "0.86 +- 0.34"],
         report_sparse: true,
+    },
+    Task {
+        key: "halfcheetah",
+        env: "HalfCheetah-v4",
+        dense_preset: "halfcheetah",
+        sparse_preset: "halfcheetah-sparse",
+        demonstrator_stop: 1828.0,
+        demo_band: ReturnBand {
+            low: 1780.0,
+            high: 1880.0,
+        },
+        demo_episodes: 1,
+        paper: ["1827.77", "4463.46", "4771.15 +- 646.96"],
+        report_sparse: false,
+    },
+    Task {
+        key: "walker2d",
+        env: "Walker2d-v4",
+        dense_preset: "walker2d",
+        sparse_preset: "walker2d-sparse",
+        demonstrator_stop: 1701.0,
+        demo_band: ReturnBand {
+            low: 1650.0,
+            high: 1750.0,
+        },
+        demo_episodes: 1,
+        paper: ["1701.13", "6717.08", "7687.47 +- 394.97"],
+        report_sparse: false,
     },
 ];
 
