@@ -10,10 +10,20 @@ pub struct Mlp {
     pub layers: Vec<Linear>,
 }
 
+/// Beyond this |x|, tanh is exactly +-1 in f32 (from about 9.01) and its derivative 0.
+const TANH_SATURATION: f64 = 15.0;
+
 /// tanh as `1 - 2 / (exp(2x) + 1)`: the same function, and several times faster than burn's
-/// tanh op here (STACK.md: 24 us against 114 us on 64x64).
+/// tanh op here (STACK.md: 24 us against 114 us on 64x64). The argument is clamped where
+/// tanh has saturated: for x > 44 exp(2x) overflows to inf, and the chain rule through the
+/// division then multiplies 0 by inf, a NaN gradient that once wiped out a critic (GAIL on
+/// MountainCar, seed 2, iteration 524) though every forward value was finite.
 pub fn fast_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    let e = x.mul_scalar(2.0).exp().add_scalar(1.0);
+    let e = x
+        .clamp(-TANH_SATURATION, TANH_SATURATION)
+        .mul_scalar(2.0)
+        .exp()
+        .add_scalar(1.0);
     e.recip().mul_scalar(-2.0).add_scalar(1.0)
 }
 
@@ -72,5 +82,40 @@ impl Mlp {
         let mut sizes = vec![self.layers[0].weight.dims()[0]];
         sizes.extend(self.layers.iter().map(|l| l.weight.dims()[1]));
         sizes
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Backend;
+
+    #[test]
+    fn fast_tanh_is_tanh_with_a_finite_gradient_everywhere() {
+        let xs = [
+            -1e4f32, -100.0, -45.0, -9.0, -1.5, 0.0, 0.3, 2.0, 9.0, 45.0, 100.0, 1e4,
+        ];
+        for backend in [Backend::Flex, Backend::Ndarray] {
+            let device = backend.autodiff_device();
+            let x = Tensor::<1>::from_data(TensorData::new(xs.to_vec(), [xs.len()]), &device)
+                .require_grad();
+            let y = fast_tanh(x.clone());
+            let grads = y.clone().sum().backward();
+            let dy: Vec<f32> = x
+                .grad(&grads)
+                .unwrap()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            let y: Vec<f32> = y.into_data().try_to_vec::<f32>().unwrap();
+            for ((x, y), dy) in xs.iter().zip(&y).zip(&dy) {
+                let (t, dt) = (x.tanh(), 1.0 - x.tanh() * x.tanh());
+                assert!((y - t).abs() < 1e-6, "{backend}: tanh({x}) = {y}, not {t}");
+                assert!(
+                    dy.is_finite() && (dy - dt).abs() < 1e-5,
+                    "{backend}: tanh'({x}) = {dy}, not {dt}"
+                );
+            }
+        }
     }
 }
