@@ -3,13 +3,14 @@
 //! commands.
 
 /// (name, .npz bytes)
-pub const BUILTIN: [(&str, &[u8]); 7] = [
+pub const BUILTIN: [(&str, &[u8]); 8] = [
     ("cartpole-v1", include_bytes!("../../demos/cartpole-v1.npz")),
     (
         "halfcheetah-v4",
         include_bytes!("../../demos/halfcheetah-v4.npz"),
     ),
     ("hopper-v4", include_bytes!("../../demos/hopper-v4.npz")),
+    ("humanoid-v4", include_bytes!("../../demos/humanoid-v4.npz")),
     (
         "inverteddoublependulum-v4",
         include_bytes!("../../demos/inverteddoublependulum-v4.npz"),

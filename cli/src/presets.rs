@@ -1,7 +1,7 @@
 //! Presets: TOML training configurations embedded in the binary.
 
 /// (name, TOML text)
-pub const PRESETS: [(&str, &str); 14] = [
+pub const PRESETS: [(&str, &str); 16] = [
     ("cartpole", include_str!("../presets/cartpole.toml")),
     (
         "cartpole-sparse",
@@ -16,6 +16,11 @@ pub const PRESETS: [(&str, &str); 14] = [
     (
         "hopper-sparse",
         include_str!("../presets/hopper-sparse.toml"),
+    ),
+    ("humanoid", include_str!("../presets/humanoid.toml")),
+    (
+        "humanoid-sparse",
+        include_str!("../presets/humanoid-sparse.toml"),
     ),
     (
         "inverteddoublependulum",

@@ -44,7 +44,7 @@ struct Task {
     report_sparse: bool,
 }
 
-const TASKS: [Task; 7] = [
+const TASKS: [Task; 8] = [
     Task {
         key: "cartpole",
         env: "CartPole-v1",
@@ -144,6 +144,22 @@ const TASKS: [Task; 7] = [
         },
         demo_episodes: 1,
         paper: ["1701.13", "6717.08", "7687.47 +- 394.97"],
+        report_sparse: false,
+    },
+    Task {
+        key: "humanoid",
+        env: "Humanoid-v4",
+        dense_preset: "humanoid",
+        sparse_preset: "humanoid-sparse",
+        demonstrator_stop: 2800.0,
+        // Our dense PPO stays near 500-560 (the humanoid preset's notes), so the demonstrator
+        // uses its whole budget and the band takes what it reaches, short of the paper's.
+        demo_band: ReturnBand {
+            low: 400.0,
+            high: 2900.0,
+        },
+        demo_episodes: 1,
+        paper: ["2800.05", "9575.40", "9823.43 +- 2015.48"],
         report_sparse: false,
     },
 ];
