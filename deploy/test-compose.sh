@@ -51,7 +51,9 @@ if ! docker compose version >/dev/null 2>&1; then
   install -m 755 "$work"/cg/compose_go-2.40.3/src/compose/docker-compose ~/.docker/cli-plugins/
 fi
 if ! docker image inspect pofd-base:bookworm >/dev/null 2>&1; then
-  mirror=$(grep -hoE 'https?://[^ ]+' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list 2>/dev/null | head -1)
+  # grep exits 2 when one of the two files is missing (this machine kind has no sources.list).
+  mirror=$({ grep -hoE 'https?://[^ ]+' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list \
+    2>/dev/null || true; } | awk 'NR == 1')
   $sudo debootstrap --variant=minbase bookworm "$work/rootfs" "${mirror:-http://deb.debian.org/debian}" \
     >"$work/debootstrap.log" 2>&1 || { tail -20 "$work/debootstrap.log"; exit 1; }
   $sudo rm -rf "$work"/rootfs/var/lib/apt/lists/* "$work"/rootfs/var/cache/apt/archives/*.deb
@@ -90,7 +92,9 @@ wait_until() { # seconds, python condition on `it` (iteration) and `ret` (mean r
   echo "timed out waiting for: $2 (iteration $it, mean return $ret)"; "${compose[@]}" logs --tail 20; return 1
 }
 wait_until 180 "it >= 40"
-victim=$("${compose[@]}" ps -q actor | head -1)
+# Not `| head -1`: with pipefail, compose writing its second id after head has gone is a
+# SIGPIPE, which docker reports as exit 255 (CI failed on it twice).
+victim=$("${compose[@]}" ps -q actor | awk 'NR == 1')
 docker kill "$victim" >/dev/null
 killed_at=$it
 echo "compose: killed actor container ${victim:0:12} at iteration $killed_at"

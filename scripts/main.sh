@@ -14,5 +14,5 @@ echo
 out=${1:-runs/main-$(date +%Y%m%d-%H%M%S)}
 "$pofd" up --out "$out" "${@:2}"
 printf 'POfD on the sparse reward, 500 evaluation episodes: '
-"$pofd" eval --checkpoint "$out/final.ckpt" --episodes 500 | head -1
+"$pofd" eval --checkpoint "$out/final.ckpt" --episodes 500
 echo "run directory: $out (metrics.jsonl, learning-curve.png, final.ckpt, store/)"
