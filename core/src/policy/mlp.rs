@@ -10,17 +10,19 @@ pub struct Mlp {
     pub layers: Vec<Linear>,
 }
 
-/// Beyond this |x|, tanh is exactly +-1 in f32 (from about 9.01) and its derivative 0.
+/// Beyond this x, tanh is exactly 1 in f32 (from about 9.01) and its derivative 0.
 const TANH_SATURATION: f64 = 15.0;
 
 /// tanh as `1 - 2 / (exp(2x) + 1)`: the same function, and several times faster than burn's
-/// tanh op here (STACK.md: 24 us against 114 us on 64x64). The argument is clamped where
-/// tanh has saturated: for x > 44 exp(2x) overflows to inf, and the chain rule through the
+/// tanh op here (STACK.md: 24 us against 114 us on 64x64). The argument is capped where tanh
+/// has saturated: for x > 44 exp(2x) overflows to inf, and the chain rule through the
 /// division then multiplies 0 by inf, a NaN gradient that once wiped out a critic (GAIL on
-/// MountainCar, seed 2, iteration 524) though every forward value was finite.
+/// MountainCar, seed 2, iteration 524) though every forward value was finite. Large negative
+/// x only underflows exp to 0, which is harmless, and a one-sided cap costs half of a clamp
+/// (measured: 64x64 forward + backward 44 us capped, 50 us clamped, 38 us bare).
 pub fn fast_tanh<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     let e = x
-        .clamp(-TANH_SATURATION, TANH_SATURATION)
+        .clamp_max(TANH_SATURATION)
         .mul_scalar(2.0)
         .exp()
         .add_scalar(1.0);
