@@ -398,12 +398,14 @@ fn run_one(
     }
     let final_path = dir.join("final.ckpt");
     // final.ckpt is written once training is over: then only the evaluation is left.
-    let trained = Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config);
-    if !trained {
-        train::train(config, dir, args.quiet, None, true)
-            .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
-    }
-    let mut ckpt = Checkpoint::load(&final_path)?;
+    let mut ckpt = match Checkpoint::load(&final_path) {
+        Ok(c) if c.meta.config == config => c,
+        _ => {
+            train::train(config, dir, args.quiet, None, true)
+                .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+            Checkpoint::load(&final_path)?
+        }
+    };
     if task.report_sparse && ckpt.meta.config.sparse.is_none() {
         // The dense expert is scored on the sparse reward too (the env is the same; the
         // sparse spec only adds the column).

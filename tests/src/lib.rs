@@ -37,7 +37,6 @@ pub const ON_FREE_PORTS: [&str; 4] = [
     "127.0.0.1:0",
 ];
 
-/// Runs pofd to completion; panics with its stderr when it fails.
 /// `pofd up --preset cartpole-sparse --actors N --run RUN` on free ports: the run the
 /// end-to-end tests make (they add the run directory and what else they need).
 pub fn up_cartpole_sparse(run: &str, actors: usize) -> Command {
@@ -49,6 +48,7 @@ pub fn up_cartpole_sparse(run: &str, actors: usize) -> Command {
     cmd
 }
 
+/// Runs pofd to completion; panics with its stderr when it fails.
 pub fn pofd_ok(args: &[&str]) -> std::process::Output {
     let out = pofd().args(args).output().expect("pofd runs");
     assert!(
