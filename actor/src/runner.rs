@@ -7,10 +7,10 @@
 
 use std::time::{Duration, Instant};
 
+use pofd_core::EnvSpec;
 use pofd_core::policy::Agent;
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire::{self, ChunkHeader};
-use pofd_core::{Backend, EnvSpec};
 use pofd_transport::{ChunkTx, WeightsRx};
 
 use crate::Error;
@@ -21,7 +21,6 @@ pub struct ActorOptions {
     pub rollout_steps: usize,
     /// The learner's max policy lag.
     pub max_lag: u64,
-    pub backend: Backend,
 }
 
 /// What an actor did, for its log line.
@@ -47,7 +46,6 @@ pub fn run(
     opts: &ActorOptions,
     stop: &dyn Fn() -> bool,
 ) -> Result<ActorStats, Error> {
-    let device = opts.backend.device();
     let mut stats = ActorStats::default();
     let mut current: Option<(Agent, PolicyWeights)> = None;
     // Chunks sent with the current weights. Every weights message restarts the count, also
@@ -60,7 +58,7 @@ pub fn run(
                 Ok(w) => {
                     stats.newest_version = w.version;
                     sent_with_current = 0;
-                    current = Some((w.to_agent(&device), w));
+                    current = Some((w.to_agent(), w));
                 }
                 Err(_) => stats.bad_weights += 1,
             }

@@ -8,7 +8,7 @@ pub enum BenchCommand {
     Envs(EnvBenchArgs),
     /// Whole-process training env steps/s of a preset, and the time per env step by part.
     Train(TrainBenchArgs),
-    /// Policy inference and PPO minibatch steps on the flex and ndarray backends.
+    /// Policy inference and PPO minibatch steps, hand-written against burn (flex, ndarray).
     Backends(BackendBenchArgs),
     /// Demo store puts and gets per second and MB/s on loopback.
     Store(StoreBenchArgs),
@@ -320,10 +320,11 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
 }
 
 fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
-    use burn::optim::AdamConfig;
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Tensor, TensorData};
     use pofd_core::Backend;
-    use pofd_core::policy::agent::Decision;
-    use pofd_core::policy::{ActorCritic, Agent, PolicyConfig};
+    use pofd_core::policy::{Agent, Decision, PolicyConfig};
+    use pofd_learner::adam::Adam;
     use pofd_learner::config::PpoConfig;
     use pofd_learner::ppo::{self, Batch};
     use rand::{Rng, SeedableRng};
@@ -332,88 +333,118 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.reps > 0, "--reps must be at least 1");
     let spec = pofd_core::env::spec(&args.env)?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    let agent = Agent::new(spec, &PolicyConfig::default(), &Backend::Flex.device());
+    let time_us = |reps: usize, f: &mut dyn FnMut()| -> f64 {
+        let times = (0..reps)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e6
+            })
+            .collect();
+        median(times)
+    };
+    let observations = |b: usize, rng: &mut rand_pcg::Pcg64| -> Vec<f32> {
+        (0..b * spec.obs_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect()
+    };
+    let batch = |mb: usize, rng: &mut rand_pcg::Pcg64| {
+        let n = mb * 4;
+        let a = spec.action_dim();
+        Batch {
+            obs_dim: spec.obs_dim,
+            action_dim: a,
+            obs: observations(n, rng),
+            actions: (0..n * a).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            log_probs: vec![-3.0; n],
+            advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            returns: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+        }
+    };
+    let cfg = |mb: usize| PpoConfig {
+        epochs: 1,
+        minibatch: mb,
+        ..PpoConfig::default()
+    };
     println!(
         "{} network (64x64 tanh policy + value), 1 thread, median of {} reps",
         args.env, args.reps
     );
     println!(
-        "{:<8} {:>10} {:>10} {:>10} {:>14} {:>16}",
-        "backend", "infer b1", "infer b8", "infer b64", "PPO step mb64", "PPO step mb2048"
+        "{:<12} {:>10} {:>10} {:>10} {:>14} {:>16}",
+        "path", "infer b1", "infer b8", "infer b64", "PPO step mb64", "PPO step mb2048"
     );
-    let mut rows = Vec::new();
+    let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
+
+    // The hand-written path: what pofd acts and trains with.
+    let mut row = Vec::new();
+    let mut decision = Decision::default();
+    for b in [1usize, 8, 64] {
+        let obs = observations(b, &mut rng);
+        row.push(time_us(args.reps, &mut || {
+            agent.decide(&obs, false, &mut rng.clone(), &mut decision)
+        }));
+    }
+    for mb in [64usize, 2048] {
+        let (batch, cfg) = (batch(mb, &mut rng), cfg(mb));
+        let (mut net, mut optim) = (agent.clone(), Adam::default());
+        let reps = (args.reps / 20).max(2);
+        let per_update = time_us(reps, &mut || {
+            ppo::update(&mut net, &mut optim, &batch, &cfg, 3e-4, &mut rng.clone());
+        });
+        row.push(per_update / 4.0);
+    }
+    rows.push(("hand-written".into(), row));
+
+    // The same network and loss in burn (autodiff, burn's Adam) on each backend.
     for backend in [Backend::Flex, Backend::Ndarray] {
+        let mut row = Vec::new();
         let device = backend.device();
-        let agent = Agent::new(spec, &PolicyConfig::default(), &device);
-        let mut decision = Decision::default();
-        let mut infer = Vec::new();
+        let net = agent.to_net(&device);
         for b in [1usize, 8, 64] {
-            let obs: Vec<f32> = (0..b * spec.obs_dim)
-                .map(|_| rng.random_range(-1.0..1.0))
-                .collect();
-            let times: Vec<f64> = (0..args.reps)
-                .map(|_| {
-                    let t = Instant::now();
-                    agent.decide(&obs, false, &mut rng, &mut decision);
-                    t.elapsed().as_secs_f64() * 1e6
-                })
-                .collect();
-            infer.push(median(times));
+            let obs = observations(b, &mut rng);
+            row.push(time_us(args.reps, &mut || {
+                let x = Tensor::from_data(TensorData::new(obs.clone(), [b, spec.obs_dim]), &device);
+                let (out, value) = net.forward(x);
+                std::hint::black_box((out.into_data(), value.into_data()));
+            }));
         }
         let ad = backend.autodiff_device();
-        let mut train = Vec::new();
         for mb in [64usize, 2048] {
-            let n = mb * 4;
-            let a = spec.action_dim();
-            let batch = Batch {
-                obs_dim: spec.obs_dim,
-                action_dim: a,
-                obs: (0..n * spec.obs_dim)
-                    .map(|_| rng.random_range(-1.0..1.0))
-                    .collect(),
-                actions: (0..n * a).map(|_| rng.random_range(-1.0..1.0)).collect(),
-                log_probs: vec![-3.0; n],
-                advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
-                returns: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
-            };
-            let cfg = PpoConfig {
-                epochs: 1,
-                minibatch: mb,
-                ..PpoConfig::default()
-            };
-            let mut net = ActorCritic::new(spec.obs_dim, agent.kind, &PolicyConfig::default(), &ad);
-            let mut optim = AdamConfig::new().init();
+            let (batch, cfg) = (batch(mb, &mut rng), cfg(mb));
+            let idx: Vec<usize> = (0..mb).collect();
+            let minibatch = ppo::gather(&batch, agent.kind, &idx, true, &ad);
+            let mut net = Some(agent.to_net(&ad));
+            let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
             let reps = (args.reps / 20).max(2);
-            let mut times = Vec::new();
-            for _ in 0..reps {
-                let t = Instant::now();
-                let (next, stats) =
-                    ppo::update(net, agent.kind, &mut optim, &batch, &cfg, 3e-4, &mut rng);
-                net = next;
-                times.push(t.elapsed().as_secs_f64() * 1e3 / stats.minibatches as f64);
-            }
-            train.push(median(times));
+            row.push(time_us(reps, &mut || {
+                let n = net.take().expect("net");
+                let loss = ppo::reference_loss(&n, agent.kind, &minibatch, &cfg);
+                let grads = GradientsParams::from_grads(loss.backward(), &n);
+                net = Some(optim.step(3e-4, n, grads));
+            }));
         }
-        println!(
-            "{:<8} {:>8.1}us {:>8.1}us {:>8.1}us {:>12.2}ms {:>14.2}ms",
-            backend.to_string(),
-            infer[0],
-            infer[1],
-            infer[2],
-            train[0],
-            train[1]
-        );
-        rows.push((infer, train));
+        rows.push((format!("burn {backend}"), row));
     }
-    let (f, n) = (&rows[0], &rows[1]);
-    println!(
-        "{:<8} {:>9.2}x {:>9.2}x {:>9.2}x {:>13.2}x {:>15.2}x",
-        "nd/flex",
-        n.0[0] / f.0[0],
-        n.0[1] / f.0[1],
-        n.0[2] / f.0[2],
-        n.1[0] / f.1[0],
-        n.1[1] / f.1[1]
-    );
+    for (name, r) in &rows {
+        println!(
+            "{:<12} {:>8.1}us {:>8.1}us {:>8.1}us {:>12.1}us {:>14.1}us",
+            name, r[0], r[1], r[2], r[3], r[4]
+        );
+    }
+    for (name, r) in &rows[1..] {
+        let x: Vec<f64> = r.iter().zip(&rows[0].1).map(|(b, h)| b / h).collect();
+        println!(
+            "{:<12} {:>9.2}x {:>9.2}x {:>9.2}x {:>13.2}x {:>15.2}x",
+            format!("{}/hand", name.trim_start_matches("burn ")),
+            x[0],
+            x[1],
+            x[2],
+            x[3],
+            x[4]
+        );
+    }
     Ok(())
 }
 

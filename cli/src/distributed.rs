@@ -223,7 +223,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         grpc::actor_service(&args.run, auth, shm::CHUNK_BUFFER);
     let endpoint = PolicyEndpoint::start(
         args.listen,
-        PolicyServer::new(&args.run, &algo, spec, config.backend, &live),
+        PolicyServer::new(&args.run, &algo, spec, &live),
         Some(actor_service),
     )?;
     std::fs::write(args.out.join("policy.addr"), endpoint.addr.to_string())?;
@@ -393,7 +393,6 @@ pub fn actor(args: &ActorArgs) -> anyhow::Result<()> {
         },
         rollout_steps: config.ppo.rollout_steps,
         max_lag: args.max_lag,
-        backend: config.backend,
     };
     let stats = runner::run(
         &mut rollout,

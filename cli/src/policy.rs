@@ -238,7 +238,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     let version = snapshot.weights.version;
     let live = LivePolicy::new(snapshot);
     let algo = format!("{:?}", config.algo).to_lowercase();
-    let server = PolicyServer::new(&run, &algo, spec, config.backend, &live);
+    let server = PolicyServer::new(&run, &algo, spec, &live);
     runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await

@@ -121,9 +121,9 @@ const TASKS: [Task; 8] = [
         dense_preset: "halfcheetah",
         sparse_preset: "halfcheetah-sparse",
         demonstrator_stop: 1828.0,
-        // HalfCheetah learns fast and its episodes are 1000 steps, so the mean of the last
-        // 100 episodes lags the policy: one demonstrator stopped at 555k steps with episodes
-        // mostly 2000-2500 and none in 1780:1880 in 200 tries.
+        // HalfCheetah learns fast and its episodes are 1000 steps, so the stop window then
+        // in use (the last 100 episodes, now 10) lagged the policy: one demonstrator stopped
+        // at 555k steps with episodes mostly 2000-2500 and none in 1780:1880 in 200 tries.
         demo_band: ReturnBand {
             low: 1600.0,
             high: 2000.0,

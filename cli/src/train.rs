@@ -210,7 +210,8 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
 pub struct ExpertArgs {
     #[command(flatten)]
     train: TrainArgs,
-    /// Stop as soon as the mean dense return of the last 100 episodes reaches R.
+    /// Stop as soon as the mean dense return of the last 10 episodes reaches R; final.ckpt
+    /// is then the policy that collected them.
     #[arg(long, allow_hyphen_values = true)]
     stop_at_return: f64,
 }
@@ -245,7 +246,8 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
 }
 
 /// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
-/// the recent episodes reaches it (the paper's insufficiently trained expert). `resume`:
+/// the last [`STOP_WINDOW`] episodes reaches it (the paper's insufficiently trained
+/// expert), and final.ckpt is the policy that collected the episodes which reached it. `resume`:
 /// continue from `out/latest.ckpt` when there is one, and keep it current.
 pub fn train(
     config: TrainConfig,
@@ -314,7 +316,6 @@ pub fn train(
                 },
                 rollout_steps: config.ppo.rollout_steps,
                 max_lag: 0,
-                backend: config.backend,
             };
             let mut weights_rx = hub.subscribe();
             runner::run(
@@ -329,6 +330,7 @@ pub fn train(
         })
     };
     let mut progress = Progress::new(out, config.steps, quiet, stop_at_return, resumed.is_some())?;
+    progress.acting(&learner)?;
     let latest_every = match (resume, config.checkpoint_every) {
         (false, _) => 0,
         (true, 0) => 20,
@@ -373,6 +375,11 @@ pub fn train(
 /// Where the run name of in-process chunks comes from: there is only one run.
 const IN_PROCESS_RUN: &str = "in-process";
 
+/// The stop return is reached when the mean of this many latest episodes reaches it. The
+/// 100 of metrics' mean return lag a fast learner: CartPole's demonstrator once stopped at a
+/// mean of 45 with a policy whose own episodes ran 113 to 500.
+const STOP_WINDOW: usize = 10;
+
 /// metrics.jsonl, the progress line, and the expert's stop condition.
 pub struct Progress {
     metrics: std::fs::File,
@@ -385,6 +392,11 @@ pub struct Progress {
     stop_at_return: Option<f64>,
     reached: bool,
     last_return: Option<f64>,
+    /// With a stop return: the policy collecting the current iteration's episodes. When
+    /// they reach the return, this (not the updated one) is the final checkpoint, the policy
+    /// that has the return: PPO's next update can be much better (CartPole: from a mean of
+    /// 45 to episodes of 145 to 500).
+    acting: Option<pofd_learner::checkpoint::Checkpoint>,
 }
 
 impl Progress {
@@ -413,7 +425,16 @@ impl Progress {
             stop_at_return,
             reached: false,
             last_return: None,
+            acting: None,
         })
+    }
+
+    /// Notes `learner`'s policy as the one collecting the next iteration (with a stop return).
+    pub fn acting(&mut self, learner: &Learner) -> anyhow::Result<()> {
+        if self.stop_at_return.is_some() && !self.reached {
+            self.acting = Some(learner.checkpoint()?);
+        }
+        Ok(())
     }
 
     /// Writes the iteration's row (with its wall-clock rate) and the progress line; says
@@ -444,7 +465,13 @@ impl Progress {
                 d.mean_d_policy, d.mean_d_expert
             );
         }
-        self.reached = matches!((self.stop_at_return, m.mean_return), (Some(r), Some(x)) if x >= r);
+        if let Some(stop) = self.stop_at_return {
+            let returns = learner.recent_returns();
+            let window = &returns[returns.len().saturating_sub(STOP_WINDOW)..];
+            self.reached = returns.len() >= STOP_WINDOW
+                && window.iter().sum::<f64>() / window.len() as f64 >= stop;
+        }
+        self.acting(learner)?;
         if self.tty {
             eprint!("\r{line}   ");
         } else if !self.quiet
@@ -465,7 +492,10 @@ impl Progress {
             eprintln!();
         }
         let final_path = out.join("final.ckpt");
-        save(learner, &final_path)?;
+        match (&self.acting, self.reached) {
+            (Some(acting), true) => acting.save(&final_path)?,
+            _ => save(learner, &final_path)?,
+        }
         if !self.quiet {
             eprintln!(
                 "trained {} env steps in {:.1} s; checkpoint {}",

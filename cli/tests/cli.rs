@@ -280,7 +280,8 @@ fn every_embedded_preset_is_a_valid_config() {
 fn expert_then_record_then_pofd_from_the_recording() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-demos-{}", std::process::id()));
     let path = |p: &str| dir.join(p).to_str().unwrap().to_string();
-    // The insufficient expert stops as soon as its recent mean return reaches 30.
+    // The insufficient expert stops as soon as the mean return of its last 10 episodes
+    // reaches 30.
     let o = pofd(&[
         "expert",
         "--env",
@@ -294,7 +295,15 @@ fn expert_then_record_then_pofd_from_the_recording() {
     assert!(o.status.success(), "{}", stderr(&o));
     let metrics = std::fs::read_to_string(dir.join("expert/metrics.jsonl")).unwrap();
     let last: serde_json::Value = serde_json::from_str(metrics.lines().last().unwrap()).unwrap();
-    assert!(last["mean_return"].as_f64().unwrap() >= 30.0, "{last}");
+    // final.ckpt is the policy that collected the last iteration's episodes (whose last 10
+    // reached 30), not the update after them.
+    let final_ckpt =
+        pofd_learner::checkpoint::Checkpoint::load(&dir.join("expert/final.ckpt")).unwrap();
+    assert_eq!(
+        final_ckpt.meta.iteration as u64 + 1,
+        last["iteration"].as_u64().unwrap(),
+        "{last}"
+    );
     assert!(
         last["env_steps"].as_u64().unwrap() < 100_000,
         "stopped early: {last}"

@@ -2,11 +2,14 @@
 //! so a crash never leaves a torn checkpoint behind.
 //!
 //! Layout: `b"POFDCKPT"`, format u32, then length-prefixed (u64) sections: metadata as JSON,
-//! the policy weights buffer, the optimizer state, and (format 2) the training network as a
-//! burn record, the discriminator's network and its optimizer state (both empty when the run
-//! has no discriminator). The records carry burn's parameter ids, which key the optimizers'
-//! state: without them a resumed Adam would silently start from zero moments. Format 1 files
-//! (three sections) still load, with fresh optimizer moments.
+//! the policy weights buffer, the actor-critic's Adam state ([`crate::adam::Adam`], in the
+//! weights' parameter order), the discriminator's network as a burn record and its
+//! optimizer state (both empty when the run has no discriminator; the record carries burn's
+//! parameter ids, which key that optimizer's state).
+//!
+//! Older files still load: format 2 (whose actor-critic optimizer state was burn's, followed
+//! by a burn record of the network) and format 1 (three sections), both with fresh moments
+//! for the actor-critic's Adam.
 
 use std::io::Write;
 use std::path::Path;
@@ -18,7 +21,7 @@ use crate::Error;
 use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
-const FORMAT: u32 = 2;
+const FORMAT: u32 = 3;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -35,9 +38,8 @@ pub struct Checkpoint {
     pub meta: CheckpointMeta,
     /// A `PolicyWeights` buffer.
     pub weights: Vec<u8>,
+    /// The actor-critic's Adam state (empty from files older than format 3).
     pub optimizer: Vec<u8>,
-    /// The training network as a burn record (empty in format 1 files).
-    pub network: Vec<u8>,
     /// The discriminator's (network, optimizer state), when the run trains one.
     pub discriminator: Option<(Vec<u8>, Vec<u8>)>,
 }
@@ -50,14 +52,7 @@ impl Checkpoint {
             Some((m, o)) => (m, o),
             None => (&empty, &empty),
         };
-        let sections = [
-            &meta,
-            &self.weights,
-            &self.optimizer,
-            &self.network,
-            d_model,
-            d_optimizer,
-        ];
+        let sections = [&meta, &self.weights, &self.optimizer, d_model, d_optimizer];
         let mut b = Vec::with_capacity(52 + sections.iter().map(|s| s.len()).sum::<usize>());
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&FORMAT.to_le_bytes());
@@ -77,7 +72,7 @@ impl Checkpoint {
             return Err(bad("not a pofd checkpoint (bad magic)".into()));
         }
         let format = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-        if format != 1 && format != FORMAT {
+        if !(1..=FORMAT).contains(&format) {
             return Err(bad(format!(
                 "checkpoint format {format}, this pofd reads formats 1 to {FORMAT}"
             )));
@@ -96,14 +91,20 @@ impl Checkpoint {
         };
         let meta = section()?;
         let weights = section()?.to_vec();
-        let optimizer = section()?.to_vec();
-        let (network, discriminator) = if format >= 2 {
-            let network = section()?.to_vec();
+        let mut optimizer = section()?.to_vec();
+        if format < FORMAT {
+            // burn's record of a state keyed by parameter ids that no longer exist.
+            optimizer.clear();
+        }
+        if format == 2 {
+            section()?; // the network as a burn record: the weights hold the same values
+        }
+        let discriminator = if format >= 2 {
             let model = section()?.to_vec();
             let optimizer = section()?.to_vec();
-            (network, (!model.is_empty()).then_some((model, optimizer)))
+            (!model.is_empty()).then_some((model, optimizer))
         } else {
-            (Vec::new(), None)
+            None
         };
         let meta: CheckpointMeta =
             serde_json::from_slice(meta).map_err(|e| bad(format!("metadata: {e}")))?;
@@ -111,7 +112,6 @@ impl Checkpoint {
             meta,
             weights,
             optimizer,
-            network,
             discriminator,
         })
     }

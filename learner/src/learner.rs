@@ -10,8 +10,6 @@
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::Device;
 use pofd_core::chunk::{Chunk, EpisodeStats};
 use pofd_core::demo::Demonstration;
@@ -23,6 +21,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+use crate::adam::Adam;
 use crate::bc::{self, BcReport};
 use crate::config::{Algo, Optimizer, TrainParams};
 use crate::gae::gae;
@@ -112,11 +111,12 @@ pub struct Learner {
     params: TrainParams,
     device: Device,
     kind: ActionKind,
-    net: ActorCritic,
-    optimizer: ModuleOptimizer,
+    /// The actor-critic being trained, which is also the policy actors get.
+    net: Agent,
+    /// Adam over all of `net` (PPO) or over its critic (TRPO).
+    optimizer: Adam,
     normalizer: ObsNormalizer,
     reward_scaler: RewardScaler,
-    inference: Agent,
     version: u64,
     iteration: usize,
     env_steps: u64,
@@ -125,11 +125,6 @@ pub struct Learner {
     expert: Option<Expert>,
     discriminator: Option<DiscriminatorTrainer>,
     pretraining: Option<BcReport>,
-}
-
-fn adam() -> ModuleOptimizer {
-    // SB3 / PyTorch's Adam epsilon.
-    AdamConfig::new().with_epsilon(1e-5).init()
 }
 
 impl Learner {
@@ -149,15 +144,14 @@ impl Learner {
             let mut obs = Vec::new();
             learner.normalizer.normalize(&expert.obs, &mut obs);
             let (net, report) = bc::pretrain(
-                learner.net.clone(),
+                learner.net.to_net(&learner.device),
                 learner.kind,
                 &obs,
                 &expert.actions,
                 &bc_config,
                 &mut learner.rng,
             );
-            learner.net = net;
-            learner.inference.net = learner.net.valid();
+            learner.net = Agent::of(&net, learner.kind);
             learner.pretraining = Some(report);
         }
         Ok(learner)
@@ -192,7 +186,10 @@ impl Learner {
         inference_device.seed(cfg.seed);
         let device = cfg.backend.autodiff_device();
         let kind = ActionKind::of(params.spec);
-        let net = ActorCritic::new(params.spec.obs_dim, kind, &cfg.policy, &device);
+        let net = Agent::of(
+            &ActorCritic::new(params.spec.obs_dim, kind, &cfg.policy, &device),
+            kind,
+        );
         let discriminator = cfg.algo.uses_discriminator().then(|| {
             DiscriminatorTrainer::new(
                 params.spec.obs_dim,
@@ -202,21 +199,15 @@ impl Learner {
             )
         });
         let normalizer = ObsNormalizer::new(params.spec.obs_dim, cfg.normalize.obs_clip);
-        let inference = Agent {
-            net: net.valid(),
-            kind,
-            obs_dim: params.spec.obs_dim,
-        };
         Ok(Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,
             device,
             kind,
             net,
-            optimizer: adam(),
+            optimizer: Adam::default(),
             normalizer,
             reward_scaler: RewardScaler::default(),
-            inference,
             version: 0,
             iteration: 0,
             env_steps: 0,
@@ -238,7 +229,7 @@ impl Learner {
 
     /// The policy actors should use now.
     pub fn policy(&self) -> &Agent {
-        &self.inference
+        &self.net
     }
 
     /// The normaliser that goes with [`Learner::policy`].
@@ -268,7 +259,16 @@ impl Learner {
     }
 
     pub fn weights(&self) -> PolicyWeights {
-        PolicyWeights::from_agent(&self.inference, &self.normalizer, self.version)
+        PolicyWeights::from_agent(&self.net, &self.normalizer, self.version)
+    }
+
+    /// Parameters Adam steps: the whole actor-critic under PPO, the critic under TRPO (whose
+    /// policy step is the natural gradient's).
+    fn optimized_len(&self) -> usize {
+        match self.params.config.optimizer {
+            Optimizer::Ppo => self.net.params.len(),
+            Optimizer::Trpo => self.net.layout().value.param_count(),
+        }
     }
 
     /// The learning rate of the next update (linear annealing to 0 when configured).
@@ -383,11 +383,11 @@ impl Learner {
             episodes += chunk.episodes.len();
         }
         let lr = self.lr();
-        let net = self.net.clone();
-        let (net, stats) = match self.params.config.optimizer {
+        // The update works on a copy: a diverged one leaves the last good network.
+        let mut net = self.net.clone();
+        let stats = match self.params.config.optimizer {
             Optimizer::Ppo => ppo::update(
-                net,
-                self.kind,
+                &mut net,
                 &mut self.optimizer,
                 &batch,
                 &ppo_cfg,
@@ -395,13 +395,13 @@ impl Learner {
                 &mut self.rng,
             ),
             Optimizer::Trpo => trpo::update(
-                net,
-                self.kind,
+                &mut net,
                 &mut self.optimizer,
                 &batch,
                 &ppo_cfg,
                 &self.params.config.trpo,
                 &mut self.rng,
+                &self.device,
             ),
         };
         // A non-finite loss means non-finite weights: the rollouts they would act in are
@@ -421,7 +421,6 @@ impl Learner {
                 self.normalizer.moments.merge(&chunk.obs_moments);
             }
         }
-        self.inference.net = self.net.valid();
         self.version += 1;
         self.iteration += 1;
         self.env_steps += batch.len() as u64;
@@ -455,20 +454,10 @@ impl Learner {
 
     /// Everything needed to resume.
     pub fn checkpoint(&self) -> Result<crate::checkpoint::Checkpoint, Error> {
-        let optimizer = self
-            .optimizer
-            .into_bytes()
-            .map_err(|e| Error::Optimizer(format!("{e:?}")))?;
         let discriminator = match &self.discriminator {
             Some(d) => Some(d.to_bytes()?),
             None => None,
         };
-        let network = self
-            .net
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(|e| Error::Optimizer(format!("network record: {e}")))?;
         Ok(crate::checkpoint::Checkpoint {
             meta: crate::checkpoint::CheckpointMeta {
                 config: self.params.config.clone(),
@@ -479,8 +468,7 @@ impl Learner {
                 reward_moments: self.reward_scaler.moments.clone(),
             },
             weights: self.weights().to_bytes(),
-            optimizer: optimizer.to_vec(),
-            network: network.to_vec(),
+            optimizer: self.optimizer.to_bytes(),
             discriminator,
         })
     }
@@ -503,19 +491,18 @@ impl Learner {
         }
         let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
         weights.check_env(learner.params.spec)?;
-        learner.net = if ckpt.network.is_empty() {
-            weights.to_agent(&learner.device).net
-        } else {
-            let bytes = burn::tensor::Bytes::from_bytes_vec(ckpt.network.clone());
-            burn::store::ModuleRecord::from_bytes(bytes)
-                .and_then(|r| learner.net.clone().try_load_record(r))
-                .map_err(|e| Error::Optimizer(format!("network record: {e}")))?
-        };
-        learner.optimizer = adam()
-            .from_bytes(burn::tensor::Bytes::from_bytes_vec(ckpt.optimizer.clone()))
-            .map_err(|e| Error::Optimizer(format!("{e:?}")))?;
+        if weights.hidden != learner.params.config.policy.hidden {
+            return Err(Error::Config(format!(
+                "the checkpoint's policy has hidden layers {:?}, the config {:?}",
+                weights.hidden, learner.params.config.policy.hidden
+            )));
+        }
+        learner.net = weights.to_agent();
+        // Files older than format 3 hold no Adam state this learner can read.
+        if !ckpt.optimizer.is_empty() {
+            learner.optimizer = Adam::from_bytes(&ckpt.optimizer, learner.optimized_len())?;
+        }
         learner.normalizer = weights.normalizer;
-        learner.inference.net = learner.net.valid();
         learner.version = ckpt.meta.policy_version;
         learner.iteration = ckpt.meta.iteration;
         learner.env_steps = ckpt.meta.env_steps;

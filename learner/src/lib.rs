@@ -3,6 +3,7 @@
 //! - [`config`]: the training configuration (serde, with Stable-Baselines3-like defaults),
 //!   validated once into [`config::TrainParams`].
 //! - [`gae`]: generalised advantage estimation over chunks.
+//! - [`adam`]: Adam over flat parameters, for the hand-written PPO and critic steps.
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
 //! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
 //! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
@@ -13,6 +14,7 @@
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
 //! - [`policy_service`]: the live policy over gRPC (info, act, watch), fed by the loop.
 
+pub mod adam;
 pub mod bc;
 pub mod checkpoint;
 pub mod config;

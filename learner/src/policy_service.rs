@@ -94,7 +94,6 @@ pub struct PolicyServer {
     run_id: String,
     algo: String,
     spec: &'static EnvSpec,
-    backend: pofd_core::Backend,
     live: watch::Receiver<Arc<Snapshot>>,
     /// The agent built from the newest weights, rebuilt when the version changes.
     agent: Arc<Mutex<Option<VersionedAgent>>>,
@@ -106,7 +105,6 @@ impl PolicyServer {
         run_id: &str,
         algo: &str,
         spec: &'static EnvSpec,
-        backend: pofd_core::Backend,
         live: &LivePolicy,
     ) -> PolicyServer {
         let clock = std::time::SystemTime::now()
@@ -116,7 +114,6 @@ impl PolicyServer {
             run_id: run_id.into(),
             algo: algo.into(),
             spec,
-            backend,
             live: live.0.subscribe(),
             agent: Arc::new(Mutex::new(None)),
             fresh_seeds: Arc::new(AtomicU64::new(clock)),
@@ -174,7 +171,6 @@ impl PolicyService for PolicyServer {
         let snapshot = self.live.borrow().clone();
         let version = snapshot.weights.version;
         let cache = self.agent.clone();
-        let device = self.backend.device();
         let seed = req.seed.unwrap_or_else(|| {
             self.fresh_seeds
                 .fetch_add(0x9e37_79b9_7f4a_7c15, Ordering::Relaxed)
@@ -185,7 +181,7 @@ impl PolicyService for PolicyServer {
                 match &*slot {
                     Some((v, a)) if *v == version => a.clone(),
                     _ => {
-                        let a = Arc::new(snapshot.weights.to_agent(&device));
+                        let a = Arc::new(snapshot.weights.to_agent());
                         *slot = Some((version, a.clone()));
                         a
                     }

@@ -1,15 +1,20 @@
 //! The PPO update: several epochs of shuffled minibatches over a batch of steps, clipped
 //! surrogate + value loss - entropy bonus, advantage normalisation per minibatch, and global
-//! gradient-norm clipping (written here: burn's clipping is per tensor).
+//! gradient-norm clipping. Each minibatch step is hand-written over the agent's flat
+//! parameters ([`pofd_core::policy::dense`]): forward, the loss's gradient at the networks'
+//! outputs in closed form, backward, Adam. The same loss in burn is this module's test
+//! oracle.
 
-use burn::module::ParamId;
-use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
+use pofd_core::policy::dense::Tape;
 use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
-use pofd_core::policy::{ActionKind, ActorCritic};
+use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
+use crate::adam::Adam;
 use crate::config::PpoConfig;
+
+const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
 /// The steps one update reads: all chunks of an iteration, concatenated.
 #[derive(Debug, Clone, Default)]
@@ -49,8 +54,54 @@ pub struct UpdateStats {
     pub minibatches: usize,
 }
 
-/// The minibatch tensors.
-pub(crate) struct Minibatch {
+/// The steps `idx` of a batch, row after row (advantages normalised over them when asked).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Rows {
+    pub obs: Vec<f32>,
+    /// As stored: Gaussian samples, or action indices.
+    pub actions: Vec<f32>,
+    pub old_log_probs: Vec<f32>,
+    pub advantages: Vec<f32>,
+    pub returns: Vec<f32>,
+}
+
+impl Rows {
+    pub fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
+        let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
+        for v in [
+            &mut self.obs,
+            &mut self.actions,
+            &mut self.old_log_probs,
+            &mut self.advantages,
+            &mut self.returns,
+        ] {
+            v.clear();
+        }
+        for &i in idx {
+            self.obs.extend_from_slice(&batch.obs[i * d..(i + 1) * d]);
+            self.actions
+                .extend_from_slice(&batch.actions[i * a..(i + 1) * a]);
+            self.old_log_probs.push(batch.log_probs[i]);
+            self.advantages.push(batch.advantages[i]);
+            self.returns.push(batch.returns[i]);
+        }
+        if normalize && m > 1 {
+            let adv = &mut self.advantages;
+            let mean = adv.iter().map(|&x| f64::from(x)).sum::<f64>() / m as f64;
+            let var = adv
+                .iter()
+                .map(|&x| (f64::from(x) - mean).powi(2))
+                .sum::<f64>()
+                / (m - 1) as f64;
+            let std = var.sqrt() + 1e-8;
+            adv.iter_mut()
+                .for_each(|x| *x = ((f64::from(*x) - mean) / std) as f32);
+        }
+    }
+}
+
+/// The minibatch tensors (TRPO's whole-batch step differentiates in burn).
+pub struct Minibatch {
     pub obs: Tensor<2>,
     /// Gaussian: the actions; categorical: one-hot rows.
     pub actions: Tensor<2>,
@@ -60,120 +111,43 @@ pub(crate) struct Minibatch {
 }
 
 /// The steps `idx` of `batch` as tensors (advantages normalised over them when asked).
-pub(crate) fn gather(
+pub fn gather(
     batch: &Batch,
     kind: ActionKind,
     idx: &[usize],
     normalize: bool,
     device: &Device,
 ) -> Minibatch {
-    let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
-    let mut obs = Vec::with_capacity(m * d);
-    let mut actions;
-    let mut old = Vec::with_capacity(m);
-    let mut adv = Vec::with_capacity(m);
-    let mut ret = Vec::with_capacity(m);
-    for &i in idx {
-        obs.extend_from_slice(&batch.obs[i * d..(i + 1) * d]);
-        old.push(batch.log_probs[i]);
-        adv.push(batch.advantages[i]);
-        ret.push(batch.returns[i]);
-    }
-    let action_width = match kind {
+    let mut rows = Rows::default();
+    rows.gather(batch, idx, normalize);
+    let m = idx.len();
+    let (actions, width) = match kind {
         ActionKind::Discrete { n } => {
-            actions = vec![0f32; m * n];
-            for (row, &i) in idx.iter().enumerate() {
-                actions[row * n + batch.actions[i] as usize] = 1.0;
+            let mut one_hot = vec![0f32; m * n];
+            for (row, &a) in rows.actions.iter().enumerate() {
+                one_hot[row * n + a as usize] = 1.0;
             }
-            n
+            (one_hot, n)
         }
-        ActionKind::Gaussian { .. } => {
-            actions = Vec::with_capacity(m * a);
-            for &i in idx {
-                actions.extend_from_slice(&batch.actions[i * a..(i + 1) * a]);
-            }
-            a
-        }
+        ActionKind::Gaussian { .. } => (rows.actions, batch.action_dim),
     };
-    if normalize && m > 1 {
-        let mean = adv.iter().map(|&x| f64::from(x)).sum::<f64>() / m as f64;
-        let var = adv
-            .iter()
-            .map(|&x| (f64::from(x) - mean).powi(2))
-            .sum::<f64>()
-            / (m - 1) as f64;
-        let std = var.sqrt() + 1e-8;
-        adv.iter_mut()
-            .for_each(|x| *x = ((f64::from(*x) - mean) / std) as f32);
-    }
+    let t1 = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [m]), device);
     Minibatch {
-        obs: Tensor::from_data(TensorData::new(obs, [m, d]), device),
-        actions: Tensor::from_data(TensorData::new(actions, [m, action_width]), device),
-        old_log_probs: Tensor::from_data(TensorData::new(old, [m]), device),
-        advantages: Tensor::from_data(TensorData::new(adv, [m]), device),
-        returns: Tensor::from_data(TensorData::new(ret, [m]), device),
+        obs: Tensor::from_data(TensorData::new(rows.obs, [m, batch.obs_dim]), device),
+        actions: Tensor::from_data(TensorData::new(actions, [m, width]), device),
+        old_log_probs: t1(rows.old_log_probs),
+        advantages: t1(rows.advantages),
+        returns: t1(rows.returns),
     }
-}
-
-/// Every parameter of the net with its tensor rank, for global gradient clipping.
-pub(crate) fn parameters(net: &ActorCritic) -> Vec<(ParamId, usize)> {
-    let mut ids = Vec::new();
-    for mlp in [&net.policy, &net.value] {
-        for layer in &mlp.layers {
-            ids.push((layer.weight.id, 2));
-            if let Some(b) = &layer.bias {
-                ids.push((b.id, 1));
-            }
-        }
-    }
-    if let Some(ls) = &net.log_std {
-        ids.push((ls.id, 1));
-    }
-    ids
 }
 
 pub(crate) fn scalar(t: Tensor<1>) -> f64 {
     f64::from(t.into_scalar::<f32>())
 }
 
-/// Scales the gradients so that their global L2 norm is at most `max_norm`; returns the norm
-/// before scaling.
-pub fn clip_global_norm(
-    grads: &mut GradientsParams,
-    params: &[(ParamId, usize)],
-    max_norm: f64,
-) -> f64 {
-    let mut sum_sq = 0.0;
-    for &(id, rank) in params {
-        sum_sq += match rank {
-            1 => grads.get::<1>(id).map_or(0.0, |g| scalar(g.square().sum())),
-            _ => grads.get::<2>(id).map_or(0.0, |g| scalar(g.square().sum())),
-        };
-    }
-    let norm = sum_sq.sqrt();
-    if norm > max_norm {
-        let scale = max_norm / (norm + 1e-6);
-        for &(id, rank) in params {
-            match rank {
-                1 => {
-                    if let Some(g) = grads.remove::<1>(id) {
-                        grads.register(id, g.mul_scalar(scale));
-                    }
-                }
-                _ => {
-                    if let Some(g) = grads.remove::<2>(id) {
-                        grads.register(id, g.mul_scalar(scale));
-                    }
-                }
-            }
-        }
-    }
-    norm
-}
-
 /// Per-row log-probabilities of `actions` (one-hot rows for categorical policies) and
 /// entropies of the policy whose outputs are `out`.
-pub(crate) fn log_prob_entropy(
+pub fn log_prob_entropy(
     net: &ActorCritic,
     kind: ActionKind,
     out: Tensor<2>,
@@ -189,64 +163,215 @@ pub(crate) fn log_prob_entropy(
     }
 }
 
-/// The PPO loss of one minibatch and its parts (policy, value, entropy) and the ratio.
-fn loss(
+/// PPO's loss of one minibatch in burn, by autodiff: the oracle the hand-written gradient is
+/// tested against, and the baseline `pofd bench backends` times it against.
+pub fn reference_loss(
     net: &ActorCritic,
     kind: ActionKind,
     mb: &Minibatch,
     cfg: &PpoConfig,
-) -> (Tensor<1>, [Tensor<1>; 3], Tensor<1>) {
+) -> Tensor<1> {
     let (out, values) = net.forward(mb.obs.clone());
     let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
     let ratio = (log_probs - mb.old_log_probs.clone()).exp();
     let surrogate = ratio.clone() * mb.advantages.clone();
-    let clipped = ratio.clone().clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * mb.advantages.clone();
+    let clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * mb.advantages.clone();
     let policy_loss = surrogate.min_pair(clipped).mean().neg();
     let value_loss = (values - mb.returns.clone()).square().mean();
-    let entropy = entropy.mean();
-    let total = policy_loss.clone() + value_loss.clone().mul_scalar(cfg.vf_coef)
-        - entropy.clone().mul_scalar(cfg.ent_coef);
-    (total, [policy_loss, value_loss, entropy], ratio)
+    policy_loss + value_loss.mul_scalar(cfg.vf_coef) - entropy.mean().mul_scalar(cfg.ent_coef)
 }
 
-/// One PPO update of `net` on `batch` at learning rate `lr`.
+/// What one update's minibatch steps reuse, so that a step allocates nothing once warm.
+#[derive(Debug, Default)]
+pub(crate) struct Workspace {
+    pub rows: Rows,
+    policy_tape: Tape,
+    value_tape: Tape,
+    d_policy: Vec<f32>,
+    d_value: Vec<f32>,
+    pub grads: Vec<f32>,
+    scratch: Vec<f32>,
+}
+
+/// Scales `grads` so that their global L2 norm is at most `max_norm`; returns the norm
+/// before scaling.
+pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
+    let norm = grads
+        .iter()
+        .map(|&g| f64::from(g) * f64::from(g))
+        .sum::<f64>()
+        .sqrt();
+    if norm > max_norm {
+        let scale = (max_norm / (norm + 1e-6)) as f32;
+        grads.iter_mut().for_each(|g| *g *= scale);
+    }
+    norm
+}
+
+/// The mean squared error of the value network on `ws.rows` (their returns); adds its
+/// gradient times `coef` to `grads` (the value network's part).
+pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &mut [f32]) -> f64 {
+    let layout = agent.layout();
+    let params = layout.split(&agent.params).2;
+    let m = ws.rows.returns.len();
+    layout
+        .value
+        .forward(params, &ws.rows.obs, m, &mut ws.value_tape);
+    ws.d_value.clear();
+    let mut loss = 0.0;
+    for (&v, &r) in ws.value_tape.output().iter().zip(&ws.rows.returns) {
+        let e = f64::from(v) - f64::from(r);
+        loss += e * e;
+        ws.d_value.push((coef * 2.0 * e / m as f64) as f32);
+    }
+    layout.value.backward(
+        params,
+        &ws.value_tape,
+        &mut ws.d_value,
+        grads,
+        &mut ws.scratch,
+    );
+    loss / m as f64
+}
+
+/// One minibatch's PPO loss on `ws.rows`: fills `ws.grads` with its gradient and returns
+/// (policy loss, value loss, entropy) with the probability ratios in `ratios`.
+fn loss_and_gradient(
+    agent: &Agent,
+    cfg: &PpoConfig,
+    ws: &mut Workspace,
+    ratios: &mut Vec<f64>,
+) -> [f64; 3] {
+    let layout = agent.layout();
+    let (policy, log_std, _) = layout.split(&agent.params);
+    let m = ws.rows.returns.len();
+    let mf = m as f64;
+    ws.grads.clear();
+    ws.grads.resize(layout.param_count(), 0.0);
+    let mut grads = std::mem::take(&mut ws.grads);
+    let (g_policy, g_log_std, g_value) = layout.split_mut(&mut grads);
+    let value_loss = value_loss(agent, ws, cfg.vf_coef, g_value);
+
+    layout
+        .policy
+        .forward(policy, &ws.rows.obs, m, &mut ws.policy_tape);
+    let out = ws.policy_tape.output();
+    let k = layout.policy.output();
+    ws.d_policy.clear();
+    ws.d_policy.resize(m * k, 0.0);
+    ratios.clear();
+    let (mut policy_loss, mut entropy) = (0.0, 0.0);
+    // d(loss)/d(log-prob) of row i, from the clipped surrogate.
+    let mut surrogate = |i: usize, log_prob: f64| {
+        let adv = f64::from(ws.rows.advantages[i]);
+        let ratio = (log_prob - f64::from(ws.rows.old_log_probs[i])).exp();
+        ratios.push(ratio);
+        let unclipped = ratio * adv;
+        let clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * adv;
+        policy_loss -= unclipped.min(clipped) / mf;
+        // Where the clipped term is the smaller one the ratio is outside the clip range and
+        // the objective is flat in it.
+        if unclipped <= clipped {
+            -adv * ratio / mf
+        } else {
+            0.0
+        }
+    };
+    match agent.kind {
+        ActionKind::Gaussian { .. } => {
+            let a = k;
+            let sum_log_std: f64 = log_std.iter().map(|&l| f64::from(l)).sum();
+            let inv_std: Vec<f64> = log_std.iter().map(|&l| (-f64::from(l)).exp()).collect();
+            entropy = sum_log_std + 0.5 * a as f64 * (1.0 + LN_2PI);
+            for i in 0..m {
+                let mut quad = 0.0;
+                for j in 0..a {
+                    let z = (f64::from(ws.rows.actions[i * a + j]) - f64::from(out[i * a + j]))
+                        * inv_std[j];
+                    quad += z * z;
+                }
+                let log_prob = -0.5 * quad - sum_log_std - 0.5 * a as f64 * LN_2PI;
+                let d_lp = surrogate(i, log_prob);
+                for j in 0..a {
+                    let z = (f64::from(ws.rows.actions[i * a + j]) - f64::from(out[i * a + j]))
+                        * inv_std[j];
+                    ws.d_policy[i * a + j] = (d_lp * z * inv_std[j]) as f32;
+                    g_log_std[j] += (d_lp * (z * z - 1.0)) as f32;
+                }
+            }
+            // The entropy's gradient in each log-std is 1.
+            g_log_std.iter_mut().for_each(|g| *g -= cfg.ent_coef as f32);
+        }
+        ActionKind::Discrete { .. } => {
+            let mut log_p = vec![0f64; k];
+            for i in 0..m {
+                let row = &out[i * k..(i + 1) * k];
+                let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
+                let log_z = max
+                    + row
+                        .iter()
+                        .map(|&x| (f64::from(x) - max).exp())
+                        .sum::<f64>()
+                        .ln();
+                for (lp, &x) in log_p.iter_mut().zip(row) {
+                    *lp = f64::from(x) - log_z;
+                }
+                let h: f64 = -log_p.iter().map(|lp| lp.exp() * lp).sum::<f64>();
+                entropy += h / mf;
+                let chosen = ws.rows.actions[i] as usize;
+                let d_lp = surrogate(i, log_p[chosen]);
+                for (c, lp) in log_p.iter().enumerate() {
+                    let p = lp.exp();
+                    let indicator = if c == chosen { 1.0 } else { 0.0 };
+                    // d log p_chosen / d logit_c = 1[c = chosen] - p_c;
+                    // d H / d logit_c = -p_c (log p_c + H).
+                    ws.d_policy[i * k + c] =
+                        (d_lp * (indicator - p) + cfg.ent_coef / mf * p * (lp + h)) as f32;
+                }
+            }
+        }
+    }
+    layout.policy.backward(
+        policy,
+        &ws.policy_tape,
+        &mut ws.d_policy,
+        g_policy,
+        &mut ws.scratch,
+    );
+    ws.grads = grads;
+    [policy_loss, value_loss, entropy]
+}
+
+/// One PPO update of `agent` on `batch` at learning rate `lr`.
 pub fn update(
-    mut net: ActorCritic,
-    kind: ActionKind,
-    optimizer: &mut ModuleOptimizer,
+    agent: &mut Agent,
+    optimizer: &mut Adam,
     batch: &Batch,
     cfg: &PpoConfig,
     lr: f64,
     rng: &mut impl rand::Rng,
-) -> (ActorCritic, UpdateStats) {
-    let device = net.value.layers[0].weight.device();
-    let device = &device;
-    let params = parameters(&net);
+) -> UpdateStats {
     let mut stats = UpdateStats::default();
+    let mut ws = Workspace::default();
+    let mut ratios = Vec::new();
     let mut order: Vec<usize> = (0..batch.len()).collect();
     for _ in 0..cfg.epochs {
         order.shuffle(rng);
         for idx in order.chunks(cfg.minibatch) {
-            let mb = gather(batch, kind, idx, cfg.normalize_advantage, device);
-            let (total, [pl, vl, ent], ratio) = loss(&net, kind, &mb, cfg);
-            let mut grads = GradientsParams::from_grads(total.backward(), &net);
-            stats.grad_norm += clip_global_norm(&mut grads, &params, cfg.max_grad_norm);
-            net = optimizer.step(lr, net, grads);
-            let ratio: Vec<f32> = ratio.into_data().try_to_vec::<f32>().expect("f32");
-            let m = ratio.len() as f64;
-            stats.approx_kl += ratio
+            ws.rows.gather(batch, idx, cfg.normalize_advantage);
+            let [pl, vl, ent] = loss_and_gradient(agent, cfg, &mut ws, &mut ratios);
+            stats.grad_norm += clip_global_norm(&mut ws.grads, cfg.max_grad_norm);
+            optimizer.step(&mut agent.params, &ws.grads, lr);
+            let m = ratios.len() as f64;
+            stats.approx_kl += ratios.iter().map(|&r| r - 1.0 - r.ln()).sum::<f64>() / m;
+            stats.clip_fraction += ratios
                 .iter()
-                .map(|&r| f64::from(r) - 1.0 - f64::from(r).ln())
-                .sum::<f64>()
-                / m;
-            stats.clip_fraction += ratio
-                .iter()
-                .filter(|&&r| (f64::from(r) - 1.0).abs() > cfg.clip)
+                .filter(|&&r| (r - 1.0).abs() > cfg.clip)
                 .count() as f64
                 / m;
-            stats.policy_loss += scalar(pl);
-            stats.value_loss += scalar(vl);
-            stats.entropy += scalar(ent);
+            stats.policy_loss += pl;
+            stats.value_loss += vl;
+            stats.entropy += ent;
             stats.minibatches += 1;
         }
     }
@@ -261,67 +386,151 @@ pub fn update(
     ] {
         *x /= k;
     }
-    (net, stats)
+    stats
 }
 
 #[cfg(test)]
 mod tests {
-    use burn::optim::AdamConfig;
+    use burn::module::Param;
     use pofd_core::policy::PolicyConfig;
-    use rand::SeedableRng;
+    use rand::{Rng, SeedableRng};
 
     use super::*;
 
-    fn tiny_batch(kind: ActionKind) -> Batch {
-        // 4 steps of a 2-d observation; advantages say actions of steps 0 and 2 were good.
-        let actions = match kind {
-            ActionKind::Discrete { .. } => vec![1.0, 0.0, 1.0, 0.0],
-            ActionKind::Gaussian { .. } => vec![0.5, -0.5, 0.5, -0.5],
-        };
-        Batch {
-            obs_dim: 2,
-            action_dim: 1,
-            obs: vec![0.1, 0.2, -0.3, 0.4, 0.5, -0.6, 0.7, 0.8],
-            actions,
-            log_probs: vec![0.0; 4],
-            advantages: vec![1.0, -1.0, 1.0, -1.0],
-            returns: vec![1.0, 1.0, 1.0, 1.0],
-        }
+    fn kinds() -> [ActionKind; 2] {
+        [
+            ActionKind::Discrete { n: 3 },
+            ActionKind::Gaussian {
+                dim: 2,
+                low: -1.0,
+                high: 1.0,
+            },
+        ]
     }
 
-    /// Log-probabilities of the batch's actions under the net.
-    fn log_probs(net: &ActorCritic, kind: ActionKind, batch: &Batch, device: &Device) -> Vec<f32> {
-        let mb = gather(batch, kind, &[0, 1, 2, 3], false, device);
+    fn agent(kind: ActionKind, obs_dim: usize) -> Agent {
+        let device = Device::flex().autodiff();
+        let net = ActorCritic::new(obs_dim, kind, &PolicyConfig::default(), &device);
+        Agent::of(&net, kind)
+    }
+
+    /// Log-probabilities of the batch's actions under the agent, by burn.
+    fn log_probs(agent: &Agent, batch: &Batch) -> Vec<f32> {
+        let device = Device::flex();
+        let net = agent.to_net(&device);
+        let all: Vec<usize> = (0..batch.len()).collect();
+        let mb = gather(batch, agent.kind, &all, false, &device);
         let (out, _) = net.forward(mb.obs);
-        let (lp, _) = log_prob_entropy(net, kind, out, mb.actions);
+        let (lp, _) = log_prob_entropy(&net, agent.kind, out, mb.actions);
         lp.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    /// A batch of `n` random steps whose behaviour log-probabilities are the agent's own,
+    /// shifted by up to +-0.5 so that some ratios fall outside the clip range.
+    fn batch(agent: &Agent, n: usize, rng: &mut impl Rng) -> Batch {
+        let d = agent.obs_dim;
+        let a = agent.kind.action_dim();
+        let actions = (0..n * a)
+            .map(|_| match agent.kind {
+                ActionKind::Discrete { n } => rng.random_range(0..n) as f32,
+                ActionKind::Gaussian { .. } => rng.random_range(-1.5..1.5),
+            })
+            .collect();
+        let mut b = Batch {
+            obs_dim: d,
+            action_dim: a,
+            obs: (0..n * d).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            actions,
+            log_probs: vec![0.0; n],
+            advantages: (0..n).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            returns: (0..n).map(|_| rng.random_range(-1.0..3.0)).collect(),
+        };
+        b.log_probs = log_probs(agent, &b)
+            .iter()
+            .map(|lp| lp + rng.random_range(-0.5..0.5))
+            .collect();
+        b
+    }
+
+    #[test]
+    fn the_hand_written_gradient_is_burns() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+        let cfg = PpoConfig {
+            ent_coef: 0.05,
+            ..PpoConfig::default()
+        };
+        for kind in kinds() {
+            let agent = agent(kind, 4);
+            let b = batch(&agent, 32, &mut rng);
+            let idx: Vec<usize> = (0..32).collect();
+            let mut ws = Workspace::default();
+            ws.rows.gather(&b, &idx, true);
+            let mut ratios = Vec::new();
+            let [pl, vl, ent] = loss_and_gradient(&agent, &cfg, &mut ws, &mut ratios);
+            let clipped = ratios
+                .iter()
+                .filter(|r| (*r - 1.0).abs() > cfg.clip)
+                .count();
+            assert!(clipped > 0 && clipped < 32, "{kind:?}: {clipped} clipped");
+
+            let device = Device::flex().autodiff();
+            let net = agent.to_net(&device);
+            let mb = gather(&b, kind, &idx, true, &device);
+            let loss = reference_loss(&net, kind, &mb, &cfg);
+            let expected_loss = scalar(loss.clone());
+            let total = pl + cfg.vf_coef * vl - cfg.ent_coef * ent;
+            assert!(
+                (total - expected_loss).abs() < 1e-4,
+                "{kind:?}: loss {total} vs {expected_loss}"
+            );
+            let grads = loss.backward();
+            let g2 = |p: &Param<Tensor<2>>| -> Vec<f32> {
+                p.grad(&grads).unwrap().into_data().try_to_vec().unwrap()
+            };
+            let g1 = |p: &Param<Tensor<1>>| -> Vec<f32> {
+                p.grad(&grads).unwrap().into_data().try_to_vec().unwrap()
+            };
+            let mut expected = Vec::new();
+            let push = |mlp: &pofd_core::policy::mlp::Mlp, expected: &mut Vec<f32>| {
+                for layer in &mlp.layers {
+                    expected.extend(g2(&layer.weight));
+                    expected.extend(g1(layer.bias.as_ref().unwrap()));
+                }
+            };
+            push(&net.policy, &mut expected);
+            if let Some(ls) = &net.log_std {
+                expected.extend(g1(ls));
+            }
+            push(&net.value, &mut expected);
+            assert_eq!(expected.len(), ws.grads.len());
+            let scale = expected.iter().fold(0f32, |m, g| m.max(g.abs()));
+            for (i, (a, e)) in ws.grads.iter().zip(&expected).enumerate() {
+                assert!(
+                    (a - e).abs() < 1e-4 * scale,
+                    "{kind:?}: gradient {i}: {a} vs {e}"
+                );
+            }
+        }
     }
 
     #[test]
     fn the_update_moves_probability_towards_positive_advantages() {
-        let device = Device::flex().autodiff();
-        for kind in [
-            ActionKind::Discrete { n: 2 },
-            ActionKind::Gaussian {
-                dim: 1,
-                low: -1.0,
-                high: 1.0,
-            },
-        ] {
-            let net = ActorCritic::new(2, kind, &PolicyConfig::default(), &device);
-            let mut batch = tiny_batch(kind);
-            batch.log_probs = log_probs(&net, kind, &batch, &device);
-            let before = batch.log_probs.clone();
+        for kind in kinds() {
+            let mut agent = agent(kind, 2);
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+            let mut b = batch(&agent, 4, &mut rng);
+            b.advantages = vec![1.0, -1.0, 1.0, -1.0];
+            b.log_probs = log_probs(&agent, &b);
+            let before = b.log_probs.clone();
             let cfg = PpoConfig {
                 epochs: 4,
                 minibatch: 4,
                 normalize_advantage: false,
                 ..PpoConfig::default()
             };
-            let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
-            let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-            let (net, stats) = update(net, kind, &mut optim, &batch, &cfg, 1e-2, &mut rng);
-            let after = log_probs(&net, kind, &batch, &device);
+            let mut optim = Adam::default();
+            let stats = update(&mut agent, &mut optim, &b, &cfg, 1e-2, &mut rng);
+            let after = log_probs(&agent, &b);
             assert!(
                 after[0] > before[0] && after[2] > before[2],
                 "{kind:?}: {before:?} -> {after:?}"
@@ -335,35 +544,12 @@ mod tests {
     }
 
     #[test]
-    fn the_clipped_objective_has_the_textbook_value_and_gradient_sign() {
-        let device = Device::flex().autodiff();
-        let kind = ActionKind::Discrete { n: 2 };
-        let net = ActorCritic::new(2, kind, &PolicyConfig::default(), &device);
-        let mut batch = tiny_batch(kind);
-        // Behaviour log-probs of ln(0.5) and fresh net outputs near uniform: ratio ~ 1, so
-        // the surrogate is -mean(adv) = 0 and the value loss is mean((V - 1)^2).
-        batch.log_probs = log_probs(&net, kind, &batch, &device);
-        let mb = gather(&batch, kind, &[0, 1, 2, 3], false, &device);
-        let cfg = PpoConfig::default();
-        let (_, [pl, vl, ent], ratio) = loss(&net, kind, &mb, &cfg);
-        let ratio: Vec<f32> = ratio.into_data().try_to_vec::<f32>().unwrap();
-        assert!(ratio.iter().all(|r| (r - 1.0).abs() < 1e-6));
-        assert!(scalar(pl).abs() < 1e-6);
-        let (_, values) = net.forward(mb.obs.clone());
-        let v: Vec<f32> = values.into_data().try_to_vec::<f32>().unwrap();
-        let expected = v.iter().map(|x| (f64::from(*x) - 1.0).powi(2)).sum::<f64>() / 4.0;
-        assert!((scalar(vl) - expected).abs() < 1e-5);
-        assert!(
-            (scalar(ent) - std::f64::consts::LN_2).abs() < 1e-3,
-            "near-uniform policy"
-        );
-        // Global clipping bounds the norm.
-        let (total, _, _) = loss(&net, kind, &mb, &cfg);
-        let mut grads = GradientsParams::from_grads(total.backward(), &net);
-        let params = parameters(&net);
-        let norm = clip_global_norm(&mut grads, &params, 1e-3);
-        assert!(norm > 1e-3);
-        let after = clip_global_norm(&mut grads, &params, 1e9);
-        assert!((after - 1e-3).abs() < 1e-6, "{after}");
+    fn global_clipping_bounds_the_norm() {
+        let mut grads = vec![3.0f32, -4.0];
+        assert_eq!(clip_global_norm(&mut grads, 10.0), 5.0);
+        assert_eq!(grads, vec![3.0, -4.0]);
+        assert_eq!(clip_global_norm(&mut grads, 0.5), 5.0);
+        let norm = clip_global_norm(&mut grads, 1e9);
+        assert!((norm - 0.5).abs() < 1e-6, "{norm}");
     }
 }

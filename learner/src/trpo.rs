@@ -11,17 +11,19 @@
 //! `J^T u` by one ordinary backward pass. At the old policy that is the KL's Hessian.
 
 use burn::module::{Module, Param};
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::GradientsParams;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
 use pofd_core::policy::mlp::Mlp;
-use pofd_core::policy::{ActionKind, ActorCritic};
+use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
+use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::ppo::{
-    Batch, Minibatch, UpdateStats, clip_global_norm, gather, log_prob_entropy, parameters, scalar,
+    Batch, Minibatch, UpdateStats, Workspace, clip_global_norm, gather, log_prob_entropy, scalar,
+    value_loss,
 };
 
 /// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
@@ -378,21 +380,23 @@ fn fisher_product(
     fv
 }
 
-/// One TRPO update of `net` on `batch`: the policy by a natural-gradient step inside the KL
-/// trust region, the value network by Adam (`optimizer`).
+/// One TRPO update of `agent` on `batch`: the policy by a natural-gradient step inside the
+/// KL trust region (differentiated in burn on `device`, an autodiff device), the value
+/// network by Adam (`optimizer`, over the value network's parameters alone).
 pub fn update(
-    net: ActorCritic,
-    kind: ActionKind,
-    optimizer: &mut ModuleOptimizer,
+    agent: &mut Agent,
+    optimizer: &mut Adam,
     batch: &Batch,
     ppo: &PpoConfig,
     cfg: &TrpoConfig,
     rng: &mut impl rand::Rng,
-) -> (ActorCritic, UpdateStats) {
-    let device = net.value.layers[0].weight.device();
+    device: &Device,
+) -> UpdateStats {
+    let kind = agent.kind;
+    let net = agent.to_net(device);
     let params = PolicyParams::of(&net);
     let all: Vec<usize> = (0..batch.len()).collect();
-    let mb = gather(batch, kind, &all, ppo.normalize_advantage, &device);
+    let mb = gather(batch, kind, &all, ppo.normalize_advantage, device);
     let old = OldPolicy::of(&net, kind, &mb.obs);
     let theta_old = PolicyParams::values(&net);
     let objective = surrogate(&net, kind, &mb, ppo.ent_coef);
@@ -441,30 +445,35 @@ pub fn update(
             .1
             .mean(),
     );
+    // The stepped policy (the critic's parameters are untouched by the step).
+    let stepped = Agent::of(&net, kind);
+    let policy_len = agent.params.len() - agent.layout().value.param_count();
+    agent.params[..policy_len].copy_from_slice(&stepped.params[..policy_len]);
     // The critic, separately: epochs of shuffled minibatches of the value loss.
-    let all_params = parameters(&net);
+    let value_len = agent.layout().value.param_count();
+    let mut ws = Workspace::default();
     let mut order = all;
     for _ in 0..cfg.value_epochs {
         order.shuffle(rng);
         for idx in order.chunks(cfg.value_minibatch) {
-            let vmb = gather(batch, kind, idx, false, &device);
-            let (_, values) = net.forward(vmb.obs.clone());
-            let loss = (values - vmb.returns.clone()).square().mean();
-            stats.value_loss += scalar(loss.clone());
+            ws.rows.gather(batch, idx, false);
+            ws.grads.clear();
+            ws.grads.resize(value_len, 0.0);
+            let mut grads = std::mem::take(&mut ws.grads);
+            stats.value_loss += value_loss(agent, &mut ws, 1.0, &mut grads);
             stats.minibatches += 1;
-            let mut grads = GradientsParams::from_grads(loss.backward(), &net);
-            // The policy has no gradient here, so this clips the critic's alone (as PPO does).
-            clip_global_norm(&mut grads, &all_params, ppo.max_grad_norm);
-            net = optimizer.step(cfg.value_lr, net, grads);
+            clip_global_norm(&mut grads, ppo.max_grad_norm);
+            optimizer.step(&mut agent.params[policy_len..], &grads, cfg.value_lr);
+            ws.grads = grads;
         }
     }
     stats.value_loss /= stats.minibatches.max(1) as f64;
-    (net, stats)
+    stats
 }
 
 #[cfg(test)]
 mod tests {
-    use burn::optim::AdamConfig;
+
     use pofd_core::policy::PolicyConfig;
     use rand::{Rng, SeedableRng};
 
@@ -600,18 +609,20 @@ mod tests {
             let mb = gather(&b, kind, &all, ppo.normalize_advantage, &device);
             let old = OldPolicy::of(&net, kind, &mb.obs);
             let before = scalar(surrogate(&net, kind, &mb, 0.0));
-            let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
+            let mut optim = Adam::default();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-            let value_before = net.value.layers[0].weight.val().into_data();
-            let (new, stats) = update(net, kind, &mut optim, &b, &ppo, &cfg, &mut rng);
+            let mut agent = Agent::of(&net, kind);
+            let value_before = agent.layout().split(&agent.params).2.to_vec();
+            let stats = update(&mut agent, &mut optim, &b, &ppo, &cfg, &mut rng, &device);
+            let new = agent.to_net(&device);
             let kl = mean_kl(&new, kind, mb.obs.clone(), &old);
             let after = scalar(surrogate(&new, kind, &mb, 0.0));
             assert!(kl > 1e-4 && kl <= cfg.max_kl, "{kind:?}: KL {kl}");
             assert!((kl - stats.approx_kl).abs() < 1e-6, "{kind:?}");
             assert!(after > before, "{kind:?}: surrogate {before} -> {after}");
             assert_ne!(
-                new.value.layers[0].weight.val().into_data(),
-                value_before,
+                agent.layout().split(&agent.params).2,
+                &value_before[..],
                 "the critic is fitted"
             );
         }

@@ -1,12 +1,14 @@
 //! The actor-critic: a policy network (logits, or Gaussian means with a learnable
 //! state-independent log-std) and a separate value network, as Stable-Baselines3's
-//! `MlpPolicy` builds them for PPO.
+//! `MlpPolicy` builds them for PPO. [`ActorCritic`] is the burn module (initialisation,
+//! autodiff); [`Agent`] the same parameters flat, for acting and PPO's hand-written steps.
 
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use super::dense::{MlpShape, Tape};
 use super::distribution::{sample_categorical, sample_gaussian};
 use super::mlp::Mlp;
 use crate::env::{ActionSpec, EnvSpec};
@@ -130,30 +132,124 @@ pub struct Decision {
     pub env_actions: Vec<f64>,
     pub log_probs: Vec<f64>,
     pub values: Vec<f64>,
+    /// The forward passes' activations, kept so that acting allocates nothing once warm.
+    tape: Tape,
 }
 
-/// An actor-critic with its action space, for inference.
-#[derive(Debug, Clone)]
-pub struct Agent {
-    pub net: ActorCritic,
-    pub kind: ActionKind,
-    pub obs_dim: usize,
+/// Where each part of an [`Agent`]'s flat parameters is.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    pub policy: MlpShape,
+    pub value: MlpShape,
+    /// Entries of the log-std (0 for categorical policies).
+    pub log_std: usize,
 }
 
-impl Agent {
-    pub fn new(spec: &EnvSpec, config: &PolicyConfig, device: &Device) -> Agent {
-        let kind = ActionKind::of(spec);
-        Agent {
-            net: ActorCritic::new(spec.obs_dim, kind, config, device),
-            kind,
-            obs_dim: spec.obs_dim,
+impl Layout {
+    pub fn new(kind: ActionKind, obs_dim: usize, hidden: &[usize]) -> Layout {
+        Layout {
+            policy: MlpShape::new(obs_dim, hidden, kind.out_dim()),
+            value: MlpShape::new(obs_dim, hidden, 1),
+            log_std: match kind {
+                ActionKind::Gaussian { dim, .. } => dim,
+                ActionKind::Discrete { .. } => 0,
+            },
         }
     }
 
-    fn input(&self, obs: &[f32]) -> Tensor<2> {
-        let b = obs.len() / self.obs_dim;
-        let device = self.net.value.layers[0].weight.device();
-        Tensor::from_data(TensorData::new(obs.to_vec(), [b, self.obs_dim]), &device)
+    pub fn param_count(&self) -> usize {
+        self.policy.param_count() + self.log_std + self.value.param_count()
+    }
+
+    /// `params` (or gradients in the same layout) as (policy, log-std, value).
+    pub fn split<'a>(&self, params: &'a [f32]) -> (&'a [f32], &'a [f32], &'a [f32]) {
+        let (policy, rest) = params.split_at(self.policy.param_count());
+        let (log_std, value) = rest.split_at(self.log_std);
+        (policy, log_std, value)
+    }
+
+    pub fn split_mut<'a>(
+        &self,
+        params: &'a mut [f32],
+    ) -> (&'a mut [f32], &'a mut [f32], &'a mut [f32]) {
+        let (policy, rest) = params.split_at_mut(self.policy.param_count());
+        let (log_std, value) = rest.split_at_mut(self.log_std);
+        (policy, log_std, value)
+    }
+}
+
+/// An actor-critic's parameters, flat, with its action space: what acts in rollouts and
+/// what PPO updates.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Agent {
+    pub kind: ActionKind,
+    pub obs_dim: usize,
+    pub hidden: Vec<usize>,
+    /// Policy layers (weight `[in, out]` row-major, then bias), the log-std (Gaussian), then
+    /// the value layers: see [`Layout`].
+    pub params: Vec<f32>,
+}
+
+fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .expect("parameters are f32")
+}
+
+impl Agent {
+    /// A freshly initialised agent (burn's orthogonal initialisation).
+    pub fn new(spec: &EnvSpec, config: &PolicyConfig, device: &Device) -> Agent {
+        let kind = ActionKind::of(spec);
+        Agent::of(&ActorCritic::new(spec.obs_dim, kind, config, device), kind)
+    }
+
+    /// The parameters of a burn actor-critic.
+    pub fn of(net: &ActorCritic, kind: ActionKind) -> Agent {
+        let mut params = Vec::new();
+        let push_mlp = |mlp: &Mlp, params: &mut Vec<f32>| {
+            for layer in &mlp.layers {
+                params.extend(tensor_values(layer.weight.val()));
+                params.extend(tensor_values(layer.bias.as_ref().expect("bias").val()));
+            }
+        };
+        push_mlp(&net.policy, &mut params);
+        if let Some(ls) = &net.log_std {
+            params.extend(tensor_values(ls.val()));
+        }
+        push_mlp(&net.value, &mut params);
+        let sizes = net.policy.sizes();
+        Agent {
+            kind,
+            obs_dim: sizes[0],
+            hidden: sizes[1..sizes.len() - 1].to_vec(),
+            params,
+        }
+    }
+
+    /// The same parameters as a burn actor-critic on `device`.
+    pub fn to_net(&self, device: &Device) -> ActorCritic {
+        let layout = self.layout();
+        let (policy, log_std, value) = layout.split(&self.params);
+        let mlp = |shape: &MlpShape, params: &[f32]| {
+            let mut at = 0;
+            let mut take = |n: usize| {
+                at += n;
+                params[at - n..at].to_vec()
+            };
+            let parts = shape.0.windows(2).map(|w| (take(w[0] * w[1]), take(w[1])));
+            Mlp::from_parts(parts.collect(), &shape.0, device)
+        };
+        ActorCritic {
+            policy: mlp(&layout.policy, policy),
+            log_std: (!log_std.is_empty()).then(|| {
+                Param::from_data(TensorData::new(log_std.to_vec(), [log_std.len()]), device)
+            }),
+            value: mlp(&layout.value, value),
+        }
+    }
+
+    pub fn layout(&self) -> Layout {
+        Layout::new(self.kind, self.obs_dim, &self.hidden)
     }
 
     /// Values of normalised observations (`B x obs_dim`).
@@ -161,34 +257,31 @@ impl Agent {
         if obs.is_empty() {
             return Vec::new();
         }
-        let b = obs.len() / self.obs_dim;
-        let v: Vec<f32> = self
-            .net
+        let layout = self.layout();
+        let mut tape = Tape::default();
+        let rows = obs.len() / self.obs_dim;
+        layout
             .value
-            .forward(self.input(obs))
-            .reshape([b])
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 tensor");
-        v.into_iter().map(f64::from).collect()
+            .forward(layout.split(&self.params).2, obs, rows, &mut tape);
+        tape.output().iter().map(|&v| f64::from(v)).collect()
     }
 
     /// Chooses actions for `obs` (normalised, `B x obs_dim`), sampled or deterministic.
     pub fn decide(&self, obs: &[f32], deterministic: bool, rng: &mut impl Rng, out: &mut Decision) {
         let b = obs.len() / self.obs_dim;
-        let (policy_out, value) = self.net.forward(self.input(obs));
-        let policy_out: Vec<f32> = policy_out
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32 tensor");
-        let value: Vec<f32> = value.into_data().try_to_vec::<f32>().expect("f32 tensor");
+        let layout = self.layout();
+        let (policy, log_std, value) = layout.split(&self.params);
+        layout.value.forward(value, obs, b, &mut out.tape);
+        out.values.clear();
+        out.values
+            .extend(out.tape.output().iter().map(|&v| f64::from(v)));
+        layout.policy.forward(policy, obs, b, &mut out.tape);
+        let policy_out = out.tape.output();
         let k = self.kind.out_dim();
         let a = self.kind.action_dim();
         out.actions.resize(b * a, 0.0);
         out.env_actions.resize(b * a, 0.0);
         out.log_probs.resize(b, 0.0);
-        out.values.clear();
-        out.values.extend(value.iter().map(|&v| v as f64));
         match self.kind {
             ActionKind::Discrete { .. } => {
                 for i in 0..b {
@@ -200,20 +293,11 @@ impl Agent {
                 }
             }
             ActionKind::Gaussian { low, high, .. } => {
-                let log_std: Vec<f32> = self
-                    .net
-                    .log_std
-                    .as_ref()
-                    .expect("Gaussian policy has a log-std")
-                    .val()
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .expect("f32 tensor");
                 for i in 0..b {
                     let row = i * a..(i + 1) * a;
                     out.log_probs[i] = sample_gaussian(
                         &policy_out[row.clone()],
-                        &log_std,
+                        log_std,
                         deterministic,
                         rng,
                         &mut out.actions[row.clone()],
@@ -225,6 +309,69 @@ impl Agent {
                         *e = x.clamp(low, high);
                     }
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::SeedableRng;
+
+    use super::*;
+    use crate::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
+
+    /// Acting by the flat parameters gives what burn's forward pass of the same network
+    /// gives, and the parameters round-trip through the burn module exactly.
+    #[test]
+    fn the_flat_agent_acts_as_the_burn_network_does() {
+        let device = Device::flex();
+        for id in ["Hopper-v4", "CartPole-v1"] {
+            let spec = crate::env::spec(id).unwrap();
+            let kind = ActionKind::of(spec);
+            let agent = Agent::new(spec, &PolicyConfig::default(), &device);
+            let net = agent.to_net(&device);
+            assert_eq!(Agent::of(&net, kind), agent, "{id}: round trip");
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+            let b = 6;
+            let obs: Vec<f32> = (0..b * spec.obs_dim)
+                .map(|_| rng.random_range(-3.0..3.0))
+                .collect();
+            let mut decision = Decision::default();
+            agent.decide(&obs, false, &mut rng, &mut decision);
+            let (out, values) = net.forward(Tensor::from_data(
+                TensorData::new(obs.clone(), [b, spec.obs_dim]),
+                &device,
+            ));
+            let values: Vec<f32> = values.into_data().try_to_vec().unwrap();
+            for (v, w) in decision.values.iter().zip(&values) {
+                assert!((v - f64::from(*w)).abs() < 1e-5, "{id}: value {v} vs {w}");
+            }
+            assert_eq!(agent.values(&obs), decision.values);
+            let k = kind.out_dim();
+            let actions = match kind {
+                ActionKind::Discrete { n } => {
+                    let mut one_hot = vec![0f32; b * n];
+                    for (i, a) in decision.actions.iter().enumerate() {
+                        one_hot[i * n + *a as usize] = 1.0;
+                    }
+                    one_hot
+                }
+                ActionKind::Gaussian { .. } => decision.actions.iter().map(|&a| a as f32).collect(),
+            };
+            let actions = Tensor::from_data(TensorData::new(actions, [b, k]), &device);
+            let log_probs = match kind {
+                ActionKind::Discrete { .. } => categorical_log_prob_entropy(out, actions).0,
+                ActionKind::Gaussian { .. } => {
+                    gaussian_log_prob_entropy(out, net.log_std.unwrap().val(), actions).0
+                }
+            };
+            let log_probs: Vec<f32> = log_probs.into_data().try_to_vec().unwrap();
+            for (a, b) in decision.log_probs.iter().zip(&log_probs) {
+                assert!(
+                    (a - f64::from(*b)).abs() < 1e-4,
+                    "{id}: log-prob {a} vs {b}"
+                );
             }
         }
     }

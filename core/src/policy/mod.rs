@@ -4,13 +4,16 @@
 //! - [`distribution`]: categorical and diagonal-Gaussian log-probabilities and entropies,
 //!   written by hand (burn has no distributions module), in burn for the loss and in plain
 //!   Rust for sampling during rollouts.
-//! - [`agent`]: [`ActorCritic`](agent::ActorCritic) (policy + value) and
-//!   [`Agent`](agent::Agent), which adds the action space and runs inference.
+//! - [`agent`]: [`ActorCritic`](agent::ActorCritic) (policy + value, burn) and
+//!   [`Agent`](agent::Agent), the same parameters flat with the action space, which acts.
+//! - [`dense`]: the MLPs' forward and backward passes by hand over flat parameters, for
+//!   acting and PPO's minibatch steps.
 //! - [`weights`]: agent + observation normaliser to and from a flat, versioned byte buffer.
 
 pub mod agent;
+pub mod dense;
 pub mod distribution;
 pub mod mlp;
 pub mod weights;
 
-pub use agent::{ActionKind, ActorCritic, Agent, PolicyConfig};
+pub use agent::{ActionKind, ActorCritic, Agent, Decision, Layout, PolicyConfig};

@@ -8,10 +8,7 @@
 //! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
 //! then an FNV-1a 64 checksum of everything before it.
 
-use burn::tensor::Device;
-
-use super::agent::{ActionKind, ActorCritic, Agent};
-use super::mlp::Mlp;
+use super::agent::{ActionKind, Agent, Layout};
 use crate::Error;
 use crate::env::EnvSpec;
 use crate::normalizer::ObsNormalizer;
@@ -31,23 +28,6 @@ pub struct PolicyWeights {
     pub normalizer: ObsNormalizer,
 }
 
-fn tensor_values<const D: usize>(t: burn::tensor::Tensor<D>) -> Vec<f32> {
-    t.into_data()
-        .try_to_vec::<f32>()
-        .expect("parameters are f32")
-}
-
-fn mlp_sizes(obs_dim: usize, hidden: &[usize], out: usize) -> Vec<usize> {
-    let mut s = vec![obs_dim];
-    s.extend(hidden);
-    s.push(out);
-    s
-}
-
-fn mlp_param_count(sizes: &[usize]) -> usize {
-    sizes.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
-}
-
 fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
         (h ^ u64::from(*b)).wrapping_mul(0x100_0000_01b3)
@@ -56,74 +36,23 @@ fn fnv1a(bytes: &[u8]) -> u64 {
 
 impl PolicyWeights {
     pub fn from_agent(agent: &Agent, normalizer: &ObsNormalizer, version: u64) -> PolicyWeights {
-        let mut params = Vec::new();
-        let push_mlp = |mlp: &Mlp, params: &mut Vec<f32>| {
-            for layer in &mlp.layers {
-                params.extend(tensor_values(layer.weight.val()));
-                params.extend(tensor_values(layer.bias.as_ref().expect("bias").val()));
-            }
-        };
-        push_mlp(&agent.net.policy, &mut params);
-        if let Some(ls) = &agent.net.log_std {
-            params.extend(tensor_values(ls.val()));
-        }
-        push_mlp(&agent.net.value, &mut params);
-        let sizes = agent.net.policy.sizes();
         PolicyWeights {
             version,
             kind: agent.kind,
             obs_dim: agent.obs_dim,
-            hidden: sizes[1..sizes.len() - 1].to_vec(),
-            params,
+            hidden: agent.hidden.clone(),
+            params: agent.params.clone(),
             normalizer: normalizer.clone(),
         }
     }
 
-    fn expected_params(kind: ActionKind, obs_dim: usize, hidden: &[usize]) -> usize {
-        let log_std = match kind {
-            ActionKind::Gaussian { dim, .. } => dim,
-            ActionKind::Discrete { .. } => 0,
-        };
-        mlp_param_count(&mlp_sizes(obs_dim, hidden, kind.out_dim()))
-            + log_std
-            + mlp_param_count(&mlp_sizes(obs_dim, hidden, 1))
-    }
-
-    /// Rebuilds the agent on a device.
-    pub fn to_agent(&self, device: &Device) -> Agent {
-        let mut at = 0;
-        let mut take = |n: usize| {
-            let v = self.params[at..at + n].to_vec();
-            at += n;
-            v
-        };
-        let mlp = |sizes: Vec<usize>, take: &mut dyn FnMut(usize) -> Vec<f32>| {
-            let parts = sizes
-                .windows(2)
-                .map(|w| (take(w[0] * w[1]), take(w[1])))
-                .collect();
-            Mlp::from_parts(parts, &sizes, device)
-        };
-        let policy = mlp(
-            mlp_sizes(self.obs_dim, &self.hidden, self.kind.out_dim()),
-            &mut take,
-        );
-        let log_std = match self.kind {
-            ActionKind::Gaussian { dim, .. } => Some(burn::module::Param::from_data(
-                burn::tensor::TensorData::new(take(dim), [dim]),
-                device,
-            )),
-            ActionKind::Discrete { .. } => None,
-        };
-        let value = mlp(mlp_sizes(self.obs_dim, &self.hidden, 1), &mut take);
+    /// The agent these weights are.
+    pub fn to_agent(&self) -> Agent {
         Agent {
-            net: ActorCritic {
-                policy,
-                log_std,
-                value,
-            },
             kind: self.kind,
             obs_dim: self.obs_dim,
+            hidden: self.hidden.clone(),
+            params: self.params.clone(),
         }
     }
 
@@ -214,7 +143,7 @@ impl PolicyWeights {
             .collect::<Result<Vec<_>, _>>()?;
         let version = r.u64()?;
         let n = r.u64()? as usize;
-        let expected = Self::expected_params(kind, obs_dim, &hidden);
+        let expected = Layout::new(kind, obs_dim, &hidden).param_count();
         if n != expected {
             return Err(bad(format!(
                 "{n} parameters for a network that has {expected} (obs {obs_dim}, hidden {hidden:?})"
@@ -288,7 +217,7 @@ mod tests {
 
     fn weights(id: &str) -> PolicyWeights {
         let spec = crate::env::spec(id).unwrap();
-        let device = Device::flex();
+        let device = burn::tensor::Device::flex();
         let agent = Agent::new(
             spec,
             &PolicyConfig {
@@ -308,7 +237,7 @@ mod tests {
             let w = weights(id);
             let back = PolicyWeights::from_bytes(&w.to_bytes()).unwrap();
             assert_eq!(back, w);
-            let agent = back.to_agent(&Device::flex());
+            let agent = back.to_agent();
             let again = PolicyWeights::from_agent(&agent, &w.normalizer, 42);
             assert_eq!(again, w, "{id}: bytes -> agent -> bytes is exact");
         }

@@ -1,0 +1,302 @@
+//! The policy and value MLPs in plain Rust over flat parameters, forward and backward by
+//! hand: the two hot paths, acting (one forward pass per rollout step) and PPO's minibatch
+//! steps. At SB3's sizes (64x64, minibatches of 64) burn spends most of a step in per-op
+//! overhead (0.8 ms per minibatch step), while the arithmetic is three small GEMMs per layer
+//! of a few microseconds each. burn's modules ([`super::mlp::Mlp`]) hold the same parameters
+//! where autodiff is worth its cost (TRPO's natural gradient, behaviour cloning); tests keep
+//! the two equal.
+//!
+//! Parameters of one MLP, flat: per layer the weight `[in, out]` row-major, then the bias,
+//! the order of [`super::weights::PolicyWeights`].
+
+use matrixmultiply::sgemm;
+
+/// Up to this many rows, [`gemm`] sums rows itself (measured in `pofd bench backends`).
+const SMALL_M: usize = 4;
+
+/// `c = beta * c + a * b` for row-major `c [m, n]`; `a` is `[m, k]` (or, transposed, stored
+/// as `[k, m]`), `b` is `[k, n]` (or stored as `[n, k]`).
+#[allow(clippy::too_many_arguments)]
+fn gemm(
+    (m, k, n): (usize, usize, usize),
+    a: &[f32],
+    a_transposed: bool,
+    b: &[f32],
+    b_transposed: bool,
+    beta: f32,
+    c: &mut [f32],
+) {
+    assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    if m <= SMALL_M && !a_transposed && !b_transposed {
+        // A few rows (acting in a handful of envs): row-by-row sums of b's rows, which the
+        // compiler vectorises, beat the packing a blocked GEMM does first.
+        for (a_row, c_row) in a.chunks_exact(k).zip(c.chunks_exact_mut(n)).take(m) {
+            if beta == 0.0 {
+                c_row.fill(0.0); // as in BLAS: c is not read
+            } else {
+                c_row.iter_mut().for_each(|c| *c *= beta);
+            }
+            for (&x, b_row) in a_row.iter().zip(b.chunks_exact(n)) {
+                c_row.iter_mut().zip(b_row).for_each(|(c, &w)| *c += x * w);
+            }
+        }
+        return;
+    }
+    let (rsa, csa) = if a_transposed { (1, m) } else { (k, 1) };
+    let (rsb, csb) = if b_transposed { (1, k) } else { (n, 1) };
+    // SAFETY: the assert above keeps every index the strides reach inside the slices, and
+    // `c` is borrowed mutably apart from `a` and `b`.
+    unsafe {
+        sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            rsa as isize,
+            csa as isize,
+            b.as_ptr(),
+            rsb as isize,
+            csb as isize,
+            beta,
+            c.as_mut_ptr(),
+            n as isize,
+            1,
+        );
+    }
+}
+
+/// tanh by the rational approximation Eigen uses for f32 (a degree 13/6 minimax fit on
+/// [-7.9, 7.9], where f32 tanh reaches 1 - 3e-7): within 3.6e-7 (3 ulps at 1) of `f32::tanh`,
+/// branch-free so the compiler vectorises it, and several times faster than libm's tanh.
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    let x = x.clamp(-7.905_311, 7.905_311);
+    let x2 = x * x;
+    let mut p = x2 * -2.760_768_5e-16 + 2.000_188e-13;
+    p = p * x2 + -8.604_672e-11;
+    p = p * x2 + 5.122_297e-8;
+    p = p * x2 + 1.485_722_4e-5;
+    p = p * x2 + 6.372_619_3e-4;
+    p = p * x2 + 4.893_524_6e-3;
+    let mut q = x2 * 1.198_258_4e-6 + 1.185_347_1e-4;
+    q = q * x2 + 2.268_434_7e-3;
+    q = q * x2 + 4.893_525e-3;
+    x * p / q
+}
+
+/// The layer sizes of one MLP, `[input, hidden..., output]`, tanh between layers.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MlpShape(pub Vec<usize>);
+
+impl MlpShape {
+    pub fn new(input: usize, hidden: &[usize], output: usize) -> MlpShape {
+        let mut sizes = vec![input];
+        sizes.extend(hidden);
+        sizes.push(output);
+        MlpShape(sizes)
+    }
+
+    pub fn param_count(&self) -> usize {
+        self.0.windows(2).map(|w| w[0] * w[1] + w[1]).sum()
+    }
+
+    pub fn output(&self) -> usize {
+        *self.0.last().expect("an MLP has layers")
+    }
+
+    /// `(in, out, offset of the weight, offset of the bias)` of each layer.
+    fn layers(&self) -> impl Iterator<Item = (usize, usize, usize, usize)> + '_ {
+        self.0.windows(2).scan(0, |at, w| {
+            let (i, o) = (w[0], w[1]);
+            let layer = (i, o, *at, *at + i * o);
+            *at += i * o + o;
+            Some(layer)
+        })
+    }
+
+    /// Runs `rows` inputs `x [rows, in]` through the MLP; the output is `tape.output()`.
+    pub fn forward(&self, params: &[f32], x: &[f32], rows: usize, tape: &mut Tape) {
+        assert_eq!(
+            params.len(),
+            self.param_count(),
+            "parameters of another shape"
+        );
+        assert_eq!(x.len(), rows * self.0[0], "inputs of another width");
+        let n_layers = self.0.len() - 1;
+        tape.rows = rows;
+        tape.acts.resize_with(n_layers + 1, Vec::new);
+        tape.acts[0].clear();
+        tape.acts[0].extend_from_slice(x);
+        for (l, (i, o, w, b)) in self.layers().enumerate() {
+            let (done, rest) = tape.acts.split_at_mut(l + 1);
+            let y = &mut rest[0];
+            y.clear();
+            for _ in 0..rows {
+                y.extend_from_slice(&params[b..b + o]);
+            }
+            gemm((rows, i, o), &done[l], false, &params[w..], false, 1.0, y);
+            if l + 1 < n_layers {
+                y.iter_mut().for_each(|v| *v = tanh(*v));
+            }
+        }
+    }
+
+    /// Adds the gradient of a loss to `grads` (same layout as the parameters), given the
+    /// loss's gradient `d_out [rows, output]` with respect to the output of the forward pass
+    /// recorded on `tape`. `d_out` is used as scratch.
+    pub fn backward(
+        &self,
+        params: &[f32],
+        tape: &Tape,
+        d_out: &mut Vec<f32>,
+        grads: &mut [f32],
+        scratch: &mut Vec<f32>,
+    ) {
+        assert_eq!(
+            grads.len(),
+            self.param_count(),
+            "gradients of another shape"
+        );
+        let rows = tape.rows;
+        assert_eq!(
+            d_out.len(),
+            rows * self.output(),
+            "output gradient of another width"
+        );
+        let layers: Vec<_> = self.layers().collect();
+        // `delta` is the gradient at layer l's pre-activation.
+        let (mut delta, mut below) = (d_out, scratch);
+        for (l, &(i, o, w, b)) in layers.iter().enumerate().rev() {
+            let input = &tape.acts[l];
+            gemm(
+                (i, rows, o),
+                input,
+                true,
+                delta,
+                false,
+                1.0,
+                &mut grads[w..b],
+            );
+            for row in delta.chunks_exact(o) {
+                for (g, d) in grads[b..b + o].iter_mut().zip(row) {
+                    *g += d;
+                }
+            }
+            if l > 0 {
+                below.resize(rows * i, 0.0);
+                gemm((rows, o, i), delta, false, &params[w..b], true, 0.0, below);
+                // Through the tanh that made this layer's input: d tanh = 1 - tanh^2.
+                for (d, y) in below.iter_mut().zip(input) {
+                    *d *= 1.0 - y * y;
+                }
+                std::mem::swap(&mut delta, &mut below);
+            }
+        }
+    }
+}
+
+/// The activations of one forward pass, kept for its backward pass; reused across calls so
+/// that a step allocates nothing once warm.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Tape {
+    rows: usize,
+    /// `acts[0]` the input, `acts[l]` layer l's output (after tanh on hidden layers).
+    acts: Vec<Vec<f32>>,
+}
+
+impl Tape {
+    /// The last forward pass's output, `[rows, output]`.
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map_or(&[], Vec::as_slice)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use burn::module::Param;
+    use burn::tensor::{Device, Tensor, TensorData};
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::policy::mlp::Mlp;
+
+    #[test]
+    fn tanh_is_within_three_ulps_of_libm() {
+        let mut worst = 0f32;
+        for i in -200_000..=200_000 {
+            let x = i as f32 * 1e-4;
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+        }
+        for x in [-1e30f32, -50.0, 50.0, 1e30] {
+            worst = worst.max((tanh(x) - x.tanh()).abs());
+        }
+        assert!(worst <= 3.6e-7, "max error {worst}");
+        assert!(tanh(f32::NAN).is_nan());
+    }
+
+    fn random_mlp(shape: &MlpShape, rng: &mut impl Rng) -> (Vec<f32>, Mlp) {
+        let params: Vec<f32> = (0..shape.param_count())
+            .map(|_| rng.random_range(-0.6..0.6))
+            .collect();
+        let parts = shape
+            .layers()
+            .map(|(_, o, w, b)| (params[w..b].to_vec(), params[b..b + o].to_vec()))
+            .collect();
+        let mlp = Mlp::from_parts(parts, &shape.0, &Device::flex().autodiff());
+        (params, mlp)
+    }
+
+    #[test]
+    fn forward_and_backward_agree_with_burn() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        let shape = MlpShape::new(5, &[7, 6], 3);
+        let (params, mlp) = random_mlp(&shape, &mut rng);
+        let rows = 9;
+        let x: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let weights: Vec<f32> = (0..rows * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut tape = Tape::default();
+        shape.forward(&params, &x, rows, &mut tape);
+
+        // burn: the same loss, sum(out * weights), differentiated by autodiff.
+        let device = Device::flex().autodiff();
+        let out = mlp.forward(Tensor::from_data(TensorData::new(x, [rows, 5]), &device));
+        let loss = (out.clone()
+            * Tensor::from_data(TensorData::new(weights.clone(), [rows, 3]), &device))
+        .sum();
+        let burn_out: Vec<f32> = out.into_data().try_to_vec().unwrap();
+        for (a, b) in tape.output().iter().zip(&burn_out) {
+            assert!((a - b).abs() < 1e-5, "forward {a} vs {b}");
+        }
+        let grads = loss.backward();
+        let mut expected = Vec::new();
+        let values = |p: &Param<Tensor<2>>| -> Vec<f32> {
+            p.grad(&grads).unwrap().into_data().try_to_vec().unwrap()
+        };
+        for layer in &mlp.layers {
+            expected.extend(values(&layer.weight));
+            let b = layer.bias.as_ref().unwrap();
+            expected.extend(
+                b.grad(&grads)
+                    .unwrap()
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .unwrap(),
+            );
+        }
+        let mut ours = vec![0f32; shape.param_count()];
+        let mut d_out = weights;
+        shape.backward(&params, &tape, &mut d_out, &mut ours, &mut Vec::new());
+        for (k, (a, b)) in ours.iter().zip(&expected).enumerate() {
+            assert!(
+                (a - b).abs() < 1e-4 * (1.0 + b.abs()),
+                "gradient {k}: {a} vs {b}"
+            );
+        }
+        // The backward pass adds to what is there.
+        let mut twice = ours.clone();
+        let mut d_out: Vec<f32> = (0..rows * 3).map(|_| 0.0).collect();
+        shape.backward(&params, &tape, &mut d_out, &mut twice, &mut Vec::new());
+        assert_eq!(twice, ours, "a zero output gradient adds nothing");
+    }
+}
