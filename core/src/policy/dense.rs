@@ -85,6 +85,24 @@ fn tanh(x: f32) -> f32 {
     x * p / q
 }
 
+/// tanh of every entry: 8 lanes at a time where the CPU has AVX2 (detected at run time; the
+/// same IEEE operations, so the same bits as the portable loop).
+fn tanh_in_place(xs: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 is present on this CPU, checked just above.
+        unsafe { tanh_avx2(xs) };
+        return;
+    }
+    xs.iter_mut().for_each(|x| *x = tanh(*x));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn tanh_avx2(xs: &mut [f32]) {
+    xs.iter_mut().for_each(|x| *x = tanh(*x));
+}
+
 /// The layer sizes of one MLP, `[input, hidden..., output]`, tanh between layers.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MlpShape(pub Vec<usize>);
@@ -137,7 +155,7 @@ impl MlpShape {
             }
             gemm((rows, i, o), &done[l], false, &params[w..], false, 1.0, y);
             if l + 1 < n_layers {
-                y.iter_mut().for_each(|v| *v = tanh(*v));
+                tanh_in_place(y);
             }
         }
     }
@@ -231,6 +249,12 @@ mod tests {
         for x in [-1e30f32, -50.0, 50.0, 1e30] {
             worst = worst.max((tanh(x) - x.tanh()).abs());
         }
+        // The vectorised loop gives the portable one's bits.
+        let xs: Vec<f32> = (-3000..3000).map(|i| i as f32 * 3.3e-3).collect();
+        let mut fast = xs.clone();
+        tanh_in_place(&mut fast);
+        let portable: Vec<f32> = xs.iter().map(|&x| tanh(x)).collect();
+        assert_eq!(fast, portable);
         assert!(worst <= 3.6e-7, "max error {worst}");
         assert!(tanh(f32::NAN).is_nan());
     }
