@@ -79,7 +79,7 @@ pub struct ConfigArgs {
     /// Envs stepped together.
     #[arg(long)]
     envs: Option<usize>,
-    /// flex (default) or ndarray.
+    /// burn's backend for the discriminator, TRPO and cloning: flex (default) or ndarray.
     #[arg(long)]
     backend: Option<String>,
     /// Checkpoint every K iterations besides the final one.

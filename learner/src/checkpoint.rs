@@ -137,3 +137,58 @@ impl Checkpoint {
         Checkpoint::from_bytes(&bytes, &path.display().to_string())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn meta() -> CheckpointMeta {
+        CheckpointMeta {
+            config: TrainConfig::default(),
+            iteration: 3,
+            env_steps: 99,
+            policy_version: 3,
+            recent_returns: vec![1.0],
+            reward_moments: None,
+        }
+    }
+
+    fn file(format: u32, sections: &[&[u8]]) -> Vec<u8> {
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&format.to_le_bytes());
+        for s in sections {
+            b.extend_from_slice(&(s.len() as u64).to_le_bytes());
+            b.extend_from_slice(s);
+        }
+        b
+    }
+
+    #[test]
+    fn reads_its_own_format_and_the_older_ones() {
+        let ckpt = Checkpoint {
+            meta: meta(),
+            weights: b"weights".to_vec(),
+            optimizer: b"adam".to_vec(),
+            discriminator: Some((b"d".to_vec(), b"d-adam".to_vec())),
+        };
+        assert_eq!(Checkpoint::from_bytes(&ckpt.to_bytes(), "f").unwrap(), ckpt);
+        let json = serde_json::to_vec(&meta()).unwrap();
+        // Format 2: burn's optimizer state, then the network as a burn record.
+        let two = file(
+            2,
+            &[&json, b"weights", b"burn-adam", b"record", b"d", b"d-adam"],
+        );
+        let loaded = Checkpoint::from_bytes(&two, "f").unwrap();
+        assert_eq!(loaded.optimizer, b"", "fresh actor-critic moments");
+        assert_eq!(loaded.discriminator, ckpt.discriminator);
+        assert_eq!(loaded.weights, b"weights");
+        // Format 1: three sections, no discriminator.
+        let one = file(1, &[&json, b"weights", b"burn-adam"]);
+        let loaded = Checkpoint::from_bytes(&one, "f").unwrap();
+        assert!(loaded.optimizer.is_empty() && loaded.discriminator.is_none());
+        let err = Checkpoint::from_bytes(&file(4, &[]), "f")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("formats 1 to 3"), "{err}");
+    }
+}

@@ -202,6 +202,8 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Envs stepped together in one thread.
     pub envs: usize,
+    /// burn's backend, for what burn computes: the discriminator, TRPO's policy step and
+    /// cloning (acting and PPO's steps are hand-written).
     pub backend: Backend,
     /// Checkpoint every K iterations (0: only at the end).
     pub checkpoint_every: usize,

@@ -640,6 +640,16 @@ mod tests {
         let resumed = Learner::resume(params("pofd"), &loaded, Some(&demo)).unwrap();
         assert_eq!(resumed.iteration(), 1);
         assert!(resumed.checkpoint().unwrap().weights == ckpt.weights);
+        assert!(!learner.optimizer.is_empty());
+        assert_eq!(
+            resumed.optimizer, learner.optimizer,
+            "Adam's moments carry on"
+        );
+        // A file from before format 3 (burn's optimizer state) resumes with fresh moments.
+        let mut old = loaded.clone();
+        old.optimizer.clear();
+        let fresh = Learner::resume(params("pofd"), &old, Some(&demo)).unwrap();
+        assert!(fresh.optimizer.is_empty());
         let pairs = Pairs {
             obs: &demo.obs,
             actions: &demo.actions,
