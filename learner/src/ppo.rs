@@ -181,7 +181,7 @@ pub fn reference_loss(
     policy_loss + value_loss.mul_scalar(cfg.vf_coef) - entropy.mean().mul_scalar(cfg.ent_coef)
 }
 
-/// What one update's minibatch steps reuse, so that a step allocates nothing once warm.
+/// The buffers one update's minibatch steps reuse (activations, gradients, rows).
 #[derive(Debug, Default)]
 pub(crate) struct Workspace {
     pub rows: Rows,

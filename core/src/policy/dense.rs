@@ -215,7 +215,7 @@ impl MlpShape {
 }
 
 /// The activations of one forward pass, kept for its backward pass; reused across calls so
-/// that a step allocates nothing once warm.
+/// that a forward pass allocates nothing once warm.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Tape {
     rows: usize,
