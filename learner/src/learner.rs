@@ -110,7 +110,6 @@ impl RewardScaler {
 pub struct Learner {
     params: TrainParams,
     device: Device,
-    kind: ActionKind,
     /// The actor-critic being trained, which is also the policy actors get.
     net: Agent,
     /// Adam over all of `net` (PPO) or over its critic (TRPO).
@@ -145,13 +144,13 @@ impl Learner {
             learner.normalizer.normalize(&expert.obs, &mut obs);
             let (net, report) = bc::pretrain(
                 learner.net.to_net(&learner.device),
-                learner.kind,
+                learner.net.kind,
                 &obs,
                 &expert.actions,
                 &bc_config,
                 &mut learner.rng,
             );
-            learner.net = Agent::of(&net, learner.kind);
+            learner.net = Agent::of(&net, learner.net.kind);
             learner.pretraining = Some(report);
         }
         Ok(learner)
@@ -203,7 +202,6 @@ impl Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,
             device,
-            kind,
             net,
             optimizer: Adam::default(),
             normalizer,
@@ -267,7 +265,7 @@ impl Learner {
     fn optimized_len(&self) -> usize {
         match self.params.config.optimizer {
             Optimizer::Ppo => self.net.params.len(),
-            Optimizer::Trpo => self.net.layout().value.param_count(),
+            Optimizer::Trpo => self.net.layout.value.param_count(),
         }
     }
 
@@ -318,7 +316,7 @@ impl Learner {
         let ppo_cfg = self.params.config.ppo.clone();
         let mut batch = Batch {
             obs_dim: self.params.spec.obs_dim,
-            action_dim: self.kind.action_dim(),
+            action_dim: self.net.kind.action_dim(),
             ..Batch::default()
         };
         for chunk in chunks {

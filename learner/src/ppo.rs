@@ -54,24 +54,16 @@ pub struct UpdateStats {
     pub minibatches: usize,
 }
 
-/// The steps `idx` of a batch, row after row (advantages normalised over them when asked).
-#[derive(Debug, Clone, Default)]
-pub(crate) struct Rows {
-    pub obs: Vec<f32>,
-    /// As stored: Gaussian samples, or action indices.
-    pub actions: Vec<f32>,
-    pub old_log_probs: Vec<f32>,
-    pub advantages: Vec<f32>,
-    pub returns: Vec<f32>,
-}
-
-impl Rows {
-    pub fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
+impl Batch {
+    /// Becomes the steps `idx` of `batch`, row after row (advantages normalised over them
+    /// when asked): a minibatch, in buffers reused from one to the next.
+    pub(crate) fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
         let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
+        (self.obs_dim, self.action_dim) = (d, a);
         for v in [
             &mut self.obs,
             &mut self.actions,
-            &mut self.old_log_probs,
+            &mut self.log_probs,
             &mut self.advantages,
             &mut self.returns,
         ] {
@@ -81,7 +73,7 @@ impl Rows {
             self.obs.extend_from_slice(&batch.obs[i * d..(i + 1) * d]);
             self.actions
                 .extend_from_slice(&batch.actions[i * a..(i + 1) * a]);
-            self.old_log_probs.push(batch.log_probs[i]);
+            self.log_probs.push(batch.log_probs[i]);
             self.advantages.push(batch.advantages[i]);
             self.returns.push(batch.returns[i]);
         }
@@ -118,7 +110,7 @@ pub fn gather(
     normalize: bool,
     device: &Device,
 ) -> Minibatch {
-    let mut rows = Rows::default();
+    let mut rows = Batch::default();
     rows.gather(batch, idx, normalize);
     let m = idx.len();
     let (actions, width) = match kind {
@@ -135,7 +127,7 @@ pub fn gather(
     Minibatch {
         obs: Tensor::from_data(TensorData::new(rows.obs, [m, batch.obs_dim]), device),
         actions: Tensor::from_data(TensorData::new(actions, [m, width]), device),
-        old_log_probs: t1(rows.old_log_probs),
+        old_log_probs: t1(rows.log_probs),
         advantages: t1(rows.advantages),
         returns: t1(rows.returns),
     }
@@ -184,7 +176,7 @@ pub fn reference_loss(
 /// The buffers one update's minibatch steps reuse (activations, gradients, rows).
 #[derive(Debug, Default)]
 pub(crate) struct Workspace {
-    pub rows: Rows,
+    pub rows: Batch,
     policy_tape: Tape,
     value_tape: Tape,
     d_policy: Vec<f32>,
@@ -211,7 +203,7 @@ pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
 /// The mean squared error of the value network on `ws.rows` (their returns); adds its
 /// gradient times `coef` to `grads` (the value network's part).
 pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &mut [f32]) -> f64 {
-    let layout = agent.layout();
+    let layout = &agent.layout;
     let params = layout.split(&agent.params).2;
     let m = ws.rows.returns.len();
     layout
@@ -242,7 +234,7 @@ fn loss_and_gradient(
     ws: &mut Workspace,
     ratios: &mut Vec<f64>,
 ) -> [f64; 3] {
-    let layout = agent.layout();
+    let layout = &agent.layout;
     let (policy, log_std, _) = layout.split(&agent.params);
     let m = ws.rows.returns.len();
     let mf = m as f64;
@@ -264,7 +256,7 @@ fn loss_and_gradient(
     // d(loss)/d(log-prob) of row i, from the clipped surrogate.
     let mut surrogate = |i: usize, log_prob: f64| {
         let adv = f64::from(ws.rows.advantages[i]);
-        let ratio = (log_prob - f64::from(ws.rows.old_log_probs[i])).exp();
+        let ratio = (log_prob - f64::from(ws.rows.log_probs[i])).exp();
         ratios.push(ratio);
         let unclipped = ratio * adv;
         let clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * adv;
@@ -390,14 +382,15 @@ pub fn update(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use burn::module::Param;
     use pofd_core::policy::PolicyConfig;
     use rand::{Rng, SeedableRng};
 
     use super::*;
 
-    fn kinds() -> [ActionKind; 2] {
+    /// One policy of each action kind, for the update tests here and in trpo.
+    pub(crate) fn kinds() -> [ActionKind; 2] {
         [
             ActionKind::Discrete { n: 3 },
             ActionKind::Gaussian {

@@ -447,10 +447,10 @@ pub fn update(
     );
     // The stepped policy (the critic's parameters are untouched by the step).
     let stepped = Agent::of(&net, kind);
-    let policy_len = agent.params.len() - agent.layout().value.param_count();
+    let policy_len = agent.params.len() - agent.layout.value.param_count();
     agent.params[..policy_len].copy_from_slice(&stepped.params[..policy_len]);
     // The critic, separately: epochs of shuffled minibatches of the value loss.
-    let value_len = agent.layout().value.param_count();
+    let value_len = agent.layout.value.param_count();
     let mut ws = Workspace::default();
     let mut order = all;
     for _ in 0..cfg.value_epochs {
@@ -478,6 +478,7 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     use super::*;
+    use crate::ppo::tests::kinds;
 
     #[test]
     fn conjugate_gradient_solves_a_known_spd_system() {
@@ -495,17 +496,6 @@ mod tests {
         // Fewer iterations than the dimension: not yet the answer.
         let partial = conjugate_gradient(product, &[2.0, -2.0, 4.0], 1);
         assert!((partial[0] - 1.0).abs() > 1e-3, "{partial:?}");
-    }
-
-    fn kinds() -> [ActionKind; 2] {
-        [
-            ActionKind::Discrete { n: 3 },
-            ActionKind::Gaussian {
-                dim: 2,
-                low: -1.0,
-                high: 1.0,
-            },
-        ]
     }
 
     /// A batch of `n` random steps whose actions were sampled from the net.
@@ -612,7 +602,7 @@ mod tests {
             let mut optim = Adam::default();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let mut agent = Agent::of(&net, kind);
-            let value_before = agent.layout().split(&agent.params).2.to_vec();
+            let value_before = agent.layout.split(&agent.params).2.to_vec();
             let stats = update(&mut agent, &mut optim, &b, &ppo, &cfg, &mut rng, &device);
             let new = agent.to_net(&device);
             let kl = mean_kl(&new, kind, mb.obs.clone(), &old);
@@ -621,7 +611,7 @@ mod tests {
             assert!((kl - stats.approx_kl).abs() < 1e-6, "{kind:?}");
             assert!(after > before, "{kind:?}: surrogate {before} -> {after}");
             assert_ne!(
-                agent.layout().split(&agent.params).2,
+                agent.layout.split(&agent.params).2,
                 &value_before[..],
                 "the critic is fitted"
             );

@@ -93,12 +93,7 @@ pub struct ActorCritic {
 
 impl ActorCritic {
     pub fn new(obs_dim: usize, kind: ActionKind, config: &PolicyConfig, device: &Device) -> Self {
-        let sizes = |out: usize| {
-            let mut s = vec![obs_dim];
-            s.extend(&config.hidden);
-            s.push(out);
-            s
-        };
+        let layout = Layout::new(kind, obs_dim, &config.hidden);
         let log_std = match kind {
             ActionKind::Gaussian { dim, .. } => Some(Param::from_data(
                 TensorData::new(vec![config.init_log_std as f32; dim], [dim]),
@@ -108,9 +103,9 @@ impl ActorCritic {
         };
         ActorCritic {
             // Small output gain: the initial policy is near-uniform / near-zero-mean.
-            policy: Mlp::new(&sizes(kind.out_dim()), 0.01, device),
+            policy: Mlp::new(&layout.policy.0, 0.01, device),
             log_std,
-            value: Mlp::new(&sizes(1), 1.0, device),
+            value: Mlp::new(&layout.value.0, 1.0, device),
         }
     }
 
@@ -184,9 +179,10 @@ impl Layout {
 pub struct Agent {
     pub kind: ActionKind,
     pub obs_dim: usize,
-    pub hidden: Vec<usize>,
+    /// Where each part of `params` is (kept, not rebuilt for every action).
+    pub layout: Layout,
     /// Policy layers (weight `[in, out]` row-major, then bias), the log-std (Gaussian), then
-    /// the value layers: see [`Layout`].
+    /// the value layers.
     pub params: Vec<f32>,
 }
 
@@ -218,17 +214,33 @@ impl Agent {
         }
         push_mlp(&net.value, &mut params);
         let sizes = net.policy.sizes();
+        Agent::from_params(kind, sizes[0], &sizes[1..sizes.len() - 1], params)
+    }
+
+    /// An agent of these spaces and hidden widths over `params` (in [`Layout`]'s order).
+    pub fn from_params(
+        kind: ActionKind,
+        obs_dim: usize,
+        hidden: &[usize],
+        params: Vec<f32>,
+    ) -> Agent {
         Agent {
             kind,
-            obs_dim: sizes[0],
-            hidden: sizes[1..sizes.len() - 1].to_vec(),
+            obs_dim,
+            layout: Layout::new(kind, obs_dim, hidden),
             params,
         }
     }
 
+    /// The hidden layer widths.
+    pub fn hidden(&self) -> &[usize] {
+        let sizes = &self.layout.policy.0;
+        &sizes[1..sizes.len() - 1]
+    }
+
     /// The same parameters as a burn actor-critic on `device`.
     pub fn to_net(&self, device: &Device) -> ActorCritic {
-        let layout = self.layout();
+        let layout = &self.layout;
         let (policy, log_std, value) = layout.split(&self.params);
         let mlp = |shape: &MlpShape, params: &[f32]| {
             let mut at = 0;
@@ -248,16 +260,12 @@ impl Agent {
         }
     }
 
-    pub fn layout(&self) -> Layout {
-        Layout::new(self.kind, self.obs_dim, &self.hidden)
-    }
-
     /// Values of normalised observations (`B x obs_dim`).
     pub fn values(&self, obs: &[f32]) -> Vec<f64> {
         if obs.is_empty() {
             return Vec::new();
         }
-        let layout = self.layout();
+        let layout = &self.layout;
         let mut tape = Tape::default();
         let rows = obs.len() / self.obs_dim;
         layout
@@ -269,7 +277,7 @@ impl Agent {
     /// Chooses actions for `obs` (normalised, `B x obs_dim`), sampled or deterministic.
     pub fn decide(&self, obs: &[f32], deterministic: bool, rng: &mut impl Rng, out: &mut Decision) {
         let b = obs.len() / self.obs_dim;
-        let layout = self.layout();
+        let layout = &self.layout;
         let (policy, log_std, value) = layout.split(&self.params);
         layout.value.forward(value, obs, b, &mut out.tape);
         out.values.clear();

@@ -40,7 +40,7 @@ impl PolicyWeights {
             version,
             kind: agent.kind,
             obs_dim: agent.obs_dim,
-            hidden: agent.hidden.clone(),
+            hidden: agent.hidden().to_vec(),
             params: agent.params.clone(),
             normalizer: normalizer.clone(),
         }
@@ -48,12 +48,7 @@ impl PolicyWeights {
 
     /// The agent these weights are.
     pub fn to_agent(&self) -> Agent {
-        Agent {
-            kind: self.kind,
-            obs_dim: self.obs_dim,
-            hidden: self.hidden.clone(),
-            params: self.params.clone(),
-        }
+        Agent::from_params(self.kind, self.obs_dim, &self.hidden, self.params.clone())
     }
 
     /// Checks that these weights fit an env's spaces.
