@@ -33,6 +33,9 @@ struct Task {
     sparse_preset: &'static str,
     /// The demonstrator stops once its recent mean dense return reaches this.
     demonstrator_stop: f64,
+    /// The most env steps the demonstrator may take to get there (default: its dense
+    /// preset's budget).
+    demonstrator_budget: Option<u64>,
     /// The recorded demonstration's dense return lies here (about the paper's demo column,
     /// never above its expert).
     demo_band: ReturnBand,
@@ -51,6 +54,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "cartpole",
         sparse_preset: "cartpole-sparse",
         demonstrator_stop: 45.0,
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: 40.0,
             high: 55.0,
@@ -65,6 +69,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "mountaincar",
         sparse_preset: "mountaincar-sparse",
         demonstrator_stop: -165.0,
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: -170.0,
             high: -160.0,
@@ -79,6 +84,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "hopper",
         sparse_preset: "hopper-sparse",
         demonstrator_stop: 800.0,
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: 700.0,
             high: 900.0,
@@ -93,6 +99,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "inverteddoublependulum",
         sparse_preset: "inverteddoublependulum-sparse",
         demonstrator_stop: 520.0,
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: 450.0,
             high: 600.0,
@@ -107,6 +114,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "reacher",
         sparse_preset: "reacher-sparse",
         demonstrator_stop: -5.0,
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: -6.0,
             high: -3.0,
@@ -121,6 +129,9 @@ const TASKS: [Task; 8] = [
         dense_preset: "halfcheetah",
         sparse_preset: "halfcheetah-sparse",
         demonstrator_stop: 1828.0,
+        // Dense PPO reaches 1828 at about 1M steps, on either side of the preset's 1M budget
+        // (one seed: 1663 at 1M); the builtin demonstration was made with 3M.
+        demonstrator_budget: Some(3_000_000),
         // HalfCheetah learns fast and its episodes are 1000 steps, so the stop window then
         // in use (the last 100 episodes, now 10) lagged the policy: one demonstrator stopped
         // at 555k steps with episodes mostly 2000-2500 and none in 1780:1880 in 200 tries.
@@ -138,6 +149,8 @@ const TASKS: [Task; 8] = [
         dense_preset: "walker2d",
         sparse_preset: "walker2d-sparse",
         demonstrator_stop: 1701.0,
+        // As HalfCheetah's: the builtin demonstration was made with 3M.
+        demonstrator_budget: Some(3_000_000),
         demo_band: ReturnBand {
             low: 1600.0,
             high: 1800.0,
@@ -154,6 +167,7 @@ const TASKS: [Task; 8] = [
         demonstrator_stop: 2800.0,
         // Our dense PPO stays near 500-560 (the humanoid preset's notes), so the demonstrator
         // uses its whole budget and the band takes what it reaches, short of the paper's.
+        demonstrator_budget: None,
         demo_band: ReturnBand {
             low: 400.0,
             high: 2900.0,
@@ -279,8 +293,9 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
         let demonstrator = dir.join("demonstrator");
         let done = demonstrator.join("final.ckpt");
         if !done.exists() {
-            let config = preset_config(task.dense_preset)?;
-            train::train(
+            let mut config = preset_config(task.dense_preset)?;
+            config.steps = task.demonstrator_budget.unwrap_or(config.steps);
+            let ended = train::train(
                 config,
                 &demonstrator,
                 quiet,
@@ -288,6 +303,16 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
                 true,
             )
             .with_context(|| format!("{}: the demonstrator", task.env))?;
+            // Short of the stop return, the band still decides whether its episodes will do.
+            if let (train::Ended::Budget { last_return, .. }, false) = (ended, quiet) {
+                eprintln!(
+                    "reproduce: {}: the demonstrator used its budget short of {} (last mean \
+                     {}); recording from its last policy",
+                    task.env,
+                    task.demonstrator_stop,
+                    last_return.map_or_else(|| "-".into(), |r| format!("{r:.1}"))
+                );
+            }
         }
         let ckpt = Checkpoint::load(&done)?;
         let recording = record(

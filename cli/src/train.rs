@@ -203,7 +203,8 @@ fn fmt_opt(x: Option<f64>) -> String {
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
-    train(config, &args.out, args.quiet, None, args.resume)
+    train(config, &args.out, args.quiet, None, args.resume)?;
+    Ok(())
 }
 
 #[derive(clap::Args)]
@@ -236,13 +237,41 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
         "pofd expert trains ppo on the dense reward; drop --sparse / --algo (or pick a dense \
          preset)"
     );
-    train(
+    let out = &args.train.out;
+    let ended = train(
         config,
-        &args.train.out,
+        out,
         args.train.quiet,
         Some(args.stop_at_return),
         args.train.resume,
-    )
+    )?;
+    if let Ended::Budget {
+        env_steps,
+        last_return,
+    } = ended
+    {
+        anyhow::bail!(
+            "the mean return of the last {STOP_WINDOW} episodes never reached {} within \
+             {env_steps} env steps (the last 100's mean: {}); the checkpoint is {}; raise --steps",
+            args.stop_at_return,
+            fmt_opt(last_return),
+            out.join("final.ckpt").display()
+        );
+    }
+    Ok(())
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Ended {
+    /// The mean return reached the stop return: final.ckpt is the policy that had it.
+    StopReturn,
+    /// Every env step of the budget was used (without a stop return, the only way to end).
+    Budget {
+        env_steps: u64,
+        /// The mean return of metrics' last 100 episodes.
+        last_return: Option<f64>,
+    },
 }
 
 /// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
@@ -255,7 +284,7 @@ pub fn train(
     quiet: bool,
     stop_at_return: Option<f64>,
     resume: bool,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<Ended> {
     let sparse = sparse_spec(&config)?;
     let demos = load_demos(&config)?;
     let params = config.clone().check()?;
@@ -486,8 +515,8 @@ impl Progress {
         self.reached
     }
 
-    /// The final checkpoint, the closing line, and the expert's verdict.
-    pub fn finish(self, learner: &Learner, out: &Path) -> anyhow::Result<()> {
+    /// The final checkpoint and the closing line; says how the run ended.
+    pub fn finish(self, learner: &Learner, out: &Path) -> anyhow::Result<Ended> {
         if self.tty {
             eprintln!();
         }
@@ -504,16 +533,14 @@ impl Progress {
                 final_path.display()
             );
         }
-        if let (Some(r), false) = (self.stop_at_return, self.reached) {
-            anyhow::bail!(
-                "the mean return never reached {r} within {} env steps (last {}); the \
-                 checkpoint is {}; raise --steps",
-                learner.env_steps(),
-                fmt_opt(self.last_return),
-                final_path.display()
-            );
-        }
-        Ok(())
+        Ok(if self.reached {
+            Ended::StopReturn
+        } else {
+            Ended::Budget {
+                env_steps: learner.env_steps(),
+                last_return: self.last_return,
+            }
+        })
     }
 }
 

@@ -277,6 +277,32 @@ fn every_embedded_preset_is_a_valid_config() {
 }
 
 #[test]
+fn an_expert_short_of_its_return_fails_naming_it_and_keeps_its_checkpoint() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-short-{}", std::process::id()));
+    // CartPole's episodes end at 500, so 600 is out of reach in any budget.
+    let o = pofd(&[
+        "expert",
+        "--env",
+        "CartPole-v1",
+        "--stop-at-return",
+        "600",
+        "--steps",
+        "4096",
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("never reached 600 within 4096 env steps") && err.contains("raise --steps"),
+        "{err}"
+    );
+    assert!(dir.join("final.ckpt").exists(), "the last policy is kept");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn expert_then_record_then_pofd_from_the_recording() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-demos-{}", std::process::id()));
     let path = |p: &str| dir.join(p).to_str().unwrap().to_string();
