@@ -18,7 +18,12 @@ use serde_json::Value;
 const TOLERANCE: f64 = 1e-12;
 
 fn conformance_dir() -> PathBuf {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    // The runner's CARGO_MANIFEST_DIR, not the compile-time one: CI reuses one target
+    // directory across clones at different paths, and an unchanged test binary keeps the
+    // path of the clone that built it.
+    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    let root = manifest.join("..");
     match std::env::var_os("POFD_CONFORMANCE_DIR") {
         Some(dir) => root.join(dir),
         None => root.join("../shared/envs/conformance"),
