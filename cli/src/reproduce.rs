@@ -292,9 +292,12 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
     if !returns_path.exists() {
         let demonstrator = dir.join("demonstrator");
         let done = demonstrator.join("final.ckpt");
-        if !done.exists() {
-            let mut config = preset_config(task.dense_preset)?;
-            config.steps = task.demonstrator_budget.unwrap_or(config.steps);
+        let mut config = preset_config(task.dense_preset)?;
+        config.steps = task.demonstrator_budget.unwrap_or(config.steps);
+        // A demonstrator finished under another configuration (a smaller budget, say) is
+        // trained again, not recorded from; `train` refuses its latest.ckpt with the reason.
+        let finished = Checkpoint::load(&done).is_ok_and(|c| c.meta.config == config);
+        if !finished {
             let ended = train::train(
                 config,
                 &demonstrator,
