@@ -313,7 +313,7 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
                      {}); recording from its last policy",
                     task.env,
                     task.demonstrator_stop,
-                    last_return.map_or_else(|| "-".into(), |r| format!("{r:.1}"))
+                    train::fmt_opt(last_return)
                 );
             }
         }

@@ -197,7 +197,7 @@ pub fn load_demos(config: &TrainConfig) -> anyhow::Result<Option<Demonstration>>
     Ok(Some(demo))
 }
 
-fn fmt_opt(x: Option<f64>) -> String {
+pub(crate) fn fmt_opt(x: Option<f64>) -> String {
     x.map_or_else(|| "-".into(), |v| format!("{v:.1}"))
 }
 
