@@ -489,6 +489,30 @@ fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult])
     format!("| {} |", cells.join(" | "))
 }
 
+/// One line per run of one env: its own evaluation and cost, behind the row's means.
+fn run_lines(task: &Task, results: &[RunResult]) -> Vec<String> {
+    results
+        .iter()
+        .map(|r| {
+            let e = &r.evaluation;
+            let sparse = e
+                .mean_sparse_return
+                .map_or("-".into(), |s| format!("{s:.2}"));
+            format!(
+                "| {} | {} | {} | {:.2} +- {:.2} | {sparse} | {:.1} | {} | {:.0} |",
+                task.env,
+                r.method,
+                r.seed,
+                e.mean_return,
+                e.std_return,
+                e.mean_length,
+                r.env_steps,
+                r.wall_s
+            )
+        })
+        .collect()
+}
+
 pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     let tasks = select_tasks(&args.env)?;
     let methods = args
@@ -508,7 +532,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let mut rows = Vec::new();
+    let (mut rows, mut runs) = (Vec::new(), Vec::new());
     let mut failures = Vec::new();
     for task in tasks {
         let dir = args.out.join(task.key);
@@ -541,6 +565,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             ),
         ))?;
         rows.push(row(task, demo_return, &methods, &results));
+        runs.extend(run_lines(task, &results));
     }
     let table = format!(
         "# pofd reproduce: the paper's Table 1, ours beside it\n\n\
@@ -551,10 +576,15 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
          row.\n\n\
          | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
          | pofd | env steps | wall s |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n{}\n",
+         |---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         Every run: its final policy's dense return (mean +- std over the evaluation \
+         episodes), sparse return and episode length, its env steps and training seconds.\n\n\
+         | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|\n{}\n",
         command_line(args),
         args.episodes,
-        rows.join("\n")
+        rows.join("\n"),
+        runs.join("\n")
     );
     let failed = if failures.is_empty() {
         String::new()

@@ -104,6 +104,17 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         .parse()
         .unwrap();
     assert!((40.0..=55.0).contains(&demo_return), "{line}");
+    // Below the means, every run on a line of its own, with its steps and seconds.
+    for method in ["ppo-sparse", "pofd"] {
+        let run_line = table
+            .lines()
+            .find(|l| l.starts_with(&format!("| CartPole-v1 | {method} | 0 |")))
+            .unwrap_or_else(|| panic!("no line for {method} seed 0: {table}"));
+        let cells: Vec<&str> = run_line.split(" | ").collect();
+        assert_eq!(cells[6], "39936", "{run_line}");
+        let wall: f64 = cells[7].trim_end_matches(" |").parse().unwrap();
+        assert!(wall > 0.0, "{run_line}");
+    }
 
     // Everything is done: a third sitting retrains nothing.
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
