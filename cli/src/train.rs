@@ -278,6 +278,27 @@ pub enum Ended {
 /// the last [`STOP_WINDOW`] episodes reaches it (the paper's insufficiently trained
 /// expert), and final.ckpt is the policy that collected the episodes which reached it. `resume`:
 /// continue from `out/latest.ckpt` when there is one, and keep it current.
+/// Holds `DIR/run.lock` (an advisory lock the OS drops when the process ends, however it
+/// ends) while a run writes its directory: two processes on one run directory (two `pofd
+/// reproduce` over the same env, a `--resume` started twice) would interleave their metrics
+/// and checkpoints.
+fn lock_run_dir(out: &Path) -> anyhow::Result<std::fs::File> {
+    let path = out.join("run.lock");
+    let file = std::fs::File::create(&path)
+        .with_context(|| format!("cannot create {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
+            "{} is in use by another pofd process (it holds {}); wait for it or stop it",
+            out.display(),
+            path.display()
+        ),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
 pub fn train(
     config: TrainConfig,
     out: &Path,
@@ -289,6 +310,7 @@ pub fn train(
     let demos = load_demos(&config)?;
     let params = config.clone().check()?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let _in_use = lock_run_dir(out)?;
     let latest = out.join("latest.ckpt");
     let resumed = if resume && latest.exists() {
         let ckpt = Checkpoint::load(&latest)?;

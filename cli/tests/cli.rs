@@ -412,3 +412,72 @@ fn expert_then_record_then_pofd_from_the_recording() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_second_process_on_a_run_directory_in_use_is_refused_and_the_first_is_untouched() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-lock-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let args = [
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "100000000",
+        "--resume",
+        "--out",
+        out,
+        "--quiet",
+    ];
+    /// Kills the long run however the test ends, so a failed assertion leaks no process.
+    struct KillOnDrop(std::process::Child);
+    impl Drop for KillOnDrop {
+        fn drop(&mut self) {
+            self.0.kill().ok();
+            self.0.wait().ok();
+        }
+    }
+    let mut first = KillOnDrop(
+        Command::new(env!("CARGO_BIN_EXE_pofd"))
+            .args(args)
+            .spawn()
+            .unwrap(),
+    );
+    // The first run holds the directory once it writes metrics.
+    let metrics = dir.join("metrics.jsonl");
+    let started = std::time::Instant::now();
+    while !metrics.exists() {
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "the first run never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // A short budget: without the lock it would finish, not hang.
+    let mut short = args;
+    short[4] = "2048";
+    let second = pofd(&short);
+    assert_eq!(second.status.code(), Some(1), "{}", stderr(&second));
+    assert!(
+        stderr(&second).contains("in use by another pofd process"),
+        "{}",
+        stderr(&second)
+    );
+    assert!(
+        first.0.try_wait().unwrap().is_none(),
+        "the first run goes on"
+    );
+    drop(first);
+    // Killed, the first process no longer holds it: the directory is free again.
+    let third = pofd(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "2048",
+        "--out",
+        out,
+        "--quiet",
+    ]);
+    assert!(third.status.success(), "{}", stderr(&third));
+    std::fs::remove_dir_all(&dir).ok();
+}
