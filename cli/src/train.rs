@@ -274,10 +274,6 @@ pub enum Ended {
     },
 }
 
-/// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
-/// the last [`STOP_WINDOW`] episodes reaches it (the paper's insufficiently trained
-/// expert), and final.ckpt is the policy that collected the episodes which reached it. `resume`:
-/// continue from `out/latest.ckpt` when there is one, and keep it current.
 /// Holds `DIR/run.lock` (an advisory lock the OS drops when the process ends, however it
 /// ends) while a run writes its directory: two processes on one run directory (two `pofd
 /// reproduce` over the same env, a `--resume` started twice) would interleave their metrics
@@ -299,6 +295,10 @@ fn lock_run_dir(out: &Path) -> anyhow::Result<std::fs::File> {
     }
 }
 
+/// Trains `config` into `out`; with `stop_at_return`, stops as soon as the mean return of
+/// the last [`STOP_WINDOW`] episodes reaches it (the paper's insufficiently trained
+/// expert), and final.ckpt is the policy that collected the episodes which reached it. `resume`:
+/// continue from `out/latest.ckpt` when there is one, and keep it current.
 pub fn train(
     config: TrainConfig,
     out: &Path,
