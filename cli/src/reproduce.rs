@@ -7,7 +7,9 @@
 //! Layout (what makes it resumable): DIR/ENV/demonstrator/, DIR/ENV/demo.npz,
 //! DIR/ENV/METHOD/seedS/ (a training directory, resumed from its latest.ckpt when
 //! interrupted) and DIR/ENV/METHOD/seedS/result.json once evaluated: a run with a result is
-//! never redone, so the table can be built across several sittings.
+//! never redone, so the table can be built across several sittings. Each run holds its
+//! directory's lock while it trains, and a run held by another process is left to it, so
+//! several `pofd reproduce` over the same envs share the runs out between them.
 
 use std::path::{Path, PathBuf};
 
@@ -477,6 +479,11 @@ fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult])
             continue;
         }
         let of: Vec<&RunResult> = results.iter().filter(|r| r.method == m.name()).collect();
+        if of.is_empty() {
+            // Every run of it failed or is going on elsewhere (listed under the tables).
+            cells.push("- (0)".into());
+            continue;
+        }
         let scores: Vec<f64> = of.iter().map(|r| score(r)).collect();
         let (mean, std) = mean_std(&scores);
         cells.push(format!("{mean:.2} +- {std:.2} ({})", of.len()));
@@ -533,20 +540,32 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let (mut rows, mut runs) = (Vec::new(), Vec::new());
-    let mut failures = Vec::new();
+    let (mut failures, mut elsewhere) = (Vec::new(), Vec::new());
     for task in tasks {
         let dir = args.out.join(task.key);
         std::fs::create_dir_all(&dir)?;
-        let (demo, demo_return) = demonstration(task, &dir, args.quiet)?;
+        let (demo, demo_return) = match demonstration(task, &dir, args.quiet) {
+            Ok(d) => d,
+            Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
+                elsewhere.push(format!("{}: its demonstrator ({e:#})", task.env));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         let mut results = Vec::new();
         let mut run_dirs = Vec::new();
         for &method in &methods {
             for seed in 0..args.seeds {
                 let run_dir = dir.join(method.name()).join(format!("seed{seed}"));
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
-                // still make the table, and the next sitting tries it again.
+                // still make the table, and the next sitting tries it again. A run that
+                // another process is training is left to it, so that several processes
+                // over the same envs share out the runs.
                 match run_one(task, method, seed, &demo, &run_dir, args) {
                     Ok(r) => results.push(r),
+                    Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
+                        elsewhere.push(format!("{e:#}"))
+                    }
                     Err(e) => failures.push(format!("{e:#}")),
                 }
                 if run_dir.join("metrics.jsonl").exists() {
@@ -586,19 +605,16 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         rows.join("\n"),
         runs.join("\n")
     );
-    let failed = if failures.is_empty() {
-        String::new()
-    } else {
-        format!(
-            "\nRuns that failed (left out of the means; the next sitting retries them):\n\n{}\n",
-            failures
-                .iter()
-                .map(|f| format!("- {f}"))
-                .collect::<Vec<_>>()
-                .join("\n")
+    let table = table
+        + &listed(
+            "Runs that another process is training (left out; run this again once it has \
+             finished)",
+            &elsewhere,
         )
-    };
-    let table = table + &failed;
+        + &listed(
+            "Runs that failed (left out of the means; the next sitting retries them)",
+            &failures,
+        );
     std::fs::write(args.out.join("table.md"), &table)?;
     println!("{table}");
     anyhow::ensure!(
@@ -608,6 +624,15 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         args.out.join("table.md").display()
     );
     Ok(())
+}
+
+/// A titled bullet list under the tables, or nothing.
+fn listed(title: &str, items: &[String]) -> String {
+    if items.is_empty() {
+        return String::new();
+    }
+    let bullets: Vec<String> = items.iter().map(|i| format!("- {i}")).collect();
+    format!("\n{title}:\n\n{}\n", bullets.join("\n"))
 }
 
 fn command_line(args: &ReproduceArgs) -> String {

@@ -274,6 +274,27 @@ pub enum Ended {
     },
 }
 
+/// Another process holds the run directory's lock: the run is going on there. Its own type,
+/// so that `pofd reproduce` can leave such a run to that process instead of failing it.
+#[derive(Debug)]
+pub struct RunInUse {
+    pub lock: PathBuf,
+}
+
+impl std::fmt::Display for RunInUse {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let dir = self.lock.parent().unwrap_or(&self.lock);
+        write!(
+            f,
+            "{} is in use by another pofd process (it holds {}); wait for it or stop it",
+            dir.display(),
+            self.lock.display()
+        )
+    }
+}
+
+impl std::error::Error for RunInUse {}
+
 /// Holds `DIR/run.lock` (an advisory lock the OS drops when the process ends, however it
 /// ends) while a run writes its directory: two processes on one run directory (two `pofd
 /// reproduce` over the same env, a `--resume` started twice) would interleave their metrics
@@ -284,11 +305,7 @@ fn lock_run_dir(out: &Path) -> anyhow::Result<std::fs::File> {
         .with_context(|| format!("cannot create {}", path.display()))?;
     match file.try_lock() {
         Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => anyhow::bail!(
-            "{} is in use by another pofd process (it holds {}); wait for it or stop it",
-            out.display(),
-            path.display()
-        ),
+        Err(std::fs::TryLockError::WouldBlock) => Err(RunInUse { lock: path }.into()),
         Err(std::fs::TryLockError::Error(e)) => {
             Err(e).with_context(|| format!("cannot lock {}", path.display()))
         }

@@ -1,7 +1,7 @@
 //! `pofd reproduce`, small: one env, one seed, a short budget. It makes the demonstration,
 //! trains and evaluates every method, writes the table and the PNG; a run killed in the
 //! middle resumes from its latest checkpoint (its metrics continue, one row per iteration),
-//! and a finished run is not redone.
+//! a finished run is not redone, and a run another process holds is left to it.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -135,6 +135,28 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(fourth.status.success());
     assert!(result.exists());
     assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
+
+    // A run that another process is training (it holds the run's lock) is left to it: the
+    // command succeeds with the other runs and says which one it left.
+    let gail = dir.join("cartpole/gail/seed0");
+    std::fs::create_dir_all(&gail).unwrap();
+    let lock = std::fs::File::create(gail.join("run.lock")).unwrap();
+    lock.try_lock().unwrap();
+    let shared = reproduce(out, "ppo-sparse,gail,pofd").output().unwrap();
+    assert!(
+        shared.status.success(),
+        "{}",
+        String::from_utf8_lossy(&shared.stderr)
+    );
+    let left = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert!(
+        left.contains("Runs that another process is training")
+            && left.contains("cartpole/gail/seed0 is in use"),
+        "{left}"
+    );
+    assert!(left.contains("| CartPole-v1 | pofd | 0 |") && !left.contains("| gail | 0 |"));
+    assert!(!gail.join("metrics.jsonl").exists(), "nothing was trained");
+    drop(lock);
 
     // Another budget is another run: the finished one is not passed off as it.
     let refused = reproduce_with_budget(out, "pofd", "50000")
