@@ -8,8 +8,9 @@
 //! DIR/ENV/METHOD/seedS/ (a training directory, resumed from its latest.ckpt when
 //! interrupted) and DIR/ENV/METHOD/seedS/result.json once evaluated: a run with a result is
 //! never redone, so the table can be built across several sittings. Each run holds its
-//! directory's lock while it trains, and a run held by another process is left to it, so
-//! several `pofd reproduce` over the same envs share the runs out between them.
+//! directory's lock while it trains, and a run held by another process is left to it (its
+//! env's demonstrator is waited for), so several `pofd reproduce` over the same envs share
+//! the runs out between them.
 
 use std::path::{Path, PathBuf};
 
@@ -350,6 +351,24 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
     Ok((path, reported))
 }
 
+/// [`demonstration`], waiting while another process trains the demonstrator: every run of
+/// the env needs its demonstration, and that process will have made it.
+fn demonstration_once_free(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBuf, f64)> {
+    let mut said = quiet;
+    loop {
+        match demonstration(task, dir, quiet) {
+            Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
+                if !said {
+                    eprintln!("reproduce: {}: waiting for {e:#}", task.env);
+                    said = true;
+                }
+                std::thread::sleep(std::time::Duration::from_secs(2));
+            }
+            done => return done,
+        }
+    }
+}
+
 fn method_config(
     task: &Task,
     method: Method,
@@ -544,14 +563,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     for task in tasks {
         let dir = args.out.join(task.key);
         std::fs::create_dir_all(&dir)?;
-        let (demo, demo_return) = match demonstration(task, &dir, args.quiet) {
-            Ok(d) => d,
-            Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
-                elsewhere.push(format!("{}: its demonstrator ({e:#})", task.env));
-                continue;
-            }
-            Err(e) => return Err(e),
-        };
+        let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
         let mut results = Vec::new();
         let mut run_dirs = Vec::new();
         for &method in &methods {

@@ -177,3 +177,30 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method `dqfd`"));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_demonstrator_another_process_trains_is_waited_for_not_skipped() {
+    let dir = std::env::temp_dir().join(format!("pofd-reproduce-wait-{}", std::process::id()));
+    let demonstrator = dir.join("cartpole/demonstrator");
+    std::fs::create_dir_all(&demonstrator).unwrap();
+    let lock = std::fs::File::create(demonstrator.join("run.lock")).unwrap();
+    lock.try_lock().unwrap();
+    let mut cmd = reproduce(dir.to_str().unwrap(), "pofd");
+    let mut waiting = cmd.stderr(std::process::Stdio::piped()).spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    if waiting.try_wait().unwrap().is_some() {
+        let out = waiting.wait_with_output().unwrap();
+        panic!("it did not wait: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    assert!(!dir.join("cartpole/demo.npz").exists());
+    // The holder ends without a demonstrator: the waiting process trains it and goes on.
+    drop(lock);
+    let out = waiting.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(dir.join("cartpole/pofd/seed0/result.json").exists());
+    std::fs::remove_dir_all(&dir).ok();
+}
