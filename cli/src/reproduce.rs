@@ -455,9 +455,9 @@ fn run_one(
             Checkpoint::load(&final_path)?
         }
     };
-    if task.report_sparse && ckpt.meta.config.sparse.is_none() {
-        // The dense expert is scored on the sparse reward too (the env is the same; the
-        // sparse spec only adds the column).
+    if ckpt.meta.config.sparse.is_none() {
+        // The dense expert is scored on the sparse reward too, for its line beside the
+        // others' (the env is the same; the sparse spec only adds the column).
         ckpt.meta.config.sparse = preset_config(task.sparse_preset)?.sparse;
     }
     let evaluation = evaluate(&ckpt, &EvalArgs::of(final_path, args.episodes))?;

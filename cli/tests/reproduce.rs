@@ -137,12 +137,14 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
 
     // A run that another process is training (it holds the run's lock) is left to it: the
-    // command succeeds with the other runs and says which one it left.
+    // command succeeds with the other runs (the expert's new) and says which one it left.
     let gail = dir.join("cartpole/gail/seed0");
     std::fs::create_dir_all(&gail).unwrap();
     let lock = std::fs::File::create(gail.join("run.lock")).unwrap();
     lock.try_lock().unwrap();
-    let shared = reproduce(out, "ppo-sparse,gail,pofd").output().unwrap();
+    let shared = reproduce(out, "expert,ppo-sparse,gail,pofd")
+        .output()
+        .unwrap();
     assert!(
         shared.status.success(),
         "{}",
@@ -156,6 +158,13 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     );
     assert!(left.contains("| CartPole-v1 | pofd | 0 |") && !left.contains("| gail | 0 |"));
     assert!(!gail.join("metrics.jsonl").exists(), "nothing was trained");
+    // The dense expert is scored on the sparse reward too.
+    let expert = left
+        .lines()
+        .find(|l| l.starts_with("| CartPole-v1 | expert | 0 |"))
+        .unwrap();
+    let sparse: f64 = expert.split(" | ").nth(4).unwrap().parse().unwrap();
+    assert!((0.0..=1.0).contains(&sparse), "{expert}");
     drop(lock);
 
     // Another budget is another run: the finished one is not passed off as it.
