@@ -22,6 +22,7 @@ use pofd_proto::auth::{Auth, read_token_file};
 use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{ChunkTx, WeightsRx, grpc, shm};
 
+use crate::best::Best;
 use crate::store_link::{STORE_PREFIX, StoreLink};
 use crate::train::{
     ConfigArgs, Progress, load_demos, resolve_config, sparse_spec, truncate_metrics,
@@ -127,41 +128,6 @@ fn checkpoint(
         store.put_checkpoint(run, &ckpt)?;
     }
     Ok(ckpt)
-}
-
-/// The best policy so far, by the mean dense return of the recent training episodes at
-/// checkpoint time (SB3's best model, without a separate evaluation): `DIR/best.ckpt`.
-struct Best {
-    path: PathBuf,
-    mean_return: f64,
-}
-
-/// Fewer recent episodes than this say too little about a policy to call it the best.
-const BEST_MIN_EPISODES: usize = 20;
-
-fn mean_return(ckpt: &Checkpoint) -> Option<f64> {
-    let r = &ckpt.meta.recent_returns;
-    (r.len() >= BEST_MIN_EPISODES).then(|| r.iter().sum::<f64>() / r.len() as f64)
-}
-
-impl Best {
-    /// Continues from the run's best.ckpt when it has one.
-    fn open(dir: &std::path::Path) -> Best {
-        let path = dir.join("best.ckpt");
-        let mean_return = Checkpoint::load(&path)
-            .ok()
-            .and_then(|c| mean_return(&c))
-            .unwrap_or(f64::NEG_INFINITY);
-        Best { path, mean_return }
-    }
-
-    fn offer(&mut self, ckpt: &Checkpoint) -> anyhow::Result<()> {
-        if let Some(m) = mean_return(ckpt).filter(|&m| m > self.mean_return) {
-            ckpt.save(&self.path)?;
-            self.mean_return = m;
-        }
-        Ok(())
-    }
 }
 
 pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {

@@ -3,6 +3,7 @@
 
 mod bench;
 mod bench_up;
+mod best;
 mod demos;
 mod distributed;
 mod envs;

@@ -21,13 +21,14 @@ use pofd_learner::runner::{Gatherer, Hooks};
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
 use pofd_transport::inproc;
 
+use crate::best::{self, Best};
 use crate::presets;
 
 #[derive(clap::Args, Clone)]
 pub struct TrainArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Output directory (metrics.jsonl, final.ckpt, config.toml).
+    /// Output directory (metrics.jsonl, final.ckpt, best.ckpt, config.toml).
     #[arg(long)]
     pub out: PathBuf,
     /// No progress line.
@@ -404,6 +405,10 @@ pub fn train(
         (true, 0) => 20,
         (true, k) => k,
     };
+    let mut best = match resumed {
+        Some(_) => Best::open(out),
+        None => Best::fresh(out)?,
+    };
     let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, 0);
     let checkpoint_every = config.checkpoint_every;
     let reached = std::cell::Cell::new(false);
@@ -422,6 +427,10 @@ pub fn train(
                     save(learner, &latest)
                         .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
                 }
+                if m.iteration.is_multiple_of(best::OFFER_EVERY) {
+                    best.offer(&learner.checkpoint()?)
+                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                }
                 progress
                     .record(learner, m)
                     .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
@@ -437,6 +446,7 @@ pub fn train(
         .map_err(|_| anyhow::anyhow!("the actor thread panicked"))?;
     outcome?;
     actor_result?;
+    best.offer(&learner.checkpoint()?)?;
     progress.finish(&learner, out)
 }
 

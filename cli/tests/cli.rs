@@ -481,3 +481,44 @@ fn a_second_process_on_a_run_directory_in_use_is_refused_and_the_first_is_untouc
     assert!(third.status.success(), "{}", stderr(&third));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn train_keeps_the_best_policy_and_a_new_run_drops_an_earlier_ones() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-best-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let train = |steps: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--env",
+            "CartPole-v1",
+            "--steps",
+            steps,
+            "--out",
+            out,
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        pofd(&args)
+    };
+    let run = train("20480", &[]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let best = dir.join("best.ckpt");
+    let eval = pofd(&[
+        "eval",
+        "--checkpoint",
+        best.to_str().unwrap(),
+        "--episodes",
+        "2",
+    ]);
+    assert!(eval.status.success(), "{}", stderr(&eval));
+    // 64 steps end too few episodes to call any policy the best: the earlier run's best.ckpt
+    // must not pass for this run's.
+    let config = write_config(
+        &dir,
+        "[ppo]\nrollout_steps = 64\nminibatch = 64\nepochs = 1\n",
+    );
+    let short = train("64", &["--config", &config]);
+    assert!(short.status.success(), "{}", stderr(&short));
+    assert!(!best.exists(), "a best.ckpt from the earlier run");
+    std::fs::remove_dir_all(&dir).ok();
+}
