@@ -132,9 +132,9 @@ const TASKS: [Task; 8] = [
         dense_preset: "halfcheetah",
         sparse_preset: "halfcheetah-sparse",
         demonstrator_stop: 1828.0,
-        // Dense PPO reaches 1828 at about 1M steps, on either side of the preset's 1M budget
-        // (one seed: 1663 at 1M); the builtin demonstration was made with 3M.
-        demonstrator_budget: Some(3_000_000),
+        // With the SB3 settings the preset had, dense PPO reached 1828 at about 1M steps, on
+        // either side of the 1M budget; with Zoo's it gets there in about 75k.
+        demonstrator_budget: None,
         // HalfCheetah learns fast and its episodes are 1000 steps, so the stop window then
         // in use (the last 100 episodes, now 10) lagged the policy: one demonstrator stopped
         // at 555k steps with episodes mostly 2000-2500 and none in 1780:1880 in 200 tries.
@@ -152,7 +152,7 @@ const TASKS: [Task; 8] = [
         dense_preset: "walker2d",
         sparse_preset: "walker2d-sparse",
         demonstrator_stop: 1701.0,
-        // As HalfCheetah's: the builtin demonstration was made with 3M.
+        // It may need more than the dense preset's 1M (the builtin demonstration was made with 3M).
         demonstrator_budget: Some(3_000_000),
         demo_band: ReturnBand {
             low: 1600.0,
