@@ -356,16 +356,24 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
 fn demonstration_once_free(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBuf, f64)> {
     let mut said = quiet;
     loop {
-        match demonstration(task, dir, quiet) {
-            Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
-                if !said {
-                    eprintln!("reproduce: {}: waiting for {e:#}", task.env);
-                    said = true;
-                }
-                std::thread::sleep(std::time::Duration::from_secs(2));
-            }
-            done => return done,
+        let done = demonstration(task, dir, quiet);
+        let Some(in_use) = done
+            .as_ref()
+            .err()
+            .and_then(|e| e.downcast_ref::<train::RunInUse>())
+        else {
+            return done;
+        };
+        if !said {
+            eprintln!(
+                "reproduce: {}: waiting for the process that trains the demonstrator (it \
+                 holds {})",
+                task.env,
+                in_use.lock.display()
+            );
+            said = true;
         }
+        std::thread::sleep(std::time::Duration::from_secs(2));
     }
 }
 
