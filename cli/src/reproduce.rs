@@ -584,6 +584,9 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
                 match run_one(task, method, seed, &demo, &run_dir, args) {
                     Ok(r) => results.push(r),
                     Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
+                        if !args.quiet {
+                            eprintln!("reproduce: another process is training it; left to it");
+                        }
                         elsewhere.push(format!("{e:#}"))
                     }
                     Err(e) => failures.push(format!("{e:#}")),
