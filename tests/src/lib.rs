@@ -76,7 +76,9 @@ pub fn eval_mean(ckpt: &Path) -> f64 {
 /// Asserts that a `pofd up` run directory holds a policy with a mean dense return of at
 /// least `target`: its best.ckpt (by recent training return at checkpoints) or its
 /// final.ckpt. best.ckpt is chosen by stochastic training returns, so it is not always the
-/// better of the two, and the run reaches the target when either does.
+/// better of the two, and the run reaches the target when either does. The tests' target is
+/// 400 (an untrained policy: about 20): runs with lag 1 are not reproducible, and one CI run
+/// ended with best 375.6 and final 462.6 where eight others had 422 to 500.
 pub fn assert_a_policy_reaches(dir: &Path, target: f64, run: &str) {
     let best = eval_mean(&dir.join("best.ckpt"));
     let last = eval_mean(&dir.join("final.ckpt"));

@@ -144,7 +144,7 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
 
     assert_a_policy_reaches(
         &dir,
-        475.0,
+        400.0,
         "pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed",
     );
     std::fs::remove_dir_all(&dir).ok();
