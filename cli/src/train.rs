@@ -419,6 +419,11 @@ pub fn train(
         &mut weights_tx,
         Hooks {
             on_iteration: &mut |learner, m, _| {
+                // The row first: a checkpoint of iteration k is resumed with the rows up to
+                // k kept, so row k must be on disk before the checkpoint is.
+                progress
+                    .record(learner, m)
+                    .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
                 if checkpoint_every > 0 && m.iteration % checkpoint_every == 0 {
                     save(learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))
                         .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
@@ -431,9 +436,6 @@ pub fn train(
                     best.offer(&learner.checkpoint()?)
                         .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
                 }
-                progress
-                    .record(learner, m)
-                    .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
                 reached.set(progress.reached());
                 Ok(())
             },
