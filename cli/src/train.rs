@@ -424,17 +424,25 @@ pub fn train(
                 progress
                     .record(learner, m)
                     .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
-                if checkpoint_every > 0 && m.iteration % checkpoint_every == 0 {
-                    save(learner, &out.join(format!("iter-{:06}.ckpt", m.iteration)))
-                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
-                }
-                if latest_every > 0 && m.iteration % latest_every == 0 {
-                    save(learner, &latest)
-                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
-                }
-                if m.iteration.is_multiple_of(best::OFFER_EVERY) {
-                    best.offer(&learner.checkpoint()?)
-                        .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                let due = |every: usize| every > 0 && m.iteration.is_multiple_of(every);
+                let (numbered, current, offered) = (
+                    due(checkpoint_every),
+                    due(latest_every),
+                    due(best::OFFER_EVERY),
+                );
+                if numbered || current || offered {
+                    // One checkpoint serves all three, taken once.
+                    let ckpt = learner.checkpoint()?;
+                    if numbered {
+                        ckpt.save(&out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
+                    }
+                    if current {
+                        ckpt.save(&latest)?;
+                    }
+                    if offered {
+                        best.offer(&ckpt)
+                            .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
+                    }
                 }
                 reached.set(progress.reached());
                 Ok(())
