@@ -51,9 +51,11 @@ if ! docker compose version >/dev/null 2>&1; then
   install -m 755 "$work"/cg/compose_go-2.40.3/src/compose/docker-compose ~/.docker/cli-plugins/
 fi
 if ! docker image inspect pofd-base:bookworm >/dev/null 2>&1; then
-  # grep exits 2 when one of the two files is missing (this machine kind has no sources.list).
-  mirror=$({ grep -hoE 'https?://[^ ]+' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list \
-    2>/dev/null || true; } | awk 'NR == 1')
+  # The first mirror apt itself uses: comment lines are skipped (Debian's images name a
+  # snapshot.debian.org URL there, which is not reachable). grep exits 2 when one of the two
+  # files is missing (this machine kind has no sources.list).
+  mirror=$({ grep -hvE '^[[:space:]]*#' /etc/apt/sources.list.d/*.sources /etc/apt/sources.list \
+    2>/dev/null || true; } | { grep -oE 'https?://[^ ]+' || true; } | awk 'NR == 1')
   $sudo debootstrap --variant=minbase bookworm "$work/rootfs" "${mirror:-http://deb.debian.org/debian}" \
     >"$work/debootstrap.log" 2>&1 || { tail -20 "$work/debootstrap.log"; exit 1; }
   $sudo rm -rf "$work"/rootfs/var/lib/apt/lists/* "$work"/rootfs/var/cache/apt/archives/*.deb

@@ -419,33 +419,33 @@ pub fn train(
         &mut weights_tx,
         Hooks {
             on_iteration: &mut |learner, m, _| {
-                // The row first: a checkpoint of iteration k is resumed with the rows up to
-                // k kept, so row k must be on disk before the checkpoint is.
-                progress
-                    .record(learner, m)
-                    .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
-                let due = |every: usize| every > 0 && m.iteration.is_multiple_of(every);
-                let (numbered, current, offered) = (
-                    due(checkpoint_every),
-                    due(latest_every),
-                    due(best::OFFER_EVERY),
-                );
-                if numbered || current || offered {
-                    // One checkpoint serves all three, taken once.
-                    let ckpt = learner.checkpoint()?;
-                    if numbered {
-                        ckpt.save(&out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
+                let result = (|| -> anyhow::Result<()> {
+                    // The row first: a checkpoint of iteration k is resumed with the rows up
+                    // to k kept, so row k must be on disk before the checkpoint is.
+                    progress.record(learner, m)?;
+                    let due = |every: usize| every > 0 && m.iteration.is_multiple_of(every);
+                    let (numbered, current, offered) = (
+                        due(checkpoint_every),
+                        due(latest_every),
+                        due(best::OFFER_EVERY),
+                    );
+                    if numbered || current || offered {
+                        // One checkpoint serves all three, taken once.
+                        let ckpt = learner.checkpoint()?;
+                        if numbered {
+                            ckpt.save(&out.join(format!("iter-{:06}.ckpt", m.iteration)))?;
+                        }
+                        if current {
+                            ckpt.save(&latest)?;
+                        }
+                        if offered {
+                            best.offer(&ckpt)?;
+                        }
                     }
-                    if current {
-                        ckpt.save(&latest)?;
-                    }
-                    if offered {
-                        best.offer(&ckpt)
-                            .map_err(|e| pofd_learner::Error::Config(format!("{e:#}")))?;
-                    }
-                }
-                reached.set(progress.reached());
-                Ok(())
+                    reached.set(progress.reached());
+                    Ok(())
+                })();
+                result.map_err(|e| pofd_learner::Error::Hook(format!("{e:#}")))
             },
             stop: &|| reached.get(),
         },

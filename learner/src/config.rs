@@ -71,14 +71,32 @@ impl std::str::FromStr for Optimizer {
     }
 }
 
-/// How lambda1 moves over the run.
+/// How a weight (lambda1, the entropy bonus) moves over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Lambda1Schedule {
+pub enum Schedule {
     #[default]
     Constant,
-    /// Linear from `lambda1` down to `lambda1_floor` over `decay_steps` env steps.
+    /// Linear from the weight down to its floor over its decay steps (0: the whole run).
     Linear,
+}
+
+impl Schedule {
+    /// The weight after `env_steps` of a run of `run_steps`.
+    fn at(self, start: f64, floor: f64, decay_steps: u64, run_steps: u64, env_steps: u64) -> f64 {
+        match self {
+            Schedule::Constant => start,
+            Schedule::Linear => {
+                let span = if decay_steps == 0 {
+                    run_steps
+                } else {
+                    decay_steps
+                };
+                let left = (1.0 - env_steps as f64 / span as f64).max(0.0);
+                floor + (start - floor) * left
+            }
+        }
+    }
 }
 
 /// The demonstration term of POfD.
@@ -88,7 +106,7 @@ pub struct PofdConfig {
     /// Weight of the shaping reward -log D (the paper's lambda1). The entropy bonus (the
     /// paper's lambda2) is `ppo.ent_coef`.
     pub lambda1: f64,
-    pub schedule: Lambda1Schedule,
+    pub schedule: Schedule,
     pub lambda1_floor: f64,
     /// Env steps over which a linear schedule decays (0: the whole run).
     pub decay_steps: u64,
@@ -98,7 +116,7 @@ impl Default for PofdConfig {
     fn default() -> Self {
         PofdConfig {
             lambda1: 0.1,
-            schedule: Lambda1Schedule::Constant,
+            schedule: Schedule::Constant,
             lambda1_floor: 0.0,
             decay_steps: 0,
         }
@@ -140,6 +158,11 @@ pub struct PpoConfig {
     pub gae_lambda: f64,
     /// Entropy bonus weight (the paper's lambda2).
     pub ent_coef: f64,
+    /// `linear`: the bonus falls to 0 over `ent_decay_steps` env steps (0: the whole run),
+    /// so the noise it keeps up while the shaping term holds the policy near the
+    /// demonstration does not outlast the shaping.
+    pub ent_schedule: Schedule,
+    pub ent_decay_steps: u64,
     pub vf_coef: f64,
     /// Global gradient-norm clip.
     pub max_grad_norm: f64,
@@ -158,6 +181,8 @@ impl Default for PpoConfig {
             gamma: 0.99,
             gae_lambda: 0.95,
             ent_coef: 0.0,
+            ent_schedule: Schedule::Constant,
+            ent_decay_steps: 0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             normalize_advantage: true,
@@ -258,19 +283,25 @@ impl TrainParams {
     pub fn lambda1(&self, env_steps: u64) -> f64 {
         let c = &self.config;
         let d = &c.pofd;
-        match (c.algo, d.schedule) {
-            (Algo::Ppo, _) => 0.0,
-            (Algo::Gail, _) | (_, Lambda1Schedule::Constant) => d.lambda1,
-            (Algo::Pofd, Lambda1Schedule::Linear) => {
-                let span = if d.decay_steps == 0 {
-                    c.steps
-                } else {
-                    d.decay_steps
-                };
-                let left = (1.0 - env_steps as f64 / span as f64).max(0.0);
-                d.lambda1_floor + (d.lambda1 - d.lambda1_floor) * left
-            }
+        match c.algo {
+            Algo::Ppo => 0.0,
+            Algo::Gail => d.lambda1,
+            Algo::Pofd => d.schedule.at(
+                d.lambda1,
+                d.lambda1_floor,
+                d.decay_steps,
+                c.steps,
+                env_steps,
+            ),
         }
+    }
+
+    /// The entropy bonus after `env_steps`.
+    pub fn ent_coef(&self, env_steps: u64) -> f64 {
+        let c = &self.config;
+        let p = &c.ppo;
+        p.ent_schedule
+            .at(p.ent_coef, 0.0, p.ent_decay_steps, c.steps, env_steps)
     }
 }
 
@@ -445,5 +476,28 @@ mod tests {
         assert_eq!(c.clone().check().unwrap().lambda1(20_000), 1.0);
         c.algo = Algo::Ppo;
         assert_eq!(c.check().unwrap().lambda1(0), 0.0);
+    }
+
+    #[test]
+    fn ent_coef_follows_its_schedule() {
+        let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
+        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        assert_eq!((p.ent_coef(0), p.ent_coef(10_000)), (0.01, 0.01));
+        let p = TrainConfig::from_toml(&format!("{toml}ent_schedule = 'linear'\n"))
+            .unwrap()
+            .check()
+            .unwrap();
+        assert!((p.ent_coef(2_500) - 0.0075).abs() < 1e-12);
+        assert_eq!(p.ent_coef(10_000), 0.0);
+        let p = TrainConfig::from_toml(&format!(
+            "{toml}ent_schedule = 'linear'\nent_decay_steps = 4_000\n"
+        ))
+        .unwrap()
+        .check()
+        .unwrap();
+        assert!((p.ent_coef(2_000) - 0.005).abs() < 1e-12);
+        assert_eq!(p.ent_coef(6_000), 0.0);
+        let err = TrainConfig::from_toml("[ppo]\nent_schedule = 'cosine'\n").unwrap_err();
+        assert!(err.to_string().contains("cosine"), "{err}");
     }
 }

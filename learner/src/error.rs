@@ -16,4 +16,7 @@ pub enum Error {
     Serve(String),
     #[error("training diverged: {0}")]
     Diverged(String),
+    /// What the caller's per-iteration hook (metrics, checkpoints) failed with, as it said it.
+    #[error("{0}")]
+    Hook(String),
 }

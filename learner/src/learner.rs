@@ -56,6 +56,9 @@ pub struct IterationMetrics {
     pub dropped_chunks: usize,
     /// The shaping weight this iteration used (0 for ppo).
     pub lambda1: f64,
+    /// The entropy bonus this iteration used (absent from runs older than its schedule).
+    #[serde(default)]
+    pub ent_coef: f64,
     /// The discriminator's update (pofd, gail).
     pub discriminator: Option<DiscriminatorStats>,
 }
@@ -313,7 +316,8 @@ impl Learner {
     /// One iteration of Algorithm 1 on the chunks, then a new policy version.
     pub fn update(&mut self, chunks: &[Chunk]) -> Result<IterationMetrics, Error> {
         let start = Instant::now();
-        let ppo_cfg = self.params.config.ppo.clone();
+        let mut ppo_cfg = self.params.config.ppo.clone();
+        ppo_cfg.ent_coef = self.params.ent_coef(self.env_steps);
         let mut batch = Batch {
             obs_dim: self.params.spec.obs_dim,
             action_dim: self.net.kind.action_dim(),
@@ -446,6 +450,7 @@ impl Learner {
             update_s: start.elapsed().as_secs_f64(),
             dropped_chunks: 0,
             lambda1,
+            ent_coef: ppo_cfg.ent_coef,
             discriminator: d_stats,
         })
     }
@@ -624,6 +629,18 @@ mod tests {
             let d = m.discriminator.expect("a discriminator update");
             assert!(d.loss.is_finite() && m.lambda1 == 0.1, "{algo}: {m:?}");
         }
+    }
+
+    #[test]
+    fn the_entropy_bonus_follows_its_schedule_over_the_iterations() {
+        let mut config = params("ppo").config;
+        config.ppo.ent_coef = 0.01;
+        config.ppo.ent_schedule = crate::config::Schedule::Linear;
+        let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+        let first = learner.update(&[chunk(64, 1.0)]).unwrap();
+        let second = learner.update(&[chunk(64, 1.0)]).unwrap();
+        assert_eq!(first.ent_coef, 0.01);
+        assert!((second.ent_coef - 0.009).abs() < 1e-12, "{second:?}");
     }
 
     #[test]
