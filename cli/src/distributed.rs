@@ -228,7 +228,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
                     }
                     Ok(())
                 });
-                result.map_err(|e| pofd_learner::Error::Hook(format!("{e:#}")))
+                result.map_err(pofd_learner::Error::hook)
             },
             stop: &stopping,
         },

@@ -445,7 +445,7 @@ pub fn train(
                     reached.set(progress.reached());
                     Ok(())
                 })();
-                result.map_err(|e| pofd_learner::Error::Hook(format!("{e:#}")))
+                result.map_err(pofd_learner::Error::hook)
             },
             stop: &|| reached.get(),
         },

@@ -159,8 +159,8 @@ pub struct PpoConfig {
     /// Entropy bonus weight (the paper's lambda2).
     pub ent_coef: f64,
     /// `linear`: the bonus falls to 0 over `ent_decay_steps` env steps (0: the whole run),
-    /// so the noise it keeps up while the shaping term holds the policy near the
-    /// demonstration does not outlast the shaping.
+    /// for a bonus meant to end with the shaping term (no preset uses it: on HalfCheetah it
+    /// measured no better than a constant one).
     pub ent_schedule: Schedule,
     pub ent_decay_steps: u64,
     pub vf_coef: f64,

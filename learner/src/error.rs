@@ -20,3 +20,10 @@ pub enum Error {
     #[error("{0}")]
     Hook(String),
 }
+
+impl Error {
+    /// A hook's failure, with its chain of causes (`{:#}`, as anyhow prints one).
+    pub fn hook(e: impl std::fmt::Display) -> Error {
+        Error::Hook(format!("{e:#}"))
+    }
+}
