@@ -77,22 +77,31 @@ impl std::str::FromStr for Optimizer {
 pub enum Schedule {
     #[default]
     Constant,
-    /// Linear from the weight down to its floor over its decay steps (0: the whole run).
+    /// Linear from the weight down to its floor over its decay steps (0: the rest of the
+    /// run), once its decay has started.
     Linear,
+}
+
+/// When a linear schedule decays: from env step `start`, over `steps` (0: to the run's end).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Decay {
+    start: u64,
+    steps: u64,
 }
 
 impl Schedule {
     /// The weight after `env_steps` of a run of `run_steps`.
-    fn at(self, start: f64, floor: f64, decay_steps: u64, run_steps: u64, env_steps: u64) -> f64 {
+    fn at(self, start: f64, floor: f64, decay: Decay, run_steps: u64, env_steps: u64) -> f64 {
         match self {
             Schedule::Constant => start,
             Schedule::Linear => {
-                let span = if decay_steps == 0 {
-                    run_steps
+                let span = if decay.steps == 0 {
+                    run_steps.saturating_sub(decay.start).max(1)
                 } else {
-                    decay_steps
+                    decay.steps
                 };
-                let left = (1.0 - env_steps as f64 / span as f64).max(0.0);
+                let into = env_steps.saturating_sub(decay.start);
+                let left = (1.0 - into as f64 / span as f64).max(0.0);
                 floor + (start - floor) * left
             }
         }
@@ -108,7 +117,10 @@ pub struct PofdConfig {
     pub lambda1: f64,
     pub schedule: Schedule,
     pub lambda1_floor: f64,
-    /// Env steps over which a linear schedule decays (0: the whole run).
+    /// Env steps a linear schedule holds lambda1 before its decay starts: a run shorter than
+    /// this is the constant schedule's.
+    pub decay_start: u64,
+    /// Env steps over which a linear schedule decays (0: the rest of the run).
     pub decay_steps: u64,
 }
 
@@ -118,6 +130,7 @@ impl Default for PofdConfig {
             lambda1: 0.1,
             schedule: Schedule::Constant,
             lambda1_floor: 0.0,
+            decay_start: 0,
             decay_steps: 0,
         }
     }
@@ -289,7 +302,10 @@ impl TrainParams {
             Algo::Pofd => d.schedule.at(
                 d.lambda1,
                 d.lambda1_floor,
-                d.decay_steps,
+                Decay {
+                    start: d.decay_start,
+                    steps: d.decay_steps,
+                },
                 c.steps,
                 env_steps,
             ),
@@ -300,8 +316,12 @@ impl TrainParams {
     pub fn ent_coef(&self, env_steps: u64) -> f64 {
         let c = &self.config;
         let p = &c.ppo;
+        let decay = Decay {
+            start: 0,
+            steps: p.ent_decay_steps,
+        };
         p.ent_schedule
-            .at(p.ent_coef, 0.0, p.ent_decay_steps, c.steps, env_steps)
+            .at(p.ent_coef, 0.0, decay, c.steps, env_steps)
     }
 }
 
@@ -370,6 +390,13 @@ impl TrainConfig {
             return bad(format!(
                 "pofd.lambda1_floor must be in [0, pofd.lambda1 = {}], got {}",
                 d.lambda1, d.lambda1_floor
+            ));
+        }
+        if d.schedule == Schedule::Linear && d.decay_steps == 0 && d.decay_start >= self.steps {
+            return bad(format!(
+                "pofd.decay_start ({}) must be below steps ({}) when pofd.decay_steps is 0 \
+                 (the decay would take the rest of a run that ends before it starts)",
+                d.decay_start, self.steps
             ));
         }
         if self.algo.uses_discriminator() {
@@ -476,6 +503,28 @@ mod tests {
         assert_eq!(c.clone().check().unwrap().lambda1(20_000), 1.0);
         c.algo = Algo::Ppo;
         assert_eq!(c.check().unwrap().lambda1(0), 0.0);
+    }
+
+    #[test]
+    fn lambda1_holds_until_its_decay_starts() {
+        let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
+                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\ndecay_start = 4_000\n";
+        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        assert_eq!((p.lambda1(0), p.lambda1(4_000)), (1.0, 1.0));
+        assert!((p.lambda1(7_000) - 0.5).abs() < 1e-12);
+        assert_eq!(p.lambda1(10_000), 0.0);
+        let p = TrainConfig::from_toml(&format!("{toml}decay_steps = 2_000\n"))
+            .unwrap()
+            .check()
+            .unwrap();
+        assert!((p.lambda1(5_000) - 0.5).abs() < 1e-12);
+        assert_eq!(p.lambda1(6_000), 0.0);
+        let err = TrainConfig::from_toml(&toml.replace("4_000", "10_000"))
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("pofd.decay_start"), "{err}");
     }
 
     #[test]
