@@ -8,9 +8,10 @@
 //! DIR/ENV/METHOD/seedS/ (a training directory, resumed from its latest.ckpt when
 //! interrupted) and DIR/ENV/METHOD/seedS/result.json once evaluated: a run with a result is
 //! never redone, so the table can be built across several sittings. Each run holds its
-//! directory's lock while it trains, and a run held by another process is left to it (its
-//! env's demonstrator is waited for), so several `pofd reproduce` over the same envs share
-//! the runs out between them.
+//! directory's lock while it trains, and a run held by another process is left to it until
+//! this one's own runs are done, then waited for (its env's demonstrator is waited for at
+//! once), so several `pofd reproduce` over the same envs share the runs out between them and
+//! each writes the whole table.
 
 use std::path::{Path, PathBuf};
 
@@ -354,9 +355,30 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
 /// [`demonstration`], waiting while another process trains the demonstrator: every run of
 /// the env needs its demonstration, and that process will have made it.
 fn demonstration_once_free(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBuf, f64)> {
-    let mut said = quiet;
+    once_free(
+        || demonstration(task, dir, quiet),
+        |lock| {
+            if !quiet {
+                eprintln!(
+                    "reproduce: {}: waiting for the process that trains the demonstrator (it \
+                     holds {})",
+                    task.env,
+                    lock.display()
+                );
+            }
+        },
+    )
+}
+
+/// `attempt` again every 2 s while another process holds its run's lock (`waiting` is told
+/// which lock, once); then its own result, whatever it is.
+fn once_free<T>(
+    attempt: impl Fn() -> anyhow::Result<T>,
+    waiting: impl FnOnce(&Path),
+) -> anyhow::Result<T> {
+    let mut waiting = Some(waiting);
     loop {
-        let done = demonstration(task, dir, quiet);
+        let done = attempt();
         let Some(in_use) = done
             .as_ref()
             .err()
@@ -364,17 +386,16 @@ fn demonstration_once_free(task: &Task, dir: &Path, quiet: bool) -> anyhow::Resu
         else {
             return done;
         };
-        if !said {
-            eprintln!(
-                "reproduce: {}: waiting for the process that trains the demonstrator (it \
-                 holds {})",
-                task.env,
-                in_use.lock.display()
-            );
-            said = true;
+        if let Some(tell) = waiting.take() {
+            tell(&in_use.lock);
         }
         std::thread::sleep(std::time::Duration::from_secs(2));
     }
+}
+
+/// DIR/ENV/METHOD/seedS.
+fn run_dir(env_dir: &Path, method: Method, seed: u64) -> PathBuf {
+    env_dir.join(method.name()).join(format!("seed{seed}"))
 }
 
 fn method_config(
@@ -566,36 +587,80 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let (mut rows, mut runs) = (Vec::new(), Vec::new());
-    let (mut failures, mut elsewhere) = (Vec::new(), Vec::new());
+    // First every run no other process holds; then, once those are done, the ones another
+    // process held, waited for (and trained here if that process ended without them), so
+    // that each process's table is whole, whichever of several sharing the runs ends last.
+    let mut failures = Vec::new();
+    let mut envs = Vec::new();
     for task in tasks {
         let dir = args.out.join(task.key);
         std::fs::create_dir_all(&dir)?;
         let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
-        let mut results = Vec::new();
-        let mut run_dirs = Vec::new();
+        let (mut results, mut left) = (Vec::new(), Vec::new());
         for &method in &methods {
             for seed in 0..args.seeds {
-                let run_dir = dir.join(method.name()).join(format!("seed{seed}"));
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
-                // still make the table, and the next sitting tries it again. A run that
-                // another process is training is left to it, so that several processes
-                // over the same envs share out the runs.
-                match run_one(task, method, seed, &demo, &run_dir, args) {
+                // still make the table, and the next sitting tries it again.
+                match run_one(
+                    task,
+                    method,
+                    seed,
+                    &demo,
+                    &run_dir(&dir, method, seed),
+                    args,
+                ) {
                     Ok(r) => results.push(r),
                     Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
                         if !args.quiet {
                             eprintln!("reproduce: another process is training it; left to it");
                         }
-                        elsewhere.push(format!("{e:#}"))
+                        left.push((method, seed));
                     }
                     Err(e) => failures.push(format!("{e:#}")),
                 }
-                if run_dir.join("metrics.jsonl").exists() {
-                    run_dirs.push(run_dir);
-                }
             }
         }
+        envs.push((task, dir, demo, demo_return, results, left));
+    }
+    let (mut rows, mut runs) = (Vec::new(), Vec::new());
+    for (task, dir, demo, demo_return, mut results, left) in envs {
+        for (method, seed) in left {
+            match once_free(
+                || {
+                    run_one(
+                        task,
+                        method,
+                        seed,
+                        &demo,
+                        &run_dir(&dir, method, seed),
+                        args,
+                    )
+                },
+                |lock| {
+                    if !args.quiet {
+                        eprintln!(
+                            "reproduce: {} {} seed {seed}: waiting for the process that trains \
+                             it (it holds {})",
+                            task.env,
+                            method.name(),
+                            lock.display()
+                        );
+                    }
+                },
+            ) {
+                Ok(r) => results.push(r),
+                Err(e) => failures.push(format!("{e:#}")),
+            }
+        }
+        results.sort_by_key(|r| {
+            let method = Method::ALL.iter().position(|m| m.name() == r.method);
+            (method, r.seed)
+        });
+        let run_dirs = methods
+            .iter()
+            .flat_map(|m| (0..args.seeds).map(|seed| run_dir(&dir, *m, seed)))
+            .filter(|d| d.join("metrics.jsonl").exists())
+            .collect();
         plot::run(&plot::PlotArgs::of(
             run_dirs,
             dir.join("learning-curves.png"),
@@ -629,11 +694,6 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         runs.join("\n")
     );
     let table = table
-        + &listed(
-            "Runs that another process is training (left out; run this again once it has \
-             finished)",
-            &elsewhere,
-        )
         + &listed(
             "Runs that failed (left out of the means; the next sitting retries them)",
             &failures,

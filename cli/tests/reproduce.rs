@@ -1,7 +1,7 @@
 //! `pofd reproduce`, small: one env, one seed, a short budget. It makes the demonstration,
 //! trains and evaluates every method, writes the table and the PNG; a run killed in the
 //! middle resumes from its latest checkpoint (its metrics continue, one row per iteration),
-//! a finished run is not redone, and a run another process holds is left to it.
+//! a finished run is not redone, and a run another process holds is left to it, then waited for.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -136,15 +136,36 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(result.exists());
     assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
 
-    // A run that another process is training (it holds the run's lock) is left to it: the
-    // command succeeds with the other runs (the expert's new) and says which one it left.
+    // A run that another process is training (it holds the run's lock) is left to it while
+    // this one does its own (the expert's, new), then waited for: when the holder ends
+    // without finishing it, this process trains it, and its table is whole.
     let gail = dir.join("cartpole/gail/seed0");
     std::fs::create_dir_all(&gail).unwrap();
     let lock = std::fs::File::create(gail.join("run.lock")).unwrap();
     lock.try_lock().unwrap();
-    let shared = reproduce(out, "expert,ppo-sparse,gail,pofd")
-        .output()
+    let mut sharing = reproduce(out, "expert,ppo-sparse,gail,pofd")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
+    let expert_done = dir.join("cartpole/expert/seed0/result.json");
+    while !expert_done.exists() {
+        assert!(
+            sharing.try_wait().unwrap().is_none(),
+            "it ended before the expert"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(
+        sharing.try_wait().unwrap().is_none(),
+        "it did not wait for the held run"
+    );
+    assert!(
+        !gail.join("metrics.jsonl").exists(),
+        "it trained a held run"
+    );
+    drop(lock);
+    let shared = sharing.wait_with_output().unwrap();
     assert!(
         shared.status.success(),
         "{}",
@@ -152,12 +173,9 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     );
     let left = std::fs::read_to_string(dir.join("table.md")).unwrap();
     assert!(
-        left.contains("Runs that another process is training")
-            && left.contains("cartpole/gail/seed0 is in use"),
+        left.contains("| CartPole-v1 | pofd | 0 |") && left.contains("| CartPole-v1 | gail | 0 |"),
         "{left}"
     );
-    assert!(left.contains("| CartPole-v1 | pofd | 0 |") && !left.contains("| gail | 0 |"));
-    assert!(!gail.join("metrics.jsonl").exists(), "nothing was trained");
     // The dense expert is scored on the sparse reward too.
     let expert = left
         .lines()
@@ -165,7 +183,6 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         .unwrap();
     let sparse: f64 = expert.split(" | ").nth(4).unwrap().parse().unwrap();
     assert!((0.0..=1.0).contains(&sparse), "{expert}");
-    drop(lock);
 
     // Another budget is another run: the finished one is not passed off as it.
     let refused = reproduce_with_budget(out, "pofd", "50000")
