@@ -446,15 +446,16 @@ fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
     Ok((steps, wall))
 }
 
-/// Trains and evaluates one run unless it already has a result.
+/// Trains and evaluates one run (its directory under `env_dir`) unless it already has a result.
 fn run_one(
     task: &Task,
     method: Method,
     seed: u64,
     demo: &Path,
-    dir: &Path,
+    env_dir: &Path,
     args: &ReproduceArgs,
 ) -> anyhow::Result<RunResult> {
+    let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
     let config = method_config(task, method, seed, demo, args)?;
     if let Ok(text) = std::fs::read_to_string(&result_path) {
@@ -601,14 +602,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             for seed in 0..args.seeds {
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
                 // still make the table, and the next sitting tries it again.
-                match run_one(
-                    task,
-                    method,
-                    seed,
-                    &demo,
-                    &run_dir(&dir, method, seed),
-                    args,
-                ) {
+                match run_one(task, method, seed, &demo, &dir, args) {
                     Ok(r) => results.push(r),
                     Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
                         if !args.quiet {
@@ -626,16 +620,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     for (task, dir, demo, demo_return, mut results, left) in envs {
         for (method, seed) in left {
             match once_free(
-                || {
-                    run_one(
-                        task,
-                        method,
-                        seed,
-                        &demo,
-                        &run_dir(&dir, method, seed),
-                        args,
-                    )
-                },
+                || run_one(task, method, seed, &demo, &dir, args),
                 |lock| {
                     if !args.quiet {
                         eprintln!(
