@@ -169,11 +169,12 @@ const TASKS: [Task; 8] = [
         dense_preset: "humanoid",
         sparse_preset: "humanoid-sparse",
         demonstrator_stop: 2800.0,
-        // Our dense PPO stays near 500-560 (the humanoid preset's notes), so the demonstrator
-        // uses its whole budget and the band takes what it reaches, short of the paper's.
-        demonstrator_budget: None,
+        // The humanoid preset's mean training return is 830 at its 1M and 2292 at 3M (seed
+        // 0, the demonstrator's), so it gets 3M, as Walker2d's. If it ends short of 2800, its
+        // last policy still samples the band: 7 tries gave a 2896 episode.
+        demonstrator_budget: Some(3_000_000),
         demo_band: ReturnBand {
-            low: 400.0,
+            low: 2600.0,
             high: 2900.0,
         },
         demo_episodes: 1,
@@ -718,4 +719,30 @@ fn command_line(args: &ReproduceArgs) -> String {
     }
     parts.push(format!("--out {}", args.out.display()));
     parts.join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// METHOD.md's demonstration: close to the paper's demo column, never above its expert.
+    /// Reacher is left out: its paper columns are sparse returns, its band a dense one.
+    #[test]
+    fn every_demonstration_band_holds_its_stop_return_below_the_papers_expert() {
+        for task in TASKS.iter().filter(|t| !t.report_sparse) {
+            let band = task.demo_band;
+            let expert: f64 = task.paper[1].parse().unwrap();
+            assert!(
+                band.low <= task.demonstrator_stop && task.demonstrator_stop <= band.high,
+                "{}: stop {} outside {band:?}",
+                task.env,
+                task.demonstrator_stop
+            );
+            assert!(
+                band.high < expert,
+                "{}: {band:?} reaches the expert",
+                task.env
+            );
+        }
+    }
 }

@@ -259,14 +259,14 @@ fn every_embedded_preset_is_a_valid_config() {
     }
     for preset in &names {
         let dir = std::env::temp_dir().join(format!("pofd-preset-{preset}-{}", std::process::id()));
-        // One iteration's worth of steps (halfcheetah-sparse's 4096, the largest batch of
-        // the presets) runs the whole path, preset and builtin demonstrations included.
+        // One iteration's worth of steps (humanoid's 8192, the largest batch of the presets)
+        // runs the whole path, preset and builtin demonstrations included.
         let o = pofd(&[
             "train",
             "--preset",
             preset,
             "--steps",
-            "4096",
+            "8192",
             "--out",
             dir.to_str().unwrap(),
             "--quiet",
