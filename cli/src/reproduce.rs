@@ -170,8 +170,9 @@ const TASKS: [Task; 8] = [
         sparse_preset: "humanoid-sparse",
         demonstrator_stop: 2800.0,
         // The humanoid preset's mean training return is 830 at its 1M and 2292 at 3M (seed
-        // 0, the demonstrator's), so it gets 3M, as Walker2d's. If it ends short of 2800, its
-        // last policy still samples the band: 7 tries gave a 2896 episode.
+        // 0, the demonstrator's), so it gets 3M, as Walker2d's: it stopped at 2.65M and
+        // recorded a 2666 episode. Had it ended short of 2800, its last policy would still
+        // sample the band (7 tries gave a 2896 episode at 3M).
         demonstrator_budget: Some(3_000_000),
         demo_band: ReturnBand {
             low: 2600.0,
