@@ -176,6 +176,9 @@ pub struct PpoConfig {
     /// measured no better than a constant one).
     pub ent_schedule: Schedule,
     pub ent_decay_steps: u64,
+    /// Env steps before which the bonus is 0, and from which a linear one decays: a bonus
+    /// for the sparse reward's phase alone, once lambda1's decay has ended.
+    pub ent_start: u64,
     pub vf_coef: f64,
     /// Global gradient-norm clip.
     pub max_grad_norm: f64,
@@ -196,6 +199,7 @@ impl Default for PpoConfig {
             ent_coef: 0.0,
             ent_schedule: Schedule::Constant,
             ent_decay_steps: 0,
+            ent_start: 0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             normalize_advantage: true,
@@ -316,8 +320,11 @@ impl TrainParams {
     pub fn ent_coef(&self, env_steps: u64) -> f64 {
         let c = &self.config;
         let p = &c.ppo;
+        if env_steps < p.ent_start {
+            return 0.0;
+        }
         let decay = Decay {
-            start: 0,
+            start: p.ent_start,
             steps: p.ent_decay_steps,
         };
         p.ent_schedule
@@ -546,6 +553,19 @@ mod tests {
         .unwrap();
         assert!((p.ent_coef(2_000) - 0.005).abs() < 1e-12);
         assert_eq!(p.ent_coef(6_000), 0.0);
+        let p = TrainConfig::from_toml(&format!("{toml}ent_start = 4_000\n"))
+            .unwrap()
+            .check()
+            .unwrap();
+        assert_eq!((p.ent_coef(3_999), p.ent_coef(4_000)), (0.0, 0.01));
+        let p = TrainConfig::from_toml(&format!(
+            "{toml}ent_schedule = 'linear'\nent_start = 4_000\n"
+        ))
+        .unwrap()
+        .check()
+        .unwrap();
+        assert!((p.ent_coef(7_000) - 0.005).abs() < 1e-12);
+        assert_eq!(p.ent_coef(10_000), 0.0);
         let err = TrainConfig::from_toml("[ppo]\nent_schedule = 'cosine'\n").unwrap_err();
         assert!(err.to_string().contains("cosine"), "{err}");
     }
