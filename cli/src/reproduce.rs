@@ -448,6 +448,27 @@ fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
     Ok((steps, wall))
 }
 
+/// The result of the run in `dir` when it has one, for `config` only: a changed preset or
+/// flag is a new run, refused until its directory is removed.
+fn finished(dir: &Path, config: &TrainConfig) -> anyhow::Result<Option<RunResult>> {
+    let result_path = dir.join("result.json");
+    let Ok(text) = std::fs::read_to_string(&result_path) else {
+        return Ok(None);
+    };
+    let trained = std::fs::read_to_string(dir.join("config.toml"))
+        .ok()
+        .and_then(|t| TrainConfig::from_toml(&t).ok());
+    anyhow::ensure!(
+        trained.as_ref() == Some(config),
+        "{} was trained with another configuration than this command gives (a changed \
+         preset, --budget or --optimizer); remove the directory to redo it",
+        dir.display()
+    );
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: remove it to redo the run", result_path.display()))
+}
+
 /// Trains and evaluates one run (its directory under `env_dir`) unless it already has a result.
 fn run_one(
     task: &Task,
@@ -460,33 +481,25 @@ fn run_one(
     let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
     let config = method_config(task, method, seed, demo, args)?;
-    if let Ok(text) = std::fs::read_to_string(&result_path) {
-        // A result stands for its configuration only: a changed preset or flag is a new run.
-        let trained = std::fs::read_to_string(dir.join("config.toml"))
-            .ok()
-            .and_then(|t| TrainConfig::from_toml(&t).ok());
-        anyhow::ensure!(
-            trained.as_ref() == Some(&config),
-            "{} was trained with another configuration than this command gives (a changed \
-             preset, --budget or --optimizer); remove the directory to redo it",
-            dir.display()
-        );
-        return serde_json::from_str(&text)
-            .with_context(|| format!("{}: remove it to redo the run", result_path.display()));
+    if let Some(done) = finished(dir, &config)? {
+        return Ok(done);
     }
     if !args.quiet {
         eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
     }
     let final_path = dir.join("final.ckpt");
     // final.ckpt is written once training is over: then only the evaluation is left.
-    let mut ckpt = match Checkpoint::load(&final_path) {
-        Ok(c) if c.meta.config == config => c,
-        _ => {
-            train::train(config, dir, args.quiet, None, true)
-                .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
-            Checkpoint::load(&final_path)?
-        }
-    };
+    if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config) {
+        train::train(config.clone(), dir, args.quiet, None, true)
+            .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+    }
+    // The evaluation is one process's too (two would spend the same minutes twice), and
+    // another may have finished it between this one's first look and its lock.
+    let _evaluating = train::lock_run_dir(dir)?;
+    if let Some(done) = finished(dir, &config)? {
+        return Ok(done);
+    }
+    let mut ckpt = Checkpoint::load(&final_path)?;
     if ckpt.meta.config.sparse.is_none() {
         // The dense expert is scored on the sparse reward too, for its line beside the
         // others' (the env is the same; the sparse spec only adds the column).
@@ -608,7 +621,9 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
                     Ok(r) => results.push(r),
                     Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
                         if !args.quiet {
-                            eprintln!("reproduce: another process is training it; left to it");
+                            eprintln!(
+                                "reproduce: another process is training or evaluating it; left to it"
+                            );
                         }
                         left.push((method, seed));
                     }
@@ -627,7 +642,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
                     if !args.quiet {
                         eprintln!(
                             "reproduce: {} {} seed {seed}: waiting for the process that trains \
-                             it (it holds {})",
+                             or evaluates it (it holds {})",
                             task.env,
                             method.name(),
                             lock.display()

@@ -297,10 +297,10 @@ impl std::fmt::Display for RunInUse {
 impl std::error::Error for RunInUse {}
 
 /// Holds `DIR/run.lock` (an advisory lock the OS drops when the process ends, however it
-/// ends) while a run writes its directory: two processes on one run directory (two `pofd
-/// reproduce` over the same env, a `--resume` started twice) would interleave their metrics
-/// and checkpoints.
-fn lock_run_dir(out: &Path) -> anyhow::Result<std::fs::File> {
+/// ends) while a run writes its directory (its training, and `pofd reproduce`'s evaluation of
+/// it): two processes on one run directory (two `pofd reproduce` over the same env, a
+/// `--resume` started twice) would interleave their metrics and checkpoints.
+pub fn lock_run_dir(out: &Path) -> anyhow::Result<std::fs::File> {
     let path = out.join("run.lock");
     let file = std::fs::File::create(&path)
         .with_context(|| format!("cannot create {}", path.display()))?;

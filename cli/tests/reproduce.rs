@@ -128,11 +128,17 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         table
     );
 
-    // A trained run whose evaluation is missing is evaluated again, not retrained.
+    // A trained run whose evaluation is missing is evaluated again, not retrained, and not
+    // while another process holds the run (it is evaluating it).
     let trained_at = stamp(&run.join("final.ckpt"));
     std::fs::remove_file(&result).unwrap();
-    let fourth = reproduce(out, "ppo-sparse,pofd").output().unwrap();
-    assert!(fourth.status.success());
+    let evaluating = std::fs::File::create(run.join("run.lock")).unwrap();
+    evaluating.try_lock().unwrap();
+    let fourth = reproduce(out, "ppo-sparse,pofd").spawn().unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(!result.exists(), "it evaluated a held run");
+    drop(evaluating);
+    assert!(fourth.wait_with_output().unwrap().status.success());
     assert!(result.exists());
     assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
 
