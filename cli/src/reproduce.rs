@@ -484,20 +484,28 @@ fn run_one(
     if let Some(done) = finished(dir, &config)? {
         return Ok(done);
     }
+    // The run is one process's, its evaluation too (two would spend the same minutes twice):
+    // a run another process holds is left to it before anything is said about it, so a
+    // process waiting for it does not announce it at every try.
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut _held = Some(train::lock_run_dir(dir)?);
+    // Another process may have finished it between the first look and the lock.
+    if let Some(done) = finished(dir, &config)? {
+        return Ok(done);
+    }
     if !args.quiet {
         eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
     }
     let final_path = dir.join("final.ckpt");
     // final.ckpt is written once training is over: then only the evaluation is left.
     if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config) {
+        _held = None; // train takes the lock itself
         train::train(config.clone(), dir, args.quiet, None, true)
             .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
-    }
-    // The evaluation is one process's too (two would spend the same minutes twice), and
-    // another may have finished it between this one's first look and its lock.
-    let _evaluating = train::lock_run_dir(dir)?;
-    if let Some(done) = finished(dir, &config)? {
-        return Ok(done);
+        _held = Some(train::lock_run_dir(dir)?);
+        if let Some(done) = finished(dir, &config)? {
+            return Ok(done);
+        }
     }
     let mut ckpt = Checkpoint::load(&final_path)?;
     if ckpt.meta.config.sparse.is_none() {
