@@ -536,34 +536,24 @@ mod tests {
 
     #[test]
     fn ent_coef_follows_its_schedule() {
-        let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
-        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        let params = |extra: &str| {
+            let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
+            TrainConfig::from_toml(&format!("{toml}{extra}"))
+                .unwrap()
+                .check()
+                .unwrap()
+        };
+        let p = params("");
         assert_eq!((p.ent_coef(0), p.ent_coef(10_000)), (0.01, 0.01));
-        let p = TrainConfig::from_toml(&format!("{toml}ent_schedule = 'linear'\n"))
-            .unwrap()
-            .check()
-            .unwrap();
+        let p = params("ent_schedule = 'linear'\n");
         assert!((p.ent_coef(2_500) - 0.0075).abs() < 1e-12);
         assert_eq!(p.ent_coef(10_000), 0.0);
-        let p = TrainConfig::from_toml(&format!(
-            "{toml}ent_schedule = 'linear'\nent_decay_steps = 4_000\n"
-        ))
-        .unwrap()
-        .check()
-        .unwrap();
+        let p = params("ent_schedule = 'linear'\nent_decay_steps = 4_000\n");
         assert!((p.ent_coef(2_000) - 0.005).abs() < 1e-12);
         assert_eq!(p.ent_coef(6_000), 0.0);
-        let p = TrainConfig::from_toml(&format!("{toml}ent_start = 4_000\n"))
-            .unwrap()
-            .check()
-            .unwrap();
+        let p = params("ent_start = 4_000\n");
         assert_eq!((p.ent_coef(3_999), p.ent_coef(4_000)), (0.0, 0.01));
-        let p = TrainConfig::from_toml(&format!(
-            "{toml}ent_schedule = 'linear'\nent_start = 4_000\n"
-        ))
-        .unwrap()
-        .check()
-        .unwrap();
+        let p = params("ent_schedule = 'linear'\nent_start = 4_000\n");
         assert!((p.ent_coef(7_000) - 0.005).abs() < 1e-12);
         assert_eq!(p.ent_coef(10_000), 0.0);
         let err = TrainConfig::from_toml("[ppo]\nent_schedule = 'cosine'\n").unwrap_err();
