@@ -8,7 +8,6 @@
 use std::time::{Duration, Instant};
 
 use pofd_core::EnvSpec;
-use pofd_core::policy::Agent;
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire::{self, ChunkHeader};
 use pofd_transport::{ChunkTx, WeightsRx};
@@ -47,7 +46,7 @@ pub fn run(
     stop: &dyn Fn() -> bool,
 ) -> Result<ActorStats, Error> {
     let mut stats = ActorStats::default();
-    let mut current: Option<(Agent, PolicyWeights)> = None;
+    let mut current: Option<PolicyWeights> = None;
     // Chunks sent with the current weights. Every weights message restarts the count, also
     // one not newer than the last: the learner restarted from a checkpoint and waits for
     // chunks of that version.
@@ -58,7 +57,7 @@ pub fn run(
                 Ok(w) => {
                     stats.newest_version = w.version;
                     sent_with_current = 0;
-                    current = Some((w.to_agent(), w));
+                    current = Some(w);
                 }
                 Err(_) => stats.bad_weights += 1,
             }
@@ -68,9 +67,9 @@ pub fn run(
             std::thread::sleep(Duration::from_millis(1));
             continue;
         }
-        let (agent, weights) = current.as_ref().expect("ready implies weights");
+        let weights = current.as_ref().expect("ready implies weights");
         let chunk = rollout.collect(
-            agent,
+            &weights.agent,
             &weights.normalizer,
             weights.version,
             opts.rollout_steps,

@@ -70,7 +70,7 @@ pub fn evaluate(ckpt: &Checkpoint, args: &EvalArgs) -> anyhow::Result<Evaluation
     let spec = pofd_core::env::spec(&config.env)?;
     let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
     weights.check_env(spec)?;
-    let agent = weights.to_agent();
+    let agent = &weights.agent;
     let sparse = sparse_spec(config)?;
     let envs = args.envs.min(args.episodes);
     let mut venv = VecEnv::new(&config.env, sparse.as_ref(), envs)?;

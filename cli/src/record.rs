@@ -79,7 +79,7 @@ pub fn record(
     let spec = pofd_core::env::spec(&config.env)?;
     let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
     weights.check_env(spec)?;
-    let agent = weights.to_agent();
+    let agent = &weights.agent;
     // The paper's sparse reward rides along, so the demo also carries its sparse return.
     let sparse = sparse_spec(config)?.or_else(|| SparseSpec::paper_default(&config.env));
     let mut venv = VecEnv::new(&config.env, sparse.as_ref(), 1)?;

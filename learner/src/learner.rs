@@ -494,13 +494,14 @@ impl Learner {
         }
         let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
         weights.check_env(learner.params.spec)?;
-        if weights.hidden != learner.params.config.policy.hidden {
+        if weights.agent.hidden() != learner.params.config.policy.hidden {
             return Err(Error::Config(format!(
                 "the checkpoint's policy has hidden layers {:?}, the config {:?}",
-                weights.hidden, learner.params.config.policy.hidden
+                weights.agent.hidden(),
+                learner.params.config.policy.hidden
             )));
         }
-        learner.net = weights.to_agent();
+        learner.net = weights.agent;
         // Files older than format 3 hold no Adam state this learner can read.
         if !ckpt.optimizer.is_empty() {
             learner.optimizer = Adam::from_bytes(&ckpt.optimizer, learner.optimized_len())?;

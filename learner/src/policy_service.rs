@@ -181,7 +181,7 @@ impl PolicyService for PolicyServer {
                 match &*slot {
                     Some((v, a)) if *v == version => a.clone(),
                     _ => {
-                        let a = Arc::new(snapshot.weights.to_agent());
+                        let a = Arc::new(snapshot.weights.agent.clone());
                         *slot = Some((version, a.clone()));
                         a
                     }

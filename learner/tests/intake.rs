@@ -70,7 +70,7 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     let collect = |rollout: &mut Rollout, learner: &Learner, version: u64| -> Chunk {
         let w = learner.weights();
         rollout
-            .collect(&w.to_agent(), &w.normalizer, version, 32)
+            .collect(&w.agent, &w.normalizer, version, 32)
             .unwrap()
     };
     let mut rx = ShmChunkRx::open(&run).unwrap();

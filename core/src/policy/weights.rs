@@ -16,15 +16,12 @@ use crate::normalizer::ObsNormalizer;
 const MAGIC: &[u8; 5] = b"POFDW";
 pub const FORMAT: u16 = 1;
 
-/// Agent parameters, flat, with everything needed to rebuild it.
+/// An agent, its observation normaliser and the learner's policy version they are.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PolicyWeights {
     /// The learner's policy version these weights are.
     pub version: u64,
-    pub kind: ActionKind,
-    pub obs_dim: usize,
-    pub hidden: Vec<usize>,
-    pub params: Vec<f32>,
+    pub agent: Agent,
     pub normalizer: ObsNormalizer,
 }
 
@@ -38,36 +35,29 @@ impl PolicyWeights {
     pub fn from_agent(agent: &Agent, normalizer: &ObsNormalizer, version: u64) -> PolicyWeights {
         PolicyWeights {
             version,
-            kind: agent.kind,
-            obs_dim: agent.obs_dim,
-            hidden: agent.hidden().to_vec(),
-            params: agent.params.clone(),
+            agent: agent.clone(),
             normalizer: normalizer.clone(),
         }
     }
 
-    /// The agent these weights are.
-    pub fn to_agent(&self) -> Agent {
-        Agent::from_params(self.kind, self.obs_dim, &self.hidden, self.params.clone())
-    }
-
     /// Checks that these weights fit an env's spaces.
     pub fn check_env(&self, spec: &EnvSpec) -> Result<(), Error> {
-        let kind = ActionKind::of(spec);
-        if self.obs_dim != spec.obs_dim || self.kind != kind {
+        let (kind, agent) = (ActionKind::of(spec), &self.agent);
+        if agent.obs_dim != spec.obs_dim || agent.kind != kind {
             return Err(Error::Weights(format!(
                 "the policy was made for observations of {} and actions {:?}; {} has {} and {:?}",
-                self.obs_dim, self.kind, spec.id, spec.obs_dim, kind
+                agent.obs_dim, agent.kind, spec.id, spec.obs_dim, kind
             )));
         }
         Ok(())
     }
 
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut b = Vec::with_capacity(64 + 4 * self.params.len() + 16 * self.obs_dim);
+        let agent = &self.agent;
+        let mut b = Vec::with_capacity(64 + 4 * agent.params.len() + 16 * agent.obs_dim);
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&FORMAT.to_le_bytes());
-        let (tag, out, low, high) = match self.kind {
+        let (tag, out, low, high) = match agent.kind {
             ActionKind::Discrete { n } => (0u8, n, 0.0, 0.0),
             ActionKind::Gaussian { dim, low, high } => (1u8, dim, low, high),
         };
@@ -75,14 +65,14 @@ impl PolicyWeights {
         b.extend_from_slice(&(out as u32).to_le_bytes());
         b.extend_from_slice(&low.to_le_bytes());
         b.extend_from_slice(&high.to_le_bytes());
-        b.extend_from_slice(&(self.obs_dim as u32).to_le_bytes());
-        b.extend_from_slice(&(self.hidden.len() as u32).to_le_bytes());
-        for h in &self.hidden {
+        b.extend_from_slice(&(agent.obs_dim as u32).to_le_bytes());
+        b.extend_from_slice(&(agent.hidden().len() as u32).to_le_bytes());
+        for h in agent.hidden() {
             b.extend_from_slice(&(*h as u32).to_le_bytes());
         }
         b.extend_from_slice(&self.version.to_le_bytes());
-        b.extend_from_slice(&(self.params.len() as u64).to_le_bytes());
-        for p in &self.params {
+        b.extend_from_slice(&(agent.params.len() as u64).to_le_bytes());
+        for p in &agent.params {
             b.extend_from_slice(&p.to_le_bytes());
         }
         let m = &self.normalizer.moments;
@@ -162,10 +152,7 @@ impl PolicyWeights {
         }
         Ok(PolicyWeights {
             version,
-            kind,
-            obs_dim,
-            hidden,
-            params,
+            agent: Agent::from_params(kind, obs_dim, &hidden, params),
             normalizer: ObsNormalizer {
                 moments: crate::normalizer::RunningMoments { count, mean, var },
                 clip,
@@ -232,8 +219,7 @@ mod tests {
             let w = weights(id);
             let back = PolicyWeights::from_bytes(&w.to_bytes()).unwrap();
             assert_eq!(back, w);
-            let agent = back.to_agent();
-            let again = PolicyWeights::from_agent(&agent, &w.normalizer, 42);
+            let again = PolicyWeights::from_agent(&back.agent, &w.normalizer, 42);
             assert_eq!(again, w, "{id}: bytes -> agent -> bytes is exact");
         }
     }
@@ -262,7 +248,7 @@ mod tests {
         assert!(w.check_env(crate::env::spec("Hopper-v4").unwrap()).is_ok());
         // A buffer whose parameter count disagrees with its shape.
         let mut short = w.clone();
-        short.params.pop();
+        short.agent.params.pop();
         assert!(err(&short.to_bytes()).contains("parameters"));
     }
 }
