@@ -9,6 +9,7 @@
 //! - [`demo`]: demonstrations and their validation.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
+//! - [`subnormal`]: a guard that flushes subnormal floats to zero while the learner updates.
 //! - [`error`]: the crate's one error type.
 //!
 //! Nothing here links MuJoCo: the environments themselves live in `pofd-actor`.
@@ -21,6 +22,7 @@ pub mod error;
 pub mod normalizer;
 pub mod policy;
 pub mod space;
+pub mod subnormal;
 pub mod wire;
 
 pub use backend::Backend;

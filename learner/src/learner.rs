@@ -16,6 +16,7 @@ use pofd_core::demo::Demonstration;
 use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
+use pofd_core::subnormal::FlushSubnormals;
 use pofd_discriminator::{DiscriminatorStats, DiscriminatorTrainer, Pairs, shaped_reward};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -316,6 +317,8 @@ impl Learner {
     /// One iteration of Algorithm 1 on the chunks, then a new policy version.
     pub fn update(&mut self, chunks: &[Chunk]) -> Result<IterationMetrics, Error> {
         let start = Instant::now();
+        // Rewards that are all zero drive gradients and Adam's moments into subnormals.
+        let _flush = FlushSubnormals::new();
         let mut ppo_cfg = self.params.config.ppo.clone();
         ppo_cfg.ent_coef = self.params.ent_coef(self.env_steps);
         let mut batch = Batch {
