@@ -11,6 +11,12 @@ fn reproduce(out: &str, methods: &str) -> Command {
 }
 
 fn reproduce_with_budget(out: &str, methods: &str, budget: &str) -> Command {
+    let mut cmd = reproduce_saying_what_it_does(out, methods, budget);
+    cmd.arg("--quiet");
+    cmd
+}
+
+fn reproduce_saying_what_it_does(out: &str, methods: &str, budget: &str) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_pofd"));
     cmd.args([
         "reproduce",
@@ -24,7 +30,6 @@ fn reproduce_with_budget(out: &str, methods: &str, budget: &str) -> Command {
         budget,
         "--episodes",
         "20",
-        "--quiet",
         "--out",
         out,
     ]);
@@ -134,12 +139,32 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     std::fs::remove_file(&result).unwrap();
     let evaluating = std::fs::File::create(run.join("run.lock")).unwrap();
     evaluating.try_lock().unwrap();
-    let fourth = reproduce(out, "ppo-sparse,pofd").spawn().unwrap();
+    let fourth = reproduce_saying_what_it_does(out, "ppo-sparse,pofd", "40000")
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     std::thread::sleep(Duration::from_secs(3));
     assert!(!result.exists(), "it evaluated a held run");
     drop(evaluating);
-    assert!(fourth.wait_with_output().unwrap().status.success());
+    let fourth = fourth.wait_with_output().unwrap();
+    assert!(fourth.status.success());
     assert!(result.exists());
+    // Over the 3 s it tried the held run twice or more (every 2 s), but said so once, and
+    // announced the run once, when it held it.
+    let said = String::from_utf8_lossy(&fourth.stderr);
+    let lines = |pattern: &str| said.lines().filter(|l| l.contains(pattern)).count();
+    assert_eq!(
+        lines("CartPole-v1 pofd seed 0: waiting for the process"),
+        1,
+        "{said}"
+    );
+    assert_eq!(
+        said.lines()
+            .filter(|l| *l == "reproduce: CartPole-v1 pofd seed 0")
+            .count(),
+        1,
+        "{said}"
+    );
     assert_eq!(stamp(&run.join("final.ckpt")), trained_at);
 
     // A run that another process is training (it holds the run's lock) is left to it while
