@@ -165,8 +165,14 @@ pub struct PpoConfig {
     pub minibatch: usize,
     pub clip: f64,
     pub lr: f64,
-    /// Linear decay of the learning rate to 0 over the run.
+    /// Linear decay of the learning rate to `lr_floor` over `lr_decay_steps` env steps (0:
+    /// the whole run), held at the floor after it.
     pub anneal_lr: bool,
+    /// In absolute env steps, so that one preset makes the same first steps at any budget: a
+    /// decay over the whole run leaves the learning rate of a 10M run's first 3M higher than
+    /// a 3M run's, and Humanoid measured worse for it.
+    pub lr_decay_steps: u64,
+    pub lr_floor: f64,
     pub gamma: f64,
     pub gae_lambda: f64,
     /// Entropy bonus weight (the paper's lambda2).
@@ -194,6 +200,8 @@ impl Default for PpoConfig {
             clip: 0.2,
             lr: 3e-4,
             anneal_lr: true,
+            lr_decay_steps: 0,
+            lr_floor: 0.0,
             gamma: 0.99,
             gae_lambda: 0.95,
             ent_coef: 0.0,
@@ -316,6 +324,23 @@ impl TrainParams {
         }
     }
 
+    /// PPO's learning rate after `env_steps`. An undivided decay spans the env steps the
+    /// iterations use (`iterations * batch`, which `steps` may exceed by part of a batch).
+    pub fn lr(&self, env_steps: u64) -> f64 {
+        let p = &self.config.ppo;
+        let schedule = if p.anneal_lr {
+            Schedule::Linear
+        } else {
+            Schedule::Constant
+        };
+        let decay = Decay {
+            start: 0,
+            steps: p.lr_decay_steps,
+        };
+        let used = self.iterations as u64 * self.batch as u64;
+        schedule.at(p.lr, p.lr_floor, decay, used, env_steps)
+    }
+
     /// The entropy bonus after `env_steps`.
     pub fn ent_coef(&self, env_steps: u64) -> f64 {
         let c = &self.config;
@@ -375,6 +400,12 @@ impl TrainConfig {
             if !(v.is_finite() && v > 0.0) {
                 return bad(format!("{name} must be a positive number, got {v}"));
             }
+        }
+        if !(p.lr_floor.is_finite() && (0.0..=p.lr).contains(&p.lr_floor)) {
+            return bad(format!(
+                "ppo.lr_floor must be in [0, ppo.lr = {}], got {}",
+                p.lr, p.lr_floor
+            ));
         }
         for (name, v) in [("ppo.gamma", p.gamma), ("ppo.gae_lambda", p.gae_lambda)] {
             if !(0.0..=1.0).contains(&v) {
@@ -558,5 +589,29 @@ mod tests {
         assert_eq!(p.ent_coef(10_000), 0.0);
         let err = TrainConfig::from_toml("[ppo]\nent_schedule = 'cosine'\n").unwrap_err();
         assert!(err.to_string().contains("cosine"), "{err}");
+    }
+
+    #[test]
+    fn lr_anneals_over_its_own_steps_then_holds_its_floor() {
+        let params = |extra: &str| {
+            // 10_500 steps make 10 iterations of 1000: the undivided decay spans 10_000.
+            let toml = "steps = 10_500\n[ppo]\nrollout_steps = 1000\nminibatch = 100\nlr = 1e-3\n";
+            TrainConfig::from_toml(&format!("{toml}{extra}"))
+                .unwrap()
+                .check()
+                .unwrap()
+        };
+        let p = params("");
+        assert_eq!((p.lr(0), p.lr(10_000)), (1e-3, 0.0));
+        assert!((p.lr(2_500) - 7.5e-4).abs() < 1e-15);
+        let p = params("anneal_lr = false\nlr_floor = 1e-4\n");
+        assert_eq!(p.lr(9_000), 1e-3);
+        let p = params("lr_decay_steps = 4_000\nlr_floor = 1e-4\n");
+        assert!((p.lr(2_000) - 5.5e-4).abs() < 1e-15);
+        assert_eq!((p.lr(4_000), p.lr(9_000)), (1e-4, 1e-4));
+        let mut c = params("").config;
+        c.ppo.lr_floor = 2e-3;
+        let err = c.check().unwrap_err().to_string();
+        assert!(err.contains("ppo.lr_floor"), "{err}");
     }
 }

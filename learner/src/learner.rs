@@ -273,18 +273,14 @@ impl Learner {
         }
     }
 
-    /// The learning rate of the next update (linear annealing to 0 when configured).
-    /// PPO's learning rate now, or TRPO's critic learning rate (its policy step is set by
-    /// the KL radius, not a rate).
+    /// PPO's learning rate for this iteration, or TRPO's critic learning rate (its policy
+    /// step is set by the KL radius, not a rate).
     pub fn lr(&self) -> f64 {
-        let ppo = &self.params.config.ppo;
         if self.params.config.optimizer == Optimizer::Trpo {
             self.params.config.trpo.value_lr
-        } else if ppo.anneal_lr {
-            let frac = 1.0 - self.iteration as f64 / self.params.iterations as f64;
-            ppo.lr * frac.max(0.0)
         } else {
-            ppo.lr
+            self.params
+                .lr(self.iteration as u64 * self.params.batch as u64)
         }
     }
 
