@@ -71,7 +71,7 @@ impl std::str::FromStr for Optimizer {
     }
 }
 
-/// How a weight (lambda1, the entropy bonus) moves over the run.
+/// How a weight (lambda1, the entropy bonus, the learning rate) moves over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Schedule {
