@@ -168,9 +168,8 @@ pub struct PpoConfig {
     /// Linear decay of the learning rate to `lr_floor` over `lr_decay_steps` env steps (0:
     /// the whole run), held at the floor after it.
     pub anneal_lr: bool,
-    /// In absolute env steps, so that one preset makes the same first steps at any budget: a
-    /// decay over the whole run leaves the learning rate of a 10M run's first 3M higher than
-    /// a 3M run's, and Humanoid measured worse for it.
+    /// In absolute env steps, so that one preset makes the same first steps at any budget (a
+    /// decay over the whole run gives a 10M run's first 3M a higher rate than a 3M run's).
     pub lr_decay_steps: u64,
     pub lr_floor: f64,
     pub gamma: f64,
@@ -401,12 +400,6 @@ impl TrainConfig {
                 return bad(format!("{name} must be a positive number, got {v}"));
             }
         }
-        if !(p.lr_floor.is_finite() && (0.0..=p.lr).contains(&p.lr_floor)) {
-            return bad(format!(
-                "ppo.lr_floor must be in [0, ppo.lr = {}], got {}",
-                p.lr, p.lr_floor
-            ));
-        }
         for (name, v) in [("ppo.gamma", p.gamma), ("ppo.gae_lambda", p.gae_lambda)] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(format!("{name} must be in [0, 1], got {v}"));
@@ -424,11 +417,19 @@ impl TrainConfig {
                 d.lambda1
             ));
         }
-        if !(d.lambda1_floor.is_finite() && (0.0..=d.lambda1).contains(&d.lambda1_floor)) {
-            return bad(format!(
-                "pofd.lambda1_floor must be in [0, pofd.lambda1 = {}], got {}",
-                d.lambda1, d.lambda1_floor
-            ));
+        let floors = [
+            ("ppo.lr_floor", p.lr_floor, "ppo.lr", p.lr),
+            (
+                "pofd.lambda1_floor",
+                d.lambda1_floor,
+                "pofd.lambda1",
+                d.lambda1,
+            ),
+        ];
+        for (name, floor, of, top) in floors {
+            if !(floor.is_finite() && (0.0..=top).contains(&floor)) {
+                return bad(format!("{name} must be in [0, {of} = {top}], got {floor}"));
+            }
         }
         if d.schedule == Schedule::Linear && d.decay_steps == 0 && d.decay_start >= self.steps {
             return bad(format!(
@@ -467,6 +468,10 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn checked(toml: &str) -> TrainParams {
+        TrainConfig::from_toml(toml).unwrap().check().unwrap()
+    }
 
     #[test]
     fn toml_overrides_defaults_and_refuses_unknown_keys() {
@@ -532,7 +537,7 @@ mod tests {
     fn lambda1_follows_its_schedule_and_is_zero_for_ppo() {
         let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
                     [pofd]\nlambda1 = 1.0\nschedule = 'linear'\nlambda1_floor = 0.2\n";
-        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        let p = checked(toml);
         assert_eq!(p.lambda1(0), 1.0);
         assert!((p.lambda1(5_000) - 0.6).abs() < 1e-12);
         assert_eq!(p.lambda1(20_000), 0.2);
@@ -547,14 +552,11 @@ mod tests {
     fn lambda1_holds_until_its_decay_starts() {
         let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
                     [pofd]\nlambda1 = 1.0\nschedule = 'linear'\ndecay_start = 4_000\n";
-        let p = TrainConfig::from_toml(toml).unwrap().check().unwrap();
+        let p = checked(toml);
         assert_eq!((p.lambda1(0), p.lambda1(4_000)), (1.0, 1.0));
         assert!((p.lambda1(7_000) - 0.5).abs() < 1e-12);
         assert_eq!(p.lambda1(10_000), 0.0);
-        let p = TrainConfig::from_toml(&format!("{toml}decay_steps = 2_000\n"))
-            .unwrap()
-            .check()
-            .unwrap();
+        let p = checked(&format!("{toml}decay_steps = 2_000\n"));
         assert!((p.lambda1(5_000) - 0.5).abs() < 1e-12);
         assert_eq!(p.lambda1(6_000), 0.0);
         let err = TrainConfig::from_toml(&toml.replace("4_000", "10_000"))
@@ -567,13 +569,8 @@ mod tests {
 
     #[test]
     fn ent_coef_follows_its_schedule() {
-        let params = |extra: &str| {
-            let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
-            TrainConfig::from_toml(&format!("{toml}{extra}"))
-                .unwrap()
-                .check()
-                .unwrap()
-        };
+        let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
+        let params = |extra: &str| checked(&format!("{toml}{extra}"));
         let p = params("");
         assert_eq!((p.ent_coef(0), p.ent_coef(10_000)), (0.01, 0.01));
         let p = params("ent_schedule = 'linear'\n");
@@ -593,14 +590,9 @@ mod tests {
 
     #[test]
     fn lr_anneals_over_its_own_steps_then_holds_its_floor() {
-        let params = |extra: &str| {
-            // 10_500 steps make 10 iterations of 1000: the undivided decay spans 10_000.
-            let toml = "steps = 10_500\n[ppo]\nrollout_steps = 1000\nminibatch = 100\nlr = 1e-3\n";
-            TrainConfig::from_toml(&format!("{toml}{extra}"))
-                .unwrap()
-                .check()
-                .unwrap()
-        };
+        // 10_500 steps make 10 iterations of 1000: the undivided decay spans 10_000.
+        let toml = "steps = 10_500\n[ppo]\nrollout_steps = 1000\nminibatch = 100\nlr = 1e-3\n";
+        let params = |extra: &str| checked(&format!("{toml}{extra}"));
         let p = params("");
         assert_eq!((p.lr(0), p.lr(10_000)), (1e-3, 0.0));
         assert!((p.lr(2_500) - 7.5e-4).abs() < 1e-15);
