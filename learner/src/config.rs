@@ -187,6 +187,9 @@ pub struct PpoConfig {
     pub vf_coef: f64,
     /// Global gradient-norm clip.
     pub max_grad_norm: f64,
+    /// Stops an update's epochs at the first minibatch whose approximate KL from the
+    /// rollout's policy passes 1.5 times this (SB3's `target_kl`; 0: never).
+    pub target_kl: f64,
     pub normalize_advantage: bool,
 }
 
@@ -209,6 +212,7 @@ impl Default for PpoConfig {
             ent_start: 0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
+            target_kl: 0.0,
             normalize_advantage: true,
         }
     }
@@ -405,7 +409,12 @@ impl TrainConfig {
                 return bad(format!("{name} must be in [0, 1], got {v}"));
             }
         }
-        for (name, v) in [("ppo.ent_coef", p.ent_coef), ("ppo.vf_coef", p.vf_coef)] {
+        let non_negative = [
+            ("ppo.ent_coef", p.ent_coef),
+            ("ppo.vf_coef", p.vf_coef),
+            ("ppo.target_kl", p.target_kl),
+        ];
+        for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(format!("{name} must be a non-negative number, got {v}"));
             }
@@ -502,6 +511,9 @@ mod tests {
         let mut c = TrainConfig::default();
         c.ppo.minibatch = 5000;
         assert!(c.check().unwrap_err().to_string().contains("minibatch"));
+        let mut c = TrainConfig::default();
+        c.ppo.target_kl = -0.01;
+        assert!(c.check().unwrap_err().to_string().contains("ppo.target_kl"));
         let p = TrainConfig {
             steps: 10_000,
             envs: 2,

@@ -51,6 +51,9 @@ pub struct IterationMetrics {
     pub approx_kl: f64,
     pub clip_fraction: f64,
     pub grad_norm: f64,
+    /// Minibatch steps the update took (absent from runs older than `ppo.target_kl`).
+    #[serde(default)]
+    pub minibatches: usize,
     pub lr: f64,
     pub rollout_s: f64,
     pub update_s: f64,
@@ -444,6 +447,7 @@ impl Learner {
             approx_kl: stats.approx_kl,
             clip_fraction: stats.clip_fraction,
             grad_norm: stats.grad_norm,
+            minibatches: stats.minibatches,
             lr,
             rollout_s: 0.0,
             update_s: start.elapsed().as_secs_f64(),

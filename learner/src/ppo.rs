@@ -51,6 +51,8 @@ pub struct UpdateStats {
     pub clip_fraction: f64,
     /// Global gradient norm before clipping.
     pub grad_norm: f64,
+    /// Minibatch steps taken (PPO: fewer than epochs x minibatches when `ppo.target_kl`
+    /// stopped the update; TRPO: the critic's).
     pub minibatches: usize,
 }
 
@@ -347,15 +349,21 @@ pub fn update(
     let mut ws = Workspace::default();
     let mut ratios = Vec::new();
     let mut order: Vec<usize> = (0..batch.len()).collect();
-    for _ in 0..cfg.epochs {
+    'epochs: for _ in 0..cfg.epochs {
         order.shuffle(rng);
         for idx in order.chunks(cfg.minibatch) {
             ws.rows.gather(batch, idx, cfg.normalize_advantage);
             let [pl, vl, ent] = loss_and_gradient(agent, cfg, &mut ws, &mut ratios);
+            let m = ratios.len() as f64;
+            let kl = ratios.iter().map(|&r| r - 1.0 - r.ln()).sum::<f64>() / m;
+            // SB3's early stop: the policy has left the trust region the clip stands for,
+            // so this step and the rest of the update are skipped.
+            if cfg.target_kl > 0.0 && kl > 1.5 * cfg.target_kl {
+                break 'epochs;
+            }
             stats.grad_norm += clip_global_norm(&mut ws.grads, cfg.max_grad_norm);
             optimizer.step(&mut agent.params, &ws.grads, lr);
-            let m = ratios.len() as f64;
-            stats.approx_kl += ratios.iter().map(|&r| r - 1.0 - r.ln()).sum::<f64>() / m;
+            stats.approx_kl += kl;
             stats.clip_fraction += ratios
                 .iter()
                 .filter(|&&r| (r - 1.0).abs() > cfg.clip)
@@ -533,6 +541,36 @@ pub(crate) mod tests {
                 "{kind:?}: {before:?} -> {after:?}"
             );
             assert!(stats.approx_kl >= 0.0 && stats.minibatches == 4);
+        }
+    }
+
+    #[test]
+    fn a_target_kl_stops_the_update_once_the_policy_has_moved_past_it() {
+        for kind in kinds() {
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+            let template = agent(kind, 2);
+            let mut b = batch(&template, 8, &mut rng);
+            b.advantages = vec![1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+            b.log_probs = log_probs(&template, &b);
+            let run = |target_kl: f64| {
+                let mut agent = template.clone();
+                let cfg = PpoConfig {
+                    epochs: 4,
+                    minibatch: 4,
+                    target_kl,
+                    ..PpoConfig::default()
+                };
+                let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+                let stats = update(&mut agent, &mut Adam::default(), &b, &cfg, 1e-2, &mut rng);
+                (stats.minibatches, log_probs(&agent, &b))
+            };
+            let (all, _) = run(0.0);
+            // The first step starts at the rollout's policy (KL 0); every later one sees
+            // the KL that step made, far past 1.5e-9.
+            let (stopped, moved) = run(1e-9);
+            let (loose, _) = run(1e3);
+            assert_eq!((all, stopped, loose), (8, 1, 8), "{kind:?}");
+            assert_ne!(moved, b.log_probs, "{kind:?}: the first step was taken");
         }
     }
 
