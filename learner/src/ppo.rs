@@ -1,9 +1,10 @@
 //! The PPO update: several epochs of shuffled minibatches over a batch of steps, clipped
 //! surrogate + value loss - entropy bonus, advantage normalisation per minibatch, and global
-//! gradient-norm clipping. Each minibatch step is hand-written over the agent's flat
-//! parameters ([`pofd_core::policy::dense`]): forward, the loss's gradient at the networks'
-//! outputs in closed form, backward, Adam. The same loss in burn is this module's test
-//! oracle.
+//! gradient-norm clipping, ended early once a minibatch's approximate KL passes
+//! `ppo.target_kl`'s bound (when set). Each minibatch step is hand-written over the agent's
+//! flat parameters ([`pofd_core::policy::dense`]): forward, the loss's gradient at the
+//! networks' outputs in closed form, backward, Adam. The same loss in burn is this module's
+//! test oracle.
 
 use burn::tensor::{Device, Tensor, TensorData};
 use pofd_core::policy::dense::Tape;
