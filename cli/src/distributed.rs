@@ -209,7 +209,13 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         Box::new(shm::ShmWeightsTx::open(&args.run, weights_len)?),
         Box::new(grpc_weights),
     ]);
-    let mut progress = Progress::new(&args.out, config.steps, args.quiet, None, true)?;
+    let mut progress = Progress::new(
+        &args.out,
+        config.steps,
+        args.quiet,
+        None,
+        Some(learner.env_steps()),
+    )?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
     let every = config.checkpoint_every;
     let mut best = Best::open(&args.out);

@@ -398,7 +398,13 @@ pub fn train(
             Ok(())
         })
     };
-    let mut progress = Progress::new(out, config.steps, quiet, stop_at_return, resumed.is_some())?;
+    let mut progress = Progress::new(
+        out,
+        config.steps,
+        quiet,
+        stop_at_return,
+        resumed.is_some().then(|| learner.env_steps()),
+    )?;
     progress.acting(&learner)?;
     let latest_every = match (resume, config.checkpoint_every) {
         (false, _) => 0,
@@ -476,6 +482,7 @@ pub struct Progress {
     tty: bool,
     started: Instant,
     last: Instant,
+    first_steps: u64,
     last_steps: u64,
     stop_at_return: Option<f64>,
     reached: bool,
@@ -488,14 +495,16 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// `append`: a resumed run continues its metrics.jsonl.
+    /// `resumed_at`: the env steps a resumed run starts from; it continues its metrics.jsonl
+    /// and its rates count only the steps taken since.
     pub fn new(
         out: &Path,
         total: u64,
         quiet: bool,
         stop_at_return: Option<f64>,
-        append: bool,
+        resumed_at: Option<u64>,
     ) -> anyhow::Result<Progress> {
+        let append = resumed_at.is_some();
         let metrics = std::fs::OpenOptions::new()
             .create(true)
             .write(true)
@@ -509,7 +518,8 @@ impl Progress {
             tty: std::io::stderr().is_terminal() && !quiet,
             started: Instant::now(),
             last: Instant::now(),
-            last_steps: 0,
+            first_steps: resumed_at.unwrap_or(0),
+            last_steps: resumed_at.unwrap_or(0),
             stop_at_return,
             reached: false,
             last_return: None,
@@ -537,7 +547,8 @@ impl Progress {
         self.last_steps = m.env_steps;
         self.last_return = m.mean_return;
         writeln!(self.metrics, "{}", serde_json::to_string(&m)?)?;
-        let overall = m.env_steps as f64 / self.started.elapsed().as_secs_f64();
+        let overall =
+            (m.env_steps - self.first_steps) as f64 / self.started.elapsed().as_secs_f64();
         let mut line = format!(
             "[{:>5.1}%] {}/{} steps  {:.0} steps/s  return {}  sparse {}",
             100.0 * m.env_steps as f64 / self.total as f64,

@@ -86,9 +86,25 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(rows.len() > before && rows.len() == 40000 / 256);
     let metrics = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
     assert_eq!(
-        head(metrics),
+        head(metrics.clone()),
         kept,
         "resumed from the checkpoint, not restarted"
+    );
+    // Each row's rate counts its own iteration's steps; the first row after the resume
+    // must not count the steps taken before the kill (it would be ~20x the others).
+    let mut rates: Vec<f64> = metrics
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["steps_per_s"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    rates.sort_by(f64::total_cmp);
+    let median = rates[rates.len() / 2];
+    assert!(
+        rates.last().unwrap() < &(5.0 * median),
+        "a row's steps/s far above the median {median}: {rates:?}"
     );
 
     let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
