@@ -91,7 +91,8 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         "resumed from the checkpoint, not restarted"
     );
     // Each row's rate counts its own iteration's steps; the first row after the resume
-    // must not count the steps taken before the kill (it would be ~20x the others).
+    // must not count the steps taken before the kill (that is 21 iterations' steps or more
+    // over one's seconds: 10x leaves room for rows slowed by tests running beside).
     let mut rates: Vec<f64> = metrics
         .lines()
         .map(|l| {
@@ -103,7 +104,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     rates.sort_by(f64::total_cmp);
     let median = rates[rates.len() / 2];
     assert!(
-        rates.last().unwrap() < &(5.0 * median),
+        rates.last().unwrap() < &(10.0 * median),
         "a row's steps/s far above the median {median}: {rates:?}"
     );
 
