@@ -36,15 +36,18 @@ fn reproduce_saying_what_it_does(out: &str, methods: &str, budget: &str) -> Comm
     cmd
 }
 
-fn iterations(metrics: &std::path::Path) -> Vec<u64> {
+fn metric_rows(metrics: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(metrics)
         .unwrap()
         .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["iteration"]
-                .as_u64()
-                .unwrap()
-        })
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn iterations(metrics: &std::path::Path) -> Vec<u64> {
+    metric_rows(metrics)
+        .iter()
+        .map(|r| r["iteration"].as_u64().unwrap())
         .collect()
 }
 
@@ -86,20 +89,16 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(rows.len() > before && rows.len() == 40000 / 256);
     let metrics = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap();
     assert_eq!(
-        head(metrics.clone()),
+        head(metrics),
         kept,
         "resumed from the checkpoint, not restarted"
     );
     // Each row's rate counts its own iteration's steps; the first row after the resume
     // must not count the steps taken before the kill (that is 21 iterations' steps or more
     // over one's seconds: 10x leaves room for rows slowed by tests running beside).
-    let mut rates: Vec<f64> = metrics
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["steps_per_s"]
-                .as_f64()
-                .unwrap()
-        })
+    let mut rates: Vec<f64> = metric_rows(&run.join("metrics.jsonl"))
+        .iter()
+        .map(|r| r["steps_per_s"].as_f64().unwrap())
         .collect();
     rates.sort_by(f64::total_cmp);
     let median = rates[rates.len() / 2];
