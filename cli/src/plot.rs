@@ -94,22 +94,54 @@ fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
             } else {
                 format!("{what}, {} seeds", members.len())
             };
-            // Seeds of one config report at the same env steps: align by index.
-            let n = members
+            let points = merge(
+                &members
+                    .iter()
+                    .map(|(_, r)| &r.points[..])
+                    .collect::<Vec<_>>(),
+            );
+            Curve { label, points }
+        })
+        .collect()
+}
+
+/// The seeds' points as one curve (x, mean, lowest, highest). An iteration without a finished
+/// episode has no return, and seeds miss different iterations, so at each step a seed counts
+/// with its last return up to it; the curve spans the steps where every seed has one.
+fn merge(seeds: &[&[(f64, f64)]]) -> Vec<(f64, f64, f64, f64)> {
+    let first = seeds
+        .iter()
+        .map(|s| s[0].0)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let last = seeds
+        .iter()
+        .map(|s| s[s.len() - 1].0)
+        .fold(f64::INFINITY, f64::min);
+    let mut steps: Vec<f64> = seeds
+        .iter()
+        .flat_map(|s| s.iter().map(|p| p.0))
+        .filter(|&x| first <= x && x <= last)
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    steps.dedup();
+    let mut at = vec![0; seeds.len()];
+    steps
+        .into_iter()
+        .map(|x| {
+            let ys: Vec<f64> = seeds
                 .iter()
-                .map(|(_, r)| r.points.len())
-                .min()
-                .unwrap_or(0);
-            let points = (0..n)
-                .map(|i| {
-                    let ys: Vec<f64> = members.iter().map(|(_, r)| r.points[i].1).collect();
-                    let mean = ys.iter().sum::<f64>() / ys.len() as f64;
-                    let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
-                    let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                    (members[0].1.points[i].0, mean, lo, hi)
+                .zip(&mut at)
+                .map(|(s, i)| {
+                    while *i + 1 < s.len() && s[*i + 1].0 <= x {
+                        *i += 1;
+                    }
+                    s[*i].1
                 })
                 .collect();
-            Curve { label, points }
+            let mean = ys.iter().sum::<f64>() / ys.len() as f64;
+            let lo = ys.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = ys.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (x, mean, lo, hi)
         })
         .collect()
 }
@@ -210,4 +242,33 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<()> {
     root.present()
         .with_context(|| format!("cannot write {}", args.out.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::merge;
+
+    #[test]
+    fn seeds_missing_different_iterations_are_merged_by_env_step() {
+        // Seed a has no finished episode at step 2, seed b none at step 3; b's run is shorter.
+        let a = [(1.0, 10.0), (3.0, 30.0), (4.0, 40.0), (5.0, 50.0)];
+        let b = [(1.0, 20.0), (2.0, 40.0), (4.0, 60.0)];
+        let curve = merge(&[&a, &b]);
+        assert_eq!(
+            curve,
+            vec![
+                (1.0, 15.0, 10.0, 20.0),
+                (2.0, 25.0, 10.0, 40.0),
+                (3.0, 35.0, 30.0, 40.0),
+                (4.0, 50.0, 40.0, 60.0),
+            ]
+        );
+    }
+
+    #[test]
+    fn the_curve_starts_where_every_seed_has_a_return() {
+        let a = [(1.0, 1.0), (2.0, 2.0)];
+        let b = [(2.0, 4.0)];
+        assert_eq!(merge(&[&a, &b]), vec![(2.0, 3.0, 2.0, 4.0)]);
+    }
 }
