@@ -214,7 +214,8 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         config.steps,
         args.quiet,
         None,
-        Some(learner.env_steps()),
+        learner.env_steps(),
+        true,
     )?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
     let every = config.checkpoint_every;

@@ -310,6 +310,7 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
                 quiet,
                 Some(task.demonstrator_stop),
                 true,
+                None,
             )
             .with_context(|| format!("{}: the demonstrator", task.env))?;
             // Short of the stop return, the band still decides whether its episodes will do.
@@ -500,7 +501,7 @@ fn run_one(
     // final.ckpt is written once training is over: then only the evaluation is left.
     if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config) {
         _held = None; // train takes the lock itself
-        train::train(config.clone(), dir, args.quiet, None, true)
+        train::train(config.clone(), dir, args.quiet, None, true, None)
             .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
         _held = Some(train::lock_run_dir(dir)?);
         if let Some(done) = finished(dir, &config)? {

@@ -38,6 +38,11 @@ pub struct TrainArgs {
     /// and continue from it when it exists: an interrupted run resumes where it stopped.
     #[arg(long)]
     pub resume: bool,
+    /// Start from another run's checkpoint (its policy, optimiser, discriminator and env
+    /// steps) under this run's configuration: a branch, e.g. a later phase with another
+    /// lambda1. With --resume, a run that has its own latest.ckpt continues from that instead.
+    #[arg(long, value_name = "CKPT")]
+    pub from: Option<PathBuf>,
 }
 
 /// The flags that make a training configuration (shared by train, expert, learner, actor, up).
@@ -204,7 +209,14 @@ pub(crate) fn fmt_opt(x: Option<f64>) -> String {
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
-    train(config, &args.out, args.quiet, None, args.resume)?;
+    train(
+        config,
+        &args.out,
+        args.quiet,
+        None,
+        args.resume,
+        args.from.as_deref(),
+    )?;
     Ok(())
 }
 
@@ -245,6 +257,7 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
         args.train.quiet,
         Some(args.stop_at_return),
         args.train.resume,
+        args.train.from.as_deref(),
     )?;
     if let Ended::Budget {
         env_steps,
@@ -323,6 +336,7 @@ pub fn train(
     quiet: bool,
     stop_at_return: Option<f64>,
     resume: bool,
+    from: Option<&Path>,
 ) -> anyhow::Result<Ended> {
     let sparse = sparse_spec(&config)?;
     let demos = load_demos(&config)?;
@@ -342,6 +356,20 @@ pub fn train(
     } else {
         None
     };
+    let branched = match (&resumed, from) {
+        (None, Some(path)) => {
+            let ckpt = Checkpoint::load(path)?;
+            anyhow::ensure!(
+                ckpt.meta.env_steps < config.steps,
+                "{} is at {} env steps already; --steps (the total, {}) must be above that",
+                path.display(),
+                ckpt.meta.env_steps,
+                config.steps
+            );
+            Some(ckpt)
+        }
+        _ => None,
+    };
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
     let mut learner = match &resumed {
         Some(ckpt) => {
@@ -357,7 +385,22 @@ pub fn train(
             }
             l
         }
-        None => Learner::new(params, demos.as_ref())?,
+        None => match (&branched, from) {
+            (Some(ckpt), Some(path)) => {
+                let l = Learner::resume(params, ckpt, demos.as_ref())
+                    .with_context(|| format!("cannot start from {}", path.display()))?;
+                if !quiet {
+                    eprintln!(
+                        "starting from {} at iteration {}, {} env steps",
+                        path.display(),
+                        l.iteration(),
+                        l.env_steps()
+                    );
+                }
+                l
+            }
+            _ => Learner::new(params, demos.as_ref())?,
+        },
     };
     if let (Some(r), false) = (learner.pretraining(), quiet) {
         eprintln!(
@@ -403,7 +446,8 @@ pub fn train(
         config.steps,
         quiet,
         stop_at_return,
-        resumed.is_some().then(|| learner.env_steps()),
+        learner.env_steps(),
+        resumed.is_some(),
     )?;
     progress.acting(&learner)?;
     let latest_every = match (resume, config.checkpoint_every) {
@@ -495,16 +539,16 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// `resumed_at`: the env steps a resumed run starts from; it continues its metrics.jsonl
-    /// and its rates count only the steps taken since.
+    /// `start_steps`: the env steps the run starts from (a resumed or branched one), which its
+    /// rates leave out; `append`: a resumed run continues its metrics.jsonl.
     pub fn new(
         out: &Path,
         total: u64,
         quiet: bool,
         stop_at_return: Option<f64>,
-        resumed_at: Option<u64>,
+        start_steps: u64,
+        append: bool,
     ) -> anyhow::Result<Progress> {
-        let append = resumed_at.is_some();
         let metrics = std::fs::OpenOptions::new()
             .create(true)
             .write(true)
@@ -518,8 +562,8 @@ impl Progress {
             tty: std::io::stderr().is_terminal() && !quiet,
             started: Instant::now(),
             last: Instant::now(),
-            first_steps: resumed_at.unwrap_or(0),
-            last_steps: resumed_at.unwrap_or(0),
+            first_steps: start_steps,
+            last_steps: start_steps,
             stop_at_return,
             reached: false,
             last_return: None,

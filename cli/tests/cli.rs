@@ -414,6 +414,67 @@ fn expert_then_record_then_pofd_from_the_recording() {
 }
 
 #[test]
+fn a_run_started_from_another_runs_checkpoint_carries_on_its_steps_under_its_own_config() {
+    let dir = std::env::temp_dir().join(format!("pofd-cli-from-{}", std::process::id()));
+    let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
+    let train = |extra: &[&str]| {
+        let mut args = vec!["train", "--env", "CartPole-v1"];
+        args.extend_from_slice(extra);
+        pofd(&args)
+    };
+    let parent = train(&["--steps", "4096", "--out", &path("parent"), "--quiet"]);
+    assert!(parent.status.success(), "{}", stderr(&parent));
+    let ckpt = path("parent/final.ckpt");
+    // Another seed makes another config: --resume would refuse it, --from takes it.
+    let branch = train(&[
+        "--seed",
+        "7",
+        "--steps",
+        "8192",
+        "--from",
+        &ckpt,
+        "--out",
+        &path("branch"),
+    ]);
+    assert!(branch.status.success(), "{}", stderr(&branch));
+    assert!(
+        stderr(&branch).contains("starting from") && stderr(&branch).contains("4096 env steps"),
+        "{}",
+        stderr(&branch)
+    );
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("branch/metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2, "two more iterations of 2048 steps");
+    assert_eq!(rows[0]["iteration"], 3);
+    assert_eq!(rows[1]["env_steps"], 8192);
+    // A budget the checkpoint has used already, and a checkpoint of another env, are refused.
+    let used = train(&["--steps", "4096", "--from", &ckpt, "--out", &path("used")]);
+    assert_eq!(used.status.code(), Some(1), "{}", stderr(&used));
+    assert!(stderr(&used).contains("must be above"), "{}", stderr(&used));
+    let other = pofd(&[
+        "train",
+        "--env",
+        "MountainCar-v0",
+        "--steps",
+        "8192",
+        "--from",
+        &ckpt,
+        "--out",
+        &path("other"),
+    ]);
+    assert_eq!(other.status.code(), Some(1), "{}", stderr(&other));
+    assert!(
+        stderr(&other).contains("cannot start from"),
+        "{}",
+        stderr(&other)
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn a_second_process_on_a_run_directory_in_use_is_refused_and_the_first_is_untouched() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-lock-{}", std::process::id()));
     let out = dir.to_str().unwrap();
