@@ -366,13 +366,13 @@ pub fn train(
                 ckpt.meta.env_steps,
                 config.steps
             );
-            Some(ckpt)
+            Some((ckpt, path))
         }
         _ => None,
     };
     std::fs::write(out.join("config.toml"), toml::to_string(&config)?)?;
-    let mut learner = match &resumed {
-        Some(ckpt) => {
+    let mut learner = match (&resumed, &branched) {
+        (Some(ckpt), _) => {
             let l = Learner::resume(params, ckpt, demos.as_ref())?;
             truncate_metrics(&out.join("metrics.jsonl"), l.iteration())?;
             if !quiet {
@@ -385,22 +385,20 @@ pub fn train(
             }
             l
         }
-        None => match (&branched, from) {
-            (Some(ckpt), Some(path)) => {
-                let l = Learner::resume(params, ckpt, demos.as_ref())
-                    .with_context(|| format!("cannot start from {}", path.display()))?;
-                if !quiet {
-                    eprintln!(
-                        "starting from {} at iteration {}, {} env steps",
-                        path.display(),
-                        l.iteration(),
-                        l.env_steps()
-                    );
-                }
-                l
+        (None, Some((ckpt, path))) => {
+            let l = Learner::resume(params, ckpt, demos.as_ref())
+                .with_context(|| format!("cannot start from {}", path.display()))?;
+            if !quiet {
+                eprintln!(
+                    "starting from {} at iteration {}, {} env steps",
+                    path.display(),
+                    l.iteration(),
+                    l.env_steps()
+                );
             }
-            _ => Learner::new(params, demos.as_ref())?,
-        },
+            l
+        }
+        (None, None) => Learner::new(params, demos.as_ref())?,
     };
     if let (Some(r), false) = (learner.pretraining(), quiet) {
         eprintln!(
