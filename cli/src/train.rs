@@ -360,11 +360,13 @@ pub fn train(
         (None, Some(path)) => {
             let ckpt = Checkpoint::load(path)?;
             anyhow::ensure!(
-                ckpt.meta.env_steps < config.steps,
-                "{} is at {} env steps already; --steps (the total, {}) must be above that",
+                !params.is_spent(ckpt.meta.env_steps),
+                "{} is at {} env steps already; --steps (the total, {}) leaves no iteration \
+                 of {} after that",
                 path.display(),
                 ckpt.meta.env_steps,
-                config.steps
+                config.steps,
+                params.batch
             );
             Some((ckpt, path))
         }

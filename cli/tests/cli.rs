@@ -450,10 +450,37 @@ fn a_run_started_from_another_runs_checkpoint_carries_on_its_steps_under_its_own
     assert_eq!(rows.len(), 2, "two more iterations of 2048 steps");
     assert_eq!(rows[0]["iteration"], 3);
     assert_eq!(rows[1]["env_steps"], 8192);
-    // A budget the checkpoint has used already, and a checkpoint of another env, are refused.
-    let used = train(&["--steps", "4096", "--from", &ckpt, "--out", &path("used")]);
+    // Iterations of another size: the budget is counted in env steps, not iterations.
+    let bigger = dir.join("bigger.toml");
+    std::fs::write(&bigger, "[ppo]\nrollout_steps = 4096\n").unwrap();
+    let (config, out) = (bigger.to_str().unwrap(), path("bigger"));
+    let branch = train(&[
+        "--config", config, "--steps", "12288", "--from", &ckpt, "--out", &out,
+    ]);
+    assert!(branch.status.success(), "{}", stderr(&branch));
+    let steps: Vec<u64> = std::fs::read_to_string(dir.join("bigger/metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["env_steps"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(
+        steps,
+        [8192, 12288],
+        "two iterations of 4096 after the parent's 4096"
+    );
+    // A budget the checkpoint has used already (no whole iteration left), and a checkpoint of
+    // another env, are refused.
+    let used = train(&["--steps", "5000", "--from", &ckpt, "--out", &path("used")]);
     assert_eq!(used.status.code(), Some(1), "{}", stderr(&used));
-    assert!(stderr(&used).contains("must be above"), "{}", stderr(&used));
+    assert!(
+        stderr(&used).contains("leaves no iteration of 2048"),
+        "{}",
+        stderr(&used)
+    );
     let other = pofd(&[
         "train",
         "--env",

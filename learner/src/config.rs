@@ -344,6 +344,13 @@ impl TrainParams {
         schedule.at(p.lr, p.lr_floor, decay, used, env_steps)
     }
 
+    /// Whether a run at `env_steps` has no whole iteration left within `steps`. Counted in env
+    /// steps, not iterations: a run started from another run's checkpoint may come from
+    /// iterations of another size.
+    pub fn is_spent(&self, env_steps: u64) -> bool {
+        env_steps + self.batch as u64 > self.config.steps
+    }
+
     /// The entropy bonus after `env_steps`.
     pub fn ent_coef(&self, env_steps: u64) -> f64 {
         let c = &self.config;

@@ -260,7 +260,7 @@ impl Learner {
     }
 
     pub fn is_done(&self) -> bool {
-        self.iteration >= self.params.iterations
+        self.params.is_spent(self.env_steps)
     }
 
     pub fn weights(&self) -> PolicyWeights {
@@ -282,8 +282,7 @@ impl Learner {
         if self.params.config.optimizer == Optimizer::Trpo {
             self.params.config.trpo.value_lr
         } else {
-            self.params
-                .lr(self.iteration as u64 * self.params.batch as u64)
+            self.params.lr(self.env_steps)
         }
     }
 
