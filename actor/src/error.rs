@@ -17,16 +17,14 @@ pub enum Error {
     MissingName { kind: String, name: String },
     #[error("{env}: the model does not match the env: {what}")]
     ModelMismatch { env: &'static str, what: String },
-    #[error("malformed sparse reward spec `{spec}`: {reason}; valid forms: {forms}", forms = crate::sparse::SPEC_FORMS)]
-    SparseSpec { spec: String, reason: String },
-    #[error("sparse reward `{spec}` does not apply to {env}: {reason}")]
-    SparseNotApplicable {
-        spec: String,
-        env: &'static str,
-        reason: String,
-    },
     #[error("a vectorised env needs at least one env")]
     NoEnvs,
+    #[error(
+        "the policy's critic reads {critic} entries of the sparse reward's state, the envs \
+         report {envs} (policy.critic_reward_state needs a sparse reward with a state: \
+         progress, survival or reach)"
+    )]
+    RewardStateMismatch { critic: usize, envs: usize },
     #[error(transparent)]
     Transport(#[from] pofd_transport::Error),
 }

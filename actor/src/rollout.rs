@@ -1,11 +1,12 @@
 //! Collecting chunks: the policy acts in a [`VecEnv`] for T steps and everything the learner
 //! needs (normalised obs, actions, log-probs, values, rewards, episode ends, bootstrap values,
-//! raw-observation statistics, finished episodes) goes into one [`Chunk`].
+//! raw-observation statistics, finished episodes, and the sparse reward's states when the
+//! critic reads them) goes into one [`Chunk`].
 
 use pofd_core::chunk::{Chunk, EpisodeStats};
 use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
 use pofd_core::policy::Agent;
-use pofd_core::policy::agent::Decision;
+use pofd_core::policy::agent::{Decision, critic_rows};
 use rand::SeedableRng;
 
 use crate::{Error, VecEnv};
@@ -16,6 +17,9 @@ pub struct Rollout {
     actor_id: u32,
     sequence: u64,
     normalized: Vec<f32>,
+    /// The critic's rows (observation, then reward state) and the states as f32.
+    critic: Vec<f32>,
+    states: Vec<f32>,
     decision: Decision,
 }
 
@@ -30,6 +34,8 @@ impl Rollout {
             actor_id,
             sequence: 0,
             normalized: Vec::new(),
+            critic: Vec::new(),
+            states: Vec::new(),
             decision: Decision::default(),
         })
     }
@@ -48,6 +54,13 @@ impl Rollout {
     ) -> Result<Chunk, Error> {
         let spec = self.venv.spec();
         let (e, d, a) = (self.venv.num_envs(), spec.obs_dim, spec.action_dim());
+        let k = agent.reward_state_dim();
+        if k > 0 && k != self.venv.reward_state_dim() {
+            return Err(Error::RewardStateMismatch {
+                critic: k,
+                envs: self.venv.reward_state_dim(),
+            });
+        }
         let n = steps * e;
         let sparse = self.venv.sparse_rewards().is_some();
         let mut chunk = Chunk {
@@ -64,6 +77,8 @@ impl Rollout {
             values: Vec::with_capacity(n),
             dense_rewards: Vec::with_capacity(n),
             sparse_rewards: sparse.then(|| Vec::with_capacity(n)),
+            reward_state_dim: k,
+            reward_states: Vec::with_capacity(n * k),
             terminated: Vec::with_capacity(n),
             truncated: Vec::with_capacity(n),
             bootstrap_values: Vec::with_capacity(n),
@@ -79,6 +94,17 @@ impl Rollout {
             normalizer.normalize(self.venv.obs(), &mut self.normalized);
             chunk.obs.extend_from_slice(&self.normalized);
             agent.decide(&self.normalized, false, &mut self.rng, &mut self.decision);
+            if k == 0 {
+                agent.value_into(&self.normalized, &mut self.decision);
+            } else {
+                let start = chunk.reward_states.len();
+                chunk
+                    .reward_states
+                    .extend(self.venv.reward_states().iter().map(|&s| s as f32));
+                let states = &chunk.reward_states[start..];
+                critic_rows(&self.normalized, d, states, k, &mut self.critic);
+                agent.value_into(&self.critic, &mut self.decision);
+            }
             self.venv.step(&self.decision.env_actions)?;
             chunk
                 .actions
@@ -110,6 +136,9 @@ impl Rollout {
                     chunk.final_obs.extend_from_slice(&self.normalized);
                     if self.venv.truncated()[i] && !self.venv.terminated()[i] {
                         ended_obs.extend_from_slice(&self.normalized);
+                        if let Some(s) = self.venv.final_reward_state(i).filter(|_| k > 0) {
+                            ended_obs.extend(s.iter().map(|&x| x as f32));
+                        }
                         truncated_rows.push(i);
                     }
                 }
@@ -129,11 +158,16 @@ impl Rollout {
             );
         }
         normalizer.normalize(self.venv.obs(), &mut self.normalized);
-        chunk.last_values = agent
-            .values(&self.normalized)
-            .into_iter()
-            .map(|v| v as f32)
-            .collect();
+        let last = if k == 0 {
+            &self.normalized
+        } else {
+            self.states.clear();
+            self.states
+                .extend(self.venv.reward_states().iter().map(|&s| s as f32));
+            critic_rows(&self.normalized, d, &self.states, k, &mut self.critic);
+            &self.critic
+        };
+        chunk.last_values = agent.values(last).into_iter().map(|v| v as f32).collect();
         Ok(chunk)
     }
 }

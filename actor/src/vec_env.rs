@@ -4,7 +4,8 @@
 //! Buffers are flat and row-major (`E x obs_dim`, `E x action_dim`) so they can be copied into
 //! a chunk as they are. After a step on which env i ended (terminated or truncated),
 //! `obs()` row i already holds the first observation of its next episode, and
-//! `final_obs(i)` the last observation of the episode that ended.
+//! `final_obs(i)` the last observation of the episode that ended; the same for the sparse
+//! reward's state (`reward_states()`, `final_reward_state(i)`), where it has one.
 
 use pofd_core::{Env, EnvSpec};
 
@@ -30,6 +31,10 @@ pub struct VecEnv {
     sparse: bool,
     obs: Vec<f64>,
     final_obs: Vec<f64>,
+    /// Entries of the sparse reward's state per env (0 or 1), and those states.
+    reward_state_dim: usize,
+    reward_states: Vec<f64>,
+    final_reward_states: Vec<f64>,
     rewards: Vec<f64>,
     sparse_rewards: Vec<f64>,
     terminated: Vec<bool>,
@@ -61,12 +66,16 @@ impl VecEnv {
         let spec = envs.first().ok_or(Error::NoEnvs)?.spec();
         let n = envs.len();
         let d = spec.obs_dim;
+        let k = usize::from(envs[0].reward_state().is_some());
         Ok(VecEnv {
             spec,
             envs,
             sparse,
             obs: vec![0.0; n * d],
             final_obs: vec![0.0; n * d],
+            reward_state_dim: k,
+            reward_states: vec![0.0; n * k],
+            final_reward_states: vec![0.0; n * k],
             rewards: vec![0.0; n],
             sparse_rewards: vec![0.0; n],
             terminated: vec![false; n],
@@ -98,6 +107,7 @@ impl VecEnv {
         {
             env.reset(Some(seed.wrapping_add(i as u64)), obs)?;
         }
+        self.read_reward_states();
         self.dense_returns.fill(0.0);
         self.sparse_returns.fill(0.0);
         self.finished.clear();
@@ -141,12 +151,44 @@ impl VecEnv {
                     warning: step.warning.is_some(),
                 });
                 self.final_obs[i * d..(i + 1) * d].copy_from_slice(obs);
+                if let Some(s) = env.reward_state() {
+                    self.final_reward_states[i] = s;
+                }
                 env.reset(None, obs)?;
                 self.dense_returns[i] = 0.0;
                 self.sparse_returns[i] = 0.0;
             }
         }
+        self.read_reward_states();
         Ok(())
+    }
+
+    /// Reads every env's sparse-reward state into `reward_states`.
+    fn read_reward_states(&mut self) {
+        if self.reward_state_dim == 0 {
+            return;
+        }
+        for (s, env) in self.reward_states.iter_mut().zip(&self.envs) {
+            *s = env.reward_state().unwrap_or(0.0);
+        }
+    }
+
+    /// Entries of the sparse reward's state per env: 1 where the envs' sparse reward has a
+    /// state the observation does not show, else 0.
+    pub fn reward_state_dim(&self) -> usize {
+        self.reward_state_dim
+    }
+
+    /// The sparse reward's states now, `E x reward_state_dim`.
+    pub fn reward_states(&self) -> &[f64] {
+        &self.reward_states
+    }
+
+    /// The sparse reward's state at the end of env i's episode, if it ended on the last step.
+    pub fn final_reward_state(&self, i: usize) -> Option<&[f64]> {
+        let k = self.reward_state_dim;
+        (self.terminated[i] || self.truncated[i])
+            .then(|| &self.final_reward_states[i * k..(i + 1) * k])
     }
 
     /// Current observations, `E x obs_dim`.

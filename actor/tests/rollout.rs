@@ -3,15 +3,58 @@
 use pofd_actor::rollout::Rollout;
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::normalizer::ObsNormalizer;
+use pofd_core::policy::agent::critic_rows;
 use pofd_core::policy::{Agent, PolicyConfig};
 
 fn agent(id: &str) -> Agent {
+    agent_reading(id, 0)
+}
+
+/// An agent whose critic reads `k` entries of the sparse reward's state.
+fn agent_reading(id: &str, k: usize) -> Agent {
     let spec = pofd_core::env::spec(id).unwrap();
     Agent::new(
         spec,
+        k,
         &PolicyConfig::default(),
         &burn::tensor::Device::flex(),
     )
+}
+
+#[test]
+fn a_critic_that_reads_the_reward_state_gets_it_with_every_step() {
+    let venv = VecEnv::new("Hopper-v4", Some(&SparseSpec::Progress { unit: 1.0 }), 2).unwrap();
+    let mut rollout = Rollout::new(venv, 1, 0).unwrap();
+    let agent = agent_reading("Hopper-v4", 1);
+    let norm = ObsNormalizer::new(11, 10.0);
+    let chunk = rollout.collect(&agent, &norm, 0, 64).unwrap();
+    chunk.validate().unwrap();
+    assert_eq!(
+        (chunk.reward_state_dim, chunk.reward_states.len()),
+        (1, 128)
+    );
+    // Both envs start a whole unit from their first milestone, then move.
+    assert_eq!(chunk.reward_states[..2], [1.0, 1.0]);
+    assert!(chunk.reward_states.iter().any(|&s| s != 1.0));
+    // The chunk's values are the critic's on the observation and the state together.
+    let mut rows = Vec::new();
+    critic_rows(&chunk.obs, 11, &chunk.reward_states, 1, &mut rows);
+    for (v, w) in agent.values(&rows).iter().zip(&chunk.values) {
+        assert!((*v as f32 - w).abs() < 1e-6, "{v} vs {w}");
+    }
+    // A critic reading a state the envs do not report is refused, not fed zeros.
+    let venv = VecEnv::new("MountainCar-v0", Some(&SparseSpec::Goal), 1).unwrap();
+    let err = Rollout::new(venv, 0, 0)
+        .unwrap()
+        .collect(
+            &agent_reading("MountainCar-v0", 1),
+            &ObsNormalizer::new(2, 10.0),
+            0,
+            4,
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("critic_reward_state"), "{err}");
 }
 
 #[test]

@@ -333,7 +333,7 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.reps > 0, "--reps must be at least 1");
     let spec = pofd_core::env::spec(&args.env)?;
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let agent = Agent::new(spec, &PolicyConfig::default(), &Backend::Flex.device());
+    let agent = Agent::new(spec, 0, &PolicyConfig::default(), &Backend::Flex.device());
     let time_us = |reps: usize, f: &mut dyn FnMut()| -> f64 {
         let times = (0..reps)
             .map(|_| {
@@ -360,6 +360,7 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
             log_probs: vec![-3.0; n],
             advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
             returns: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
+            ..Batch::default()
         }
     };
     let cfg = |mb: usize| PpoConfig {
@@ -383,7 +384,8 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     for b in [1usize, 8, 64] {
         let obs = observations(b, &mut rng);
         row.push(time_us(args.reps, &mut || {
-            agent.decide(&obs, false, &mut rng.clone(), &mut decision)
+            agent.decide(&obs, false, &mut rng.clone(), &mut decision);
+            agent.value_into(&obs, &mut decision);
         }));
     }
     for mb in [64usize, 2048] {
@@ -406,7 +408,7 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
             let obs = observations(b, &mut rng);
             row.push(time_us(args.reps, &mut || {
                 let x = Tensor::from_data(TensorData::new(obs.clone(), [b, spec.obs_dim]), &device);
-                let (out, value) = net.forward(x);
+                let (out, value) = net.forward(x.clone(), x);
                 std::hint::black_box((out.into_data(), value.into_data()));
             }));
         }

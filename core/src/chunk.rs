@@ -34,6 +34,13 @@ pub struct Chunk {
     pub dense_rewards: Vec<f32>,
     /// Sparse rewards, when the envs carry a sparse wrapper.
     pub sparse_rewards: Option<Vec<f32>>,
+    /// Entries of the sparse reward's state per step (0 or 1): what the critic sees beside
+    /// the observation when the policy config asks for it.
+    #[serde(default)]
+    pub reward_state_dim: usize,
+    /// The sparse reward's state before each step, `T*E x reward_state_dim`.
+    #[serde(default)]
+    pub reward_states: Vec<f32>,
     pub terminated: Vec<bool>,
     pub truncated: Vec<bool>,
     /// V(final observation) on truncated steps (0 elsewhere), for bootstrapping.
@@ -65,12 +72,17 @@ impl Chunk {
             .zip(&self.truncated)
             .filter(|(a, b)| **a || **b)
             .count();
-        let columns: [(&str, usize, usize); 10] = [
+        let columns: [(&str, usize, usize); 11] = [
             ("obs", self.obs.len(), n * self.obs_dim),
             ("actions", self.actions.len(), n * self.action_dim),
             ("log_probs", self.log_probs.len(), n),
             ("values", self.values.len(), n),
             ("dense_rewards", self.dense_rewards.len(), n),
+            (
+                "reward_states",
+                self.reward_states.len(),
+                n * self.reward_state_dim,
+            ),
             ("terminated", self.terminated.len(), n),
             ("truncated", self.truncated.len(), n),
             ("bootstrap_values", self.bootstrap_values.len(), n),
@@ -112,6 +124,7 @@ impl Chunk {
         finite("log_probs", &self.log_probs)?;
         finite("values", &self.values)?;
         finite("dense_rewards", &self.dense_rewards)?;
+        finite("reward_states", &self.reward_states)?;
         finite("bootstrap_values", &self.bootstrap_values)?;
         finite("last_values", &self.last_values)?;
         if let Some(s) = &self.sparse_rewards {

@@ -399,6 +399,13 @@ pub trait Env: Send {
     fn goal_distance(&self) -> Option<f64> {
         None
     }
+
+    /// The sparse reward's own state, which the observation does not show (TYPE3: the units
+    /// still to go to the next milestone), for a critic that sees it; `None` for an env that
+    /// pays no sparse reward or whose sparse reward is a function of the observation.
+    fn reward_state(&self) -> Option<f64> {
+        None
+    }
 }
 
 impl<E: Env + ?Sized> Env for Box<E> {
@@ -425,6 +432,9 @@ impl<E: Env + ?Sized> Env for Box<E> {
     }
     fn goal_distance(&self) -> Option<f64> {
         (**self).goal_distance()
+    }
+    fn reward_state(&self) -> Option<f64> {
+        (**self).reward_state()
     }
 }
 

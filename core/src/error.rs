@@ -44,6 +44,14 @@ pub enum Error {
     },
     #[error("invalid configuration: {0}")]
     Config(String),
+    #[error("malformed sparse reward spec `{spec}`: {reason}; valid forms: {forms}", forms = crate::sparse::SPEC_FORMS)]
+    SparseSpec { spec: String, reason: String },
+    #[error("sparse reward `{spec}` does not apply to {env}: {reason}")]
+    SparseNotApplicable {
+        spec: String,
+        env: &'static str,
+        reason: String,
+    },
     #[error("bad demonstration: {0}")]
     Demo(String),
     #[error("bad chunk: {0}")]

@@ -9,6 +9,7 @@
 //! - [`demo`]: demonstrations and their validation.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
+//! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
 //! - [`subnormal`]: a guard that flushes subnormal floats to zero while the learner updates.
 //! - [`error`]: the crate's one error type.
 //!
@@ -22,6 +23,7 @@ pub mod error;
 pub mod normalizer;
 pub mod policy;
 pub mod space;
+pub mod sparse;
 pub mod subnormal;
 pub mod wire;
 

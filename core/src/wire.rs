@@ -9,7 +9,9 @@ use crate::chunk::{Chunk, EpisodeStats};
 use crate::normalizer::RunningMoments;
 
 const MAGIC: &[u8; 8] = b"POFDCHNK";
-const FORMAT: u16 = 1;
+const FORMAT: u16 = 2;
+/// Most entries of the sparse reward's state per step.
+pub const MAX_REWARD_STATE_DIM: usize = 1;
 /// Largest chunk accepted (64 MiB).
 pub const MAX_CHUNK_BYTES: usize = 64 << 20;
 /// Longest run id.
@@ -25,10 +27,11 @@ pub struct ChunkHeader {
 /// Encoded size of a chunk, to size shared-memory segments.
 pub fn encoded_len(steps: usize, num_envs: usize, obs_dim: usize, action_dim: usize) -> usize {
     let n = steps * num_envs;
-    // Header, columns (f32 x (obs + action + 5 + sparse) + 2 bools per step), the env tail
-    // values, final obs of at most every step, moments, episodes of at most every step.
+    // Header, columns (f32 x (obs + action + 5 + sparse + reward state) + 2 bools per step),
+    // the env tail values, final obs of at most every step, moments, episodes of at most
+    // every step.
     256 + 2 * MAX_RUN_ID
-        + n * 4 * (obs_dim + action_dim + 6)
+        + n * 4 * (obs_dim + action_dim + 6 + MAX_REWARD_STATE_DIM)
         + 2 * n
         + num_envs * 4
         + n * obs_dim * 4
@@ -89,6 +92,7 @@ pub fn encode(header: &ChunkHeader, c: &Chunk) -> Vec<u8> {
         w.u32(v);
     }
     w.u8(u8::from(c.sparse_rewards.is_some()));
+    w.u8(c.reward_state_dim as u8);
     w.u32(c.final_obs.len() / c.obs_dim.max(1));
     w.u32(c.episodes.len());
     for col in [
@@ -103,6 +107,7 @@ pub fn encode(header: &ChunkHeader, c: &Chunk) -> Vec<u8> {
     if let Some(s) = &c.sparse_rewards {
         w.f32s(s);
     }
+    w.f32s(&c.reward_states);
     w.bools(&c.terminated);
     w.bools(&c.truncated);
     w.f32s(&c.bootstrap_values);
@@ -236,6 +241,12 @@ pub fn decode(bytes: &[u8]) -> Result<(ChunkHeader, Chunk), Error> {
         1 => true,
         x => return Err(bad(format!("sparse flag is {x}, not 0 or 1"))),
     };
+    let reward_state_dim = usize::from(r.u8("reward state size")?);
+    if reward_state_dim > MAX_REWARD_STATE_DIM {
+        return Err(bad(format!(
+            "reward state of {reward_state_dim} entries, at most {MAX_REWARD_STATE_DIM}"
+        )));
+    }
     let ended = r.u32("final obs count")?;
     let episodes = r.u32("episode count")?;
     if ended > n || episodes > n {
@@ -253,6 +264,7 @@ pub fn decode(bytes: &[u8]) -> Result<(ChunkHeader, Chunk), Error> {
     } else {
         None
     };
+    let reward_states = r.f32s(n * reward_state_dim, "reward_states")?;
     let terminated = r.bools(n, "terminated")?;
     let truncated = r.bools(n, "truncated")?;
     let bootstrap_values = r.f32s(n, "bootstrap_values")?;
@@ -304,6 +316,8 @@ pub fn decode(bytes: &[u8]) -> Result<(ChunkHeader, Chunk), Error> {
         values,
         dense_rewards,
         sparse_rewards,
+        reward_state_dim,
+        reward_states,
         terminated,
         truncated,
         bootstrap_values,
@@ -341,6 +355,8 @@ mod tests {
             values: vec![0.25; n],
             dense_rewards: vec![1.0; n],
             sparse_rewards: Some(vec![0.0, 0.0, 0.0, 1.0, 0.0, 0.0]),
+            reward_state_dim: 1,
+            reward_states: vec![1.0, 0.75, 0.5, 0.25, 1.0, 0.125],
             terminated,
             truncated: vec![false; n],
             bootstrap_values: vec![0.0; n],

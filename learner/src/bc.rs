@@ -103,7 +103,7 @@ mod tests {
         let device = Device::flex().autodiff();
         device.seed(0);
         let kind = ActionKind::Discrete { n: 2 };
-        let net = ActorCritic::new(1, kind, &PolicyConfig::default(), &device);
+        let net = ActorCritic::new(1, 0, kind, &PolicyConfig::default(), &device);
         // Action 1 for positive observations, 0 for negative ones.
         let obs: Vec<f32> = (0..200).map(|i| (i as f32 - 99.5) / 50.0).collect();
         let actions: Vec<f32> = obs.iter().map(|&x| f32::from(u8::from(x > 0.0))).collect();

@@ -302,6 +302,9 @@ pub struct TrainParams {
     /// Env steps per iteration.
     pub batch: usize,
     pub iterations: usize,
+    /// Entries of the sparse reward's state the critic reads past the observation (0 unless
+    /// `policy.critic_reward_state`).
+    pub reward_state_dim: usize,
 }
 
 impl TrainParams {
@@ -471,12 +474,33 @@ impl TrainConfig {
                 self.steps
             ));
         }
+        let reward_state_dim = if self.policy.critic_reward_state {
+            let sparse = self.sparse.as_deref().ok_or_else(|| {
+                Error::Config(
+                    "policy.critic_reward_state needs a sparse reward (`sparse` in the config)"
+                        .into(),
+                )
+            })?;
+            let dim = sparse
+                .parse::<pofd_core::sparse::SparseSpec>()?
+                .reward_state_dim();
+            if dim == 0 {
+                return bad(format!(
+                    "policy.critic_reward_state: sparse reward `{sparse}` has no state beyond \
+                     the observation (only progress, survival and reach have one)"
+                ));
+            }
+            dim
+        } else {
+            0
+        };
         let iterations = (self.steps / batch as u64) as usize;
         Ok(TrainParams {
             config: self,
             spec,
             batch,
             iterations,
+            reward_state_dim,
         })
     }
 }
@@ -624,5 +648,29 @@ mod tests {
         c.ppo.lr_floor = 2e-3;
         let err = c.check().unwrap_err().to_string();
         assert!(err.contains("ppo.lr_floor"), "{err}");
+    }
+
+    #[test]
+    fn the_critic_reads_the_reward_state_only_of_a_sparse_reward_that_has_one() {
+        let with = |sparse: &str| {
+            let sparse = if sparse.is_empty() {
+                String::new()
+            } else {
+                format!("sparse = '{sparse}'\n")
+            };
+            TrainConfig::from_toml(&format!(
+                "env = 'Hopper-v4'\n{sparse}[policy]\ncritic_reward_state = true\n"
+            ))
+            .unwrap()
+            .check()
+        };
+        assert_eq!(with("progress:1").unwrap().reward_state_dim, 1);
+        assert_eq!(checked("sparse = 'progress:1'\n").reward_state_dim, 0);
+        let err = with("").unwrap_err().to_string();
+        assert!(err.contains("needs a sparse reward"), "{err}");
+        let err = with("threshold:3:0.5").unwrap_err().to_string();
+        assert!(err.contains("no state beyond"), "{err}");
+        let err = with("progres:1").unwrap_err().to_string();
+        assert!(err.contains("progres:1"), "{err}");
     }
 }

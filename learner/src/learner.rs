@@ -192,8 +192,9 @@ impl Learner {
         inference_device.seed(cfg.seed);
         let device = cfg.backend.autodiff_device();
         let kind = ActionKind::of(params.spec);
+        let (obs_dim, k) = (params.spec.obs_dim, params.reward_state_dim);
         let net = Agent::of(
-            &ActorCritic::new(params.spec.obs_dim, kind, &cfg.policy, &device),
+            &ActorCritic::new(obs_dim, k, kind, &cfg.policy, &device),
             kind,
         );
         let discriminator = cfg.algo.uses_discriminator().then(|| {
@@ -322,18 +323,28 @@ impl Learner {
         let mut batch = Batch {
             obs_dim: self.params.spec.obs_dim,
             action_dim: self.net.kind.action_dim(),
+            reward_state_dim: self.params.reward_state_dim,
             ..Batch::default()
         };
         for chunk in chunks {
             chunk.validate()?;
-            if chunk.obs_dim != batch.obs_dim || chunk.action_dim != batch.action_dim {
+            if chunk.obs_dim != batch.obs_dim
+                || chunk.action_dim != batch.action_dim
+                || chunk.reward_state_dim != batch.reward_state_dim
+            {
                 return Err(pofd_core::Error::Chunk(format!(
-                    "chunk of obs {} / actions {} for an env of {} / {}",
-                    chunk.obs_dim, chunk.action_dim, batch.obs_dim, batch.action_dim
+                    "chunk of obs {} / actions {} / reward state {} for a run of {} / {} / {}",
+                    chunk.obs_dim,
+                    chunk.action_dim,
+                    chunk.reward_state_dim,
+                    batch.obs_dim,
+                    batch.action_dim,
+                    batch.reward_state_dim
                 ))
                 .into());
             }
             batch.obs.extend_from_slice(&chunk.obs);
+            batch.reward_states.extend_from_slice(&chunk.reward_states);
             batch.actions.extend_from_slice(&chunk.actions);
             batch.log_probs.extend_from_slice(&chunk.log_probs);
         }
@@ -503,6 +514,14 @@ impl Learner {
                 learner.params.config.policy.hidden
             )));
         }
+        if weights.agent.reward_state_dim() != learner.params.reward_state_dim {
+            return Err(Error::Config(format!(
+                "the checkpoint's critic reads {} entries of the sparse reward's state, the \
+                 config's {} (policy.critic_reward_state must be as it was)",
+                weights.agent.reward_state_dim(),
+                learner.params.reward_state_dim
+            )));
+        }
         learner.net = weights.agent;
         // Files older than format 3 hold no Adam state this learner can read.
         if !ckpt.optimizer.is_empty() {
@@ -567,6 +586,8 @@ mod tests {
             values: vec![0.0; steps],
             dense_rewards: vec![1.0; steps],
             sparse_rewards: Some(vec![0.0; steps]),
+            reward_state_dim: 0,
+            reward_states: Vec::new(),
             terminated: vec![false; steps],
             truncated: vec![false; steps],
             bootstrap_values: vec![0.0; steps],

@@ -7,6 +7,7 @@
 //! test oracle.
 
 use burn::tensor::{Device, Tensor, TensorData};
+use pofd_core::policy::agent::critic_rows;
 use pofd_core::policy::dense::Tape;
 use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
@@ -24,6 +25,13 @@ pub struct Batch {
     pub action_dim: usize,
     /// Normalised observations, `N x obs_dim`.
     pub obs: Vec<f32>,
+    /// Entries of the sparse reward's state the critic reads (0: the observation alone).
+    pub reward_state_dim: usize,
+    /// The sparse reward's states, `N x reward_state_dim`.
+    pub reward_states: Vec<f32>,
+    /// The critic's rows, observation then reward state (a minibatch's, built by
+    /// [`Batch::gather`]; empty when `reward_state_dim` is 0).
+    pub critic_obs: Vec<f32>,
     /// Actions as sampled, `N x action_dim`.
     pub actions: Vec<f32>,
     /// Behaviour log-probabilities.
@@ -39,6 +47,16 @@ impl Batch {
 
     pub fn is_empty(&self) -> bool {
         self.log_probs.is_empty()
+    }
+
+    /// The critic's input rows of a gathered minibatch: the observations, with the reward
+    /// states after them when the critic reads those.
+    pub fn critic_input(&self) -> &[f32] {
+        if self.reward_state_dim == 0 {
+            &self.obs
+        } else {
+            &self.critic_obs
+        }
     }
 }
 
@@ -62,9 +80,11 @@ impl Batch {
     /// when asked): a minibatch, in buffers reused from one to the next.
     pub(crate) fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
         let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
-        (self.obs_dim, self.action_dim) = (d, a);
+        let k = batch.reward_state_dim;
+        (self.obs_dim, self.action_dim, self.reward_state_dim) = (d, a, k);
         for v in [
             &mut self.obs,
+            &mut self.reward_states,
             &mut self.actions,
             &mut self.log_probs,
             &mut self.advantages,
@@ -74,11 +94,16 @@ impl Batch {
         }
         for &i in idx {
             self.obs.extend_from_slice(&batch.obs[i * d..(i + 1) * d]);
+            self.reward_states
+                .extend_from_slice(&batch.reward_states[i * k..(i + 1) * k]);
             self.actions
                 .extend_from_slice(&batch.actions[i * a..(i + 1) * a]);
             self.log_probs.push(batch.log_probs[i]);
             self.advantages.push(batch.advantages[i]);
             self.returns.push(batch.returns[i]);
+        }
+        if k > 0 {
+            critic_rows(&self.obs, d, &self.reward_states, k, &mut self.critic_obs);
         }
         if normalize && m > 1 {
             let adv = &mut self.advantages;
@@ -98,6 +123,8 @@ impl Batch {
 /// The minibatch tensors (TRPO's whole-batch step differentiates in burn).
 pub struct Minibatch {
     pub obs: Tensor<2>,
+    /// The critic's rows (the observations when it reads no reward state).
+    pub critic_obs: Tensor<2>,
     /// Gaussian: the actions; categorical: one-hot rows.
     pub actions: Tensor<2>,
     pub old_log_probs: Tensor<1>,
@@ -116,6 +143,8 @@ pub fn gather(
     let mut rows = Batch::default();
     rows.gather(batch, idx, normalize);
     let m = idx.len();
+    let critic_dim = batch.obs_dim + batch.reward_state_dim;
+    let critic_obs = rows.critic_input().to_vec();
     let (actions, width) = match kind {
         ActionKind::Discrete { n } => {
             let mut one_hot = vec![0f32; m * n];
@@ -128,6 +157,7 @@ pub fn gather(
     };
     let t1 = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [m]), device);
     Minibatch {
+        critic_obs: Tensor::from_data(TensorData::new(critic_obs, [m, critic_dim]), device),
         obs: Tensor::from_data(TensorData::new(rows.obs, [m, batch.obs_dim]), device),
         actions: Tensor::from_data(TensorData::new(actions, [m, width]), device),
         old_log_probs: t1(rows.log_probs),
@@ -166,7 +196,7 @@ pub fn reference_loss(
     mb: &Minibatch,
     cfg: &PpoConfig,
 ) -> Tensor<1> {
-    let (out, values) = net.forward(mb.obs.clone());
+    let (out, values) = net.forward(mb.obs.clone(), mb.critic_obs.clone());
     let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
     let ratio = (log_probs - mb.old_log_probs.clone()).exp();
     let surrogate = ratio.clone() * mb.advantages.clone();
@@ -211,7 +241,7 @@ pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &m
     let m = ws.rows.returns.len();
     layout
         .value
-        .forward(params, &ws.rows.obs, m, &mut ws.value_tape);
+        .forward(params, ws.rows.critic_input(), m, &mut ws.value_tape);
     ws.d_value.clear();
     let mut loss = 0.0;
     for (&v, &r) in ws.value_tape.output().iter().zip(&ws.rows.returns) {
@@ -410,9 +440,10 @@ pub(crate) mod tests {
         ]
     }
 
-    fn agent(kind: ActionKind, obs_dim: usize) -> Agent {
+    /// A fresh agent whose critic reads `k` reward-state entries past the observation.
+    fn agent(kind: ActionKind, obs_dim: usize, k: usize) -> Agent {
         let device = Device::flex().autodiff();
-        let net = ActorCritic::new(obs_dim, kind, &PolicyConfig::default(), &device);
+        let net = ActorCritic::new(obs_dim, k, kind, &PolicyConfig::default(), &device);
         Agent::of(&net, kind)
     }
 
@@ -422,7 +453,7 @@ pub(crate) mod tests {
         let net = agent.to_net(&device);
         let all: Vec<usize> = (0..batch.len()).collect();
         let mb = gather(batch, agent.kind, &all, false, &device);
-        let (out, _) = net.forward(mb.obs);
+        let (out, _) = net.forward(mb.obs, mb.critic_obs);
         let (lp, _) = log_prob_entropy(&net, agent.kind, out, mb.actions);
         lp.into_data().try_to_vec::<f32>().unwrap()
     }
@@ -430,7 +461,7 @@ pub(crate) mod tests {
     /// A batch of `n` random steps whose behaviour log-probabilities are the agent's own,
     /// shifted by up to +-0.5 so that some ratios fall outside the clip range.
     fn batch(agent: &Agent, n: usize, rng: &mut impl Rng) -> Batch {
-        let d = agent.obs_dim;
+        let (d, k) = (agent.obs_dim, agent.reward_state_dim());
         let a = agent.kind.action_dim();
         let actions = (0..n * a)
             .map(|_| match agent.kind {
@@ -442,10 +473,13 @@ pub(crate) mod tests {
             obs_dim: d,
             action_dim: a,
             obs: (0..n * d).map(|_| rng.random_range(-2.0..2.0)).collect(),
+            reward_state_dim: k,
+            reward_states: (0..n * k).map(|_| rng.random_range(0.0..1.5)).collect(),
             actions,
             log_probs: vec![0.0; n],
             advantages: (0..n).map(|_| rng.random_range(-2.0..2.0)).collect(),
             returns: (0..n).map(|_| rng.random_range(-1.0..3.0)).collect(),
+            ..Batch::default()
         };
         b.log_probs = log_probs(agent, &b)
             .iter()
@@ -454,6 +488,7 @@ pub(crate) mod tests {
         b
     }
 
+    /// Also with a critic that reads the reward state past the observation.
     #[test]
     fn the_hand_written_gradient_is_burns() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
@@ -461,8 +496,9 @@ pub(crate) mod tests {
             ent_coef: 0.05,
             ..PpoConfig::default()
         };
-        for kind in kinds() {
-            let agent = agent(kind, 4);
+        let cases = kinds().into_iter().flat_map(|kind| [(kind, 0), (kind, 1)]);
+        for (kind, k) in cases {
+            let agent = agent(kind, 4, k);
             let b = batch(&agent, 32, &mut rng);
             let idx: Vec<usize> = (0..32).collect();
             let mut ws = Workspace::default();
@@ -518,7 +554,7 @@ pub(crate) mod tests {
     #[test]
     fn the_update_moves_probability_towards_positive_advantages() {
         for kind in kinds() {
-            let mut agent = agent(kind, 2);
+            let mut agent = agent(kind, 2, 0);
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let mut b = batch(&agent, 4, &mut rng);
             b.advantages = vec![1.0, -1.0, 1.0, -1.0];
@@ -549,7 +585,7 @@ pub(crate) mod tests {
     fn a_target_kl_stops_the_update_once_the_policy_has_moved_past_it() {
         for kind in kinds() {
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-            let template = agent(kind, 2);
+            let template = agent(kind, 2, 0);
             let mut b = batch(&template, 8, &mut rng);
             b.advantages = vec![1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
             b.log_probs = log_probs(&template, &b);

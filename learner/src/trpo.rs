@@ -518,6 +518,7 @@ mod tests {
             log_probs: vec![0.0; n],
             advantages: (0..n).map(|_| rng.random_range(-1.0..1.0)).collect(),
             returns: (0..n).map(|_| rng.random_range(0.0..2.0)).collect(),
+            ..Batch::default()
         };
         // Behaviour log-probabilities of the net itself: the ratio starts at 1.
         let all: Vec<usize> = (0..n).collect();
@@ -537,8 +538,9 @@ mod tests {
             let config = PolicyConfig {
                 hidden: vec![8, 8],
                 init_log_std: -0.5,
+                ..PolicyConfig::default()
             };
-            let net = ActorCritic::new(4, kind, &config, &device);
+            let net = ActorCritic::new(4, 0, kind, &config, &device);
             let params = PolicyParams::of(&net);
             // A trained-looking output layer (the init's gain 0.01 would hide the hidden
             // layers' part of the product).
@@ -591,7 +593,7 @@ mod tests {
     fn the_step_stays_inside_the_kl_bound_and_improves_the_surrogate() {
         let device = Device::flex().autodiff();
         for kind in kinds() {
-            let net = ActorCritic::new(4, kind, &PolicyConfig::default(), &device);
+            let net = ActorCritic::new(4, 0, kind, &PolicyConfig::default(), &device);
             let b = batch(&net, kind, 256, &device);
             let ppo = PpoConfig::default();
             let cfg = TrpoConfig::default();

@@ -56,6 +56,10 @@ pub struct PolicyConfig {
     pub hidden: Vec<usize>,
     /// Initial log standard deviation of Gaussian policies.
     pub init_log_std: f64,
+    /// Whether the value network also sees the sparse reward's own state (TYPE3: the units
+    /// still to go to the next milestone), which the observation does not show. Only the
+    /// critic: the policy, and so a served policy, acts on the observation alone.
+    pub critic_reward_state: bool,
 }
 
 impl Default for PolicyConfig {
@@ -63,6 +67,7 @@ impl Default for PolicyConfig {
         PolicyConfig {
             hidden: vec![64, 64],
             init_log_std: 0.0,
+            critic_reward_state: false,
         }
     }
 }
@@ -92,8 +97,16 @@ pub struct ActorCritic {
 }
 
 impl ActorCritic {
-    pub fn new(obs_dim: usize, kind: ActionKind, config: &PolicyConfig, device: &Device) -> Self {
-        let layout = Layout::new(kind, obs_dim, &config.hidden);
+    /// A fresh network; the value network reads `reward_state_dim` entries past the
+    /// observation.
+    pub fn new(
+        obs_dim: usize,
+        reward_state_dim: usize,
+        kind: ActionKind,
+        config: &PolicyConfig,
+        device: &Device,
+    ) -> Self {
+        let layout = Layout::new(kind, obs_dim, reward_state_dim, &config.hidden);
         let log_std = match kind {
             ActionKind::Gaussian { dim, .. } => Some(Param::from_data(
                 TensorData::new(vec![config.init_log_std as f32; dim], [dim]),
@@ -109,12 +122,24 @@ impl ActorCritic {
         }
     }
 
-    /// Policy outputs `[B, out]` and values `[B]` for normalised observations `[B, obs]`.
-    pub fn forward(&self, obs: Tensor<2>) -> (Tensor<2>, Tensor<1>) {
+    /// Policy outputs `[B, out]` for normalised observations `[B, obs]`, and values `[B]`
+    /// for the critic's inputs `[B, obs + reward state]` (the observations themselves when
+    /// the critic sees no reward state).
+    pub fn forward(&self, obs: Tensor<2>, critic_obs: Tensor<2>) -> (Tensor<2>, Tensor<1>) {
         let [b, _] = obs.dims();
-        let out = self.policy.forward(obs.clone());
-        let value = self.value.forward(obs).reshape([b]);
+        let out = self.policy.forward(obs);
+        let value = self.value.forward(critic_obs).reshape([b]);
         (out, value)
+    }
+}
+
+/// The critic's input rows into `out`: each observation row (`obs_dim` wide), then its row
+/// of the sparse reward's state (`k` wide, `k` > 0).
+pub fn critic_rows(obs: &[f32], obs_dim: usize, states: &[f32], k: usize, out: &mut Vec<f32>) {
+    out.clear();
+    for (row, state) in obs.chunks_exact(obs_dim).zip(states.chunks_exact(k)) {
+        out.extend_from_slice(row);
+        out.extend_from_slice(state);
     }
 }
 
@@ -126,6 +151,7 @@ pub struct Decision {
     /// The actions as the env gets them (Gaussian samples clipped to the bounds).
     pub env_actions: Vec<f64>,
     pub log_probs: Vec<f64>,
+    /// Filled by [`Agent::value_into`], not by [`Agent::decide`].
     pub values: Vec<f64>,
     /// The forward passes' activations, kept so that acting allocates nothing once warm.
     tape: Tape,
@@ -141,10 +167,15 @@ pub struct Layout {
 }
 
 impl Layout {
-    pub fn new(kind: ActionKind, obs_dim: usize, hidden: &[usize]) -> Layout {
+    pub fn new(
+        kind: ActionKind,
+        obs_dim: usize,
+        reward_state_dim: usize,
+        hidden: &[usize],
+    ) -> Layout {
         Layout {
             policy: MlpShape::new(obs_dim, hidden, kind.out_dim()),
-            value: MlpShape::new(obs_dim, hidden, 1),
+            value: MlpShape::new(obs_dim + reward_state_dim, hidden, 1),
             log_std: match kind {
                 ActionKind::Gaussian { dim, .. } => dim,
                 ActionKind::Discrete { .. } => 0,
@@ -193,10 +224,17 @@ fn tensor_values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 impl Agent {
-    /// A freshly initialised agent (burn's orthogonal initialisation).
-    pub fn new(spec: &EnvSpec, config: &PolicyConfig, device: &Device) -> Agent {
+    /// A freshly initialised agent (burn's orthogonal initialisation) whose critic reads
+    /// `reward_state_dim` entries of the sparse reward's state past the observation.
+    pub fn new(
+        spec: &EnvSpec,
+        reward_state_dim: usize,
+        config: &PolicyConfig,
+        device: &Device,
+    ) -> Agent {
         let kind = ActionKind::of(spec);
-        Agent::of(&ActorCritic::new(spec.obs_dim, kind, config, device), kind)
+        let net = ActorCritic::new(spec.obs_dim, reward_state_dim, kind, config, device);
+        Agent::of(&net, kind)
     }
 
     /// The parameters of a burn actor-critic.
@@ -214,22 +252,35 @@ impl Agent {
         }
         push_mlp(&net.value, &mut params);
         let sizes = net.policy.sizes();
-        Agent::from_params(kind, sizes[0], &sizes[1..sizes.len() - 1], params)
+        let reward_state_dim = net.value.sizes()[0] - sizes[0];
+        let hidden = &sizes[1..sizes.len() - 1];
+        Agent::from_params(kind, sizes[0], reward_state_dim, hidden, params)
     }
 
     /// An agent of these spaces and hidden widths over `params` (in [`Layout`]'s order).
     pub fn from_params(
         kind: ActionKind,
         obs_dim: usize,
+        reward_state_dim: usize,
         hidden: &[usize],
         params: Vec<f32>,
     ) -> Agent {
         Agent {
             kind,
             obs_dim,
-            layout: Layout::new(kind, obs_dim, hidden),
+            layout: Layout::new(kind, obs_dim, reward_state_dim, hidden),
             params,
         }
+    }
+
+    /// Entries of the sparse reward's state the critic reads past the observation.
+    pub fn reward_state_dim(&self) -> usize {
+        self.layout.value.0[0] - self.obs_dim
+    }
+
+    /// Width of the critic's input rows: the observation, then the reward state.
+    pub fn critic_dim(&self) -> usize {
+        self.layout.value.0[0]
     }
 
     /// The hidden layer widths.
@@ -260,29 +311,35 @@ impl Agent {
         }
     }
 
-    /// Values of normalised observations (`B x obs_dim`).
-    pub fn values(&self, obs: &[f32]) -> Vec<f64> {
-        if obs.is_empty() {
-            return Vec::new();
+    /// Values of the critic's input rows (`B x critic_dim`: the normalised observation,
+    /// then the reward state).
+    pub fn values(&self, critic_obs: &[f32]) -> Vec<f64> {
+        let mut out = Decision::default();
+        self.value_into(critic_obs, &mut out);
+        out.values
+    }
+
+    /// [`Agent::values`] into `out.values`, reusing its buffers.
+    pub fn value_into(&self, critic_obs: &[f32], out: &mut Decision) {
+        out.values.clear();
+        if critic_obs.is_empty() {
+            return;
         }
         let layout = &self.layout;
-        let mut tape = Tape::default();
-        let rows = obs.len() / self.obs_dim;
+        let rows = critic_obs.len() / self.critic_dim();
+        let params = layout.split(&self.params).2;
         layout
             .value
-            .forward(layout.split(&self.params).2, obs, rows, &mut tape);
-        tape.output().iter().map(|&v| f64::from(v)).collect()
+            .forward(params, critic_obs, rows, &mut out.tape);
+        out.values
+            .extend(out.tape.output().iter().map(|&v| f64::from(v)));
     }
 
     /// Chooses actions for `obs` (normalised, `B x obs_dim`), sampled or deterministic.
     pub fn decide(&self, obs: &[f32], deterministic: bool, rng: &mut impl Rng, out: &mut Decision) {
         let b = obs.len() / self.obs_dim;
         let layout = &self.layout;
-        let (policy, log_std, value) = layout.split(&self.params);
-        layout.value.forward(value, obs, b, &mut out.tape);
-        out.values.clear();
-        out.values
-            .extend(out.tape.output().iter().map(|&v| f64::from(v)));
+        let (policy, log_std, _) = layout.split(&self.params);
         layout.policy.forward(policy, obs, b, &mut out.tape);
         let policy_out = out.tape.output();
         let k = self.kind.out_dim();
@@ -330,14 +387,19 @@ mod tests {
     use crate::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
 
     /// Acting by the flat parameters gives what burn's forward pass of the same network
-    /// gives, and the parameters round-trip through the burn module exactly.
+    /// gives, and the parameters round-trip through the burn module exactly; also for a
+    /// critic that reads the reward state past the observation.
     #[test]
     fn the_flat_agent_acts_as_the_burn_network_does() {
         let device = Device::flex();
-        for id in ["Hopper-v4", "CartPole-v1"] {
+        for (id, k) in [("Hopper-v4", 0), ("CartPole-v1", 0), ("Hopper-v4", 1)] {
             let spec = crate::env::spec(id).unwrap();
             let kind = ActionKind::of(spec);
-            let agent = Agent::new(spec, &PolicyConfig::default(), &device);
+            let agent = Agent::new(spec, k, &PolicyConfig::default(), &device);
+            assert_eq!(
+                (agent.reward_state_dim(), agent.critic_dim()),
+                (k, spec.obs_dim + k)
+            );
             let net = agent.to_net(&device);
             assert_eq!(Agent::of(&net, kind), agent, "{id}: round trip");
             let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
@@ -345,17 +407,37 @@ mod tests {
             let obs: Vec<f32> = (0..b * spec.obs_dim)
                 .map(|_| rng.random_range(-3.0..3.0))
                 .collect();
+            let critic_obs: Vec<f32> = obs
+                .chunks_exact(spec.obs_dim)
+                .flat_map(|row| row.iter().copied().chain((0..k).map(|_| 0.7)))
+                .collect();
             let mut decision = Decision::default();
             agent.decide(&obs, false, &mut rng, &mut decision);
-            let (out, values) = net.forward(Tensor::from_data(
-                TensorData::new(obs.clone(), [b, spec.obs_dim]),
-                &device,
-            ));
+            agent.value_into(&critic_obs, &mut decision);
+            let (out, values) = net.forward(
+                Tensor::from_data(TensorData::new(obs.clone(), [b, spec.obs_dim]), &device),
+                Tensor::from_data(
+                    TensorData::new(critic_obs.clone(), [b, spec.obs_dim + k]),
+                    &device,
+                ),
+            );
             let values: Vec<f32> = values.into_data().try_to_vec().unwrap();
             for (v, w) in decision.values.iter().zip(&values) {
                 assert!((v - f64::from(*w)).abs() < 1e-5, "{id}: value {v} vs {w}");
             }
-            assert_eq!(agent.values(&obs), decision.values);
+            assert_eq!(agent.values(&critic_obs), decision.values);
+            if k > 0 {
+                // The critic reads the reward state: another one gives other values.
+                let other: Vec<f32> = critic_obs
+                    .chunks_exact(spec.obs_dim + k)
+                    .flat_map(|row| row[..spec.obs_dim].iter().copied().chain([-0.7]))
+                    .collect();
+                assert_ne!(
+                    agent.values(&other),
+                    decision.values,
+                    "{id}: reward state unread"
+                );
+            }
             let k = kind.out_dim();
             let actions = match kind {
                 ActionKind::Discrete { n } => {

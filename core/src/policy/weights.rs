@@ -1,12 +1,14 @@
 //! The agent and its observation normaliser as one flat, versioned byte buffer: what the
 //! learner ships to actors and what checkpoints hold.
 //!
-//! Layout (little endian), format 1:
+//! Layout (little endian), format 2:
 //! `b"POFDW"`, format u16, kind u8 (0 categorical, 1 Gaussian), out_dim u32, low f64, high f64,
-//! obs_dim u32, n_hidden u32, hidden u32 x n_hidden, policy version u64, n_params u64,
+//! obs_dim u32, reward_state_dim u32 (what the critic reads past the observation), n_hidden
+//! u32, hidden u32 x n_hidden, policy version u64, n_params u64,
 //! params f32 x n_params (policy layers weight then bias, log-std, value layers),
 //! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
-//! then an FNV-1a 64 checksum of everything before it.
+//! then an FNV-1a 64 checksum of everything before it. Format 1 (before the critic could
+//! read the reward state) is the same without reward_state_dim, and still read.
 
 use super::agent::{ActionKind, Agent, Layout};
 use crate::Error;
@@ -14,7 +16,7 @@ use crate::env::EnvSpec;
 use crate::normalizer::ObsNormalizer;
 
 const MAGIC: &[u8; 5] = b"POFDW";
-pub const FORMAT: u16 = 1;
+pub const FORMAT: u16 = 2;
 
 /// An agent, its observation normaliser and the learner's policy version they are.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +68,7 @@ impl PolicyWeights {
         b.extend_from_slice(&low.to_le_bytes());
         b.extend_from_slice(&high.to_le_bytes());
         b.extend_from_slice(&(agent.obs_dim as u32).to_le_bytes());
+        b.extend_from_slice(&(agent.reward_state_dim() as u32).to_le_bytes());
         b.extend_from_slice(&(agent.hidden().len() as u32).to_le_bytes());
         for h in agent.hidden() {
             b.extend_from_slice(&(*h as u32).to_le_bytes());
@@ -92,9 +95,9 @@ impl PolicyWeights {
             return Err(bad("not a pofd weights buffer (bad magic)".into()));
         }
         let format = u16::from_le_bytes([bytes[5], bytes[6]]);
-        if format != FORMAT {
+        if format != FORMAT && format != 1 {
             return Err(bad(format!(
-                "weights format {format}, this pofd reads format {FORMAT}"
+                "weights format {format}, this pofd reads formats 1 and {FORMAT}"
             )));
         }
         let (body, sum) = bytes.split_at(bytes.len() - 8);
@@ -117,10 +120,12 @@ impl PolicyWeights {
             t => return Err(bad(format!("unknown action kind {t}"))),
         };
         let obs_dim = r.u32()? as usize;
+        let reward_state_dim = if format == 1 { 0 } else { r.u32()? as usize };
         let n_hidden = r.u32()? as usize;
-        if n_hidden > 64 || obs_dim == 0 || out == 0 {
+        if n_hidden > 64 || obs_dim == 0 || out == 0 || reward_state_dim > 64 {
             return Err(bad(format!(
-                "implausible shape: obs {obs_dim}, {n_hidden} hidden layers, {out} outputs"
+                "implausible shape: obs {obs_dim}, reward state {reward_state_dim}, \
+                 {n_hidden} hidden layers, {out} outputs"
             )));
         }
         let hidden = (0..n_hidden)
@@ -128,7 +133,7 @@ impl PolicyWeights {
             .collect::<Result<Vec<_>, _>>()?;
         let version = r.u64()?;
         let n = r.u64()? as usize;
-        let expected = Layout::new(kind, obs_dim, &hidden).param_count();
+        let expected = Layout::new(kind, obs_dim, reward_state_dim, &hidden).param_count();
         if n != expected {
             return Err(bad(format!(
                 "{n} parameters for a network that has {expected} (obs {obs_dim}, hidden {hidden:?})"
@@ -152,7 +157,7 @@ impl PolicyWeights {
         }
         Ok(PolicyWeights {
             version,
-            agent: Agent::from_params(kind, obs_dim, &hidden, params),
+            agent: Agent::from_params(kind, obs_dim, reward_state_dim, &hidden, params),
             normalizer: ObsNormalizer {
                 moments: crate::normalizer::RunningMoments { count, mean, var },
                 clip,
@@ -197,11 +202,12 @@ mod tests {
     use super::*;
     use crate::policy::PolicyConfig;
 
-    fn weights(id: &str) -> PolicyWeights {
+    fn weights(id: &str, reward_state_dim: usize) -> PolicyWeights {
         let spec = crate::env::spec(id).unwrap();
         let device = burn::tensor::Device::flex();
         let agent = Agent::new(
             spec,
+            reward_state_dim,
             &PolicyConfig {
                 hidden: vec![8, 5],
                 ..PolicyConfig::default()
@@ -215,18 +221,34 @@ mod tests {
 
     #[test]
     fn round_trips_exactly_through_bytes_and_the_agent() {
-        for id in ["Hopper-v4", "CartPole-v1"] {
-            let w = weights(id);
+        for (id, k) in [("Hopper-v4", 0), ("CartPole-v1", 0), ("Hopper-v4", 1)] {
+            let w = weights(id, k);
             let back = PolicyWeights::from_bytes(&w.to_bytes()).unwrap();
             assert_eq!(back, w);
+            assert_eq!(back.agent.reward_state_dim(), k);
             let again = PolicyWeights::from_agent(&back.agent, &w.normalizer, 42);
             assert_eq!(again, w, "{id}: bytes -> agent -> bytes is exact");
         }
     }
 
+    /// Checkpoints written before the critic could read the reward state still load.
+    #[test]
+    fn reads_format_1_as_a_critic_of_the_observation_alone() {
+        let w = weights("Hopper-v4", 0);
+        let bytes = w.to_bytes();
+        // Format 1: no reward_state_dim after obs_dim (magic 5, format 2, kind 1, out 4,
+        // low 8, high 8, obs_dim 4).
+        let at = 5 + 2 + 1 + 4 + 8 + 8 + 4;
+        let mut old = [&bytes[..at], &bytes[at + 4..bytes.len() - 8]].concat();
+        old[5..7].copy_from_slice(&1u16.to_le_bytes());
+        let sum = fnv1a(&old);
+        old.extend_from_slice(&sum.to_le_bytes());
+        assert_eq!(PolicyWeights::from_bytes(&old).unwrap(), w);
+    }
+
     #[test]
     fn refuses_bad_buffers_with_the_reason() {
-        let w = weights("Hopper-v4");
+        let w = weights("Hopper-v4", 0);
         let bytes = w.to_bytes();
         let err = |b: &[u8]| PolicyWeights::from_bytes(b).unwrap_err().to_string();
         assert!(err(b"nonsense").contains("magic"));
