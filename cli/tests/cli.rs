@@ -108,7 +108,8 @@ fn train_and_eval_round_trip_through_a_checkpoint() {
         "--config",
         &write_config(
             &dir,
-            "[ppo]\nrollout_steps = 128\nminibatch = 64\nepochs = 2\n",
+            "[ppo]\nrollout_steps = 128\nminibatch = 64\nepochs = 2\n\
+             [policy]\ncritic_reward_state = true\n",
         ),
     ]);
     assert!(run.status.success(), "{}", stderr(&run));
@@ -137,6 +138,26 @@ fn train_and_eval_round_trip_through_a_checkpoint() {
     assert!(
         e["mean_sparse_return"].as_f64().is_some(),
         "the run had a sparse reward"
+    );
+    // Its critic read the reward state: a run from it whose critic would not is refused.
+    let branch = pofd(&[
+        "train",
+        "--env",
+        "Hopper-v4",
+        "--sparse",
+        "progress:1",
+        "--steps",
+        "8192",
+        "--from",
+        ckpt.to_str().unwrap(),
+        "--out",
+        dir.join("branch").to_str().unwrap(),
+    ]);
+    assert_eq!(branch.status.code(), Some(1), "{}", stderr(&branch));
+    assert!(
+        stderr(&branch).contains("critic_reward_state must be as it was"),
+        "{}",
+        stderr(&branch)
     );
 
     // A corrupt checkpoint is an error, not a panic.
