@@ -6,7 +6,7 @@
 use pofd_core::chunk::{Chunk, EpisodeStats};
 use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
 use pofd_core::policy::Agent;
-use pofd_core::policy::agent::{Decision, critic_rows};
+use pofd_core::policy::agent::{Decision, critic_input};
 use rand::SeedableRng;
 
 use crate::{Error, VecEnv};
@@ -17,9 +17,8 @@ pub struct Rollout {
     actor_id: u32,
     sequence: u64,
     normalized: Vec<f32>,
-    /// The critic's rows (observation, then reward state) and the states as f32.
+    /// The critic's rows (observation, then reward state), when it reads the state.
     critic: Vec<f32>,
-    states: Vec<f32>,
     decision: Decision,
 }
 
@@ -35,7 +34,6 @@ impl Rollout {
             sequence: 0,
             normalized: Vec::new(),
             critic: Vec::new(),
-            states: Vec::new(),
             decision: Decision::default(),
         })
     }
@@ -94,17 +92,15 @@ impl Rollout {
             normalizer.normalize(self.venv.obs(), &mut self.normalized);
             chunk.obs.extend_from_slice(&self.normalized);
             agent.decide(&self.normalized, false, &mut self.rng, &mut self.decision);
-            if k == 0 {
-                agent.value_into(&self.normalized, &mut self.decision);
-            } else {
-                let start = chunk.reward_states.len();
+            let start = chunk.reward_states.len();
+            if k > 0 {
                 chunk
                     .reward_states
                     .extend(self.venv.reward_states().iter().map(|&s| s as f32));
-                let states = &chunk.reward_states[start..];
-                critic_rows(&self.normalized, d, states, k, &mut self.critic);
-                agent.value_into(&self.critic, &mut self.decision);
             }
+            let states = &chunk.reward_states[start..];
+            let critic = critic_input(&self.normalized, d, states, k, &mut self.critic);
+            agent.value_into(critic, &mut self.decision);
             self.venv.step(&self.decision.env_actions)?;
             chunk
                 .actions
@@ -158,15 +154,16 @@ impl Rollout {
             );
         }
         normalizer.normalize(self.venv.obs(), &mut self.normalized);
-        let last = if k == 0 {
-            &self.normalized
-        } else {
-            self.states.clear();
-            self.states
-                .extend(self.venv.reward_states().iter().map(|&s| s as f32));
-            critic_rows(&self.normalized, d, &self.states, k, &mut self.critic);
-            &self.critic
+        let states: Vec<f32> = match k {
+            0 => Vec::new(),
+            _ => self
+                .venv
+                .reward_states()
+                .iter()
+                .map(|&s| s as f32)
+                .collect(),
         };
+        let last = critic_input(&self.normalized, d, &states, k, &mut self.critic);
         chunk.last_values = agent.values(last).into_iter().map(|v| v as f32).collect();
         Ok(chunk)
     }

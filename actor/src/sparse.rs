@@ -36,6 +36,11 @@ impl<E: Env> Sparse<E> {
         &self.spec
     }
 
+    /// The forward position now (the start where the env reports none).
+    fn position(&self) -> f64 {
+        self.env.forward_position().unwrap_or(self.start)
+    }
+
     fn start_episode(&mut self) {
         self.start = self.env.forward_position().unwrap_or(0.0);
         self.units_paid = 0;
@@ -50,7 +55,7 @@ impl<E: Env> Sparse<E> {
                 f64::from(u8::from(if every { t >= steps } else { t == steps }))
             }
             SparseSpec::Progress { unit } => {
-                let x = self.env.forward_position().unwrap_or(self.start);
+                let x = self.position();
                 let reached = ((x - self.start) / unit).floor();
                 if reached > self.units_paid as f64 {
                     let new = reached as u64 - self.units_paid;
@@ -120,7 +125,7 @@ impl<E: Env> Env for Sparse<E> {
     fn reward_state(&self) -> Option<f64> {
         match self.spec {
             SparseSpec::Progress { unit } => {
-                let x = self.env.forward_position().unwrap_or(self.start);
+                let x = self.position();
                 let next = self.start + (self.units_paid as f64 + 1.0) * unit;
                 Some((next - x) / unit)
             }

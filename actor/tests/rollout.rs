@@ -3,7 +3,7 @@
 use pofd_actor::rollout::Rollout;
 use pofd_actor::{SparseSpec, VecEnv};
 use pofd_core::normalizer::ObsNormalizer;
-use pofd_core::policy::agent::critic_rows;
+use pofd_core::policy::agent::critic_input;
 use pofd_core::policy::{Agent, PolicyConfig};
 
 fn agent(id: &str) -> Agent {
@@ -38,8 +38,8 @@ fn a_critic_that_reads_the_reward_state_gets_it_with_every_step() {
     assert!(chunk.reward_states.iter().any(|&s| s != 1.0));
     // The chunk's values are the critic's on the observation and the state together.
     let mut rows = Vec::new();
-    critic_rows(&chunk.obs, 11, &chunk.reward_states, 1, &mut rows);
-    for (v, w) in agent.values(&rows).iter().zip(&chunk.values) {
+    let rows = critic_input(&chunk.obs, 11, &chunk.reward_states, 1, &mut rows);
+    for (v, w) in agent.values(rows).iter().zip(&chunk.values) {
         assert!((*v as f32 - w).abs() < 1e-6, "{v} vs {w}");
     }
     // A critic reading a state the envs do not report is refused, not fed zeros.

@@ -7,7 +7,7 @@
 //! test oracle.
 
 use burn::tensor::{Device, Tensor, TensorData};
-use pofd_core::policy::agent::critic_rows;
+use pofd_core::policy::agent::critic_input;
 use pofd_core::policy::dense::Tape;
 use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log_prob_entropy};
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
@@ -102,9 +102,7 @@ impl Batch {
             self.advantages.push(batch.advantages[i]);
             self.returns.push(batch.returns[i]);
         }
-        if k > 0 {
-            critic_rows(&self.obs, d, &self.reward_states, k, &mut self.critic_obs);
-        }
+        critic_input(&self.obs, d, &self.reward_states, k, &mut self.critic_obs);
         if normalize && m > 1 {
             let adv = &mut self.advantages;
             let mean = adv.iter().map(|&x| f64::from(x)).sum::<f64>() / m as f64;
@@ -143,8 +141,15 @@ pub fn gather(
     let mut rows = Batch::default();
     rows.gather(batch, idx, normalize);
     let m = idx.len();
-    let critic_dim = batch.obs_dim + batch.reward_state_dim;
-    let critic_obs = rows.critic_input().to_vec();
+    let obs = Tensor::from_data(TensorData::new(rows.obs, [m, batch.obs_dim]), device);
+    // The observations themselves when the critic reads no reward state (no second copy).
+    let critic_obs = match batch.reward_state_dim {
+        0 => obs.clone(),
+        k => Tensor::from_data(
+            TensorData::new(rows.critic_obs, [m, batch.obs_dim + k]),
+            device,
+        ),
+    };
     let (actions, width) = match kind {
         ActionKind::Discrete { n } => {
             let mut one_hot = vec![0f32; m * n];
@@ -157,8 +162,8 @@ pub fn gather(
     };
     let t1 = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [m]), device);
     Minibatch {
-        critic_obs: Tensor::from_data(TensorData::new(critic_obs, [m, critic_dim]), device),
-        obs: Tensor::from_data(TensorData::new(rows.obs, [m, batch.obs_dim]), device),
+        obs,
+        critic_obs,
         actions: Tensor::from_data(TensorData::new(actions, [m, width]), device),
         old_log_probs: t1(rows.log_probs),
         advantages: t1(rows.advantages),

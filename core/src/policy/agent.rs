@@ -133,14 +133,25 @@ impl ActorCritic {
     }
 }
 
-/// The critic's input rows into `out`: each observation row (`obs_dim` wide), then its row
-/// of the sparse reward's state (`k` wide, `k` > 0).
-pub fn critic_rows(obs: &[f32], obs_dim: usize, states: &[f32], k: usize, out: &mut Vec<f32>) {
-    out.clear();
-    for (row, state) in obs.chunks_exact(obs_dim).zip(states.chunks_exact(k)) {
-        out.extend_from_slice(row);
-        out.extend_from_slice(state);
+/// The critic's input rows: `obs` itself when it reads no reward state (`k` = 0), else each
+/// observation row (`obs_dim` wide) then its row of the sparse reward's state (`k` wide),
+/// built in `buf`.
+pub fn critic_input<'a>(
+    obs: &'a [f32],
+    obs_dim: usize,
+    states: &[f32],
+    k: usize,
+    buf: &'a mut Vec<f32>,
+) -> &'a [f32] {
+    if k == 0 {
+        return obs;
     }
+    buf.clear();
+    for (row, state) in obs.chunks_exact(obs_dim).zip(states.chunks_exact(k)) {
+        buf.extend_from_slice(row);
+        buf.extend_from_slice(state);
+    }
+    buf
 }
 
 /// What the policy chose for a batch of observations.
