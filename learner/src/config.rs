@@ -303,7 +303,7 @@ pub struct TrainParams {
     pub batch: usize,
     pub iterations: usize,
     /// Entries of the sparse reward's state the critic reads past the observation (0 unless
-    /// `policy.critic_reward_state`).
+    /// `policy.critic_reward_state`, and 0 for GAIL, whose reward does not read the sparse one).
     pub reward_state_dim: usize,
 }
 
@@ -490,7 +490,10 @@ impl TrainConfig {
                      the observation (only progress, survival and reach have one)"
                 ));
             }
-            dim
+            // GAIL's reward is D's alone, a function of what the critic already sees: the
+            // state would only be noise to its value network, so the key (a sparse preset's,
+            // run with `--algo gail`) does not reach it.
+            if self.algo == Algo::Gail { 0 } else { dim }
         } else {
             0
         };
@@ -672,5 +675,12 @@ mod tests {
         assert!(err.contains("no state beyond"), "{err}");
         let err = with("progres:1").unwrap_err().to_string();
         assert!(err.contains("progres:1"), "{err}");
+        let mut gail = TrainConfig::from_toml(
+            "env = 'Hopper-v4'\nsparse = 'progress:1'\n[policy]\ncritic_reward_state = true\n",
+        )
+        .unwrap();
+        gail.algo = Algo::Gail;
+        gail.demos = Some("builtin:hopper-v4".into());
+        assert_eq!(gail.check().unwrap().reward_state_dim, 0);
     }
 }

@@ -58,7 +58,8 @@ pub struct PolicyConfig {
     pub init_log_std: f64,
     /// Whether the value network also sees the sparse reward's own state (TYPE3: the units
     /// still to go to the next milestone), which the observation does not show. Only the
-    /// critic: the policy, and so a served policy, acts on the observation alone.
+    /// critic: the policy, and so a served policy, acts on the observation alone. No effect
+    /// under GAIL, whose reward does not read the sparse reward.
     pub critic_reward_state: bool,
 }
 
