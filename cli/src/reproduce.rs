@@ -16,6 +16,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use pofd_core::demo::Demonstration;
 use pofd_learner::checkpoint::Checkpoint;
 use pofd_learner::config::{Algo, Optimizer};
 use pofd_learner::{IterationMetrics, TrainConfig};
@@ -302,7 +303,8 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
         config.steps = task.demonstrator_budget.unwrap_or(config.steps);
         // A demonstrator finished under another configuration (a smaller budget, say) is
         // trained again, not recorded from; `train` refuses its latest.ckpt with the reason.
-        let finished = Checkpoint::load(&done).is_ok_and(|c| c.meta.config == config);
+        let finished =
+            Checkpoint::load(&done).is_ok_and(|c| c.meta.differs_from(&config, None).is_none());
         if !finished {
             let ended = train::train(
                 config,
@@ -449,22 +451,28 @@ fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
     Ok((steps, wall))
 }
 
-/// The result of the run in `dir` when it has one, for `config` only: a changed preset or
-/// flag is a new run, refused until its directory is removed.
-fn finished(dir: &Path, config: &TrainConfig) -> anyhow::Result<Option<RunResult>> {
+/// The result of the run in `dir` when it has one, for `config` on `demos` only: a changed
+/// preset, flag or demonstration is a new run, refused until its directory is removed. The
+/// demonstration is compared by content, so DIR can be moved (or built on another machine)
+/// and its finished runs still count.
+fn finished(
+    dir: &Path,
+    config: &TrainConfig,
+    demos: Option<&Demonstration>,
+) -> anyhow::Result<Option<RunResult>> {
     let result_path = dir.join("result.json");
     let Ok(text) = std::fs::read_to_string(&result_path) else {
         return Ok(None);
     };
-    let trained = std::fs::read_to_string(dir.join("config.toml"))
-        .ok()
-        .and_then(|t| TrainConfig::from_toml(&t).ok());
-    anyhow::ensure!(
-        trained.as_ref() == Some(config),
-        "{} was trained with another configuration than this command gives (a changed \
-         preset, --budget or --optimizer); remove the directory to redo it",
-        dir.display()
-    );
+    let trained = Checkpoint::load(&dir.join("final.ckpt"))
+        .with_context(|| format!("{} has a result: remove it to redo the run", dir.display()))?;
+    if let Some(difference) = trained.meta.differs_from(config, demos) {
+        anyhow::bail!(
+            "{} was trained with {difference} than this command gives (a changed preset, \
+             --budget, --optimizer or demonstration); remove the directory to redo it",
+            dir.display()
+        );
+    }
     serde_json::from_str(&text)
         .map(Some)
         .with_context(|| format!("{}: remove it to redo the run", result_path.display()))
@@ -482,7 +490,9 @@ fn run_one(
     let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
     let config = method_config(task, method, seed, demo, args)?;
-    if let Some(done) = finished(dir, &config)? {
+    let demos = train::load_demos(&config)?;
+    let demos = demos.as_ref();
+    if let Some(done) = finished(dir, &config, demos)? {
         return Ok(done);
     }
     // The run is one process's, its evaluation too (two would spend the same minutes twice):
@@ -491,7 +501,7 @@ fn run_one(
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut _held = Some(train::lock_run_dir(dir)?);
     // Another process may have finished it between the first look and the lock.
-    if let Some(done) = finished(dir, &config)? {
+    if let Some(done) = finished(dir, &config, demos)? {
         return Ok(done);
     }
     if !args.quiet {
@@ -499,12 +509,12 @@ fn run_one(
     }
     let final_path = dir.join("final.ckpt");
     // final.ckpt is written once training is over: then only the evaluation is left.
-    if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.config == config) {
+    if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.differs_from(&config, demos).is_none()) {
         _held = None; // train takes the lock itself
         train::train(config.clone(), dir, args.quiet, None, true, None)
             .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
         _held = Some(train::lock_run_dir(dir)?);
-        if let Some(done) = finished(dir, &config)? {
+        if let Some(done) = finished(dir, &config, demos)? {
             return Ok(done);
         }
     }

@@ -346,12 +346,12 @@ pub fn train(
     let latest = out.join("latest.ckpt");
     let resumed = if resume && latest.exists() {
         let ckpt = Checkpoint::load(&latest)?;
-        anyhow::ensure!(
-            ckpt.meta.config == config,
-            "{} was trained with another configuration than this run's; remove it to start \
-             over",
-            latest.display()
-        );
+        if let Some(difference) = ckpt.meta.differs_from(&config, demos.as_ref()) {
+            anyhow::bail!(
+                "{} was trained with {difference} than this run's; remove it to start over",
+                latest.display()
+            );
+        }
         Some(ckpt)
     } else {
         None

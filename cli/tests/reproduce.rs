@@ -36,6 +36,13 @@ fn reproduce_saying_what_it_does(out: &str, methods: &str, budget: &str) -> Comm
     cmd
 }
 
+/// `dir` renamed to `dir-SUFFIX`.
+fn moved(dir: &std::path::Path, suffix: &str) -> std::path::PathBuf {
+    let to = std::path::PathBuf::from(format!("{}-{suffix}", dir.display()));
+    std::fs::rename(dir, &to).unwrap();
+    to
+}
+
 fn metric_rows(metrics: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(metrics)
         .unwrap()
@@ -77,6 +84,10 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     let head = |text: String| text.lines().take(20).collect::<Vec<_>>().join("\n");
     let kept = head(std::fs::read_to_string(run.join("metrics.jsonl")).unwrap());
 
+    // Between sittings DIR moves (another disk, another machine): its runs are the same runs,
+    // resumed and kept where they now lie, though their configs name the old demo.npz.
+    let dir = moved(&dir, "resumed");
+    let (out, run) = (dir.to_str().unwrap(), dir.join("cartpole/pofd/seed0"));
     let second = reproduce(out, "ppo-sparse,pofd").output().unwrap();
     assert!(
         second.status.success(),
@@ -137,17 +148,41 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         assert!(wall > 0.0, "{run_line}");
     }
 
-    // Everything is done: a third sitting retrains nothing.
+    // Everything is done: a third sitting, from where DIR has moved again, retrains nothing.
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
+    let done_at = stamp(&run.join("result.json"));
+    let table = table.replace(out, &format!("{out}-finished"));
+    let dir = moved(&dir, "finished");
+    let (out, run) = (dir.to_str().unwrap(), dir.join("cartpole/pofd/seed0"));
     let result = run.join("result.json");
-    let done_at = stamp(&result);
     let third = reproduce(out, "ppo-sparse,pofd").output().unwrap();
-    assert!(third.status.success());
+    assert!(
+        third.status.success(),
+        "{}",
+        String::from_utf8_lossy(&third.stderr)
+    );
     assert_eq!(stamp(&result), done_at);
     assert_eq!(
         std::fs::read_to_string(dir.join("table.md")).unwrap(),
         table
     );
+
+    // Another demonstration at the same path is another run: pofd's is refused (listed under
+    // the table), ppo-sparse's, which reads none, stands.
+    let demo = dir.join("cartpole/demo.npz");
+    let recorded = std::fs::read(&demo).unwrap();
+    let builtin = concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz");
+    std::fs::copy(builtin, &demo).unwrap();
+    let swapped = reproduce(out, "ppo-sparse,pofd").output().unwrap();
+    assert_eq!(swapped.status.code(), Some(1));
+    let listed = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    assert!(
+        listed.contains("another demonstration")
+            && listed.contains("| CartPole-v1 | ppo-sparse | 0 |"),
+        "{listed}"
+    );
+    assert_eq!(stamp(&result), done_at);
+    std::fs::write(&demo, recorded).unwrap();
 
     // A trained run whose evaluation is missing is evaluated again, not retrained, and not
     // while another process holds the run (it is evaluating it).

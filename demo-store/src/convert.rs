@@ -67,6 +67,14 @@ pub fn encode_demo(d: &Demonstration) -> Vec<u8> {
     demo_to_proto(d).encode_to_vec()
 }
 
+/// The content hash of a demonstration's episodes, its `source` (a file name, a checkpoint)
+/// left out: the same episodes read from another place are the same demonstration.
+pub fn episodes_hash(d: &Demonstration) -> String {
+    let mut p = demo_to_proto(d);
+    p.source.clear();
+    content_hash(&p.encode_to_vec())
+}
+
 /// Decodes and validates a demonstration payload; every problem is an `Invalid` error naming
 /// the field.
 pub fn decode_demo(bytes: &[u8]) -> Result<Demonstration, Error> {

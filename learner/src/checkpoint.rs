@@ -14,7 +14,9 @@
 use std::io::Write;
 use std::path::Path;
 
+use pofd_core::demo::Demonstration;
 use pofd_core::normalizer::RunningMoments;
+use pofd_demo_store::convert::episodes_hash;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
@@ -31,6 +33,55 @@ pub struct CheckpointMeta {
     pub policy_version: u64,
     pub recent_returns: Vec<f64>,
     pub reward_moments: Option<RunningMoments>,
+    /// [`episodes_hash`] of the demonstration the run trained on (none in files written
+    /// before it was kept, and in runs without one).
+    #[serde(default)]
+    pub demos_hash: Option<String>,
+}
+
+/// What makes a checkpoint's run another run than the one asked for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Difference {
+    Configuration,
+    Demonstration,
+}
+
+impl std::fmt::Display for Difference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Difference::Configuration => "another configuration",
+            Difference::Demonstration => "another demonstration",
+        })
+    }
+}
+
+impl CheckpointMeta {
+    /// Whether this checkpoint's run is another than the one `config` trains on `demos` (the
+    /// demonstration `config.demos` names), and how. The demonstration is compared by content,
+    /// not by where its file lies: a run directory moved with its demonstration is the same
+    /// run, a demonstration recorded anew at the same path is not. Files older than the hash
+    /// compare the paths.
+    pub fn differs_from(
+        &self,
+        config: &TrainConfig,
+        demos: Option<&Demonstration>,
+    ) -> Option<Difference> {
+        let but_demos = |c: &TrainConfig| TrainConfig {
+            demos: None,
+            ..c.clone()
+        };
+        if but_demos(&self.config) != but_demos(config)
+            || self.config.demos.is_some() != config.demos.is_some()
+        {
+            return Some(Difference::Configuration);
+        }
+        let same_demo = match (&self.demos_hash, demos) {
+            (Some(trained), Some(d)) => *trained == episodes_hash(d),
+            (Some(_), None) => false,
+            (None, _) => self.config.demos == config.demos,
+        };
+        (!same_demo).then_some(Difference::Demonstration)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -150,6 +201,7 @@ mod tests {
             policy_version: 3,
             recent_returns: vec![1.0],
             reward_moments: None,
+            demos_hash: None,
         }
     }
 
@@ -190,5 +242,76 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("formats 1 to 3"), "{err}");
+    }
+
+    #[test]
+    fn a_run_is_its_config_and_its_demonstration_wherever_the_file_lies() {
+        let demo = Demonstration {
+            env_id: "CartPole-v1".into(),
+            source: "/old/place/demo.npz".into(),
+            obs_dim: 4,
+            action_dim: 1,
+            discrete: true,
+            obs: (0..12).map(|i| i as f32 * 0.01).collect(),
+            actions: vec![0.0, 1.0, 1.0],
+            rewards: None,
+            episode_lengths: vec![3],
+            episode_returns: None,
+            sparse_returns: None,
+        };
+        let on = |path: &str| TrainConfig {
+            demos: Some(path.into()),
+            ..TrainConfig::default()
+        };
+        let trained = CheckpointMeta {
+            config: on("/old/place/demo.npz"),
+            demos_hash: Some(episodes_hash(&demo)),
+            ..meta()
+        };
+        let mut moved = demo.clone();
+        moved.source = "/new/place/demo.npz".into();
+        assert_eq!(
+            trained.differs_from(&on("/new/place/demo.npz"), Some(&moved)),
+            None
+        );
+        let mut other = demo.clone();
+        other.actions[0] = 1.0 - other.actions[0];
+        assert_eq!(
+            trained.differs_from(&on("/old/place/demo.npz"), Some(&other)),
+            Some(Difference::Demonstration)
+        );
+        let reseeded = TrainConfig {
+            seed: 7,
+            ..on("/new/place/demo.npz")
+        };
+        assert_eq!(
+            trained.differs_from(&reseeded, Some(&demo)),
+            Some(Difference::Configuration)
+        );
+        assert_eq!(
+            trained.differs_from(&TrainConfig::default(), None),
+            Some(Difference::Configuration)
+        );
+        // A file from before the hash: the path is all there is to go by.
+        let older = CheckpointMeta {
+            demos_hash: None,
+            ..trained.clone()
+        };
+        assert_eq!(
+            older.differs_from(&on("/old/place/demo.npz"), Some(&other)),
+            None
+        );
+        assert_eq!(
+            older.differs_from(&on("/new/place/demo.npz"), Some(&demo)),
+            Some(Difference::Demonstration)
+        );
+        // The hash survives the file; a file without it still loads.
+        let json = serde_json::to_string(&trained).unwrap();
+        let back: CheckpointMeta = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, trained);
+        let without = json.replace(&format!(",\"demos_hash\":\"{}\"", episodes_hash(&demo)), "");
+        assert_ne!(without, json);
+        let read: CheckpointMeta = serde_json::from_str(&without).unwrap();
+        assert_eq!(read.demos_hash, None);
     }
 }

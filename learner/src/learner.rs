@@ -131,6 +131,8 @@ pub struct Learner {
     expert: Option<Expert>,
     discriminator: Option<DiscriminatorTrainer>,
     pretraining: Option<BcReport>,
+    /// Kept in checkpoints: the demonstration a resumed run must be given again.
+    demos_hash: Option<String>,
 }
 
 impl Learner {
@@ -221,6 +223,7 @@ impl Learner {
             expert,
             discriminator,
             pretraining: None,
+            demos_hash: demos.map(pofd_demo_store::convert::episodes_hash),
         })
     }
 
@@ -482,6 +485,7 @@ impl Learner {
                 policy_version: self.version,
                 recent_returns: self.recent_returns(),
                 reward_moments: self.reward_scaler.moments.clone(),
+                demos_hash: self.demos_hash.clone(),
             },
             weights: self.weights().to_bytes(),
             optimizer: self.optimizer.to_bytes(),
