@@ -150,7 +150,6 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let params = config.clone().check()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
-    std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
     let latest = args.out.join("latest.ckpt");
     let resume_from = match store.as_mut() {
         Some(s) => s.newest_checkpoint(&args.run)?,
@@ -161,6 +160,19 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
         None if latest.exists() => Some(Checkpoint::load(&latest)?),
         None => None,
     };
+    // Checked before anything is written: a refused learner leaves the run as it was.
+    if let Some(ckpt) = &resume_from
+        && let Some(difference) = ckpt.meta.differs_beyond_budget(&config, demos.as_ref())
+    {
+        anyhow::bail!(
+            "run {} (iteration {}) was trained with {difference} than this learner's; a \
+             resumed run may change only --steps and --checkpoint-every: give another --run \
+             and --out to start a new one",
+            args.run,
+            ckpt.meta.iteration
+        );
+    }
+    std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
     let mut learner = match &resume_from {
         Some(ckpt) => {
             let l = Learner::resume(params, ckpt, demos.as_ref())?;
@@ -484,7 +496,9 @@ impl Supervised {
         if !self.finishes_run {
             cmd.stdout(Stdio::null());
         }
-        if quiet {
+        // The learner is given --quiet itself and then says only why it failed, which
+        // `pofd up` points to; the other children's lines are dropped.
+        if quiet && !self.finishes_run {
             cmd.stderr(Stdio::null());
         }
         self.child = Some(
@@ -698,7 +712,7 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
             Ok(())
         }
         Outcome::Interrupted => anyhow::bail!(
-            "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags",
+            "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags (--steps may change)",
             out.display()
         ),
     }

@@ -40,18 +40,49 @@ pub struct CheckpointMeta {
 }
 
 /// What makes a checkpoint's run another run than the one asked for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Difference {
-    Configuration,
+    /// The settings that differ, each as `KEY was OLD, is NEW` (dotted TOML keys).
+    Configuration(Vec<String>),
     Demonstration,
 }
 
 impl std::fmt::Display for Difference {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(match self {
-            Difference::Configuration => "another configuration",
-            Difference::Demonstration => "another demonstration",
-        })
+        match self {
+            Difference::Configuration(changes) if changes.is_empty() => {
+                f.write_str("another configuration")
+            }
+            Difference::Configuration(changes) => {
+                write!(f, "another configuration ({})", changes.join("; "))
+            }
+            Difference::Demonstration => f.write_str("another demonstration"),
+        }
+    }
+}
+
+/// The leaves that differ between two serialized configs, as `KEY was OLD, is NEW`.
+fn changes(was: &serde_json::Value, is: &serde_json::Value, key: &str, out: &mut Vec<String>) {
+    use serde_json::Value;
+    match (was, is) {
+        (Value::Object(a), Value::Object(b)) => {
+            for k in a.keys().chain(b.keys().filter(|k| !a.contains_key(*k))) {
+                let at = if key.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{key}.{k}")
+                };
+                let leaf = |m: &serde_json::Map<String, Value>| m.get(k).cloned();
+                changes(
+                    &leaf(a).unwrap_or(Value::Null),
+                    &leaf(b).unwrap_or(Value::Null),
+                    &at,
+                    out,
+                );
+            }
+        }
+        _ if was != is => out.push(format!("{key} was {was}, is {is}")),
+        _ => {}
     }
 }
 
@@ -66,14 +97,18 @@ impl CheckpointMeta {
         config: &TrainConfig,
         demos: Option<&Demonstration>,
     ) -> Option<Difference> {
+        // The path counts only as whether there is a demonstration at all.
+        let with_both = self.config.demos.is_some() == config.demos.is_some();
         let but_demos = |c: &TrainConfig| TrainConfig {
-            demos: None,
+            demos: c.demos.clone().filter(|_| !with_both),
             ..c.clone()
         };
-        if but_demos(&self.config) != but_demos(config)
-            || self.config.demos.is_some() != config.demos.is_some()
-        {
-            return Some(Difference::Configuration);
+        let (was, is) = (but_demos(&self.config), but_demos(config));
+        if was != is {
+            let json = |c: &TrainConfig| serde_json::to_value(c).unwrap_or_default();
+            let mut changed = Vec::new();
+            changes(&json(&was), &json(&is), "", &mut changed);
+            return Some(Difference::Configuration(changed));
         }
         let same_demo = match (&self.demos_hash, demos) {
             (Some(trained), Some(d)) => *trained == episodes_hash(d),
@@ -81,6 +116,23 @@ impl CheckpointMeta {
             (None, _) => self.config.demos == config.demos,
         };
         (!same_demo).then_some(Difference::Demonstration)
+    }
+
+    /// [`differs_from`](Self::differs_from) with the budget and the checkpoint cadence taken
+    /// as `config` asks: a distributed run, which has no `--from` to branch with, is carried
+    /// on to another end under the same run id, and how often it saves changes nothing it
+    /// learns.
+    pub fn differs_beyond_budget(
+        &self,
+        config: &TrainConfig,
+        demos: Option<&Demonstration>,
+    ) -> Option<Difference> {
+        let as_trained = TrainConfig {
+            steps: self.config.steps,
+            checkpoint_every: self.config.checkpoint_every,
+            ..config.clone()
+        };
+        self.differs_from(&as_trained, demos)
     }
 }
 
@@ -284,13 +336,48 @@ mod tests {
             seed: 7,
             ..on("/new/place/demo.npz")
         };
+        let reseeding =
+            Difference::Configuration(vec![format!("seed was {}, is 7", trained.config.seed)]);
         assert_eq!(
             trained.differs_from(&reseeded, Some(&demo)),
-            Some(Difference::Configuration)
+            Some(reseeding.clone())
+        );
+        assert!(
+            reseeding
+                .to_string()
+                .ends_with("configuration (seed was 0, is 7)")
         );
         assert_eq!(
             trained.differs_from(&TrainConfig::default(), None),
-            Some(Difference::Configuration)
+            Some(Difference::Configuration(vec![
+                r#"demos was "/old/place/demo.npz", is null"#.into()
+            ]))
+        );
+        // Carried on to another end, saved more often: the same run for a distributed learner
+        // only; any other change is another run for it too.
+        let extended = TrainConfig {
+            steps: trained.config.steps * 2,
+            checkpoint_every: 5,
+            ..on("/new/place/demo.npz")
+        };
+        assert_eq!(
+            trained.differs_from(&extended, Some(&moved)),
+            Some(Difference::Configuration(vec![
+                format!(
+                    "checkpoint_every was {}, is 5",
+                    trained.config.checkpoint_every
+                ),
+                format!("steps was {}, is {}", trained.config.steps, extended.steps),
+            ]))
+        );
+        assert_eq!(trained.differs_beyond_budget(&extended, Some(&moved)), None);
+        assert_eq!(
+            trained.differs_beyond_budget(&reseeded, Some(&demo)),
+            Some(reseeding)
+        );
+        assert_eq!(
+            trained.differs_beyond_budget(&extended, Some(&other)),
+            Some(Difference::Demonstration)
         );
         // A file from before the hash: the path is all there is to go by.
         let older = CheckpointMeta {

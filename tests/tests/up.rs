@@ -193,5 +193,28 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
         at + 10 >= stopped_at && at <= stopped_at,
         "resumed at {at}, stopped at {stopped_at}"
     );
+
+    // Another configuration under the same run id is another run: the learner refuses the
+    // store's checkpoint, saying why (under --quiet too), pofd up gives up, and the run's
+    // files stand.
+    let kept = |name: &str| std::fs::read(dir.join(name)).unwrap();
+    let before = ["latest.ckpt", "config.toml", "metrics.jsonl"].map(kept);
+    let out = args("25600")
+        .args(["--seed", "7", "--quiet"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains(&format!("run {run} (iteration "))
+            && err.contains("was trained with another configuration (seed was ")
+            && err.contains(", is 7) than this learner's"),
+        "{err}"
+    );
+    assert_eq!(
+        ["latest.ckpt", "config.toml", "metrics.jsonl"].map(kept),
+        before
+    );
+    assert!(services_of(&run).is_empty(), "{:?}", services_of(&run));
     std::fs::remove_dir_all(&dir).ok();
 }
