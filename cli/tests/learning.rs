@@ -9,6 +9,9 @@
 //!   within 150k steps (each seed 350), while PPO on the same sparse reward stays far below
 //!   on most seeds.
 //! - The same POfD run with TRPO as the policy optimiser (the paper's) reaches 475 too.
+//! - GAIL from that demonstration survives to 500 on -log D alone, and with the absorbing
+//!   state and its log-ratio reward (`discriminator.absorbing`) stays near the demonstration
+//!   on most seeds.
 
 use std::process::Command;
 
@@ -105,4 +108,27 @@ fn pofd_with_trpo_solves_sparse_cartpole_for_three_seeds() {
     for (seed, ret) in returns.iter().enumerate() {
         assert!(*ret >= 475.0, "seed {seed}: mean return {ret}");
     }
+}
+
+#[test]
+fn gail_survives_on_minus_log_d_and_imitates_the_demonstration_with_the_absorbing_state() {
+    let config = std::env::temp_dir().join(format!("pofd-absorbing-{}.toml", std::process::id()));
+    std::fs::write(&config, "[discriminator]\nabsorbing = true\n").unwrap();
+    let gail = ["train", "--preset", "cartpole-sparse", "--algo", "gail"];
+    let plain = train_and_evaluate("cartpole-gail", &gail);
+    let absorbing = train_and_evaluate(
+        "cartpole-gail-absorbing",
+        &[&gail[..], &["--config", config.to_str().unwrap()]].concat(),
+    );
+    std::fs::remove_file(&config).ok();
+    println!(
+        "CartPole-v1, GAIL from the 48-step demonstration, 150k steps, 100-episode eval, seeds \
+         0-2: -log D {plain:?}, absorbing state {absorbing:?}"
+    );
+    for (seed, ret) in plain.iter().enumerate() {
+        assert!(*ret >= 400.0, "-log D seed {seed}: mean return {ret}");
+    }
+    // Seeds 0-5 measured 38.4, 20.8, 68.1, 17.4, 109.8, 500: one in six still learns to last.
+    let near = absorbing.iter().filter(|r| **r < 150.0).count();
+    assert!(near >= 2, "absorbing state: {absorbing:?}");
 }

@@ -21,6 +21,14 @@ pub struct DiscriminatorConfig {
     /// Weight of the gradient penalty `E ||d logit / d input||^2` on each minibatch (0: off).
     /// It keeps D smooth, so it cannot become so sure that the shaping reward saturates.
     pub gradient_penalty: f64,
+    /// D also judges the absorbing state an episode enters when it terminates (not when it
+    /// is cut off), and the shaping term is `log((1 - D) / D) = -logit` instead of `-log D`,
+    /// as Kostrikov et al. (2019) correct GAIL: `-log D` is positive on every step, so on an
+    /// env that ends when the agent fails it pays for staying alive whatever the
+    /// demonstration did, and with the absorbing state alone it pays as much for ending.
+    /// The learner adds the column that marks the state; the policy earns the state's
+    /// discounted reward at termination.
+    pub absorbing: bool,
 }
 
 impl Default for DiscriminatorConfig {
@@ -32,6 +40,7 @@ impl Default for DiscriminatorConfig {
             minibatch: 256,
             expert_fraction: 0.5,
             gradient_penalty: 0.0,
+            absorbing: false,
         }
     }
 }

@@ -77,12 +77,67 @@ pub fn training_reward(algo: Algo, env_reward: f64, logit: Option<f64>, lambda1:
     }
 }
 
+/// [`training_reward`] with the shaping term `log((1 - D) / D) = -logit` in place of
+/// `-log D`: the reward of Kostrikov et al. (2019) beside the absorbing state, zero where D
+/// cannot tell the policy from the demonstration, so neither living nor ending is paid for
+/// by itself.
+pub fn training_reward_log_ratio(
+    algo: Algo,
+    env_reward: f64,
+    logit: Option<f64>,
+    lambda1: f64,
+) -> f64 {
+    match (algo, logit) {
+        (Algo::Ppo, _) => env_reward,
+        (Algo::Pofd, Some(z)) => env_reward - lambda1 * z,
+        (Algo::Pofd, None) => env_reward,
+        (Algo::Gail, Some(z)) => -lambda1 * z,
+        (Algo::Gail, None) => 0.0,
+    }
+}
+
+fn pairs((obs, actions): &(Vec<f32>, Vec<f32>)) -> Pairs<'_> {
+    Pairs { obs, actions }
+}
+
+/// D's logits on the batch's pairs, on the absorbing state (when D judges it), and its
+/// update's statistics.
+type Discriminated = (Vec<f64>, Option<f64>, DiscriminatorStats);
+
 /// The demonstrations as the discriminator and cloning read them.
 struct Expert {
     /// Raw observations; normalised with the current normaliser each iteration, as the
     /// policy's own observations are.
     obs: Vec<f64>,
     actions: Vec<f32>,
+    /// Episodes that terminated (shorter than the env's limit): each enters the absorbing
+    /// state once.
+    terminations: usize,
+}
+
+/// D's pairs with the absorbing-state column (`discriminator.absorbing`): 0 after every
+/// observation, then `terminations` rows of the absorbing state (zero observation and action,
+/// the column 1).
+fn with_absorbing(
+    obs: &[f32],
+    actions: &[f32],
+    obs_dim: usize,
+    action_dim: usize,
+    terminations: usize,
+) -> (Vec<f32>, Vec<f32>) {
+    let mut marked = Vec::with_capacity(obs.len() + obs.len() / obs_dim.max(1));
+    for o in obs.chunks(obs_dim) {
+        marked.extend_from_slice(o);
+        marked.push(0.0);
+    }
+    let mut absorbing = vec![0.0; obs_dim + 1];
+    absorbing[obs_dim] = 1.0;
+    let mut actions = actions.to_vec();
+    for _ in 0..terminations {
+        marked.extend_from_slice(&absorbing);
+        actions.extend(std::iter::repeat_n(0.0, action_dim));
+    }
+    (marked, actions)
 }
 
 /// Scales rewards by the running std of each env's discounted return (VecNormalize).
@@ -179,6 +234,11 @@ impl Learner {
                 Some(Expert {
                     obs: d.obs.iter().map(|&x| f64::from(x)).collect(),
                     actions: d.actions.clone(),
+                    terminations: d
+                        .episode_lengths
+                        .iter()
+                        .filter(|&&n| n < params.spec.max_episode_steps)
+                        .count(),
                 })
             }
             None if cfg.needs_demos() => {
@@ -201,7 +261,7 @@ impl Learner {
         );
         let discriminator = cfg.algo.uses_discriminator().then(|| {
             DiscriminatorTrainer::new(
-                params.spec.obs_dim,
+                params.spec.obs_dim + usize::from(cfg.discriminator.absorbing),
                 kind,
                 cfg.discriminator.clone(),
                 device.clone(),
@@ -298,22 +358,46 @@ impl Learner {
         }
     }
 
-    /// Updates D on the batch's pairs against the demonstrations and returns the updated D's
-    /// logits on every (s_t, a_t) of the batch.
-    fn discriminate(&mut self, batch: &Batch) -> Option<(Vec<f64>, DiscriminatorStats)> {
+    /// Updates D on the batch's pairs (the batch ended `terminations` episodes) against the
+    /// demonstrations and returns the updated D's logits on every (s_t, a_t) of the batch,
+    /// and on the absorbing state when D judges it.
+    fn discriminate(&mut self, batch: &Batch, terminations: usize) -> Option<Discriminated> {
         let (d, expert) = (self.discriminator.as_mut()?, self.expert.as_ref()?);
         let mut expert_obs = Vec::new();
         self.normalizer.normalize(&expert.obs, &mut expert_obs);
-        let policy = Pairs {
-            obs: &batch.obs,
-            actions: &batch.actions,
-        };
-        let expert = Pairs {
-            obs: &expert_obs,
-            actions: &expert.actions,
-        };
-        let stats = d.update(policy, expert, &mut self.rng);
-        Some((d.logits(policy), stats))
+        if !d.config.absorbing {
+            let policy = Pairs {
+                obs: &batch.obs,
+                actions: &batch.actions,
+            };
+            let expert = Pairs {
+                obs: &expert_obs,
+                actions: &expert.actions,
+            };
+            let stats = d.update(policy, expert, &mut self.rng);
+            return Some((d.logits(policy), None, stats));
+        }
+        let (obs_dim, action_dim) = (batch.obs_dim, batch.action_dim);
+        let policy = with_absorbing(
+            &batch.obs,
+            &batch.actions,
+            obs_dim,
+            action_dim,
+            terminations,
+        );
+        let expert = with_absorbing(
+            &expert_obs,
+            &expert.actions,
+            obs_dim,
+            action_dim,
+            expert.terminations,
+        );
+        let stats = d.update(pairs(&policy), pairs(&expert), &mut self.rng);
+        let absorbing = with_absorbing(&[], &[], obs_dim, action_dim, 1);
+        let steps = batch.obs.len() / obs_dim;
+        let mut logits = d.logits(pairs(&policy));
+        logits.truncate(steps);
+        Some((logits, d.logits(pairs(&absorbing)).first().copied(), stats))
     }
 
     /// One iteration of Algorithm 1 on the chunks, then a new policy version.
@@ -353,11 +437,23 @@ impl Learner {
         }
         let lambda1 = self.params.lambda1(self.env_steps);
         let algo = self.params.config.algo;
-        let discriminated = self.discriminate(&batch);
-        let (logits, d_stats) = match discriminated {
-            Some((l, s)) => (Some(l), Some(s)),
-            None => (None, None),
+        let terminations = chunks
+            .iter()
+            .map(|c| c.terminated.iter().filter(|&&t| t).count())
+            .sum();
+        let (logits, absorbing, d_stats) = match self.discriminate(&batch, terminations) {
+            Some((l, a, s)) => (Some(l), a, Some(s)),
+            None => (None, None, None),
         };
+        let gamma = self.params.config.ppo.gamma;
+        // The absorbing state's reward on every step after the end, discounted to the end.
+        let reward = if absorbing.is_some() {
+            training_reward_log_ratio
+        } else {
+            training_reward
+        };
+        let absorbed =
+            absorbing.map(|z| gamma / (1.0 - gamma) * reward(algo, 0.0, Some(z), lambda1));
         let mut episodes = 0;
         let mut offset = 0;
         for chunk in chunks {
@@ -365,7 +461,8 @@ impl Learner {
             let mut rewards: Vec<f64> = (0..chunk.len())
                 .map(|i| {
                     let logit = logits.as_ref().map(|l| l[offset + i]);
-                    training_reward(algo, f64::from(env[i]), logit, lambda1)
+                    let ended = absorbed.filter(|_| chunk.terminated[i]);
+                    reward(algo, f64::from(env[i]), logit, lambda1) + ended.unwrap_or(0.0)
                 })
                 .collect();
             offset += chunk.len();
@@ -657,6 +754,54 @@ mod tests {
             let d = m.discriminator.expect("a discriminator update");
             assert!(d.loss.is_finite() && m.lambda1 == 0.1, "{algo}: {m:?}");
         }
+    }
+
+    #[test]
+    fn d_judges_the_absorbing_state_by_who_ends_more_often_and_its_reward_is_a_log_ratio() {
+        let (obs, actions) = with_absorbing(&[1.0, 2.0, 3.0, 4.0], &[1.0, 0.5], 2, 1, 2);
+        assert_eq!(
+            obs,
+            [1.0, 2.0, 0.0, 3.0, 4.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]
+        );
+        assert_eq!(actions, [1.0, 0.5, 0.0, 0.0]);
+        // Zero where D cannot tell; gail reads no environment reward.
+        assert_eq!(
+            training_reward_log_ratio(Algo::Gail, 5.0, Some(0.0), 0.5),
+            0.0
+        );
+        assert_eq!(
+            training_reward_log_ratio(Algo::Gail, 0.0, Some(-2.0), 0.5),
+            1.0
+        );
+        assert_eq!(
+            training_reward_log_ratio(Algo::Pofd, 1.0, Some(2.0), 0.5),
+            0.0
+        );
+        assert_eq!(
+            training_reward_log_ratio(Algo::Ppo, 1.0, Some(2.0), 0.5),
+            1.0
+        );
+
+        // The demonstration's one episode ends after 64 steps; a policy that never ends makes
+        // ending expert-like, one that ends every 8 steps makes it policy-like.
+        let absorbing_logit = |ends_every: Option<usize>| {
+            let mut config = params("gail").config;
+            config.discriminator.absorbing = true;
+            config.discriminator.steps = 100;
+            config.discriminator.lr = 1e-2;
+            let mut learner = Learner::new(config.check().unwrap(), Some(&demo())).unwrap();
+            let mut c = chunk(64, 1.0);
+            if let Some(n) = ends_every {
+                c.terminated = (0..64).map(|i| i % n == n - 1).collect();
+                c.final_obs = vec![1.0; 64 / n * 4];
+            }
+            let m = learner.update(&[c]).unwrap();
+            assert!(m.discriminator.unwrap().loss.is_finite());
+            let d = learner.discriminator.as_ref().unwrap();
+            d.logits(pairs(&with_absorbing(&[], &[], 4, 1, 1)))[0]
+        };
+        let (never, often) = (absorbing_logit(None), absorbing_logit(Some(8)));
+        assert!(never < 0.0 && often > 0.0, "{never} {often}");
     }
 
     #[test]
