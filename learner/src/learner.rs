@@ -598,7 +598,19 @@ impl Learner {
     ) -> Result<Learner, Error> {
         let mut learner = Learner::untrained(params, demos)?;
         match (&mut learner.discriminator, &ckpt.discriminator) {
-            (Some(d), Some((model, optimizer))) => d.restore(model, optimizer)?,
+            (Some(d), Some((model, optimizer))) => {
+                // Named here: burn's own error on another shape is a list of tensor shapes.
+                let trained = &ckpt.meta.config.discriminator;
+                if (&trained.hidden, trained.absorbing) != (&d.config.hidden, d.config.absorbing) {
+                    return Err(Error::Config(format!(
+                        "the checkpoint's discriminator has hidden layers {:?} and absorbing = \
+                         {}, the config's {:?} and {} (discriminator.hidden and \
+                         discriminator.absorbing must be as they were)",
+                        trained.hidden, trained.absorbing, d.config.hidden, d.config.absorbing
+                    )));
+                }
+                d.restore(model, optimizer)?
+            }
             (Some(_), None) => {
                 return Err(Error::Config(
                     "the checkpoint holds no discriminator, the config trains one".into(),
@@ -852,5 +864,16 @@ mod tests {
             .unwrap()
             .to_string();
         assert!(err.contains("no discriminator"), "{err}");
+        // Nor one whose D reads another input: the absorbing state's column.
+        let mut absorbing = params("pofd").config;
+        absorbing.discriminator.absorbing = true;
+        let err = Learner::resume(absorbing.check().unwrap(), &loaded, Some(&demo))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("absorbing = false, the config's [100, 100] and true"),
+            "{err}"
+        );
     }
 }
