@@ -66,19 +66,15 @@ fn changes(was: &serde_json::Value, is: &serde_json::Value, key: &str, out: &mut
     use serde_json::Value;
     match (was, is) {
         (Value::Object(a), Value::Object(b)) => {
+            let absent = Value::Null;
             for k in a.keys().chain(b.keys().filter(|k| !a.contains_key(*k))) {
                 let at = if key.is_empty() {
                     k.clone()
                 } else {
                     format!("{key}.{k}")
                 };
-                let leaf = |m: &serde_json::Map<String, Value>| m.get(k).cloned();
-                changes(
-                    &leaf(a).unwrap_or(Value::Null),
-                    &leaf(b).unwrap_or(Value::Null),
-                    &at,
-                    out,
-                );
+                let (was, is) = (a.get(k), b.get(k));
+                changes(was.unwrap_or(&absent), is.unwrap_or(&absent), &at, out);
             }
         }
         _ if was != is => out.push(format!("{key} was {was}, is {is}")),
