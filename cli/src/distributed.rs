@@ -2,7 +2,7 @@
 //! iceoryx2 shared memory, and `pofd up`, which starts and supervises them.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -130,6 +130,32 @@ fn checkpoint(
     Ok(ckpt)
 }
 
+/// In a run directory, the id of the run whose checkpoints and metrics it holds: written by
+/// its first learner, so a learner of another run id does not carry them on under its name.
+const RUN_ID_FILE: &str = "run-id";
+
+/// The run `dir` belongs to (none before a learner has trained there).
+fn run_of(dir: &Path) -> anyhow::Result<Option<String>> {
+    let file = dir.join(RUN_ID_FILE);
+    match std::fs::read_to_string(&file) {
+        Ok(id) => Ok(Some(id.trim().to_string())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+        Err(e) => Err(e).with_context(|| format!("cannot read {}", file.display())),
+    }
+}
+
+/// Refuses `dir` for `run` when it is another run's directory.
+fn check_run_dir(dir: &Path, run: &str) -> anyhow::Result<()> {
+    match run_of(dir)? {
+        Some(owner) if owner != run => anyhow::bail!(
+            "{} is the directory of run {owner} (its checkpoints and metrics): give --run \
+             {owner} to carry that run on, or another --out for run {run}",
+            dir.display()
+        ),
+        _ => Ok(()),
+    }
+}
+
 pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let mut config = resolve_config(&args.config)?;
     if config.checkpoint_every == 0 {
@@ -150,6 +176,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
     let params = config.clone().check()?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create {}", args.out.display()))?;
+    check_run_dir(&args.out, &args.run)?;
     let latest = args.out.join("latest.ckpt");
     let resume_from = match store.as_mut() {
         Some(s) => s.newest_checkpoint(&args.run)?,
@@ -172,6 +199,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
             ckpt.meta.iteration
         );
     }
+    std::fs::write(args.out.join(RUN_ID_FILE), &args.run)?;
     std::fs::write(args.out.join("config.toml"), toml::to_string(&config)?)?;
     let mut learner = match &resume_from {
         Some(ckpt) => {
@@ -252,7 +280,11 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
             stop: &stopping,
         },
     )?;
-    best.offer(&checkpoint(&learner, &latest, store.as_mut(), &args.run)?)?;
+    // A run resumed at its end trained nothing, and its checkpoint stands: another of the same
+    // version would differ in what a resume does not restore, and the store refuses that.
+    if resume_from.map(|c| c.meta.iteration) != Some(learner.iteration()) {
+        best.offer(&checkpoint(&learner, &latest, store.as_mut(), &args.run)?)?;
+    }
     // Ending the weights and policy streams lets the server's graceful shutdown finish.
     drop(weights);
     drop(live);
@@ -420,7 +452,8 @@ pub struct UpArgs {
     /// none (actors join over gRPC: `pofd actor --transport grpc --learner URL`).
     #[arg(long, default_value = "auto")]
     actors: String,
-    /// Run id (default: the preset or env name and the start time).
+    /// Run id (default: the run an existing --out holds, else the preset or env name and the
+    /// start time).
     #[arg(long)]
     run: Option<String>,
     /// Run directory (default runs/RUN; the demo store's data is in DIR/store).
@@ -583,15 +616,19 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)?
         .as_secs();
-    let run = args
-        .run
-        .clone()
-        .unwrap_or_else(|| format!("{base}-{stamp}"));
+    // Without --run, an --out that holds a run names it: the same command carries it on.
+    let run = match (&args.run, &args.out) {
+        (Some(run), _) => run.clone(),
+        (None, Some(out)) => run_of(out)?.unwrap_or_else(|| format!("{base}-{stamp}")),
+        (None, None) => format!("{base}-{stamp}"),
+    };
     pofd_transport::check_run_id(&run)?;
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    // Before the store starts: the learner would refuse it too, but after a child had run.
+    check_run_dir(&out, &run)?;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let policy_addr = fixed_port(args.policy_listen)?;
     let mut children = Vec::new();

@@ -216,5 +216,35 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
         before
     );
     assert!(services_of(&run).is_empty(), "{:?}", services_of(&run));
+
+    // The directory is this run's: another run id in it is refused before anything starts,
+    // naming the run it holds, and without --run the same directory names its run.
+    let other = format!("{run}-other");
+    let out = up_cartpole_sparse(&other, 2)
+        .args(["--steps", "25600", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(
+        err.contains(&format!("is the directory of run {run} ")) && err.contains(&other),
+        "{err}"
+    );
+    assert_eq!(
+        ["latest.ckpt", "config.toml", "metrics.jsonl"].map(kept),
+        before
+    );
+    assert!(services_of(&other).is_empty(), "{:?}", services_of(&other));
+    let out = pofd()
+        .args(["up", "--preset", "cartpole-sparse", "--actors", "2"])
+        .args(ON_FREE_PORTS)
+        .args(["--steps", "25600", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains(&resumed), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
