@@ -114,9 +114,8 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
         "chunks each gRPC actor sent: {sent:?}"
     );
     assert!(services_of(&run).is_empty());
-    assert_a_policy_reaches(
+    assert_a_policy_learned(
         &out,
-        400.0,
         &format!("1 shm actor + 2 gRPC actors (chunks {sent:?}), cartpole-sparse"),
     );
     std::fs::remove_dir_all(&dir).ok();

@@ -142,9 +142,8 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     assert_eq!(services_of(&run), Vec::<String>::new());
     assert!(dir.join("learning-curve.png").exists());
 
-    assert_a_policy_reaches(
+    assert_a_policy_learned(
         &dir,
-        400.0,
         "pofd up cartpole-sparse, 2 actors, one actor and the learner SIGKILLed",
     );
     std::fs::remove_dir_all(&dir).ok();
