@@ -617,11 +617,15 @@ pub fn up(args: &UpArgs) -> anyhow::Result<()> {
         .duration_since(std::time::UNIX_EPOCH)?
         .as_secs();
     // Without --run, an --out that holds a run names it: the same command carries it on.
-    let run = match (&args.run, &args.out) {
-        (Some(run), _) => run.clone(),
-        (None, Some(out)) => run_of(out)?.unwrap_or_else(|| format!("{base}-{stamp}")),
-        (None, None) => format!("{base}-{stamp}"),
+    let held = match (&args.run, &args.out) {
+        (None, Some(out)) => run_of(out)?,
+        _ => None,
     };
+    let run = args
+        .run
+        .clone()
+        .or(held)
+        .unwrap_or_else(|| format!("{base}-{stamp}"));
     pofd_transport::check_run_id(&run)?;
     let out = args
         .out

@@ -70,11 +70,11 @@ pub struct IterationMetrics {
 /// The reward the policy is trained on for one step, before scaling: `ppo` reads only the
 /// environment reward, `gail` only the discriminator, `pofd` both (METHOD.md, baselines).
 pub fn training_reward(algo: Algo, env_reward: f64, logit: Option<f64>, lambda1: f64) -> f64 {
-    match algo {
-        Algo::Ppo => env_reward,
-        Algo::Pofd => logit.map_or(env_reward, |z| shaped_reward(env_reward, z, lambda1)),
-        Algo::Gail => logit.map_or(0.0, |z| shaped_reward(0.0, z, lambda1)),
-    }
+    by_algo(
+        algo,
+        env_reward,
+        logit.map(|z| shaped_reward(0.0, z, lambda1)),
+    )
 }
 
 /// [`training_reward`] with the shaping term `log((1 - D) / D) = -logit` in place of
@@ -87,12 +87,15 @@ pub fn training_reward_log_ratio(
     logit: Option<f64>,
     lambda1: f64,
 ) -> f64 {
-    match (algo, logit) {
-        (Algo::Ppo, _) => env_reward,
-        (Algo::Pofd, Some(z)) => env_reward - lambda1 * z,
-        (Algo::Pofd, None) => env_reward,
-        (Algo::Gail, Some(z)) => -lambda1 * z,
-        (Algo::Gail, None) => 0.0,
+    by_algo(algo, env_reward, logit.map(|z| -lambda1 * z))
+}
+
+/// What each algo reads of the environment reward and of D's shaping term (none without D).
+fn by_algo(algo: Algo, env_reward: f64, shaping: Option<f64>) -> f64 {
+    match algo {
+        Algo::Ppo => env_reward,
+        Algo::Pofd => shaping.map_or(env_reward, |s| env_reward + s),
+        Algo::Gail => shaping.unwrap_or(0.0),
     }
 }
 
