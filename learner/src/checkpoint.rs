@@ -14,6 +14,7 @@
 use std::io::Write;
 use std::path::Path;
 
+use pofd_core::chunk::EpisodeStats;
 use pofd_core::demo::Demonstration;
 use pofd_core::normalizer::RunningMoments;
 use pofd_demo_store::convert::episodes_hash;
@@ -31,7 +32,13 @@ pub struct CheckpointMeta {
     pub iteration: usize,
     pub env_steps: u64,
     pub policy_version: u64,
+    /// The dense returns of `recent_episodes`, for readers that want no more (the store's
+    /// listing); files written before `recent_episodes` was kept hold only these.
     pub recent_returns: Vec<f64>,
+    /// The learner's window of recent training episodes, so a resumed run reports the same
+    /// means from its first iteration on (none in older files).
+    #[serde(default)]
+    pub recent_episodes: Vec<EpisodeStats>,
     pub reward_moments: Option<RunningMoments>,
     /// [`episodes_hash`] of the demonstration the run trained on (none in files written
     /// before it was kept, and in runs without one).
@@ -248,6 +255,11 @@ mod tests {
             env_steps: 99,
             policy_version: 3,
             recent_returns: vec![1.0],
+            recent_episodes: vec![EpisodeStats {
+                dense_return: 1.0,
+                sparse_return: None,
+                length: 5,
+            }],
             reward_moments: None,
             demos_hash: None,
         }
@@ -286,6 +298,13 @@ mod tests {
         let one = file(1, &[&json, b"weights", b"burn-adam"]);
         let loaded = Checkpoint::from_bytes(&one, "f").unwrap();
         assert!(loaded.optimizer.is_empty() && loaded.discriminator.is_none());
+        // Metadata from before the window of recent episodes was kept.
+        let mut older = serde_json::to_value(meta()).unwrap();
+        older.as_object_mut().unwrap().remove("recent_episodes");
+        let older = serde_json::to_vec(&older).unwrap();
+        let loaded = Checkpoint::from_bytes(&file(3, &[&older, b"w", b"", b"", b""]), "f").unwrap();
+        assert!(loaded.meta.recent_episodes.is_empty());
+        assert_eq!(loaded.meta.recent_returns, [1.0]);
         let err = Checkpoint::from_bytes(&file(4, &[]), "f")
             .unwrap_err()
             .to_string();

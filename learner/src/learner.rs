@@ -584,6 +584,7 @@ impl Learner {
                 env_steps: self.env_steps,
                 policy_version: self.version,
                 recent_returns: self.recent_returns(),
+                recent_episodes: self.recent.iter().cloned().collect(),
                 reward_moments: self.reward_scaler.moments.clone(),
                 demos_hash: self.demos_hash.clone(),
             },
@@ -648,6 +649,7 @@ impl Learner {
         learner.iteration = ckpt.meta.iteration;
         learner.env_steps = ckpt.meta.env_steps;
         learner.reward_scaler.moments = ckpt.meta.reward_moments.clone();
+        learner.recent = ckpt.meta.recent_episodes.iter().cloned().collect();
         Ok(learner)
     }
 }
@@ -835,7 +837,13 @@ mod tests {
     fn a_resumed_learner_carries_on_with_the_same_discriminator() {
         let demo = demo();
         let mut learner = Learner::new(params("pofd"), Some(&demo)).unwrap();
-        learner.update(&[chunk(64, 1.0)]).unwrap();
+        let mut ended = chunk(64, 1.0);
+        ended.episodes = vec![EpisodeStats {
+            dense_return: 7.0,
+            sparse_return: Some(1.0),
+            length: 64,
+        }];
+        learner.update(&[ended]).unwrap();
         let ckpt = learner.checkpoint().unwrap();
         let bytes = ckpt.to_bytes();
         let loaded = crate::checkpoint::Checkpoint::from_bytes(&bytes, "mem").unwrap();
@@ -848,11 +856,22 @@ mod tests {
             resumed.optimizer, learner.optimizer,
             "Adam's moments carry on"
         );
-        // A file from before format 3 (burn's optimizer state) resumes with fresh moments.
+        // The window of recent episodes carries on: the first iteration after the resume,
+        // which ends none, reports the episode that ended before it.
+        assert_eq!(resumed.recent, learner.recent);
+        let mut again = Learner::resume(params("pofd"), &loaded, Some(&demo)).unwrap();
+        let m = again.update(&[chunk(64, 1.0)]).unwrap();
+        assert_eq!(
+            (m.mean_return, m.mean_sparse_return, m.mean_length),
+            (Some(7.0), Some(1.0), Some(64.0))
+        );
+        // A file from before format 3 (burn's optimizer state) resumes with fresh moments,
+        // one from before the window was kept with an empty window.
         let mut old = loaded.clone();
         old.optimizer.clear();
+        old.meta.recent_episodes.clear();
         let fresh = Learner::resume(params("pofd"), &old, Some(&demo)).unwrap();
-        assert!(fresh.optimizer.is_empty());
+        assert!(fresh.optimizer.is_empty() && fresh.recent.is_empty());
         let pairs = Pairs {
             obs: &demo.obs,
             actions: &demo.actions,
