@@ -27,6 +27,7 @@ pub struct EnvBenchArgs {
     /// Timed runs per side; the median is reported.
     #[arg(long, default_value_t = 3)]
     rounds: usize,
+    /// Seed of the random actions stepped.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Print JSON lines instead of a table.
@@ -118,6 +119,7 @@ pub struct TrainBenchArgs {
     /// flex or ndarray.
     #[arg(long, default_value = "flex")]
     backend: String,
+    /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
 }

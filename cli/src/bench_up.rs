@@ -28,6 +28,7 @@ pub struct UpBenchArgs {
     /// Chunks per transport measurement.
     #[arg(long, default_value_t = 2000)]
     chunks: usize,
+    /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
 }

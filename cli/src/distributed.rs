@@ -83,6 +83,7 @@ pub struct LearnerArgs {
     /// need none).
     #[arg(long)]
     actor_token_file: Option<PathBuf>,
+    /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
     /// Started by `pofd up`: exit when it is gone.
@@ -324,6 +325,7 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
 pub struct ActorArgs {
     #[command(flatten)]
     config: ConfigArgs,
+    /// The run id of the learner to feed (names its shared-memory services).
     #[arg(long)]
     run: String,
     /// This actor's number (its seed derives from it), or `auto`: one derived from the host
@@ -346,6 +348,7 @@ pub struct ActorArgs {
     /// Bearer token file for a learner that requires one (--transport grpc).
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// Started by `pofd up`: exit when it is gone.
     #[arg(long, hide = true)]
     supervised: bool,
 }
@@ -479,6 +482,7 @@ pub struct UpArgs {
     /// chunk acted with the newest policy).
     #[arg(long, default_value_t = 1)]
     max_lag: u64,
+    /// No progress lines from the processes: only errors.
     #[arg(long)]
     quiet: bool,
 }

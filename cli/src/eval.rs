@@ -13,8 +13,10 @@ use crate::train::sparse_spec;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
+    /// The checkpoint file whose policy to evaluate.
     #[arg(long)]
     checkpoint: PathBuf,
+    /// Episodes to run (the paper's 500).
     #[arg(long, default_value_t = 500)]
     episodes: usize,
     /// Envs stepped together (each runs its share of the episodes).

@@ -118,3 +118,56 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use clap::{CommandFactory, Parser};
+
+    /// Every flag and argument a user can see in `--help` says what it is.
+    #[test]
+    fn every_argument_has_help() {
+        fn undocumented(cmd: &clap::Command, path: &str, found: &mut Vec<String>) {
+            let path = format!("{path} {}", cmd.get_name());
+            for arg in cmd.get_arguments() {
+                let id = arg.get_id().as_str();
+                if !arg.is_hide_set() && arg.get_help().is_none() && id != "help" && id != "version"
+                {
+                    found.push(format!("{path} {id}"));
+                }
+            }
+            for sub in cmd.get_subcommands() {
+                undocumented(sub, &path, found);
+            }
+        }
+        let mut found = Vec::new();
+        undocumented(&super::Cli::command(), "", &mut found);
+        assert!(found.is_empty(), "arguments without help: {found:?}");
+    }
+
+    /// Returns are negative on most envs (MountainCar's are all below 0).
+    #[test]
+    fn a_demonstration_filter_takes_a_negative_return() {
+        let cli = super::Cli::try_parse_from([
+            "pofd",
+            "demos",
+            "ls",
+            "--min-return",
+            "-200",
+            "--max-return",
+            "-99.5",
+        ])
+        .expect("negative bounds parse");
+        let super::Command::Demos { command, .. } = cli.command else {
+            panic!("not `pofd demos`");
+        };
+        let crate::store::DemosCommand::Ls {
+            min_return,
+            max_return,
+            ..
+        } = command
+        else {
+            panic!("not `pofd demos ls`");
+        };
+        assert_eq!((min_return, max_return), (Some(-200.0), Some(-99.5)));
+    }
+}

@@ -14,11 +14,13 @@ pub struct PlotArgs {
     /// Training output directories (each with config.toml and metrics.jsonl).
     #[arg(required = true)]
     dirs: Vec<PathBuf>,
+    /// The PNG file to write.
     #[arg(long)]
     out: PathBuf,
     /// Plot the sparse return instead of the dense one.
     #[arg(long)]
     sparse: bool,
+    /// The plot's title (default: "return" or "sparse return").
     #[arg(long)]
     title: Option<String>,
 }

@@ -30,6 +30,7 @@ pub enum PolicyCommand {
     Info,
     /// Actions for observations; each --obs is one comma-separated row.
     Act {
+        /// An observation, as comma-separated numbers (repeat for several).
         #[arg(long = "obs", required = true, allow_hyphen_values = true)]
         obs: Vec<String>,
         /// Sample instead of taking the most likely action.
@@ -208,8 +209,11 @@ pub struct ServeArgs {
     /// A demo store: serve the newest checkpoint of --run there.
     #[arg(long, requires = "run")]
     store: Option<String>,
+    /// The run whose newest checkpoint to serve (with --store), or the run id to report
+    /// (with --checkpoint; default: the file's name).
     #[arg(long)]
     run: Option<String>,
+    /// Address of the PolicyService (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50052")]
     listen: SocketAddr,
 }

@@ -26,6 +26,7 @@ pub struct RecordArgs {
     /// Give up after sampling this many episodes (default: 200 per episode to keep).
     #[arg(long)]
     max_tries: Option<usize>,
+    /// Seed of the recorded episodes and of the sampled actions.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Take the most likely action instead of sampling.

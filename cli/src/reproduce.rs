@@ -243,8 +243,11 @@ pub struct ReproduceArgs {
     /// The policy optimiser of every run: ppo or trpo (default: the presets', ppo).
     #[arg(long)]
     optimizer: Option<String>,
+    /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
+    /// existing one is carried on from.
     #[arg(long)]
     out: PathBuf,
+    /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
 }

@@ -39,16 +39,21 @@ pub struct StoreArgs {
 pub enum DemosCommand {
     /// List demonstrations.
     Ls {
+        /// Only this env's (its id, e.g. Hopper-v4).
         #[arg(long)]
         env: Option<String>,
-        #[arg(long)]
+        /// Only those whose dense return is at least this.
+        #[arg(long, allow_negative_numbers = true)]
         min_return: Option<f64>,
-        #[arg(long)]
+        /// Only those whose dense return is at most this.
+        #[arg(long, allow_negative_numbers = true)]
         max_return: Option<f64>,
     },
     /// Import a .npz demonstration (baselines or flat layout) for an env.
     Import {
+        /// The .npz file.
         file: PathBuf,
+        /// The env its episodes were recorded on (its id, e.g. Hopper-v4).
         #[arg(long)]
         env: String,
         /// Where it came from (default: the file name).
@@ -56,24 +61,36 @@ pub enum DemosCommand {
         source: Option<String>,
     },
     /// Export a demonstration as .npz (flat layout).
-    Export { id: String, file: PathBuf },
+    Export {
+        /// The demonstration's id (as `pofd demos ls` lists it).
+        id: String,
+        /// The .npz file to write.
+        file: PathBuf,
+    },
     /// Delete a demonstration.
-    Rm { id: String },
+    Rm {
+        /// The demonstration's id.
+        id: String,
+    },
 }
 
 #[derive(clap::Subcommand)]
 pub enum CheckpointsCommand {
     /// List checkpoints (metadata only).
     Ls {
+        /// Only this run's.
         #[arg(long)]
         run: Option<String>,
     },
     /// Fetch a checkpoint (the newest of the run unless --version).
     Get {
+        /// The run whose checkpoint to fetch.
         #[arg(long)]
         run: String,
+        /// The policy version to fetch (default: the newest).
         #[arg(long)]
         version: Option<u64>,
+        /// The file to write it to.
         #[arg(long)]
         out: PathBuf,
     },

@@ -80,6 +80,8 @@ pub struct ConfigArgs {
     /// Total env steps (for `pofd expert`: the most it may use).
     #[arg(long)]
     steps: Option<u64>,
+    /// Seed of the envs, the networks' initial weights and the sampling (default: the
+    /// config's).
     #[arg(long)]
     seed: Option<u64>,
     /// Envs stepped together.
