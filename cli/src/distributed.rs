@@ -325,7 +325,8 @@ pub fn learner(args: &LearnerArgs) -> anyhow::Result<()> {
 pub struct ActorArgs {
     #[command(flatten)]
     config: ConfigArgs,
-    /// The run id of the learner to feed (names its shared-memory services).
+    /// The run id of the learner to feed (it names the shared-memory services; over gRPC the
+    /// learner refuses an actor of another run).
     #[arg(long)]
     run: String,
     /// This actor's number (its seed derives from it), or `auto`: one derived from the host
