@@ -543,15 +543,84 @@ fn run_one(
     Ok(result)
 }
 
+/// What a run is judged on: its final policy's mean dense return (Reacher: sparse).
+fn score(task: &Task, r: &RunResult) -> f64 {
+    if task.report_sparse {
+        r.evaluation.mean_sparse_return.unwrap_or(f64::NAN)
+    } else {
+        r.evaluation.mean_return
+    }
+}
+
+/// One method's mean score over the seeds it has results for.
+fn mean_score(task: &Task, results: &[RunResult], method: Method) -> Option<f64> {
+    let scores: Vec<f64> = results
+        .iter()
+        .filter(|r| r.method == method.name())
+        .map(|r| score(task, r))
+        .collect();
+    (!scores.is_empty()).then(|| mean_std(&scores).0)
+}
+
+/// The goal for one env, part by part: POfD at or above the paper's POfD (or, where
+/// the scale differs, our own dense expert), PPO-sparse below POfD, GAIL at or below the
+/// demonstration. "-" where a part's methods have no results.
+fn goal_parts(
+    paper_pofd: f64,
+    demo_return: f64,
+    mean: impl Fn(Method) -> Option<f64>,
+) -> [String; 3] {
+    let pofd = mean(Method::Pofd);
+    let pofd_part = pofd.map_or("-".into(), |p| {
+        let to_paper = p - paper_pofd;
+        match mean(Method::Expert) {
+            _ if to_paper >= 0.0 => format!("met: {to_paper:.2} above the paper's"),
+            Some(e) if p >= e => format!(
+                "against our expert only: {:.2} above it, {:.2} below the paper's",
+                p - e,
+                -to_paper
+            ),
+            Some(e) => format!(
+                "short: {:.2} below the paper's, {:.2} below our expert",
+                -to_paper,
+                e - p
+            ),
+            None => format!("short: {:.2} below the paper's (no expert run)", -to_paper),
+        }
+    });
+    let ppo_part = match (mean(Method::PpoSparse), pofd) {
+        (Some(s), Some(p)) if s < p => format!("met: {:.2} below POfD", p - s),
+        (Some(s), Some(p)) => format!("short: {:.2} above POfD", s - p),
+        _ => "-".into(),
+    };
+    let gail_part = mean(Method::Gail).map_or("-".into(), |g| {
+        if g <= demo_return {
+            format!("met: {:.2} below the demonstration", demo_return - g)
+        } else {
+            format!("short: {:.2} above the demonstration", g - demo_return)
+        }
+    });
+    [pofd_part, ppo_part, gail_part]
+}
+
+/// One env's line of the goal table.
+fn goal_line(task: &Task, demo_return: f64, results: &[RunResult]) -> String {
+    let paper_pofd = leading_number(task.paper[2]);
+    let parts = goal_parts(paper_pofd, demo_return, |m| mean_score(task, results, m));
+    format!("| {} | {} |", task.env, parts.join(" | "))
+}
+
+/// The number a paper column starts with (`9823.43 +- 2015.48` is 9823.43).
+fn leading_number(column: &str) -> f64 {
+    column
+        .split_whitespace()
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
 /// One env's table row: ours beside the paper's.
 fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult]) -> String {
-    let score = |r: &RunResult| {
-        if task.report_sparse {
-            r.evaluation.mean_sparse_return.unwrap_or(f64::NAN)
-        } else {
-            r.evaluation.mean_return
-        }
-    };
     let mut cells = vec![
         task.env.to_string(),
         format!("{} / {demo_return:.2}", task.paper[0]),
@@ -570,7 +639,7 @@ fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult])
             cells.push("- (0)".into());
             continue;
         }
-        let scores: Vec<f64> = of.iter().map(|r| score(r)).collect();
+        let scores: Vec<f64> = of.iter().map(|r| score(task, r)).collect();
         let (mean, std) = mean_std(&scores);
         cells.push(format!("{mean:.2} +- {std:.2} ({})", of.len()));
         steps.extend(of.iter().map(|r| r.env_steps));
@@ -655,7 +724,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         }
         envs.push((task, dir, demo, demo_return, results, left));
     }
-    let (mut rows, mut runs) = (Vec::new(), Vec::new());
+    let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
     for (task, dir, demo, demo_return, mut results, left) in envs {
         for (method, seed) in left {
             match once_free(
@@ -696,6 +765,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             ),
         ))?;
         rows.push(row(task, demo_return, &methods, &results));
+        goals.push(goal_line(task, demo_return, &results));
         runs.extend(run_lines(task, &results));
     }
     let table = format!(
@@ -708,6 +778,11 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
          | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
          | pofd | env steps | wall s |\n\
          |---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         Against the goal (the issue's, by the means above): POfD at or above the paper's \
+         POfD, or else at or above our own dense expert; PPO-sparse below POfD; GAIL at or \
+         below the demonstration.\n\n\
+         | env | POfD | PPO-sparse | GAIL |\n\
+         |---|---|---|---|\n{}\n\n\
          Every run: its final policy's dense return (mean +- std over the evaluation \
          episodes), sparse return and episode length, its env steps and training seconds.\n\n\
          | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\
@@ -715,6 +790,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         command_line(args),
         args.episodes,
         rows.join("\n"),
+        goals.join("\n"),
         runs.join("\n")
     );
     let table = table
@@ -762,6 +838,77 @@ fn command_line(args: &ReproduceArgs) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn means(
+        expert: Option<f64>,
+        ppo_sparse: Option<f64>,
+        gail: Option<f64>,
+        pofd: Option<f64>,
+    ) -> impl Fn(Method) -> Option<f64> {
+        move |m| match m {
+            Method::Expert => expert,
+            Method::PpoSparse => ppo_sparse,
+            Method::Gail => gail,
+            Method::Pofd => pofd,
+        }
+    }
+
+    /// docs/RESULTS.md's MountainCar row: POfD 0.27 under the paper's but above our expert.
+    #[test]
+    fn pofd_below_the_papers_number_meets_the_goal_only_against_our_expert() {
+        let parts = goal_parts(
+            -98.35,
+            -160.0,
+            means(Some(-113.01), Some(-165.85), Some(-200.0), Some(-98.62)),
+        );
+        assert_eq!(
+            parts,
+            [
+                "against our expert only: 14.39 above it, 0.27 below the paper's",
+                "met: 67.23 below POfD",
+                "met: 40.00 below the demonstration",
+            ]
+        );
+    }
+
+    #[test]
+    fn each_part_says_how_far_short_it_falls() {
+        // Hopper's 1M row: POfD under the paper's and our expert; CartPole's GAIL survives.
+        let parts = goal_parts(
+            3652.23,
+            46.0,
+            means(Some(3539.78), Some(3500.0), Some(500.0), Some(3439.5)),
+        );
+        assert_eq!(
+            parts,
+            [
+                "short: 212.73 below the paper's, 100.28 below our expert",
+                "short: 60.50 above POfD",
+                "short: 454.00 above the demonstration",
+            ]
+        );
+        // Level is met (at or above, at or below); without an expert run only the paper's
+        // number can be met.
+        let level = goal_parts(500.0, 500.0, means(None, None, Some(500.0), Some(500.0)));
+        assert_eq!(level[0], "met: 0.00 above the paper's");
+        assert_eq!(level[2], "met: 0.00 below the demonstration");
+        let alone = goal_parts(10.0, 0.0, means(None, None, None, Some(9.0)));
+        assert_eq!(alone[0], "short: 1.00 below the paper's (no expert run)");
+    }
+
+    #[test]
+    fn a_part_without_its_methods_results_is_a_dash() {
+        let parts = goal_parts(1.0, 0.0, means(Some(2.0), Some(0.5), None, None));
+        assert_eq!(parts, ["-", "-", "-"]);
+    }
+
+    #[test]
+    fn every_papers_pofd_column_starts_with_its_number() {
+        for task in &TASKS {
+            assert!(leading_number(task.paper[2]).is_finite(), "{}", task.env);
+        }
+        assert_eq!(leading_number("9823.43 +- 2015.48"), 9823.43);
+    }
 
     /// METHOD.md's demonstration: close to the paper's demo column, never above its expert.
     /// Reacher is left out: its paper columns are sparse returns, its band a dense one.

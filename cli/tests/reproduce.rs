@@ -148,6 +148,28 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         assert!(wall > 0.0, "{run_line}");
     }
 
+    // Then each part of the goal, judged on the means: GAIL was not run.
+    let goal = table
+        .lines()
+        .skip_while(|l| !l.starts_with("| env | POfD | PPO-sparse | GAIL |"))
+        .find(|l| l.starts_with("| CartPole-v1 |"))
+        .unwrap_or_else(|| panic!("no goal line: {table}"));
+    let parts: Vec<&str> = goal.trim_matches(['|', ' ']).split(" | ").collect();
+    assert_eq!(parts.len(), 4, "{goal}");
+    assert!(
+        parts[1].starts_with("met: ") || parts[1].starts_with("short: "),
+        "{goal}"
+    );
+    assert!(
+        parts[1].ends_with("(no expert run)") || parts[1].starts_with("met: "),
+        "{goal}"
+    );
+    assert!(
+        parts[2].starts_with("met: ") || parts[2].starts_with("short: "),
+        "{goal}"
+    );
+    assert_eq!(parts[3], "-", "{goal}");
+
     // Everything is done: a third sitting, from where DIR has moved again, retrains nothing.
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
     let done_at = stamp(&run.join("result.json"));
