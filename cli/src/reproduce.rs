@@ -552,11 +552,18 @@ fn score(task: &Task, r: &RunResult) -> f64 {
     }
 }
 
-/// One method's mean score over the seeds it has results for.
-fn mean_score(task: &Task, results: &[RunResult], method: Method) -> Option<f64> {
-    let scores: Vec<f64> = results
+/// The finished runs of one method.
+fn runs_of(results: &[RunResult], method: Method) -> Vec<&RunResult> {
+    results
         .iter()
         .filter(|r| r.method == method.name())
+        .collect()
+}
+
+/// One method's mean score over the seeds it has results for.
+fn mean_score(task: &Task, results: &[RunResult], method: Method) -> Option<f64> {
+    let scores: Vec<f64> = runs_of(results, method)
+        .into_iter()
         .map(|r| score(task, r))
         .collect();
     (!scores.is_empty()).then(|| mean_std(&scores).0)
@@ -633,7 +640,7 @@ fn row(task: &Task, demo_return: f64, methods: &[Method], results: &[RunResult])
             cells.push("-".into());
             continue;
         }
-        let of: Vec<&RunResult> = results.iter().filter(|r| r.method == m.name()).collect();
+        let of = runs_of(results, m);
         if of.is_empty() {
             // Every run of it failed or is going on elsewhere (listed under the tables).
             cells.push("- (0)".into());
