@@ -1,4 +1,4 @@
-"""Records conformance files in the layout of ../shared/envs/conformance, with other seeds.
+"""Records conformance files in the layout of actor/tests/conformance (gzipped JSON), with other seeds.
 
 Needs Python 3.10 with mujoco==2.2.2, gymnasium==0.29.1, numpy and imageio (the versions the
 reference was recorded with). The model section of each file is copied from the reference
@@ -9,6 +9,7 @@ file of the same env (same models); the cases are recorded anew:
 """
 
 import argparse
+import gzip
 import json
 import math
 import pathlib
@@ -17,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-REFERENCE = ROOT.parent / "shared" / "envs" / "conformance"
+REFERENCE = ROOT / "actor" / "tests" / "conformance"
 
 
 def f(x):
@@ -92,8 +93,8 @@ def main():
     p.add_argument("--max-steps", type=int, default=200)
     args = p.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    for ref in sorted(REFERENCE.glob("*.json")):
-        head = json.loads(ref.read_text())
+    for ref in sorted(REFERENCE.glob("*.json.gz")):
+        head = json.loads(gzip.decompress(ref.read_bytes()))
         env_id = head["env_id"]
         mujoco = "mujoco" in head
         cases = [record_case(env_id, s, 1.0, False, args.max_steps) for s in args.seeds]
@@ -101,7 +102,7 @@ def main():
             cases.append(record_case(env_id, args.seeds[0] + 1, 1.5, False, args.max_steps))
             cases.append(record_case(env_id, args.seeds[0] + 2, 1.0, True, args.max_steps))
         head["cases"] = cases
-        (args.out / ref.name).write_text(json.dumps(head))
+        (args.out / ref.name).write_bytes(gzip.compress(json.dumps(head).encode(), 9))
         print(env_id, sum(c["num_steps"] for c in cases), "steps")
 
 

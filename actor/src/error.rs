@@ -26,5 +26,5 @@ pub enum Error {
     )]
     RewardStateMismatch { critic: usize, envs: usize },
     #[error(transparent)]
-    Transport(#[from] pofd_transport::Error),
+    Transport(#[from] pofd_core::link::LinkError),
 }

@@ -1,4 +1,4 @@
-//! The one safe wrapper over MuJoCo 2.2.2: every `unsafe` block of the project is here.
+//! The one safe wrapper over MuJoCo 2.2.2: every `unsafe` block of this crate is here.
 //!
 //! A [`Model`] is loaded from MJCF (a file, or a string through MuJoCo's virtual file
 //! system) with MuJoCo's own error text surfaced; a [`Data`] owns one simulation state of a

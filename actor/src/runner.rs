@@ -8,9 +8,9 @@
 use std::time::{Duration, Instant};
 
 use pofd_core::EnvSpec;
+use pofd_core::link::{ChunkTx, WeightsRx};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire::{self, ChunkHeader};
-use pofd_transport::{ChunkTx, WeightsRx};
 
 use crate::Error;
 use crate::rollout::Rollout;

@@ -1,4 +1,4 @@
-//! The paper's sparse rewards (METHOD.md, "Sparse environments") as a wrapper over any env.
+//! The paper's sparse rewards (docs/METHOD.md, "Sparse environments") as a wrapper over any env.
 //!
 //! [`Sparse`] leaves the dense reward in [`Step::reward`] (the paper evaluates on it) and puts
 //! the sparse one next to it in [`Step::sparse_reward`]. Which reward, [`SparseSpec`], lives in

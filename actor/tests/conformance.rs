@@ -1,8 +1,10 @@
-//! Replays gymnasium 0.29.1 + MuJoCo 2.2.2 reference trajectories and demands bit equality
-//! (any difference above 1e-12 fails).
+//! Replays gymnasium 0.29.1 + MuJoCo 2.2.2 reference trajectories and demands agreement
+//! within 1e-12 (the printed table shows the largest difference per env; the physics itself
+//! replays exactly).
 //!
-//! Reads every `*.json` in `$POFD_CONFORMANCE_DIR` (default `../shared/envs/conformance`
-//! beside the repository; a relative path is taken from the repository root). For each case:
+//! Reads every `*.json.gz` (or `*.json`) in `$POFD_CONFORMANCE_DIR` (default
+//! `actor/tests/conformance`, recorded by `tools/record_conformance.py`; a relative path is
+//! taken from the repository root). For each case:
 //! reset to the recorded state (`qpos_set`/`qvel_set`, or the classic state), apply the
 //! recorded actions, and compare obs, reward, terminated, truncated, info terms, qpos, qvel,
 //! qacc_warmstart and time after every step. Prints the largest difference per env.
@@ -26,7 +28,7 @@ fn conformance_dir() -> PathBuf {
     let root = manifest.join("..");
     match std::env::var_os("POFD_CONFORMANCE_DIR") {
         Some(dir) => root.join(dir),
-        None => root.join("../shared/envs/conformance"),
+        None => root.join("actor/tests/conformance"),
     }
 }
 
@@ -35,16 +37,24 @@ fn reference_files() -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("cannot read conformance dir {}: {e}", dir.display()))
         .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .filter(|p| {
+            let name = p.to_string_lossy();
+            name.ends_with(".json") || name.ends_with(".json.gz")
+        })
         .collect();
     files.sort();
-    assert!(!files.is_empty(), "no *.json in {}", dir.display());
+    assert!(!files.is_empty(), "no *.json(.gz) in {}", dir.display());
     files
 }
 
 fn load(path: &Path) -> Value {
-    let text = std::fs::read_to_string(path).unwrap();
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    let file = std::fs::File::open(path).unwrap();
+    let parsed = if path.extension().is_some_and(|x| x == "gz") {
+        serde_json::from_reader(std::io::BufReader::new(flate2::read::GzDecoder::new(file)))
+    } else {
+        serde_json::from_reader(std::io::BufReader::new(file))
+    };
+    parsed.unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// A float as the files write it: a number, or "inf"/"-inf"/"nan".

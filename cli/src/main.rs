@@ -1,26 +1,29 @@
 //! `pofd`, the one user-facing binary. Each subcommand is a thin layer over the library
 //! crates; this file only parses the command line and reports errors.
+//!
+//! - [`commands`]: one module per command (`up` with its supervisor).
+//! - [`config`]: the flags every training command shares, resolved into a configuration, and
+//!   its sparse reward and demonstrations read and checked.
+//! - [`presets`], [`demos`]: the presets and demonstrations embedded in the binary.
+//! - [`reproduce`]: the paper's Table 1 (`pofd reproduce`).
+//! - [`bench`](mod@bench): `pofd bench ...`.
+//! - [`signals`], [`store_link`]: stopping on a signal; a blocking handle on the demo store.
+
+#![forbid(unsafe_code)]
 
 mod bench;
-mod bench_up;
-mod best;
+mod commands;
+mod config;
 mod demos;
-mod distributed;
-mod envs;
-mod eval;
-mod plot;
-mod policy;
 mod presets;
-mod record;
 mod reproduce;
 mod signals;
-mod store;
 mod store_link;
-mod train;
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use commands::{actor, envs, eval, learner, plot, policy, record, store, train, up};
 
 #[derive(Parser)]
 #[command(
@@ -48,7 +51,7 @@ enum Command {
     Presets,
     /// Train with separate processes on this host: a learner and N actors over shared
     /// memory, supervised (restarted when they crash).
-    Up(distributed::UpArgs),
+    Up(up::UpArgs),
     /// Ask a live policy (a learner's PolicyService): info, act, watch.
     Policy(policy::PolicyArgs),
     /// The PolicyService alone, over a checkpoint (a file, or the newest of a run in a
@@ -57,9 +60,9 @@ enum Command {
     /// The gRPC health check of a pofd service (exit 0 when serving).
     Health(policy::HealthArgs),
     /// The learner process of a distributed run (started by `pofd up`).
-    Learner(distributed::LearnerArgs),
+    Learner(learner::LearnerArgs),
     /// An actor process of a distributed run (started by `pofd up`).
-    Actor(distributed::ActorArgs),
+    Actor(actor::ActorArgs),
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
     /// Learning curves from training directories, as a PNG.
@@ -96,12 +99,12 @@ fn main() -> ExitCode {
         Command::Expert(args) => train::expert(&args),
         Command::Record(args) => record::run(&args),
         Command::Presets => presets::list(),
-        Command::Up(args) => distributed::up(&args),
-        Command::Learner(args) => distributed::learner(&args),
+        Command::Up(args) => up::run(&args),
+        Command::Learner(args) => learner::run(&args),
         Command::Policy(args) => policy::client(&args),
         Command::Serve(args) => policy::serve(&args),
         Command::Health(args) => policy::health(&args),
-        Command::Actor(args) => distributed::actor(&args),
+        Command::Actor(args) => actor::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),

@@ -82,7 +82,7 @@ pub fn list() -> anyhow::Result<()> {
         println!(
             "{name:<name_width$}  {:<env_width$}  {:<5} {:<16} {} steps",
             c.env,
-            format!("{:?}", c.algo).to_lowercase(),
+            c.algo,
             c.sparse.as_deref().unwrap_or("dense"),
             c.steps
         );

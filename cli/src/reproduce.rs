@@ -22,10 +22,12 @@ use pofd_learner::config::{Algo, Optimizer};
 use pofd_learner::{IterationMetrics, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{EvalArgs, Evaluation, evaluate, mean_std};
-use crate::record::{ReturnBand, record};
-use crate::store::write_atomically;
-use crate::{plot, presets, train};
+use crate::commands::eval::{EvalArgs, Evaluation, evaluate, mean_std};
+use crate::commands::record::{ReturnBand, record};
+use crate::commands::store::write_atomically;
+use crate::commands::{plot, train};
+use crate::presets;
+use pofd_learner::run::{Ended, RunDir, Start, fmt_return};
 
 /// One row of the paper's Table 1 and how this project reproduces it.
 struct Task {
@@ -310,22 +312,21 @@ fn demonstration(task: &Task, dir: &Path, quiet: bool) -> anyhow::Result<(PathBu
             Checkpoint::load(&done).is_ok_and(|c| c.meta.differs_from(&config, None).is_none());
         if !finished {
             let ended = train::train(
-                config,
+                &config,
                 &demonstrator,
                 quiet,
                 Some(task.demonstrator_stop),
-                true,
-                None,
+                RESUME,
             )
             .with_context(|| format!("{}: the demonstrator", task.env))?;
             // Short of the stop return, the band still decides whether its episodes will do.
-            if let (train::Ended::Budget { last_return, .. }, false) = (ended, quiet) {
+            if let (Ended::Budget { last_return, .. }, false) = (ended, quiet) {
                 eprintln!(
                     "reproduce: {}: the demonstrator used its budget short of {} (last mean \
                      {}); recording from its last policy",
                     task.env,
                     task.demonstrator_stop,
-                    train::fmt_opt(last_return)
+                    fmt_return(last_return)
                 );
             }
         }
@@ -378,6 +379,20 @@ fn demonstration_once_free(task: &Task, dir: &Path, quiet: bool) -> anyhow::Resu
     )
 }
 
+/// Every run of reproduce carries on what its directory holds, under the same settings.
+const RESUME: Start = Start::Resume {
+    from: None,
+    budget_may_change: false,
+};
+
+/// The lock another process holds, when that is why `e` happened.
+fn held_lock(e: &anyhow::Error) -> Option<&str> {
+    match e.downcast_ref::<pofd_learner::Error>() {
+        Some(pofd_learner::Error::RunInUse { lock, .. }) => Some(lock),
+        _ => None,
+    }
+}
+
 /// `attempt` again every 2 s while another process holds its run's lock (`waiting` is told
 /// which lock, once); then its own result, whatever it is.
 fn once_free<T>(
@@ -387,15 +402,11 @@ fn once_free<T>(
     let mut waiting = Some(waiting);
     loop {
         let done = attempt();
-        let Some(in_use) = done
-            .as_ref()
-            .err()
-            .and_then(|e| e.downcast_ref::<train::RunInUse>())
-        else {
+        let Some(lock) = done.as_ref().err().and_then(held_lock) else {
             return done;
         };
         if let Some(tell) = waiting.take() {
-            tell(&in_use.lock);
+            tell(Path::new(lock));
         }
         std::thread::sleep(std::time::Duration::from_secs(2));
     }
@@ -493,7 +504,7 @@ fn run_one(
     let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
     let config = method_config(task, method, seed, demo, args)?;
-    let demos = train::load_demos(&config)?;
+    let demos = crate::config::load_demos(&config, None)?;
     let demos = demos.as_ref();
     if let Some(done) = finished(dir, &config, demos)? {
         return Ok(done);
@@ -502,7 +513,7 @@ fn run_one(
     // a run another process holds is left to it before anything is said about it, so a
     // process waiting for it does not announce it at every try.
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut _held = Some(train::lock_run_dir(dir)?);
+    let mut _held = Some(RunDir::lock(dir)?);
     // Another process may have finished it between the first look and the lock.
     if let Some(done) = finished(dir, &config, demos)? {
         return Ok(done);
@@ -514,9 +525,9 @@ fn run_one(
     // final.ckpt is written once training is over: then only the evaluation is left.
     if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.differs_from(&config, demos).is_none()) {
         _held = None; // train takes the lock itself
-        train::train(config.clone(), dir, args.quiet, None, true, None)
+        train::train(&config, dir, args.quiet, None, RESUME)
             .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
-        _held = Some(train::lock_run_dir(dir)?);
+        _held = Some(RunDir::lock(dir)?);
         if let Some(done) = finished(dir, &config, demos)? {
             return Ok(done);
         }
@@ -717,7 +728,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
                 // still make the table, and the next sitting tries it again.
                 match run_one(task, method, seed, &demo, &dir, args) {
                     Ok(r) => results.push(r),
-                    Err(e) if e.downcast_ref::<train::RunInUse>().is_some() => {
+                    Err(e) if held_lock(&e).is_some() => {
                         if !args.quiet {
                             eprintln!(
                                 "reproduce: another process is training or evaluating it; left to it"
@@ -917,7 +928,7 @@ mod tests {
         assert_eq!(leading_number("9823.43 +- 2015.48"), 9823.43);
     }
 
-    /// METHOD.md's demonstration: close to the paper's demo column, never above its expert.
+    /// docs/METHOD.md's demonstration: close to the paper's demo column, never above its expert.
     /// Reacher is left out: its paper columns are sparse returns, its band a dense one.
     #[test]
     fn every_demonstration_band_holds_its_stop_return_below_the_papers_expert() {

@@ -180,7 +180,7 @@ fn write_config(dir: &std::path::Path, text: &str) -> String {
 fn bad_training_input_names_what_is_wrong() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-bad-{}", std::process::id()));
     let out = dir.to_str().unwrap();
-    let cases: [(&[&str], &str); 11] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["--algo", "pofd"], "needs demonstrations"),
         (
             &["--algo", "gail", "--demos", "/nonexistent.npz"],
@@ -192,18 +192,29 @@ fn bad_training_input_names_what_is_wrong() {
         ),
         (&["--demos", "builtin:walker"], "cartpole-v1"),
         (&["--preset", "walker"], "cartpole-sparse"),
-        (&["--algo", "sac"], "valid: ppo"),
-        (&["--optimizer", "sgd"], "valid: ppo, trpo"),
         (&["--env", "Hopper-v4", "--sparse", "goal"], "goal"),
         (&["--sparse", "progress:"], "progress:UNIT"),
         (&["--env", "Hoper-v4"], "Hopper-v4"),
-        (&["--backend", "cuda"], "flex, ndarray"),
     ];
     for (args, needle) in cases {
         let mut full = vec!["train", "--out", out, "--steps", "4096"];
         full.extend_from_slice(args);
         let o = pofd(&full);
         assert_eq!(o.status.code(), Some(1), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+    // Closed sets are refused by the command line itself (exit 2), naming the flag, the
+    // value and what it could be.
+    let closed: [(&[&str], &str); 3] = [
+        (&["--algo", "sac"], "'sac' for '--algo <ALGO>'"),
+        (&["--optimizer", "sgd"], "[possible values: ppo, trpo]"),
+        (&["--backend", "cuda"], "[possible values: flex, ndarray]"),
+    ];
+    for (args, needle) in closed {
+        let mut full = vec!["train", "--out", out, "--steps", "4096"];
+        full.extend_from_slice(args);
+        let o = pofd(&full);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
         assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
     }
     let cfg = write_config(&dir, "[ppo]\nlearning_rate = 0.1\n");

@@ -9,8 +9,8 @@ use std::time::Duration;
 
 use pofd_core::demo::Demonstration;
 use pofd_demo_store::client;
-use pofd_demo_store::convert::encode_demo;
-use pofd_demo_store::storage::content_hash;
+use pofd_proto::convert::content_hash;
+use pofd_proto::convert::encode_demo;
 use pofd_proto::v1 as pb;
 use rand::{Rng, SeedableRng};
 

@@ -6,6 +6,9 @@
 //!   never step an environment (learner, demo store) still know its spaces.
 //! - [`backend`]: the burn device, chosen at run time (flex or ndarray).
 //! - [`chunk`]: the batch of steps actors hand to the learner.
+//! - [`wire`]: a chunk's byte layout (header and columns), checked column by column on decode.
+//! - [`link`]: the transport traits chunks and weights travel through (implemented in
+//!   `pofd-transport`).
 //! - [`demo`]: demonstrations and their validation.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
@@ -15,15 +18,22 @@
 //!
 //! Nothing here links MuJoCo: the environments themselves live in `pofd-actor`.
 
+// `unsafe` is allowed in two places only, both for speed the safe language cannot express:
+// the AVX2 tanh of the policy's forward pass (`policy::dense`, behind a CPU feature check)
+// and the MXCSR flush-to-zero guard (`subnormal`).
+#![deny(unsafe_code)]
+
 pub mod backend;
 pub mod chunk;
 pub mod demo;
 pub mod env;
 pub mod error;
+pub mod link;
 pub mod normalizer;
 pub mod policy;
 pub mod space;
 pub mod sparse;
+#[allow(unsafe_code)]
 pub mod subnormal;
 pub mod wire;
 

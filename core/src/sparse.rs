@@ -1,4 +1,4 @@
-//! Which sparse reward a run pays (METHOD.md, "Sparse environments"): the spec string one
+//! Which sparse reward a run pays (docs/METHOD.md, "Sparse environments"): the spec string one
 //! reward is named by everywhere (CLI `--sparse`, presets; see [`SPEC_FORMS`]), the paper's
 //! choice per env, and whether the reward has a state of its own. The wrapper that pays it is
 //! `pofd_actor::Sparse`.
@@ -32,7 +32,7 @@ pub enum SparseSpec {
 }
 
 impl SparseSpec {
-    /// The sparse type the paper uses for an env, as METHOD.md settles it.
+    /// The sparse type the paper uses for an env, as docs/METHOD.md settles it.
     pub fn paper_default(env_id: &str) -> Option<SparseSpec> {
         Some(match env_id {
             "MountainCar-v0" => SparseSpec::Goal,

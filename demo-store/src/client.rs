@@ -8,9 +8,9 @@ use prost::Message;
 use tonic::transport::Channel;
 
 use crate::Error;
-use crate::convert::{demo_from_proto, encode_demo};
 use crate::server::MAX_MESSAGE_BYTES;
 use crate::service::PIECE_BYTES;
+use pofd_proto::convert::{demo_from_proto, encode_demo};
 
 pub type Client = DemoStoreClient<Channel>;
 

@@ -5,9 +5,12 @@
 //!   and committed atomically; streamed gets.
 //! - [`server`]: the service with gRPC health and reflection, graceful shutdown.
 //! - [`auth`]: the optional bearer token on writes.
-//! - [`convert`]: core types to and from the wire messages.
+//! - [`convert`]: a demonstration payload validated, and its listing (the conversions
+//!   themselves are `pofd_proto::convert`).
 //! - [`client`]: streaming helpers for callers (the CLI, the learner).
 //! - [`npz`]: `.npz` demonstrations of the Python ecosystem, imported and exported.
+
+#![forbid(unsafe_code)]
 
 pub mod auth;
 pub mod client;

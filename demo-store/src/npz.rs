@@ -1,5 +1,5 @@
 //! `.npz` demonstrations in the layout of the Python ecosystem (OpenAI baselines' GAIL
-//! dataset and the POfD reimplementations built on it), `../shared/demos/NPZ.md`:
+//! dataset and the POfD reimplementations built on it), `docs/NPZ.md`:
 //!
 //! - baselines layout: `obs` (N, T, obs_dim), `acs` (N, T, act_dim) or (N, T) for discrete,
 //!   optional `rews` (N, T) and `ep_rets` (N,);

@@ -16,7 +16,8 @@ use tonic::{Request, Response, Status, Streaming};
 use crate::Error;
 use crate::auth::Auth;
 use crate::convert::{decode_demo, demo_info};
-use crate::storage::{Storage, content_hash};
+use crate::storage::Storage;
+use pofd_proto::convert::content_hash;
 
 /// Payload pieces on the wire (well under gRPC's 4 MiB default message limit).
 pub const PIECE_BYTES: usize = 1 << 20;

@@ -11,7 +11,6 @@ use std::sync::Arc;
 use pofd_proto::v1::{CheckpointInfo, DemoInfo};
 use prost::Message;
 use redb::{Database, ReadableDatabase, ReadableTable, TableDefinition};
-use sha2::{Digest, Sha256};
 
 use crate::Error;
 
@@ -19,19 +18,6 @@ const DEMO_INFO: TableDefinition<&str, &[u8]> = TableDefinition::new("demo_info"
 const DEMO_DATA: TableDefinition<&str, &[u8]> = TableDefinition::new("demo_data");
 const CKPT_INFO: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("checkpoint_info");
 const CKPT_DATA: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("checkpoint_data");
-
-/// Hex SHA-256.
-pub fn content_hash(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
-
-/// The demonstration id for a content hash.
-pub fn demo_id(hash: &str) -> String {
-    hash[..16].to_string()
-}
 
 #[derive(Clone)]
 pub struct Storage {

@@ -1,4 +1,4 @@
-//! .npz import and export on files in the layouts of NPZ.md (written here with the same byte
+//! .npz import and export on files in the layouts of docs/NPZ.md (written here with the same byte
 //! layout numpy uses, and read back by export -> import).
 
 use pofd_core::demo::Demonstration;

@@ -3,7 +3,7 @@
 use pofd_core::demo::Demonstration;
 use pofd_demo_store::auth::Auth;
 use pofd_demo_store::client::{self, Client};
-use pofd_demo_store::convert::encode_demo;
+use pofd_proto::convert::encode_demo;
 use pofd_proto::v1 as pb;
 use tonic::Code;
 

@@ -1,4 +1,5 @@
-//! The shaping term of POfD, computed from logits so it is finite everywhere.
+//! The shaping term of POfD, -log D, computed from logits so it is finite everywhere (the
+//! shaped reward that adds it to the environment's is the learner's `reward` module).
 
 use burn::tensor::Tensor;
 
@@ -13,9 +14,10 @@ pub fn softplus_f64(x: f64) -> f64 {
     x.max(0.0) + (-x.abs()).exp().ln_1p()
 }
 
-/// `r_sparse - lambda1 * log D = r_sparse + lambda1 * softplus(-logit)`.
-pub fn shaped_reward(sparse_reward: f64, logit: f64, lambda1: f64) -> f64 {
-    sparse_reward + lambda1 * softplus_f64(-logit)
+/// `-log D = -log sigmoid(logit) = softplus(-logit)`: the bonus of a pair before lambda1,
+/// large where D takes the pair for the demonstration's (D near 0).
+pub fn minus_log_d(logit: f64) -> f64 {
+    softplus_f64(-logit)
 }
 
 #[cfg(test)]
@@ -27,7 +29,7 @@ mod tests {
     #[test]
     fn shaping_is_finite_for_extreme_logits_and_matches_minus_log_d() {
         for logit in [-1e4, -50.0, -1.0, 0.0, 1.0, 50.0, 1e4] {
-            let r = shaped_reward(0.0, logit, 1.0);
+            let r = minus_log_d(logit);
             assert!(r.is_finite(), "logit {logit}: {r}");
             let d = 1.0 / (1.0 + (-logit).exp());
             if d > 1e-300 && d < 1.0 {
@@ -37,12 +39,8 @@ mod tests {
                 );
             }
         }
-        assert_eq!(shaped_reward(0.0, 1e4, 1.0), 0.0, "policy-like: no bonus");
-        assert_eq!(
-            shaped_reward(0.0, -1e4, 1.0),
-            1e4,
-            "expert-like: -log D = -logit"
-        );
+        assert_eq!(minus_log_d(1e4), 0.0, "policy-like: no bonus");
+        assert_eq!(minus_log_d(-1e4), 1e4, "expert-like: -log D = -logit");
         let device = Device::flex();
         let x = Tensor::<1>::from_data(TensorData::new(vec![-1e4f32, 0.0, 1e4], [3]), &device);
         let y: Vec<f32> = softplus(x).into_data().try_to_vec::<f32>().unwrap();

@@ -118,6 +118,15 @@ impl DiscriminatorTrainer {
         Ok(())
     }
 
+    /// The observation width D reads (with the absorbing column when it judges that state).
+    pub(crate) fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub(crate) fn action_dim(&self) -> usize {
+        self.kind.action_dim()
+    }
+
     /// Logits of pairs under the current D (no gradient).
     pub fn logits(&self, pairs: Pairs) -> Vec<f64> {
         if pairs.obs.is_empty() {
@@ -207,7 +216,7 @@ mod tests {
     use rand::SeedableRng;
 
     use super::*;
-    use crate::shaping::shaped_reward;
+    use crate::shaping::minus_log_d;
 
     const KIND: ActionKind = ActionKind::Gaussian {
         dim: 1,
@@ -279,7 +288,7 @@ mod tests {
         );
         let shaped = |p: Pairs| {
             let l = trainer.logits(p);
-            l.iter().map(|&z| shaped_reward(0.0, z, 0.1)).sum::<f64>() / l.len() as f64
+            l.iter().map(|&z| 0.1 * minus_log_d(z)).sum::<f64>() / l.len() as f64
         };
         assert!(
             shaped(expert) > shaped(policy),

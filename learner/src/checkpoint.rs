@@ -17,7 +17,7 @@ use std::path::Path;
 use pofd_core::chunk::EpisodeStats;
 use pofd_core::demo::Demonstration;
 use pofd_core::normalizer::RunningMoments;
-use pofd_demo_store::convert::episodes_hash;
+use pofd_proto::convert::episodes_hash;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;

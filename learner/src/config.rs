@@ -8,10 +8,10 @@ use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-pub use crate::trpo::TrpoConfig;
 
-/// What the policy is trained on. All three are the same trainer (METHOD.md, baselines).
+/// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
     /// The environment reward alone (lambda1 = 0): with a sparse spec, the paper's
@@ -51,6 +51,7 @@ impl std::str::FromStr for Algo {
 /// The policy optimiser: PPO's clipped surrogate, or TRPO's natural-gradient step in a KL
 /// trust region (the paper's choice; `[trpo]` holds its settings).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Optimizer {
     #[default]
@@ -71,6 +72,25 @@ impl std::str::FromStr for Optimizer {
     }
 }
 
+impl std::fmt::Display for Algo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(match self {
+            Algo::Ppo => "ppo",
+            Algo::Pofd => "pofd",
+            Algo::Gail => "gail",
+        })
+    }
+}
+
+impl std::fmt::Display for Optimizer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(match self {
+            Optimizer::Ppo => "ppo",
+            Optimizer::Trpo => "trpo",
+        })
+    }
+}
+
 /// How a weight (lambda1, the entropy bonus, the learning rate) moves over the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -84,14 +104,21 @@ pub enum Schedule {
 
 /// When a linear schedule decays: from env step `start`, over `steps` (0: to the run's end).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Decay {
-    start: u64,
-    steps: u64,
+pub(crate) struct Decay {
+    pub start: u64,
+    pub steps: u64,
 }
 
 impl Schedule {
     /// The weight after `env_steps` of a run of `run_steps`.
-    fn at(self, start: f64, floor: f64, decay: Decay, run_steps: u64, env_steps: u64) -> f64 {
+    pub(crate) fn at(
+        self,
+        start: f64,
+        floor: f64,
+        decay: Decay,
+        run_steps: u64,
+        env_steps: u64,
+    ) -> f64 {
         match self {
             Schedule::Constant => start,
             Schedule::Linear => {
@@ -308,28 +335,6 @@ pub struct TrainParams {
 }
 
 impl TrainParams {
-    /// The weight of the shaping reward after `env_steps` (0 for `ppo`). `gail` keeps
-    /// lambda1 constant: its reward is the shaping term alone, so a decay would only scale it
-    /// down to nothing.
-    pub fn lambda1(&self, env_steps: u64) -> f64 {
-        let c = &self.config;
-        let d = &c.pofd;
-        match c.algo {
-            Algo::Ppo => 0.0,
-            Algo::Gail => d.lambda1,
-            Algo::Pofd => d.schedule.at(
-                d.lambda1,
-                d.lambda1_floor,
-                Decay {
-                    start: d.decay_start,
-                    steps: d.decay_steps,
-                },
-                c.steps,
-                env_steps,
-            ),
-        }
-    }
-
     /// PPO's learning rate after `env_steps`. An undivided decay spans the env steps the
     /// iterations use (`iterations * batch`, which `steps` may exceed by part of a batch).
     pub fn lr(&self, env_steps: u64) -> f64 {
@@ -682,5 +687,74 @@ mod tests {
         gail.algo = Algo::Gail;
         gail.demos = Some("builtin:hopper-v4".into());
         assert_eq!(gail.check().unwrap().reward_state_dim, 0);
+    }
+}
+
+/// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
+/// `[ppo]` section's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrpoConfig {
+    /// The trust region: the mean KL(old || new) over the batch a step may reach.
+    pub max_kl: f64,
+    pub cg_iterations: usize,
+    /// Added to the Fisher (times the identity) for a well-conditioned solve.
+    pub damping: f64,
+    pub line_search_steps: usize,
+    /// The step shrinks by this factor per line-search try.
+    pub backtrack: f64,
+    /// Epochs of Adam on the value loss per update.
+    pub value_epochs: usize,
+    pub value_minibatch: usize,
+    pub value_lr: f64,
+}
+
+impl Default for TrpoConfig {
+    fn default() -> Self {
+        // max-KL, CG iterations and damping as in the original TRPO code; the critic's
+        // settings are sb3-contrib's (10 epochs, minibatch 128, lr 1e-3).
+        TrpoConfig {
+            max_kl: 0.01,
+            cg_iterations: 10,
+            damping: 0.1,
+            line_search_steps: 10,
+            backtrack: 0.5,
+            value_epochs: 10,
+            value_minibatch: 128,
+            value_lr: 1e-3,
+        }
+    }
+}
+
+impl TrpoConfig {
+    /// The first bad setting, named.
+    pub fn problem(&self) -> Option<String> {
+        for (name, v) in [
+            ("trpo.max_kl", self.max_kl),
+            ("trpo.value_lr", self.value_lr),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Some(format!("{name} must be a positive number, got {v}"));
+            }
+        }
+        if !(self.damping.is_finite() && self.damping >= 0.0) {
+            return Some(format!(
+                "trpo.damping must be a non-negative number, got {}",
+                self.damping
+            ));
+        }
+        if !(self.backtrack > 0.0 && self.backtrack < 1.0) {
+            return Some(format!(
+                "trpo.backtrack must be in (0, 1), got {}",
+                self.backtrack
+            ));
+        }
+        if self.cg_iterations == 0 || self.line_search_steps == 0 || self.value_minibatch == 0 {
+            return Some(
+                "trpo.cg_iterations, trpo.line_search_steps and trpo.value_minibatch must be positive"
+                    .into(),
+            );
+        }
+        None
     }
 }

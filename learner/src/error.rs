@@ -11,11 +11,27 @@ pub enum Error {
     #[error("optimizer state: {0}")]
     Optimizer(String),
     #[error(transparent)]
-    Transport(#[from] pofd_transport::Error),
+    Transport(#[from] pofd_core::link::LinkError),
     #[error("policy service: {0}")]
     Serve(String),
     #[error("training diverged: {0}")]
     Diverged(String),
+    #[error("{what} {path}: {reason}")]
+    Io {
+        path: String,
+        what: String,
+        reason: String,
+    },
+    /// Another process holds the run directory's lock: the run is going on there. Its own
+    /// variant, so that `pofd reproduce` can leave such a run to that process.
+    #[error("{dir} is in use by another pofd process (it holds {lock}); wait for it or stop it")]
+    RunInUse { dir: String, lock: String },
+    /// The run directory belongs to another distributed run.
+    #[error("{0}")]
+    RunDir(String),
+    /// A checkpoint that this run will not start from, and why.
+    #[error("{0}")]
+    Refused(String),
     /// What the caller's per-iteration hook (metrics, checkpoints) failed with, as it said it.
     #[error("{0}")]
     Hook(String),

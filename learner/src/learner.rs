@@ -1,33 +1,34 @@
 //! The learner: chunks in, policy updates out.
 //!
 //! Each [`Learner::update`] is one iteration of the paper's Algorithm 1 on the chunks of one
-//! rollout: the discriminator's update on the chunks' (s, a) pairs against the
-//! demonstrations (pofd, gail), the training reward of every step from the *updated* D on
-//! (s_t, a_t) (see [`training_reward`]; optionally scaled by the running std of the
-//! discounted return), advantages by GAE per chunk, the PPO update, the chunks' observation
-//! statistics folded into the normaliser, and a new inference policy and version.
+//! rollout, as named steps: gather the batch, judge it with D (update D on the batch's
+//! (s, a) pairs against the demonstration's, then the updated D's logits on every
+//! (s_t, a_t)), the training reward of every step ([`crate::reward`]), advantages by GAE per
+//! chunk, the policy update (PPO or TRPO), then commit: the chunks' observation statistics
+//! folded into the normaliser, a new inference policy and version.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use burn::tensor::Device;
 use pofd_core::chunk::{Chunk, EpisodeStats};
 use pofd_core::demo::Demonstration;
-use pofd_core::normalizer::{ObsNormalizer, RunningMoments};
+use pofd_core::normalizer::ObsNormalizer;
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use pofd_core::subnormal::FlushSubnormals;
-use pofd_discriminator::{DiscriminatorStats, DiscriminatorTrainer, Pairs, shaped_reward};
+use pofd_discriminator::{DiscriminatorStats, DiscriminatorTrainer, Judgement, Pairs};
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::adam::Adam;
 use crate::bc::{self, BcReport};
-use crate::config::{Algo, Optimizer, TrainParams};
+use crate::config::{Optimizer, PpoConfig, TrainParams};
 use crate::gae::gae;
-use crate::ppo::{self, Batch};
-use crate::trpo;
+use crate::reward::{RewardScaler, Shaping, training_reward};
+use crate::update::{Batch, UpdateStats};
+use crate::{ppo, trpo};
 
 /// Recent episodes the reported returns average over.
 const RECENT_EPISODES: usize = 100;
@@ -45,15 +46,9 @@ pub struct IterationMetrics {
     pub mean_return: Option<f64>,
     pub mean_sparse_return: Option<f64>,
     pub mean_length: Option<f64>,
-    pub policy_loss: f64,
-    pub value_loss: f64,
-    pub entropy: f64,
-    pub approx_kl: f64,
-    pub clip_fraction: f64,
-    pub grad_norm: f64,
-    /// Minibatch steps the update took (absent from runs older than `ppo.target_kl`).
-    #[serde(default)]
-    pub minibatches: usize,
+    /// The policy update's losses, entropy, KL, clip fraction, gradient norm (flat in the row).
+    #[serde(flatten)]
+    pub update: UpdateStats,
     pub lr: f64,
     pub rollout_s: f64,
     pub update_s: f64,
@@ -67,48 +62,8 @@ pub struct IterationMetrics {
     pub discriminator: Option<DiscriminatorStats>,
 }
 
-/// The reward the policy is trained on for one step, before scaling: `ppo` reads only the
-/// environment reward, `gail` only the discriminator, `pofd` both (METHOD.md, baselines).
-pub fn training_reward(algo: Algo, env_reward: f64, logit: Option<f64>, lambda1: f64) -> f64 {
-    by_algo(
-        algo,
-        env_reward,
-        logit.map(|z| shaped_reward(0.0, z, lambda1)),
-    )
-}
-
-/// [`training_reward`] with the shaping term `log((1 - D) / D) = -logit` in place of
-/// `-log D`: the reward of Kostrikov et al. (2019) beside the absorbing state, zero where D
-/// cannot tell the policy from the demonstration, so neither living nor ending is paid for
-/// by itself.
-pub fn training_reward_log_ratio(
-    algo: Algo,
-    env_reward: f64,
-    logit: Option<f64>,
-    lambda1: f64,
-) -> f64 {
-    by_algo(algo, env_reward, logit.map(|z| -lambda1 * z))
-}
-
-/// What each algo reads of the environment reward and of D's shaping term (none without D).
-fn by_algo(algo: Algo, env_reward: f64, shaping: Option<f64>) -> f64 {
-    match algo {
-        Algo::Ppo => env_reward,
-        Algo::Pofd => shaping.map_or(env_reward, |s| env_reward + s),
-        Algo::Gail => shaping.unwrap_or(0.0),
-    }
-}
-
-fn pairs((obs, actions): &(Vec<f32>, Vec<f32>)) -> Pairs<'_> {
-    Pairs { obs, actions }
-}
-
-/// D's logits on the batch's pairs, on the absorbing state (when D judges it), and its
-/// update's statistics.
-type Discriminated = (Vec<f64>, Option<f64>, DiscriminatorStats);
-
 /// The demonstrations as the discriminator and cloning read them.
-struct Expert {
+struct Demos {
     /// Raw observations; normalised with the current normaliser each iteration, as the
     /// policy's own observations are.
     obs: Vec<f64>,
@@ -116,60 +71,6 @@ struct Expert {
     /// Episodes that terminated (shorter than the env's limit): each enters the absorbing
     /// state once.
     terminations: usize,
-}
-
-/// D's pairs with the absorbing-state column (`discriminator.absorbing`): 0 after every
-/// observation, then `terminations` rows of the absorbing state (zero observation and action,
-/// the column 1).
-fn with_absorbing(
-    obs: &[f32],
-    actions: &[f32],
-    obs_dim: usize,
-    action_dim: usize,
-    terminations: usize,
-) -> (Vec<f32>, Vec<f32>) {
-    let mut marked = Vec::with_capacity(obs.len() + obs.len() / obs_dim.max(1));
-    for o in obs.chunks(obs_dim) {
-        marked.extend_from_slice(o);
-        marked.push(0.0);
-    }
-    let mut absorbing = vec![0.0; obs_dim + 1];
-    absorbing[obs_dim] = 1.0;
-    let mut actions = actions.to_vec();
-    for _ in 0..terminations {
-        marked.extend_from_slice(&absorbing);
-        actions.extend(std::iter::repeat_n(0.0, action_dim));
-    }
-    (marked, actions)
-}
-
-/// Scales rewards by the running std of each env's discounted return (VecNormalize).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct RewardScaler {
-    pub moments: Option<RunningMoments>,
-    #[serde(skip)]
-    returns: HashMap<(u32, usize), f64>,
-}
-
-impl RewardScaler {
-    fn scale(&mut self, chunk: &Chunk, rewards: &mut [f64], gamma: f64, clip: f64) {
-        let moments = self.moments.get_or_insert_with(|| RunningMoments::new(1));
-        let e = chunk.num_envs;
-        let mut seen = Vec::with_capacity(rewards.len());
-        for (i, r) in rewards.iter().enumerate() {
-            let ret = self.returns.entry((chunk.actor_id, i % e)).or_insert(0.0);
-            *ret = *ret * gamma + r;
-            seen.push(*ret);
-            if chunk.terminated[i] || chunk.truncated[i] {
-                *ret = 0.0;
-            }
-        }
-        moments.update(&seen);
-        let std = (moments.var[0] + 1e-8).sqrt();
-        for r in rewards.iter_mut() {
-            *r = (*r / std).clamp(-clip, clip);
-        }
-    }
 }
 
 pub struct Learner {
@@ -186,7 +87,7 @@ pub struct Learner {
     env_steps: u64,
     recent: VecDeque<EpisodeStats>,
     rng: rand_pcg::Pcg64,
-    expert: Option<Expert>,
+    demos: Option<Demos>,
     discriminator: Option<DiscriminatorTrainer>,
     pretraining: Option<BcReport>,
     /// Kept in checkpoints: the demonstration a resumed run must be given again.
@@ -200,20 +101,20 @@ impl Learner {
         let mut learner = Learner::untrained(params, demos)?;
         let bc_config = learner.params.config.bc.clone();
         if bc_config.epochs > 0
-            && let Some(expert) = &learner.expert
+            && let Some(demos) = &learner.demos
         {
             if learner.params.config.normalize.obs {
                 // Clone in the coordinates the policy will see: start the normaliser on the
                 // demonstrations rather than on nothing.
-                learner.normalizer.moments.update(&expert.obs);
+                learner.normalizer.moments.update(&demos.obs);
             }
             let mut obs = Vec::new();
-            learner.normalizer.normalize(&expert.obs, &mut obs);
+            learner.normalizer.normalize(&demos.obs, &mut obs);
             let (net, report) = bc::pretrain(
                 learner.net.to_net(&learner.device),
                 learner.net.kind,
                 &obs,
-                &expert.actions,
+                &demos.actions,
                 &bc_config,
                 &mut learner.rng,
             );
@@ -225,7 +126,7 @@ impl Learner {
 
     fn untrained(params: TrainParams, demos: Option<&Demonstration>) -> Result<Learner, Error> {
         let cfg = &params.config;
-        let expert = match demos {
+        let demo_pairs = match demos {
             Some(d) => {
                 let spec = d.validate()?;
                 if spec.id != params.spec.id {
@@ -234,7 +135,7 @@ impl Learner {
                         spec.id, params.spec.id
                     )));
                 }
-                Some(Expert {
+                Some(Demos {
                     obs: d.obs.iter().map(|&x| f64::from(x)).collect(),
                     actions: d.actions.clone(),
                     terminations: d
@@ -283,10 +184,10 @@ impl Learner {
             iteration: 0,
             env_steps: 0,
             recent: VecDeque::new(),
-            expert,
+            demos: demo_pairs,
             discriminator,
             pretraining: None,
-            demos_hash: demos.map(pofd_demo_store::convert::episodes_hash),
+            demos_hash: demos.map(pofd_proto::convert::episodes_hash),
         })
     }
 
@@ -361,55 +262,39 @@ impl Learner {
         }
     }
 
-    /// Updates D on the batch's pairs (the batch ended `terminations` episodes) against the
-    /// demonstrations and returns the updated D's logits on every (s_t, a_t) of the batch,
-    /// and on the absorbing state when D judges it.
-    fn discriminate(&mut self, batch: &Batch, terminations: usize) -> Option<Discriminated> {
-        let (d, expert) = (self.discriminator.as_mut()?, self.expert.as_ref()?);
-        let mut expert_obs = Vec::new();
-        self.normalizer.normalize(&expert.obs, &mut expert_obs);
-        if !d.config.absorbing {
-            let policy = Pairs {
-                obs: &batch.obs,
-                actions: &batch.actions,
-            };
-            let expert = Pairs {
-                obs: &expert_obs,
-                actions: &expert.actions,
-            };
-            let stats = d.update(policy, expert, &mut self.rng);
-            return Some((d.logits(policy), None, stats));
-        }
-        let (obs_dim, action_dim) = (batch.obs_dim, batch.action_dim);
-        let policy = with_absorbing(
-            &batch.obs,
-            &batch.actions,
-            obs_dim,
-            action_dim,
-            terminations,
-        );
-        let expert = with_absorbing(
-            &expert_obs,
-            &expert.actions,
-            obs_dim,
-            action_dim,
-            expert.terminations,
-        );
-        let stats = d.update(pairs(&policy), pairs(&expert), &mut self.rng);
-        let absorbing = with_absorbing(&[], &[], obs_dim, action_dim, 1);
-        let steps = batch.obs.len() / obs_dim;
-        let mut logits = d.logits(pairs(&policy));
-        logits.truncate(steps);
-        Some((logits, d.logits(pairs(&absorbing)).first().copied(), stats))
-    }
-
     /// One iteration of Algorithm 1 on the chunks, then a new policy version.
     pub fn update(&mut self, chunks: &[Chunk]) -> Result<IterationMetrics, Error> {
         let start = Instant::now();
         // Rewards that are all zero drive gradients and Adam's moments into subnormals.
         let _flush = FlushSubnormals::new();
-        let mut ppo_cfg = self.params.config.ppo.clone();
-        ppo_cfg.ent_coef = self.params.ent_coef(self.env_steps);
+        let mut batch = self.gather(chunks)?;
+        let judgement = self.judge(&batch, chunks);
+        let lambda1 = self.params.lambda1(self.env_steps);
+        let rewards = self.training_rewards(chunks, judgement.as_ref(), lambda1);
+        let ppo_cfg = PpoConfig {
+            ent_coef: self.params.ent_coef(self.env_steps),
+            ..self.params.config.ppo.clone()
+        };
+        self.advantages(&mut batch, chunks, &rewards, &ppo_cfg);
+        let episodes = self.note_episodes(chunks);
+        let lr = self.lr();
+        let stats = self.optimise(&batch, &ppo_cfg, lr)?;
+        self.commit(chunks, batch.len());
+        Ok(self.metrics(IterationMetrics {
+            episodes,
+            update: stats,
+            lr,
+            update_s: start.elapsed().as_secs_f64(),
+            lambda1,
+            ent_coef: ppo_cfg.ent_coef,
+            discriminator: judgement.map(|j| j.stats),
+            ..IterationMetrics::default()
+        }))
+    }
+
+    /// Algorithm 1, step 1: the rollout's steps as one batch, each chunk checked against the
+    /// run's dimensions.
+    fn gather(&self, chunks: &[Chunk]) -> Result<Batch, Error> {
         let mut batch = Batch {
             obs_dim: self.params.spec.obs_dim,
             action_dim: self.net.kind.action_dim(),
@@ -438,49 +323,90 @@ impl Learner {
             batch.actions.extend_from_slice(&chunk.actions);
             batch.log_probs.extend_from_slice(&chunk.log_probs);
         }
-        let lambda1 = self.params.lambda1(self.env_steps);
-        let algo = self.params.config.algo;
+        Ok(batch)
+    }
+
+    /// Algorithm 1, steps 2-3 (pofd, gail): D's update on the batch's pairs against the
+    /// demonstrations, in the current normaliser's coordinates, and the updated D's logits.
+    fn judge(&mut self, batch: &Batch, chunks: &[Chunk]) -> Option<Judgement> {
+        let (d, demos) = (self.discriminator.as_mut()?, self.demos.as_ref()?);
+        let mut demo_obs = Vec::new();
+        self.normalizer.normalize(&demos.obs, &mut demo_obs);
         let terminations = chunks
             .iter()
             .map(|c| c.terminated.iter().filter(|&&t| t).count())
             .sum();
-        let (logits, absorbing, d_stats) = match self.discriminate(&batch, terminations) {
-            Some((l, a, s)) => (Some(l), a, Some(s)),
-            None => (None, None, None),
+        let policy = Pairs {
+            obs: &batch.obs,
+            actions: &batch.actions,
         };
+        let demo = Pairs {
+            obs: &demo_obs,
+            actions: &demos.actions,
+        };
+        Some(d.judge(
+            policy,
+            terminations,
+            demo,
+            demos.terminations,
+            &mut self.rng,
+        ))
+    }
+
+    /// Algorithm 1, step 4: every step's training reward from the *updated* D on (s_t, a_t),
+    /// per chunk, scaled when `normalize.reward`. With the absorbing state, a terminated
+    /// step also earns the absorbing state's reward of every step after the end, discounted.
+    fn training_rewards(
+        &mut self,
+        chunks: &[Chunk],
+        judgement: Option<&Judgement>,
+        lambda1: f64,
+    ) -> Vec<Vec<f64>> {
+        let algo = self.params.config.algo;
         let gamma = self.params.config.ppo.gamma;
-        // The absorbing state's reward on every step after the end, discounted to the end.
-        let reward = if absorbing.is_some() {
-            training_reward_log_ratio
-        } else {
-            training_reward
+        let absorbing = judgement.and_then(|j| j.absorbing_logit);
+        let shaping = match absorbing {
+            Some(_) => Shaping::LogRatio,
+            None => Shaping::MinusLogD,
         };
-        let absorbed =
-            absorbing.map(|z| gamma / (1.0 - gamma) * reward(algo, 0.0, Some(z), lambda1));
-        let mut episodes = 0;
+        let absorbed = absorbing
+            .map(|z| gamma / (1.0 - gamma) * training_reward(algo, shaping, 0.0, Some(z), lambda1));
         let mut offset = 0;
+        let mut all = Vec::with_capacity(chunks.len());
         for chunk in chunks {
             let env = self.env_rewards(chunk);
             let mut rewards: Vec<f64> = (0..chunk.len())
                 .map(|i| {
-                    let logit = logits.as_ref().map(|l| l[offset + i]);
+                    let logit = judgement.map(|j| j.logits[offset + i]);
                     let ended = absorbed.filter(|_| chunk.terminated[i]);
-                    reward(algo, f64::from(env[i]), logit, lambda1) + ended.unwrap_or(0.0)
+                    training_reward(algo, shaping, f64::from(env[i]), logit, lambda1)
+                        + ended.unwrap_or(0.0)
                 })
                 .collect();
             offset += chunk.len();
             let cfg = &self.params.config;
             if cfg.normalize.reward {
-                self.reward_scaler.scale(
-                    chunk,
-                    &mut rewards,
-                    cfg.ppo.gamma,
-                    cfg.normalize.reward_clip,
-                );
+                self.reward_scaler
+                    .scale(chunk, &mut rewards, gamma, cfg.normalize.reward_clip);
             }
+            all.push(rewards);
+        }
+        all
+    }
+
+    /// Algorithm 1, step 5 (first half): advantages and returns by GAE, chunk by chunk
+    /// (bootstrapping on truncation, not on termination).
+    fn advantages(
+        &self,
+        batch: &mut Batch,
+        chunks: &[Chunk],
+        rewards: &[Vec<f64>],
+        ppo_cfg: &PpoConfig,
+    ) {
+        for (chunk, rewards) in chunks.iter().zip(rewards) {
             let (adv, ret) = gae(
                 chunk.num_envs,
-                &rewards,
+                rewards,
                 &chunk.values,
                 &chunk.terminated,
                 &chunk.truncated,
@@ -491,6 +417,13 @@ impl Learner {
             );
             batch.advantages.extend(adv.iter().map(|&x| x as f32));
             batch.returns.extend(ret.iter().map(|&x| x as f32));
+        }
+    }
+
+    /// The chunks' finished episodes join the window the reported returns average over.
+    fn note_episodes(&mut self, chunks: &[Chunk]) -> usize {
+        let mut episodes = 0;
+        for chunk in chunks {
             for ep in &chunk.episodes {
                 if self.recent.len() == RECENT_EPISODES {
                     self.recent.pop_front();
@@ -499,23 +432,33 @@ impl Learner {
             }
             episodes += chunk.episodes.len();
         }
-        let lr = self.lr();
-        // The update works on a copy: a diverged one leaves the last good network.
+        episodes
+    }
+
+    /// Algorithm 1, step 5 (second half): the policy update, with the entropy bonus lambda2
+    /// (`ppo_cfg.ent_coef`). It works on a copy: a diverged update leaves the last good
+    /// network and is an error.
+    fn optimise(
+        &mut self,
+        batch: &Batch,
+        ppo_cfg: &PpoConfig,
+        lr: f64,
+    ) -> Result<UpdateStats, Error> {
         let mut net = self.net.clone();
         let stats = match self.params.config.optimizer {
             Optimizer::Ppo => ppo::update(
                 &mut net,
                 &mut self.optimizer,
-                &batch,
-                &ppo_cfg,
+                batch,
+                ppo_cfg,
                 lr,
                 &mut self.rng,
             ),
             Optimizer::Trpo => trpo::update(
                 &mut net,
                 &mut self.optimizer,
-                &batch,
-                &ppo_cfg,
+                batch,
+                ppo_cfg,
                 &self.params.config.trpo,
                 &mut self.rng,
                 &self.device,
@@ -533,6 +476,11 @@ impl Learner {
             )));
         }
         self.net = net;
+        Ok(stats)
+    }
+
+    /// The iteration is done: observation statistics merged, a new version.
+    fn commit(&mut self, chunks: &[Chunk], steps: usize) {
         if self.params.config.normalize.obs {
             for chunk in chunks {
                 self.normalizer.moments.merge(&chunk.obs_moments);
@@ -540,35 +488,24 @@ impl Learner {
         }
         self.version += 1;
         self.iteration += 1;
-        self.env_steps += batch.len() as u64;
+        self.env_steps += steps as u64;
+    }
+
+    /// `m` with where the run stands: iteration, steps, version, the recent episodes' means.
+    fn metrics(&self, m: IterationMetrics) -> IterationMetrics {
         let mean = |f: &dyn Fn(&EpisodeStats) -> Option<f64>| {
             let v: Vec<f64> = self.recent.iter().filter_map(f).collect();
             (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
         };
-        Ok(IterationMetrics {
+        IterationMetrics {
             iteration: self.iteration,
             env_steps: self.env_steps,
             policy_version: self.version,
-            steps_per_s: 0.0,
-            episodes,
             mean_return: mean(&|e| Some(e.dense_return)),
             mean_sparse_return: mean(&|e| e.sparse_return),
             mean_length: mean(&|e| Some(e.length as f64)),
-            policy_loss: stats.policy_loss,
-            value_loss: stats.value_loss,
-            entropy: stats.entropy,
-            approx_kl: stats.approx_kl,
-            clip_fraction: stats.clip_fraction,
-            grad_norm: stats.grad_norm,
-            minibatches: stats.minibatches,
-            lr,
-            rollout_s: 0.0,
-            update_s: start.elapsed().as_secs_f64(),
-            dropped_chunks: 0,
-            lambda1,
-            ent_coef: ppo_cfg.ent_coef,
-            discriminator: d_stats,
-        })
+            ..m
+        }
     }
 
     /// Everything needed to resume.
@@ -662,27 +599,6 @@ mod tests {
     use super::*;
     use crate::TrainConfig;
 
-    #[test]
-    fn gail_ignores_the_environment_reward_and_ppo_ignores_d() {
-        for logit in [-3.0, 0.0, 4.0] {
-            for env in [0.0, 1.0, -5.0] {
-                assert_eq!(training_reward(Algo::Ppo, env, Some(logit), 0.5), env);
-                assert_eq!(
-                    training_reward(Algo::Gail, env, Some(logit), 0.5),
-                    training_reward(Algo::Gail, 0.0, Some(logit), 0.5)
-                );
-                let pofd = training_reward(Algo::Pofd, env, Some(logit), 0.5);
-                let gail = training_reward(Algo::Gail, env, Some(logit), 0.5);
-                assert!((pofd - (env + gail)).abs() < 1e-12, "pofd = env + shaping");
-            }
-        }
-        // Expert-like pairs (negative logit: D near 0) earn more than policy-like ones.
-        assert!(
-            training_reward(Algo::Pofd, 0.0, Some(-3.0), 0.5)
-                > training_reward(Algo::Pofd, 0.0, Some(3.0), 0.5)
-        );
-    }
-
     /// `steps` CartPole-shaped steps of one env, with observations around `centre`.
     fn chunk(steps: usize, centre: f32) -> Chunk {
         let obs: Vec<f32> = (0..steps * 4)
@@ -774,31 +690,7 @@ mod tests {
     }
 
     #[test]
-    fn d_judges_the_absorbing_state_by_who_ends_more_often_and_its_reward_is_a_log_ratio() {
-        let (obs, actions) = with_absorbing(&[1.0, 2.0, 3.0, 4.0], &[1.0, 0.5], 2, 1, 2);
-        assert_eq!(
-            obs,
-            [1.0, 2.0, 0.0, 3.0, 4.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]
-        );
-        assert_eq!(actions, [1.0, 0.5, 0.0, 0.0]);
-        // Zero where D cannot tell; gail reads no environment reward.
-        assert_eq!(
-            training_reward_log_ratio(Algo::Gail, 5.0, Some(0.0), 0.5),
-            0.0
-        );
-        assert_eq!(
-            training_reward_log_ratio(Algo::Gail, 0.0, Some(-2.0), 0.5),
-            1.0
-        );
-        assert_eq!(
-            training_reward_log_ratio(Algo::Pofd, 1.0, Some(2.0), 0.5),
-            0.0
-        );
-        assert_eq!(
-            training_reward_log_ratio(Algo::Ppo, 1.0, Some(2.0), 0.5),
-            1.0
-        );
-
+    fn d_judges_the_absorbing_state_by_who_ends_more_often() {
         // The demonstration's one episode ends after 64 steps; a policy that never ends makes
         // ending expert-like, one that ends every 8 steps makes it policy-like.
         let absorbing_logit = |ends_every: Option<usize>| {
@@ -815,7 +707,12 @@ mod tests {
             let m = learner.update(&[c]).unwrap();
             assert!(m.discriminator.unwrap().loss.is_finite());
             let d = learner.discriminator.as_ref().unwrap();
-            d.logits(pairs(&with_absorbing(&[], &[], 4, 1, 1)))[0]
+            // The absorbing state: a zero observation and action, the column 1.
+            let absorbing = Pairs {
+                obs: &[0.0, 0.0, 0.0, 0.0, 1.0],
+                actions: &[0.0],
+            };
+            d.logits(absorbing)[0]
         };
         let (never, often) = (absorbing_logit(None), absorbing_logit(Some(8)));
         assert!(never < 0.0 && often > 0.0, "{never} {often}");

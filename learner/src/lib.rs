@@ -2,8 +2,11 @@
 //!
 //! - [`config`]: the training configuration (serde, with Stable-Baselines3-like defaults),
 //!   validated once into [`config::TrainParams`].
+//! - [`reward`]: the paper's shaped reward r - lambda1 log D, what each algorithm trains on,
+//!   the lambda1 schedule, reward scaling.
 //! - [`gae`]: generalised advantage estimation over chunks.
 //! - [`adam`]: Adam over flat parameters, for the hand-written PPO and critic steps.
+//! - [`update`]: what the policy optimisers share (the batch, minibatches, statistics).
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
 //! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
 //! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
@@ -12,7 +15,10 @@
 //!   distributed learner share it.
 //! - [`checkpoint`]: learner state to and from a file.
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
+//! - [`run`]: a run's lifecycle (its directory, resume, metrics, checkpoints), over the loop.
 //! - [`policy_service`]: the live policy over gRPC (info, act, watch), fed by the loop.
+
+#![forbid(unsafe_code)]
 
 pub mod adam;
 pub mod bc;
@@ -23,9 +29,13 @@ pub mod gae;
 pub mod learner;
 pub mod policy_service;
 pub mod ppo;
+pub mod reward;
+pub mod run;
 pub mod runner;
 pub mod trpo;
+pub mod update;
 
 pub use config::{TrainConfig, TrainParams};
 pub use error::Error;
-pub use learner::{IterationMetrics, Learner, training_reward};
+pub use learner::{IterationMetrics, Learner};
+pub use reward::{shaped_reward, training_reward};

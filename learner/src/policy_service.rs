@@ -1,8 +1,8 @@
 //! PolicyService: the live policy over gRPC. The learner loop publishes a [`Snapshot`]
 //! after every update into a [`LivePolicy`] (a watch channel, so the loop never waits on a
 //! client); `GetPolicyInfo`, `Act` and `WatchPolicy` read the newest one. `pofd serve`
-//! runs the same service over a checkpoint's fixed snapshot. The learner serves the
-//! ActorService (gRPC actors, `pofd_transport::grpc`) on the same address.
+//! runs the same service over a checkpoint's fixed snapshot. Other services can share the
+//! address (the learner's ActorService for gRPC actors), handed in as tonic `Routes`.
 
 use std::future::Future;
 use std::net::SocketAddr;
@@ -14,9 +14,7 @@ use pofd_core::policy::Agent;
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_proto::v1 as pb;
-use pofd_proto::v1::actor_service_server::ActorServiceServer;
 use pofd_proto::v1::policy_service_server::{PolicyService, PolicyServiceServer};
-use pofd_transport::grpc::ActorServer;
 use rand::SeedableRng;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
@@ -134,7 +132,7 @@ impl PolicyService for PolicyServer {
         let s = self.live.borrow().clone();
         Ok(Response::new(pb::PolicyInfo {
             run_id: self.run_id.clone(),
-            spec: Some(pofd_demo_store::convert::env_spec(self.spec)),
+            spec: Some(pofd_proto::convert::env_spec(self.spec)),
             version: s.weights.version,
             iteration: s.iteration,
             env_steps: s.env_steps,
@@ -236,7 +234,7 @@ impl PolicyService for PolicyServer {
 pub async fn serve(
     listener: TcpListener,
     server: PolicyServer,
-    actors: Option<ActorServiceServer<ActorServer>>,
+    extra: tonic::service::Routes,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -247,11 +245,12 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| Error::Serve(format!("reflection: {e}")))?;
-    tonic::transport::Server::builder()
+    let routes = extra
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(PolicyServiceServer::new(server))
-        .add_optional_service(actors)
+        .add_service(PolicyServiceServer::new(server));
+    tonic::transport::Server::builder()
+        .add_routes(routes)
         .serve_with_incoming_shutdown(
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
             shutdown,
@@ -272,11 +271,12 @@ pub struct PolicyEndpoint {
 }
 
 impl PolicyEndpoint {
-    /// Serves the policy, and the actor service for gRPC actors when given.
+    /// Serves the policy, and the `extra` services beside it (the ActorService of gRPC
+    /// actors, from `pofd-transport`).
     pub fn start(
         listen: SocketAddr,
         server: PolicyServer,
-        actors: Option<ActorServiceServer<ActorServer>>,
+        extra: tonic::service::Routes,
     ) -> Result<PolicyEndpoint, Error> {
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
@@ -304,7 +304,7 @@ impl PolicyEndpoint {
             };
             let result = runtime.block_on(async {
                 tokio::select! {
-                    r = serve(listener, server, actors, shutdown) => r,
+                    r = serve(listener, server, extra, shutdown) => r,
                     () = deadline => Ok(()),
                 }
             });

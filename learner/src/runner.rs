@@ -6,9 +6,9 @@ use std::collections::HashMap;
 use std::time::Duration;
 
 use pofd_core::chunk::Chunk;
+use pofd_core::link::{ChunkRx, WeightsTx};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire;
-use pofd_transport::{ChunkRx, WeightsTx};
 use serde::{Deserialize, Serialize};
 
 use crate::{Error, IterationMetrics, Learner};

@@ -17,83 +17,14 @@ use burn::tensor::{Device, Tensor, TensorData};
 use pofd_core::policy::mlp::Mlp;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
-use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
 use crate::config::PpoConfig;
-use crate::ppo::{
+use crate::config::TrpoConfig;
+use crate::update::{
     Batch, Minibatch, UpdateStats, Workspace, clip_global_norm, gather, log_prob_entropy, scalar,
     value_loss,
 };
-
-/// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
-/// `[ppo]` section's.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct TrpoConfig {
-    /// The trust region: the mean KL(old || new) over the batch a step may reach.
-    pub max_kl: f64,
-    pub cg_iterations: usize,
-    /// Added to the Fisher (times the identity) for a well-conditioned solve.
-    pub damping: f64,
-    pub line_search_steps: usize,
-    /// The step shrinks by this factor per line-search try.
-    pub backtrack: f64,
-    /// Epochs of Adam on the value loss per update.
-    pub value_epochs: usize,
-    pub value_minibatch: usize,
-    pub value_lr: f64,
-}
-
-impl Default for TrpoConfig {
-    fn default() -> Self {
-        // max-KL, CG iterations and damping as in the original TRPO code; the critic's
-        // settings are sb3-contrib's (10 epochs, minibatch 128, lr 1e-3).
-        TrpoConfig {
-            max_kl: 0.01,
-            cg_iterations: 10,
-            damping: 0.1,
-            line_search_steps: 10,
-            backtrack: 0.5,
-            value_epochs: 10,
-            value_minibatch: 128,
-            value_lr: 1e-3,
-        }
-    }
-}
-
-impl TrpoConfig {
-    /// The first bad setting, named.
-    pub fn problem(&self) -> Option<String> {
-        for (name, v) in [
-            ("trpo.max_kl", self.max_kl),
-            ("trpo.value_lr", self.value_lr),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Some(format!("{name} must be a positive number, got {v}"));
-            }
-        }
-        if !(self.damping.is_finite() && self.damping >= 0.0) {
-            return Some(format!(
-                "trpo.damping must be a non-negative number, got {}",
-                self.damping
-            ));
-        }
-        if !(self.backtrack > 0.0 && self.backtrack < 1.0) {
-            return Some(format!(
-                "trpo.backtrack must be in (0, 1), got {}",
-                self.backtrack
-            ));
-        }
-        if self.cg_iterations == 0 || self.line_search_steps == 0 || self.value_minibatch == 0 {
-            return Some(
-                "trpo.cg_iterations, trpo.line_search_steps and trpo.value_minibatch must be positive"
-                    .into(),
-            );
-        }
-        None
-    }
-}
 
 /// Solves `A x = b` for a symmetric positive definite `A` given as its product with a
 /// vector, by at most `iterations` steps of conjugate gradient from x = 0.

@@ -1,10 +1,16 @@
 //! pofd-proto: the gRPC API of pofd (package `pofd.v1`), generated at build time from
 //! `proto/pofd/v1/*.proto` by protox + tonic-prost-build (no `protoc` needed).
+//!
+//! - [`v1`]: the generated messages and services.
+//! - [`convert`]: core types to and from messages, and content hashes.
+//! - [`auth`]: bearer tokens (files, checks on the server, headers on the client).
 
-#![allow(clippy::all)]
+#![forbid(unsafe_code)]
 
 pub mod auth;
+pub mod convert;
 
+#[allow(clippy::all)]
 pub mod v1 {
     tonic::include_proto!("pofd.v1");
 

@@ -4,6 +4,8 @@
 //! The binary is the one cargo builds beside the test executables (`cargo nextest run
 //! --workspace` builds it for the cli crate's own tests).
 
+#![forbid(unsafe_code)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};

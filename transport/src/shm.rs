@@ -5,7 +5,7 @@
 //! polling) and `pofd/R/weights` (publish-subscribe with history 1, learner -> actors).
 //! Two runs on one host never share a service.
 //!
-//! The pitfalls of iceoryx2 seen on this machine kind (../shared/STACK.md), and what is done:
+//! The pitfalls of iceoryx2 seen on this machine kind, and what is done:
 //! - A sample sent before the subscriber has connected reaches nobody; `send` reports how many
 //!   it reached, and [`ShmChunkTx::send`] returns it so the actor can keep the chunk and retry.
 //! - `Listener::timed_wait` can return early with no event; [`ShmChunkRx::recv`] never assumes

@@ -1,16 +1,15 @@
 //! Ant-v4 (default `use_contact_forces=False`): a quadruped paid for the torso's forward
 //! velocity plus a healthy bonus; terminated when the torso leaves z in [0.2, 1.0].
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 
 use super::numpy::{norm, sum_of_squares};
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 use crate::mujoco::ObjKind;
 
 pub struct Ant {
-    spec: &'static EnvSpec,
     sim: Sim,
     torso: usize,
 }
@@ -19,7 +18,7 @@ impl Ant {
     pub fn new(spec: &'static EnvSpec) -> Result<Ant, Error> {
         let sim = Sim::new(spec, 5)?;
         let torso = sim.model().require_id(ObjKind::Body, "torso")?;
-        Ok(Ant { spec, sim, torso })
+        Ok(Ant { sim, torso })
     }
 
     /// The torso's xy from `xpos`, as the last forward evaluation left it.
@@ -28,35 +27,23 @@ impl Ant {
         [p[0], p[1]]
     }
 
-    /// qpos[2:] ++ qvel.
-    fn observe(&self, obs: &mut [f64]) {
-        let (qpos, qvel) = (self.sim.data.qpos(), self.sim.data.qvel());
-        let (pos, vel) = obs.split_at_mut(qpos.len() - 2);
-        pos.copy_from_slice(&qpos[2..]);
-        vel.copy_from_slice(qvel);
-    }
-
     fn is_healthy(&self) -> bool {
         let (qpos, qvel) = (self.sim.data.qpos(), self.sim.data.qvel());
         qpos.iter().chain(qvel).all(|x| x.is_finite()) && (0.2..=1.0).contains(&qpos[2])
     }
 }
 
-impl Dynamics for Ant {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
+impl MujocoEnv for Ant {
+    sim_field!();
+
+    /// qpos[2:] ++ qvel.
+    fn observe(&self, obs: &mut [f64]) {
+        self.sim.observe_qpos_qvel(2, obs);
     }
 
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         self.sim
             .reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -84,10 +71,6 @@ impl Dynamics for Ant {
             ]),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 
     fn forward_position(&self) -> Option<f64> {

@@ -2,15 +2,14 @@
 //! terminated when the torso leaves z in (1.0, 2.0). Its 376-entry observation includes
 //! body inertias, velocities, actuator forces and (unclipped, v4) external contact forces.
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 
 use super::numpy::{norm, sum, sum_of_squares};
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 
 pub struct Humanoid {
-    spec: &'static EnvSpec,
     sim: Sim,
     total_mass: f64,
 }
@@ -19,11 +18,7 @@ impl Humanoid {
     pub fn new(spec: &'static EnvSpec) -> Result<Humanoid, Error> {
         let sim = Sim::new(spec, 5)?;
         let total_mass = sum(sim.model().body_mass());
-        Ok(Humanoid {
-            spec,
-            sim,
-            total_mass,
-        })
+        Ok(Humanoid { sim, total_mass })
     }
 
     /// `sum(body_mass[:, None] * xipos, axis=0) / sum(body_mass)`, xy; the axis-0 sum
@@ -38,6 +33,10 @@ impl Humanoid {
         }
         [c[0] / self.total_mass, c[1] / self.total_mass]
     }
+}
+
+impl MujocoEnv for Humanoid {
+    sim_field!();
 
     fn observe(&self, obs: &mut [f64]) {
         let d = &self.sim.data;
@@ -55,23 +54,10 @@ impl Humanoid {
             at += p.len();
         }
     }
-}
 
-impl Dynamics for Humanoid {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
-    }
-
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         self.sim
             .reset_noisy(rng, Noise::Uniform(1e-2), Noise::Uniform(1e-2));
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -102,10 +88,6 @@ impl Dynamics for Humanoid {
             ]),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 
     fn forward_position(&self) -> Option<f64> {

@@ -2,16 +2,15 @@
 //! tip's distance from upright and for the hinge velocities; terminated when the tip drops
 //! to z <= 1.
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 
 use super::numpy::pow2;
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 use crate::mujoco::ObjKind;
 
 pub struct InvertedDoublePendulum {
-    spec: &'static EnvSpec,
     sim: Sim,
     tip: usize,
 }
@@ -20,8 +19,18 @@ impl InvertedDoublePendulum {
     pub fn new(spec: &'static EnvSpec) -> Result<InvertedDoublePendulum, Error> {
         let sim = Sim::new(spec, 5)?;
         let tip = sim.model().require_id(ObjKind::Site, "tip")?;
-        Ok(InvertedDoublePendulum { spec, sim, tip })
+        Ok(InvertedDoublePendulum { sim, tip })
     }
+
+    /// The tip site's (x, z), as the last forward evaluation left it.
+    fn tip_xz(&self) -> (f64, f64) {
+        let p = &self.sim.data.site_xpos()[3 * self.tip..];
+        (p[0], p[2])
+    }
+}
+
+impl MujocoEnv for InvertedDoublePendulum {
+    sim_field!();
 
     /// [x, sin(hinges), cos(hinges), clip(qvel, -10, 10), clip(qfrc_constraint, -10, 10)].
     fn observe(&self, obs: &mut [f64]) {
@@ -40,28 +49,9 @@ impl InvertedDoublePendulum {
         }
     }
 
-    /// The tip site's (x, z), as the last forward evaluation left it.
-    fn tip_xz(&self) -> (f64, f64) {
-        let p = &self.sim.data.site_xpos()[3 * self.tip..];
-        (p[0], p[2])
-    }
-}
-
-impl Dynamics for InvertedDoublePendulum {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
-    }
-
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         self.sim
             .reset_noisy(rng, Noise::Uniform(0.1), Noise::Normal(0.1));
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -78,9 +68,5 @@ impl Dynamics for InvertedDoublePendulum {
             info: Info::default(),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 }

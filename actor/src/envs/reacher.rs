@@ -2,17 +2,16 @@
 //! from the state *before* the step (gymnasium's order); it never terminates and is
 //! truncated at 50 steps.
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 use rand::Rng;
 
 use super::numpy::{norm, sum_of_squares};
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 use crate::mujoco::ObjKind;
 
 pub struct Reacher {
-    spec: &'static EnvSpec,
     sim: Sim,
     fingertip: usize,
     target: usize,
@@ -24,7 +23,6 @@ impl Reacher {
         let fingertip = sim.model().require_id(ObjKind::Body, "fingertip")?;
         let target = sim.model().require_id(ObjKind::Body, "target")?;
         Ok(Reacher {
-            spec,
             sim,
             fingertip,
             target,
@@ -37,6 +35,10 @@ impl Reacher {
         let (f, t) = (&x[3 * self.fingertip..], &x[3 * self.target..]);
         [f[0] - t[0], f[1] - t[1], f[2] - t[2]]
     }
+}
+
+impl MujocoEnv for Reacher {
+    sim_field!();
 
     /// cos(joints) ++ sin(joints) ++ target xy ++ joint velocities ++ fingertip - target.
     fn observe(&self, obs: &mut [f64]) {
@@ -50,14 +52,8 @@ impl Reacher {
         obs[6..8].copy_from_slice(&v[0..2]);
         obs[8..11].copy_from_slice(&self.fingertip_to_target());
     }
-}
 
-impl Dynamics for Reacher {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
-    }
-
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         let mut qpos = Noise::Uniform(0.1).around(rng, &self.sim.init_qpos);
         let goal = loop {
             let g: [f64; 2] = [rng.random_range(-0.2..0.2), rng.random_range(-0.2..0.2)];
@@ -69,13 +65,6 @@ impl Dynamics for Reacher {
         let mut qvel = Noise::Uniform(0.005).around(rng, &[0.0; 4]);
         qvel[2..4].fill(0.0);
         self.sim.set_state(&qpos, &qvel);
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -89,10 +78,6 @@ impl Dynamics for Reacher {
             info: Info::from_terms(&[("reward_dist", reward_dist), ("reward_ctrl", reward_ctrl)]),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 
     fn goal_distance(&self) -> Option<f64> {

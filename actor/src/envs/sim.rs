@@ -1,13 +1,15 @@
 //! What every MuJoCo env shares: the embedded models, one simulation, gymnasium's
-//! `do_simulation` call order, resets and state restore.
+//! `do_simulation` call order, resets and state restore, and [`MujocoEnv`], which gives every
+//! MuJoCo env its [`Dynamics`] plumbing once (each env keeps its observation, reset
+//! distribution, reward and termination).
 
 use std::sync::Arc;
 
-use pofd_core::{SimState, SimWarning};
+use pofd_core::{EnvSpec, SimState, SimWarning};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-use super::EnvRng;
+use super::{Dynamics, EnvRng, Transition};
 use crate::Error;
 use crate::mujoco::{Data, Model};
 
@@ -66,12 +68,12 @@ pub struct Sim {
     /// `timestep * frame_skip`, in float64 as gymnasium computes it.
     pub dt: f64,
     pub init_qpos: Vec<f64>,
-    env: &'static str,
+    pub spec: &'static EnvSpec,
 }
 
 impl Sim {
     /// Loads the env's embedded model and checks it against the env's spec.
-    pub fn new(spec: &'static pofd_core::EnvSpec, frame_skip: usize) -> Result<Sim, Error> {
+    pub fn new(spec: &'static EnvSpec, frame_skip: usize) -> Result<Sim, Error> {
         let (name, xml) = model_file(spec.id).expect("every MuJoCo env has a model");
         let model: Arc<Model> = Model::from_xml_str(name, xml)?;
         let dt = model.timestep() * frame_skip as f64;
@@ -92,8 +94,16 @@ impl Sim {
             frame_skip,
             dt,
             init_qpos,
-            env: spec.id,
+            spec,
         })
+    }
+
+    /// The observation `qpos[skip..] ++ qvel`, unclipped (HalfCheetah, Swimmer, Ant).
+    pub fn observe_qpos_qvel(&self, skip: usize, obs: &mut [f64]) {
+        let (qpos, qvel) = (self.data.qpos(), self.data.qvel());
+        let (pos, vel) = obs.split_at_mut(qpos.len() - skip);
+        pos.copy_from_slice(&qpos[skip..]);
+        vel.copy_from_slice(qvel);
     }
 
     pub fn model(&self) -> &Model {
@@ -140,7 +150,7 @@ impl Sim {
         } = state
         else {
             return Err(pofd_core::Error::StateKind {
-                env: self.env,
+                env: self.spec.id,
                 expected: "MuJoCo",
                 got: state.kind(),
             });
@@ -149,14 +159,14 @@ impl Sim {
         let check = |what, v: &[f64], n| {
             if v.len() != n {
                 Err(pofd_core::Error::StateShape {
-                    env: self.env,
+                    env: self.spec.id,
                     what,
                     expected: n,
                     got: v.len(),
                 })
             } else if v.iter().any(|x| !x.is_finite()) {
                 Err(pofd_core::Error::NonFiniteState {
-                    env: self.env,
+                    env: self.spec.id,
                     what,
                 })
             } else {
@@ -170,7 +180,7 @@ impl Sim {
         }
         if !time.is_finite() {
             return Err(pofd_core::Error::NonFiniteState {
-                env: self.env,
+                env: self.spec.id,
                 what: "time",
             });
         }
@@ -213,5 +223,72 @@ impl Noise {
                 }
             })
             .collect()
+    }
+}
+
+/// The [`MujocoEnv::sim`] and [`MujocoEnv::sim_mut`] of an env whose `Sim` is its field
+/// `sim`.
+macro_rules! sim_field {
+    () => {
+        fn sim(&self) -> &Sim {
+            &self.sim
+        }
+
+        fn sim_mut(&mut self) -> &mut Sim {
+            &mut self.sim
+        }
+    };
+}
+pub(super) use sim_field;
+
+/// One MuJoCo env's task over its [`Sim`]; [`Dynamics`] follows from it.
+pub trait MujocoEnv: Send {
+    fn sim(&self) -> &Sim;
+    fn sim_mut(&mut self) -> &mut Sim;
+    /// Writes the observation of the simulation's current state.
+    fn observe(&self, obs: &mut [f64]);
+    /// Draws a start state from the env's reset distribution (gymnasium's `reset_model`).
+    fn reset_sim(&mut self, rng: &mut EnvRng);
+    /// One step with an action already checked against the action space; writes the
+    /// observation after it.
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition;
+    fn forward_position(&self) -> Option<f64> {
+        None
+    }
+    fn goal_distance(&self) -> Option<f64> {
+        None
+    }
+}
+
+impl<E: MujocoEnv> Dynamics for E {
+    fn spec(&self) -> &'static EnvSpec {
+        self.sim().spec
+    }
+
+    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+        self.reset_sim(rng);
+        self.observe(obs);
+    }
+
+    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
+        self.sim_mut().restore(state)?;
+        self.observe(obs);
+        Ok(())
+    }
+
+    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
+        MujocoEnv::step(self, action, obs)
+    }
+
+    fn state(&self) -> SimState {
+        self.sim().state()
+    }
+
+    fn forward_position(&self) -> Option<f64> {
+        MujocoEnv::forward_position(self)
+    }
+
+    fn goal_distance(&self) -> Option<f64> {
+        MujocoEnv::goal_distance(self)
     }
 }

@@ -1,31 +1,21 @@
 //! Swimmer-v4: a three-link swimmer in a viscous fluid, paid for forward velocity.
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 
 use super::numpy::{norm, sum_of_squares};
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 
 pub struct Swimmer {
-    spec: &'static EnvSpec,
     sim: Sim,
 }
 
 impl Swimmer {
     pub fn new(spec: &'static EnvSpec) -> Result<Swimmer, Error> {
         Ok(Swimmer {
-            spec,
             sim: Sim::new(spec, 4)?,
         })
-    }
-
-    /// qpos[2:] (x, y excluded) ++ qvel.
-    fn observe(&self, obs: &mut [f64]) {
-        let (qpos, qvel) = (self.sim.data.qpos(), self.sim.data.qvel());
-        let (pos, vel) = obs.split_at_mut(qpos.len() - 2);
-        pos.copy_from_slice(&qpos[2..]);
-        vel.copy_from_slice(qvel);
     }
 
     fn xy(&self) -> [f64; 2] {
@@ -34,21 +24,17 @@ impl Swimmer {
     }
 }
 
-impl Dynamics for Swimmer {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
+impl MujocoEnv for Swimmer {
+    sim_field!();
+
+    /// qpos[2:] (x, y excluded) ++ qvel.
+    fn observe(&self, obs: &mut [f64]) {
+        self.sim.observe_qpos_qvel(2, obs);
     }
 
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         self.sim
             .reset_noisy(rng, Noise::Uniform(0.1), Noise::Uniform(0.1));
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -74,10 +60,6 @@ impl Dynamics for Swimmer {
             ]),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 
     fn forward_position(&self) -> Option<f64> {

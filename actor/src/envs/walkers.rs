@@ -1,11 +1,11 @@
 //! Hopper-v4 and Walker2d-v4: planar walkers paid for forward velocity plus a healthy bonus,
 //! terminated when they fall. They differ only in their health rule.
 
-use pofd_core::{EnvSpec, Info, SimState};
+use pofd_core::{EnvSpec, Info};
 
 use super::numpy::sum_of_squares;
-use super::sim::{Noise, Sim};
-use super::{Dynamics, EnvRng, Transition};
+use super::sim::{MujocoEnv, Noise, Sim, sim_field};
+use super::{EnvRng, Transition};
 use crate::Error;
 
 /// When a walker counts as healthy (still standing).
@@ -19,7 +19,6 @@ enum Health {
 }
 
 pub struct Walker {
-    spec: &'static EnvSpec,
     sim: Sim,
     health: Health,
 }
@@ -27,7 +26,6 @@ pub struct Walker {
 impl Walker {
     pub fn hopper(spec: &'static EnvSpec) -> Result<Walker, Error> {
         Ok(Walker {
-            spec,
             sim: Sim::new(spec, 4)?,
             health: Health::Hopper,
         })
@@ -35,7 +33,6 @@ impl Walker {
 
     pub fn walker2d(spec: &'static EnvSpec) -> Result<Walker, Error> {
         Ok(Walker {
-            spec,
             sim: Sim::new(spec, 4)?,
             health: Health::Walker2d,
         })
@@ -52,6 +49,10 @@ impl Walker {
             Health::Walker2d => 0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0,
         }
     }
+}
+
+impl MujocoEnv for Walker {
+    sim_field!();
 
     /// qpos[1:] (root x excluded) ++ clip(qvel, -10, 10).
     fn observe(&self, obs: &mut [f64]) {
@@ -62,23 +63,10 @@ impl Walker {
             *o = v.clamp(-10.0, 10.0);
         }
     }
-}
 
-impl Dynamics for Walker {
-    fn spec(&self) -> &'static EnvSpec {
-        self.spec
-    }
-
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) {
+    fn reset_sim(&mut self, rng: &mut EnvRng) {
         self.sim
             .reset_noisy(rng, Noise::Uniform(5e-3), Noise::Uniform(5e-3));
-        self.observe(obs);
-    }
-
-    fn reset_to(&mut self, state: &SimState, obs: &mut [f64]) -> Result<(), pofd_core::Error> {
-        self.sim.restore(state)?;
-        self.observe(obs);
-        Ok(())
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> Transition {
@@ -97,10 +85,6 @@ impl Dynamics for Walker {
             info: Info::from_terms(&[("x_position", x_after), ("x_velocity", x_velocity)]),
             warning,
         }
-    }
-
-    fn state(&self) -> SimState {
-        self.sim.state()
     }
 
     fn forward_position(&self) -> Option<f64> {

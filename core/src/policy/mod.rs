@@ -11,6 +11,7 @@
 //! - [`weights`]: agent + observation normaliser to and from a flat, versioned byte buffer.
 
 pub mod agent;
+#[allow(unsafe_code)]
 pub mod dense;
 pub mod distribution;
 pub mod mlp;

@@ -85,7 +85,7 @@ fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
             let what = format!(
                 "{} {}{}",
                 c.env,
-                format!("{:?}", c.algo).to_lowercase(),
+                c.algo,
                 c.sparse
                     .as_ref()
                     .map(|s| format!(" sparse {s}"))

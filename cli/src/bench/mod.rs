@@ -1,6 +1,10 @@
-//! `pofd bench ...`: benchmark tables.
+//! `pofd bench ...`: benchmark tables (`up`: the distributed run against `pofd train`).
+
+mod up;
 
 use pofd_actor::bench::{BenchParams, BenchRow, bench_env, median};
+use pofd_actor::rollout::Rollout;
+use pofd_learner::{IterationMetrics, Learner};
 
 #[derive(clap::Subcommand)]
 pub enum BenchCommand {
@@ -13,7 +17,7 @@ pub enum BenchCommand {
     /// Demo store puts and gets per second and MB/s on loopback.
     Store(StoreBenchArgs),
     /// `pofd up` with 1 and 2 actors against `pofd train`, the physics limit, the transports.
-    Up(Box<crate::bench_up::UpBenchArgs>),
+    Up(Box<up::UpBenchArgs>),
 }
 
 #[derive(clap::Args)]
@@ -66,7 +70,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Train(args) => train_bench(args),
         BenchCommand::Backends(args) => backend_bench(args),
         BenchCommand::Store(args) => store_bench(args),
-        BenchCommand::Up(args) => crate::bench_up::run(args),
+        BenchCommand::Up(args) => up::run(args),
     }
 }
 
@@ -178,28 +182,45 @@ struct TrainTiming {
     wall_s: f64,
 }
 
+/// One iteration of the in-process trainer without its threads: collect a chunk with the
+/// current policy, update.
+fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<IterationMetrics> {
+    let steps = learner.params().config.ppo.rollout_steps;
+    let t0 = std::time::Instant::now();
+    let chunk = rollout.collect(
+        learner.policy(),
+        learner.normalizer(),
+        learner.version(),
+        steps,
+    )?;
+    let rollout_s = t0.elapsed().as_secs_f64();
+    let mut m = learner.update(&[chunk])?;
+    m.rollout_s = rollout_s;
+    m.steps_per_s = learner.params().batch as f64 / (rollout_s + m.update_s);
+    Ok(m)
+}
+
 fn time_training(
     config: &pofd_learner::TrainConfig,
     demo: Option<&pofd_core::demo::Demonstration>,
     iterations: usize,
 ) -> anyhow::Result<TrainTiming> {
     use pofd_actor::VecEnv;
-    use pofd_actor::rollout::Rollout;
     use std::time::Instant;
 
     let params = config.clone().check()?;
-    let sparse = crate::train::sparse_spec(config)?;
+    let sparse = crate::config::sparse_spec(config)?;
     let mut rollout = Rollout::new(
         VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
         0,
         0,
     )?;
-    let mut learner = pofd_learner::Learner::new(params, demo)?;
-    crate::train::iterate(&mut rollout, &mut learner)?;
+    let mut learner = Learner::new(params, demo)?;
+    iterate(&mut rollout, &mut learner)?;
     let start = Instant::now();
     let (mut rollout_s, mut update_s) = (0.0, 0.0);
     for _ in 0..iterations {
-        let m = crate::train::iterate(&mut rollout, &mut learner)?;
+        let m = iterate(&mut rollout, &mut learner)?;
         rollout_s += m.rollout_s;
         update_s += m.update_s;
     }
@@ -232,13 +253,13 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let batch = base.ppo.rollout_steps * base.envs;
     base.steps = (batch * (args.iterations + 1)) as u64;
     let steps = (batch * args.iterations) as f64;
-    let demo = match crate::train::load_demos(&base)? {
+    let demo = match crate::config::load_demos(&base, None)? {
         Some(d) => d,
         None => random_demo(&base.env)?,
     };
     // The env alone, same env count and steps, random actions.
     let spec = pofd_core::env::spec(&base.env)?;
-    let sparse = crate::train::sparse_spec(&base)?;
+    let sparse = crate::config::sparse_spec(&base)?;
     let mut venv = VecEnv::new(&base.env, sparse.as_ref(), base.envs)?;
     venv.reset(0)?;
     let actions = pofd_actor::bench::random_actions(spec, batch, 0);
@@ -314,8 +335,9 @@ fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     }
     if !args.json {
         println!(
-            "anchors on this machine kind (../shared/anchors/README.md): Stable-Baselines3 PPO \
-             583-700 env steps/s, imitation GAIL ~520 env steps/s (Hopper-v4, same PPO settings)"
+            "anchors (tools/anchors/README.md; compare only with peers run in the same sitting): \
+             on 2026-12-20's AMD EPYC, Stable-Baselines3 PPO 1,553 and imitation GAIL 1,309 \
+             env steps/s (Hopper-v4, 1 thread, same PPO settings)"
         );
     }
     Ok(())
@@ -328,7 +350,8 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     use pofd_core::policy::{Agent, Decision, PolicyConfig};
     use pofd_learner::adam::Adam;
     use pofd_learner::config::PpoConfig;
-    use pofd_learner::ppo::{self, Batch};
+    use pofd_learner::ppo;
+    use pofd_learner::update::{self, Batch};
     use rand::{Rng, SeedableRng};
     use std::time::Instant;
 
@@ -418,7 +441,7 @@ fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
         for mb in [64usize, 2048] {
             let (batch, cfg) = (batch(mb, &mut rng), cfg(mb));
             let idx: Vec<usize> = (0..mb).collect();
-            let minibatch = ppo::gather(&batch, agent.kind, &idx, true, &ad);
+            let minibatch = update::gather(&batch, agent.kind, &idx, true, &ad);
             let mut net = Some(agent.to_net(&ad));
             let mut optim = AdamConfig::new().with_epsilon(1e-5).init();
             let reps = (args.reps / 20).max(2);
@@ -504,7 +527,7 @@ fn store_bench(args: &StoreBenchArgs) -> anyhow::Result<()> {
             episode_returns: Some(vec![steps as f64]),
             sparse_returns: None,
         };
-        let demo_bytes = pofd_demo_store::convert::encode_demo(&demo(0)).len() as f64;
+        let demo_bytes = pofd_proto::convert::encode_demo(&demo(0)).len() as f64;
         let demos: Vec<_> = (0..reps).map(demo).collect();
         let t = Instant::now();
         let mut ids = Vec::new();

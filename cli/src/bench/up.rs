@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use pofd_transport::{ChunkRx, ChunkTx};
 
-use crate::train::{ConfigArgs, resolve_config};
+use crate::config::{ConfigArgs, resolve_config};
 
 #[derive(clap::Args)]
 pub struct UpBenchArgs {

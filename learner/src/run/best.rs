@@ -4,14 +4,11 @@
 
 use std::path::{Path, PathBuf};
 
-use pofd_learner::checkpoint::Checkpoint;
+use crate::Error;
+use crate::checkpoint::Checkpoint;
 
 /// Fewer recent episodes than this say too little about a policy to call it the best.
 const MIN_EPISODES: usize = 20;
-
-/// How often `pofd train` offers its policy, in iterations (`pofd up` offers each of its
-/// store checkpoints, every `checkpoint_every`, 10 by default there too).
-pub const OFFER_EVERY: usize = 10;
 
 fn mean_return(ckpt: &Checkpoint) -> Option<f64> {
     let r = &ckpt.meta.recent_returns;
@@ -35,13 +32,15 @@ impl Best {
     }
 
     /// A new run: an earlier run's best.ckpt in the directory is not this run's.
-    pub fn fresh(dir: &Path) -> anyhow::Result<Best> {
+    pub fn fresh(dir: &Path) -> Result<Best, Error> {
         let path = dir.join("best.ckpt");
         match std::fs::remove_file(&path) {
             Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                return Err(
-                    anyhow::Error::new(e).context(format!("cannot remove {}", path.display()))
-                );
+                return Err(Error::Io {
+                    path: path.display().to_string(),
+                    what: "cannot remove".into(),
+                    reason: e.to_string(),
+                });
             }
             _ => {}
         }
@@ -51,7 +50,8 @@ impl Best {
         })
     }
 
-    pub fn offer(&mut self, ckpt: &Checkpoint) -> anyhow::Result<()> {
+    /// Keeps `ckpt` as best.ckpt when its recent episodes did better than the best so far.
+    pub fn offer(&mut self, ckpt: &Checkpoint) -> Result<(), Error> {
         if let Some(m) = mean_return(ckpt).filter(|&m| m > self.mean_return) {
             ckpt.save(&self.path)?;
             self.mean_return = m;

@@ -1,5 +1,5 @@
 //! `pofd record`: sample whole episodes from a checkpoint's policy and keep those whose dense
-//! return lies in a band, as a demonstration file (.npz, the flat layout of NPZ.md).
+//! return lies in a band, as a demonstration file (.npz, the flat layout of docs/NPZ.md).
 
 use std::path::PathBuf;
 
@@ -10,7 +10,7 @@ use pofd_core::policy::weights::PolicyWeights;
 use pofd_learner::checkpoint::Checkpoint;
 use rand::SeedableRng;
 
-use crate::train::sparse_spec;
+use crate::config::sparse_spec;
 
 #[derive(clap::Args)]
 pub struct RecordArgs {
@@ -167,7 +167,7 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         args.seed,
         args.deterministic,
     )?;
-    crate::store::write_atomically(&args.out, &pofd_demo_store::npz::export(&r.demo)?)?;
+    crate::commands::store::write_atomically(&args.out, &pofd_demo_store::npz::export(&r.demo)?)?;
     let returns = r.demo.episode_returns.as_deref().unwrap_or_default();
     eprintln!(
         "kept {} of {} sampled episodes ({} steps), dense returns {:?}; wrote {}",

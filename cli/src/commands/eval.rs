@@ -9,7 +9,7 @@ use pofd_core::policy::weights::PolicyWeights;
 use pofd_learner::checkpoint::Checkpoint;
 use rand::SeedableRng;
 
-use crate::train::sparse_spec;
+use crate::config::sparse_spec;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {

@@ -241,7 +241,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     snapshot.weights.check_env(spec)?;
     let version = snapshot.weights.version;
     let live = LivePolicy::new(snapshot);
-    let algo = format!("{:?}", config.algo).to_lowercase();
+    let algo = config.algo.to_string();
     let server = PolicyServer::new(&run, &algo, spec, &live);
     runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
@@ -253,7 +253,13 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             spec.id,
             listener.local_addr()?
         );
-        policy_service::serve(listener, server, None, crate::signals::interrupted()).await?;
+        policy_service::serve(
+            listener,
+            server,
+            tonic::service::Routes::default(),
+            crate::signals::interrupted(),
+        )
+        .await?;
         Ok(())
     })
 }

@@ -1,0 +1,189 @@
+//! `pofd learner`: the learner process of a distributed run. Chunks come from actors on
+//! this host over shared memory and from anywhere over gRPC (the ActorService beside the
+//! PolicyService); checkpoints go to the demo store, from which a restarted learner resumes.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+
+use pofd_learner::checkpoint::Checkpoint;
+use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
+use pofd_learner::run::{CheckpointStore, Ended, Run, RunOptions, Start};
+use pofd_learner::runner::Gatherer;
+use pofd_proto::auth::{Auth, read_token_file};
+use pofd_transport::mix::{FanoutTx, MergedRx};
+use pofd_transport::{grpc, shm};
+
+use crate::config::{ConfigArgs, load_demos, resolve_config};
+use crate::signals::shutdown_flag;
+use crate::store_link::StoreLink;
+
+#[derive(clap::Args, Clone)]
+pub struct LearnerArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// The run id: names the shared-memory services and the run's checkpoints.
+    #[arg(long)]
+    run: String,
+    /// The run directory (metrics.jsonl, latest.ckpt, final.ckpt).
+    #[arg(long)]
+    out: PathBuf,
+    /// The demo store: demonstrations named `store:ID` come from it, checkpoints go to it,
+    /// and a restarted learner resumes from the run's newest one there (without a store:
+    /// from DIR/latest.ckpt).
+    #[arg(long)]
+    store: Option<String>,
+    /// Bearer token file for the demo store's writes (checkpoints), when it requires one.
+    #[arg(long)]
+    store_token_file: Option<PathBuf>,
+    /// Address of the PolicyService (port 0 picks one; the address is written to
+    /// DIR/policy.addr).
+    #[arg(long, default_value = "127.0.0.1:50052")]
+    listen: SocketAddr,
+    /// Oldest policy version a chunk may have acted with, behind the current one.
+    #[arg(long, default_value_t = 1)]
+    max_lag: u64,
+    /// Bearer token file that gRPC actors must present (shared-memory actors, on this host,
+    /// need none).
+    #[arg(long)]
+    actor_token_file: Option<PathBuf>,
+    /// No progress lines: only errors.
+    #[arg(long)]
+    quiet: bool,
+    /// Started by `pofd up`: exit when it is gone.
+    #[arg(long, hide = true)]
+    supervised: bool,
+}
+
+/// The run's checkpoints in the demo store.
+struct StoreCheckpoints<'a> {
+    store: &'a mut StoreLink,
+    run: &'a str,
+}
+
+impl CheckpointStore for StoreCheckpoints<'_> {
+    fn newest(&mut self) -> Result<Option<Checkpoint>, pofd_learner::Error> {
+        self.store
+            .newest_checkpoint(self.run)
+            .map_err(pofd_learner::Error::hook)
+    }
+
+    fn put(&mut self, ckpt: &Checkpoint) -> Result<(), pofd_learner::Error> {
+        self.store
+            .put_checkpoint(self.run, ckpt)
+            .map_err(pofd_learner::Error::hook)
+    }
+}
+
+pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&args.config)?;
+    pofd_transport::check_run_id(&args.run)?;
+    let stop = shutdown_flag(args.supervised);
+    let store_token = args
+        .store_token_file
+        .as_deref()
+        .map(read_token_file)
+        .transpose()?;
+    let mut store = match &args.store {
+        Some(url) => Some(StoreLink::connect(url)?.with_token(store_token)),
+        None => None,
+    };
+    let demos = load_demos(&config, store.as_mut())?;
+    let mut checkpoints = store.as_mut().map(|store| StoreCheckpoints {
+        store,
+        run: &args.run,
+    });
+    let options = RunOptions {
+        start: Start::Resume {
+            from: None,
+            budget_may_change: true,
+        },
+        run_id: Some(&args.run),
+        stop_at_return: None,
+        quiet: args.quiet,
+    };
+    let run = Run::open(
+        &config,
+        demos.as_ref(),
+        &args.out,
+        &options,
+        checkpoints.as_mut().map(|c| c as &mut dyn CheckpointStore),
+    )?;
+    shm::remove_stale()?;
+    let learner = run.learner();
+    let spec = learner.params().spec;
+    let live = LivePolicy::new(Snapshot::of(learner, learner.weights()));
+    let auth = match &args.actor_token_file {
+        Some(f) => Auth::from_file(f)?,
+        None => Auth::new(None),
+    };
+    let (actor_service, grpc_chunks, grpc_weights) =
+        grpc::actor_service(&args.run, auth, shm::CHUNK_BUFFER);
+    let endpoint = PolicyEndpoint::start(
+        args.listen,
+        PolicyServer::new(&args.run, &config.algo.to_string(), spec, &live),
+        tonic::service::Routes::new(actor_service),
+    )?;
+    std::fs::write(args.out.join("policy.addr"), endpoint.addr.to_string())?;
+    if !args.quiet {
+        eprintln!(
+            "learner: PolicyService and ActorService on http://{}",
+            endpoint.addr
+        );
+    }
+    // Shared-memory actors on this host and gRPC actors anywhere, in one run.
+    let mut chunks = MergedRx(vec![
+        Box::new(shm::ShmChunkRx::open(&args.run)?),
+        Box::new(grpc_chunks),
+    ]);
+    let weights_len = learner.weights().to_bytes().len();
+    let mut weights = FanoutTx(vec![
+        Box::new(shm::ShmWeightsTx::open(&args.run, weights_len)?),
+        Box::new(grpc_weights),
+    ]);
+    let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
+    let finished = run.train(
+        &mut gatherer,
+        &mut chunks,
+        &mut weights,
+        &mut |learner, published| live.publish(Snapshot::of(learner, published.clone())),
+        checkpoints.as_mut().map(|c| c as &mut dyn CheckpointStore),
+        &|| stop.load(Ordering::Relaxed),
+    )?;
+    // Ending the weights and policy streams lets the server's graceful shutdown finish.
+    drop(weights);
+    drop(live);
+    drop(endpoint);
+    if !args.quiet {
+        let i = &finished.intake;
+        eprintln!(
+            "learner: chunks accepted {}, stale {}, invalid {}, foreign {}, lost {}{}",
+            i.accepted,
+            i.stale,
+            i.invalid,
+            i.foreign,
+            i.lost,
+            finished
+                .last_refusal
+                .as_ref()
+                .map(|r| format!(" (last refusal: {r})"))
+                .unwrap_or_default()
+        );
+    }
+    if let Ended::Interrupted {
+        iteration,
+        env_steps,
+    } = finished.ended
+    {
+        anyhow::bail!(
+            "stopped at iteration {iteration}, {env_steps} env steps; {} holds it",
+            args.out.join("latest.ckpt").display()
+        );
+    }
+    let png = args.out.join("learning-curve.png");
+    crate::commands::plot::curve(&args.out, &png, &args.run)?;
+    if !args.quiet {
+        eprintln!("learner: learning curve {}", png.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,255 @@
+//! `pofd up`: the distributed run on one host. It starts a demo store, a learner and N
+//! actors as processes of this same binary, supervises them (restarts with backoff, clean
+//! shutdown on Ctrl-C, no orphans) and imports the preset's demonstration into the store.
+
+mod supervise;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use pofd_learner::run::owner;
+use pofd_proto::auth::read_token_file;
+use pofd_transport::shm;
+
+use crate::config::{ConfigArgs, load_demos, resolve_config};
+use crate::signals::shutdown_flag;
+use crate::store_link::{STORE_PREFIX, StoreLink};
+use supervise::{Outcome, Supervised, supervise};
+
+#[derive(clap::Args, Clone)]
+pub struct UpArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Actor processes: a number, or `auto` (one per core left after the learner); 0 starts
+    /// none (actors join over gRPC: `pofd actor --transport grpc --learner URL`).
+    #[arg(long, default_value = "auto")]
+    actors: String,
+    /// Run id (default: the run an existing --out holds, else the preset or env name and the
+    /// start time).
+    #[arg(long)]
+    run: Option<String>,
+    /// Run directory (default runs/RUN; the demo store's data is in DIR/store).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Use this demo store instead of starting one.
+    #[arg(long)]
+    store: Option<String>,
+    /// Bearer token file of the demo store: the one `pofd up` starts requires it for writes,
+    /// one named by --store gets it with them.
+    #[arg(long)]
+    store_token_file: Option<PathBuf>,
+    /// Address of the demo store `pofd up` starts (port 0: a free one).
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    store_listen: SocketAddr,
+    /// Address of the learner's PolicyService and ActorService (port 0: a free one).
+    #[arg(long, default_value = "127.0.0.1:50052")]
+    policy_listen: SocketAddr,
+    /// Bearer token file that gRPC actors joining the run must present.
+    #[arg(long)]
+    actor_token_file: Option<PathBuf>,
+    /// Oldest policy version a chunk may have acted with, behind the current one (0: every
+    /// chunk acted with the newest policy).
+    #[arg(long, default_value_t = 1)]
+    max_lag: u64,
+    /// No progress lines from the processes: only errors.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn actor_count(spec: &str) -> anyhow::Result<usize> {
+    if spec == "auto" {
+        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
+        return Ok((cores - 1).max(1));
+    }
+    let n: usize = spec
+        .parse()
+        .map_err(|_| anyhow::anyhow!("--actors `{spec}`: a number or `auto`"))?;
+    anyhow::ensure!(
+        n <= shm::MAX_ACTORS,
+        "--actors must be in 0..={} (0: actors join over gRPC only)",
+        shm::MAX_ACTORS
+    );
+    Ok(n)
+}
+
+/// Port 0 becomes a free port now, so that a restarted child keeps its address.
+fn fixed_port(addr: SocketAddr) -> anyhow::Result<SocketAddr> {
+    if addr.port() != 0 {
+        return Ok(addr);
+    }
+    let probe = std::net::TcpListener::bind(addr)
+        .with_context(|| format!("cannot find a free port on {}", addr.ip()))?;
+    Ok(probe.local_addr()?)
+}
+
+fn flags(pairs: &[(&str, String)]) -> Vec<String> {
+    pairs
+        .iter()
+        .flat_map(|(k, v)| [format!("--{k}"), v.clone()])
+        .collect()
+}
+
+/// What `pofd up` trains when told nothing: POfD on sparse CartPole from the builtin
+/// demonstration (a minute on two cores).
+pub const DEFAULT_PRESET: &str = "cartpole-sparse";
+
+pub fn run(args: &UpArgs) -> anyhow::Result<()> {
+    let mut config_args = args.config.clone();
+    if config_args.names_nothing() {
+        config_args.preset = Some(DEFAULT_PRESET.into());
+    }
+    let mut config = resolve_config(&config_args)?;
+    config.clone().check()?;
+    let demos = load_demos(&config, None)?;
+    let n = actor_count(&args.actors)?;
+    let base = config_args
+        .preset
+        .clone()
+        .unwrap_or_else(|| config.env.to_lowercase().replace(['.', '_'], "-"));
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_secs();
+    // Without --run, an --out that holds a run names it: the same command carries it on.
+    let held = match (&args.run, &args.out) {
+        (None, Some(out)) => owner(out)?,
+        _ => None,
+    };
+    let run = args
+        .run
+        .clone()
+        .or(held)
+        .unwrap_or_else(|| format!("{base}-{stamp}"));
+    pofd_transport::check_run_id(&run)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    // Before the store starts: the learner would refuse it too, but after a child had run.
+    pofd_learner::run::check_owner(&out, &run)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let policy_addr = fixed_port(args.policy_listen)?;
+    let mut children = Vec::new();
+    let store_token = args
+        .store_token_file
+        .as_deref()
+        .map(read_token_file)
+        .transpose()?;
+    let store_token_flag = |name: &str| match &args.store_token_file {
+        Some(f) => flags(&[(name, f.display().to_string())]),
+        None => vec![],
+    };
+    let store_url = match &args.store {
+        Some(url) => url.clone(),
+        None => {
+            let addr = fixed_port(args.store_listen)?;
+            let data = out.join("store");
+            let mut store = Supervised::new(
+                "demo store".into(),
+                [
+                    vec!["demo-store".to_string()],
+                    flags(&[
+                        ("listen", addr.to_string()),
+                        ("data", data.display().to_string()),
+                    ]),
+                    store_token_flag("token-file"),
+                ]
+                .concat(),
+            );
+            store.start(args.quiet)?;
+            children.push(store);
+            format!("http://{addr}")
+        }
+    };
+    let stop = shutdown_flag(false);
+    let result = (|| {
+        // The preset's demonstration goes into the store (idempotent: the same content keeps
+        // its id), and the learner reads it from there.
+        if let Some(demo) = &demos {
+            let mut store = StoreLink::connect_within(&store_url, Duration::from_secs(20))
+                .with_context(|| format!("the demo store at {store_url} did not come up"))?
+                .with_token(store_token);
+            let id = store.put_demo(demo)?;
+            config.demos = Some(format!("{STORE_PREFIX}{id}"));
+        }
+        let config_path = out.join("up.toml");
+        std::fs::write(&config_path, toml::to_string(&config)?)?;
+        std::fs::write(
+            out.join("endpoints.json"),
+            serde_json::to_string_pretty(&serde_json::json!({
+                "run": run, "store": store_url, "policy": format!("http://{policy_addr}"),
+            }))?,
+        )?;
+        // Envs are shared out among the actors, rounded up so that one chunk from each fills
+        // a batch (with max lag 0 an actor sends one chunk per version).
+        let per_actor = config.envs.div_ceil(n.max(1));
+        let common = flags(&[
+            ("run", run.clone()),
+            ("config", config_path.display().to_string()),
+            ("max-lag", args.max_lag.to_string()),
+        ]);
+        let learner = [
+            vec!["learner".to_string()],
+            common.clone(),
+            flags(&[
+                ("out", out.display().to_string()),
+                ("store", store_url.clone()),
+                ("listen", policy_addr.to_string()),
+            ]),
+            vec!["--supervised".into()],
+            if args.quiet {
+                vec!["--quiet".into()]
+            } else {
+                vec![]
+            },
+            match &args.actor_token_file {
+                Some(f) => flags(&[("actor-token-file", f.display().to_string())]),
+                None => vec![],
+            },
+            store_token_flag("store-token-file"),
+        ]
+        .concat();
+        children.push(Supervised::new("learner".into(), learner).finishing_the_run());
+        for i in 0..n {
+            let actor = [
+                vec!["actor".to_string()],
+                common.clone(),
+                flags(&[
+                    ("actor-id", i.to_string()),
+                    ("actor-envs", per_actor.to_string()),
+                ]),
+                vec!["--supervised".into()],
+            ]
+            .concat();
+            children.push(Supervised::new(format!("actor {i}"), actor));
+        }
+        if !args.quiet {
+            eprintln!(
+                "pofd up: run {run}, {} on {}, learner + {n} actor{} x {per_actor} envs, store {store_url}, policy http://{policy_addr}, in {}",
+                config.algo,
+                config.env,
+                if n == 1 { "" } else { "s" },
+                out.display()
+            );
+        }
+        supervise(&mut children, &stop, args.quiet)
+    })();
+    // Actors first, the store last: the learner's final checkpoint goes to it.
+    for c in children.iter_mut().rev() {
+        c.terminate();
+    }
+    shm::remove_stale()?;
+    match result? {
+        Outcome::Finished => {
+            if !args.quiet {
+                eprintln!("pofd up: done; {}", out.display());
+            }
+            Ok(())
+        }
+        Outcome::Interrupted => anyhow::bail!(
+            "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags (--steps may change)",
+            out.display()
+        ),
+    }
+}

@@ -1,0 +1,187 @@
+//! The training configuration as the commands take it: the flags every training command
+//! shares, resolved over the defaults, a preset and a config file; its sparse reward and its
+//! demonstrations, read and checked against the env.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use pofd_actor::SparseSpec;
+use pofd_core::Backend;
+use pofd_core::demo::Demonstration;
+use pofd_learner::TrainConfig;
+use pofd_learner::config::{Algo, Optimizer};
+
+use crate::presets;
+use crate::store_link::{STORE_PREFIX, StoreLink};
+
+/// The flags that make a training configuration (shared by train, expert, learner, actor, up).
+#[derive(clap::Args, Clone)]
+pub struct ConfigArgs {
+    /// A preset embedded in the binary (`pofd presets` lists them).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// A TOML config file (same keys as the presets); applied after the preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Environment id.
+    #[arg(long)]
+    pub env: Option<String>,
+    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only).
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// The policy optimiser: ppo (clipped surrogate) or trpo (natural gradient in a KL trust
+    /// region, `[trpo]` in a config).
+    #[arg(long, value_enum)]
+    optimizer: Option<Optimizer>,
+    /// Demonstrations: a .npz file (either layout of docs/NPZ.md) or builtin:NAME.
+    #[arg(long)]
+    demos: Option<String>,
+    /// Weight of the shaping reward -log D (the paper's lambda1).
+    #[arg(long)]
+    lambda1: Option<f64>,
+    /// Epochs of behavioural cloning on the demonstrations before training (0: none).
+    #[arg(long)]
+    bc_epochs: Option<usize>,
+    /// Train on a sparse reward: goal | survival:STEPS[:every] | progress:UNIT |
+    /// threshold:OBS_INDEX:VALUE | reach:EPS:HOLD_STEPS.
+    #[arg(long)]
+    sparse: Option<String>,
+    /// Total env steps (for `pofd expert`: the most it may use).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Seed of the envs, the networks' initial weights and the sampling (default: the
+    /// config's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Envs stepped together.
+    #[arg(long)]
+    envs: Option<usize>,
+    /// burn's backend for the discriminator, TRPO and cloning: flex (default) or ndarray.
+    #[arg(long, value_enum)]
+    backend: Option<Backend>,
+    /// Checkpoint every K iterations besides the final one.
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+}
+
+impl ConfigArgs {
+    /// Neither a preset, a config file nor an env: the defaults alone.
+    pub fn names_nothing(&self) -> bool {
+        self.preset.is_none() && self.config.is_none() && self.env.is_none()
+    }
+}
+
+/// Defaults, then the preset, then the config file, then the flags.
+pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
+    let mut text = String::new();
+    if let Some(name) = &args.preset {
+        text = presets::preset(name)?.to_string();
+    }
+    let mut config = TrainConfig::from_toml(&text).context("preset")?;
+    if let Some(path) = &args.config {
+        let user = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config {}", path.display()))?;
+        // The file overrides the preset key by key: merge the two TOML tables.
+        let mut base: toml::Table = toml::from_str(&text)?;
+        let over: toml::Table =
+            toml::from_str(&user).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        merge(&mut base, over);
+        config = TrainConfig::from_toml(&toml::to_string(&base)?)
+            .with_context(|| format!("config {}", path.display()))?;
+    }
+    if let Some(env) = &args.env {
+        config.env = env.clone();
+    }
+    if let Some(algo) = args.algo {
+        config.algo = algo;
+    }
+    if let Some(o) = args.optimizer {
+        config.optimizer = o;
+    }
+    if let Some(d) = &args.demos {
+        config.demos = Some(d.clone());
+    }
+    if let Some(l) = args.lambda1 {
+        config.pofd.lambda1 = l;
+    }
+    if let Some(e) = args.bc_epochs {
+        config.bc.epochs = e;
+    }
+    if let Some(s) = &args.sparse {
+        config.sparse = Some(s.clone());
+    }
+    if let Some(steps) = args.steps {
+        config.steps = steps;
+    }
+    if let Some(seed) = args.seed {
+        config.seed = seed;
+    }
+    if let Some(envs) = args.envs {
+        config.envs = envs;
+    }
+    if let Some(b) = args.backend {
+        config.backend = b;
+    }
+    if let Some(k) = args.checkpoint_every {
+        config.checkpoint_every = k;
+    }
+    Ok(config)
+}
+
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// The sparse spec of a config, checked against its env.
+pub fn sparse_spec(config: &TrainConfig) -> anyhow::Result<Option<SparseSpec>> {
+    let Some(s) = &config.sparse else {
+        return Ok(None);
+    };
+    let spec: SparseSpec = s.parse()?;
+    spec.check(pofd_core::env::spec(&config.env)?)?;
+    Ok(Some(spec))
+}
+
+/// The config's demonstrations, read and checked against its env (None when it names none).
+/// One in a demo store (`store:ID`) needs `store`.
+pub fn load_demos(
+    config: &TrainConfig,
+    store: Option<&mut StoreLink>,
+) -> anyhow::Result<Option<Demonstration>> {
+    let Some(name) = &config.demos else {
+        return Ok(None);
+    };
+    if let Some(id) = name.strip_prefix(STORE_PREFIX) {
+        let store = store.ok_or_else(|| {
+            anyhow::anyhow!(
+                "demos = `{name}` lives in a demo store: train with `pofd up` or `pofd learner \
+                 --store URL`"
+            )
+        })?;
+        let demo = store.demo(id)?;
+        anyhow::ensure!(
+            demo.env_id == config.env,
+            "demonstration `{id}` is of {}, the run trains {}",
+            demo.env_id,
+            config.env
+        );
+        return Ok(Some(demo));
+    }
+    let spec = pofd_core::env::spec(&config.env)?;
+    let bytes = match name.strip_prefix("builtin:") {
+        Some(builtin) => crate::demos::builtin(builtin)?.to_vec(),
+        None => {
+            std::fs::read(name).with_context(|| format!("cannot read demonstrations {name}"))?
+        }
+    };
+    let (demo, _notes) = pofd_demo_store::npz::import(&bytes, spec, name)
+        .with_context(|| format!("demonstrations {name}"))?;
+    Ok(Some(demo))
+}
