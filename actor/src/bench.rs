@@ -10,6 +10,7 @@
 
 use std::time::Instant;
 
+use pofd_core::stats::median;
 use pofd_core::{ActionSpec, Env, EnvSpec, SimState};
 use rand::{Rng, SeedableRng};
 
@@ -153,12 +154,6 @@ fn run_bare(
     let elapsed = start.elapsed().as_secs_f64();
     let _ = data.take_warning();
     elapsed
-}
-
-/// The median of timings (the upper one for an even count).
-pub fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Measures one env.

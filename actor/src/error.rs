@@ -27,4 +27,7 @@ pub enum Error {
     RewardStateMismatch { critic: usize, envs: usize },
     #[error(transparent)]
     Transport(#[from] pofd_core::link::LinkError),
+    /// An evaluation or recording asked for something it cannot do, said as its flag.
+    #[error("{0}")]
+    Options(String),
 }

@@ -8,6 +8,8 @@
 //! - [`rollout`]: a policy acting in a `VecEnv`, collected into chunks.
 //! - [`runner`]: the actor loop over any transport (`pofd_core::link`): newest weights in,
 //!   chunks out, paced by the policy lag.
+//! - [`evaluate`]: a policy on fresh episodes (the paper's 500-episode protocol).
+//! - [`record`]: episodes of a policy kept as a demonstration when their return is in a band.
 //! - [`bench`]: `pofd bench envs`, env steps/s against a bare MuJoCo loop.
 
 // `unsafe` is allowed in one module only: the FFI to MuJoCo is unsafe by nature, and
@@ -17,8 +19,10 @@
 pub mod bench;
 pub mod envs;
 mod error;
+pub mod evaluate;
 #[allow(unsafe_code)]
 pub mod mujoco;
+pub mod record;
 pub mod rollout;
 pub mod runner;
 pub mod sparse;

@@ -5,14 +5,13 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use pofd_actor::SparseSpec;
 use pofd_core::Backend;
 use pofd_core::demo::Demonstration;
 use pofd_learner::TrainConfig;
-use pofd_learner::config::{Algo, Optimizer};
+use pofd_learner::config::{Algo, DemoSource, Optimizer};
 
 use crate::presets;
-use crate::store_link::{STORE_PREFIX, StoreLink};
+use pofd_demo_store::blocking::BlockingClient;
 
 /// The flags that make a training configuration (shared by train, expert, learner, actor, up).
 #[derive(clap::Args, Clone)]
@@ -139,49 +138,39 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
-/// The sparse spec of a config, checked against its env.
-pub fn sparse_spec(config: &TrainConfig) -> anyhow::Result<Option<SparseSpec>> {
-    let Some(s) = &config.sparse else {
-        return Ok(None);
-    };
-    let spec: SparseSpec = s.parse()?;
-    spec.check(pofd_core::env::spec(&config.env)?)?;
-    Ok(Some(spec))
-}
-
 /// The config's demonstrations, read and checked against its env (None when it names none).
-/// One in a demo store (`store:ID`) needs `store`.
+/// One in a demo store needs `store`.
 pub fn load_demos(
     config: &TrainConfig,
-    store: Option<&mut StoreLink>,
+    store: Option<&mut BlockingClient>,
 ) -> anyhow::Result<Option<Demonstration>> {
-    let Some(name) = &config.demos else {
+    let Some(source) = config.demo_source()? else {
         return Ok(None);
     };
-    if let Some(id) = name.strip_prefix(STORE_PREFIX) {
-        let store = store.ok_or_else(|| {
-            anyhow::anyhow!(
-                "demos = `{name}` lives in a demo store: train with `pofd up` or `pofd learner \
-                 --store URL`"
-            )
-        })?;
-        let demo = store.demo(id)?;
-        anyhow::ensure!(
-            demo.env_id == config.env,
-            "demonstration `{id}` is of {}, the run trains {}",
-            demo.env_id,
-            config.env
-        );
-        return Ok(Some(demo));
-    }
     let spec = pofd_core::env::spec(&config.env)?;
-    let bytes = match name.strip_prefix("builtin:") {
-        Some(builtin) => crate::demos::builtin(builtin)?.to_vec(),
-        None => {
-            std::fs::read(name).with_context(|| format!("cannot read demonstrations {name}"))?
+    let bytes = match &source {
+        DemoSource::Store(id) => {
+            let store = store.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "demos = `{source}` lives in a demo store: train with `pofd up` or `pofd \
+                     learner --store URL`"
+                )
+            })?;
+            let demo = store.demo(id)?;
+            anyhow::ensure!(
+                demo.env_id == config.env,
+                "demonstration `{id}` is of {}, the run trains {}",
+                demo.env_id,
+                config.env
+            );
+            return Ok(Some(demo));
         }
+        DemoSource::Builtin(name) => crate::demos::builtin(name)?.to_vec(),
+        DemoSource::File(path) => std::fs::read(path)
+            .with_context(|| format!("cannot read demonstrations {}", path.display()))?,
     };
-    let (demo, _notes) = pofd_demo_store::npz::import(&bytes, spec, name)
+    let name = source.to_string();
+    let (demo, _notes) = pofd_demo_store::npz::import(&bytes, spec, &name)
         .with_context(|| format!("demonstrations {name}"))?;
     Ok(Some(demo))
 }

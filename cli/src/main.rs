@@ -7,7 +7,8 @@
 //! - [`presets`], [`demos`]: the presets and demonstrations embedded in the binary.
 //! - [`reproduce`]: the paper's Table 1 (`pofd reproduce`).
 //! - [`bench`](mod@bench): `pofd bench ...`.
-//! - [`signals`], [`store_link`]: stopping on a signal; a blocking handle on the demo store.
+//! - [`signals`]: stopping on a signal. [`store_link`]: the demo store as a run's
+//!   checkpoint store.
 
 #![forbid(unsafe_code)]
 

@@ -13,6 +13,7 @@
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
+//! - [`stats`]: medians and means with their spread, for the printed tables.
 //! - [`subnormal`]: a guard that flushes subnormal floats to zero while the learner updates.
 //! - [`error`]: the crate's one error type.
 //!
@@ -33,6 +34,7 @@ pub mod normalizer;
 pub mod policy;
 pub mod space;
 pub mod sparse;
+pub mod stats;
 #[allow(unsafe_code)]
 pub mod subnormal;
 pub mod wire;

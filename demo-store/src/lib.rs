@@ -8,11 +8,15 @@
 //! - [`convert`]: a demonstration payload validated, and its listing (the conversions
 //!   themselves are `pofd_proto::convert`).
 //! - [`client`]: streaming helpers for callers (the CLI, the learner).
+//! - [`blocking`]: the same for callers without a runtime (the learner process, `pofd up`).
 //! - [`npz`]: `.npz` demonstrations of the Python ecosystem, imported and exported.
+//! - [`bench`]: puts and gets per second against a store on loopback (`pofd bench store`).
 
 #![forbid(unsafe_code)]
 
 pub mod auth;
+pub mod bench;
+pub mod blocking;
 pub mod client;
 pub mod convert;
 mod error;

@@ -3,6 +3,7 @@
 //! that names it. [`TrainConfig::check`] validates everything once into [`TrainParams`].
 
 use pofd_core::policy::PolicyConfig;
+use pofd_core::sparse::SparseSpec;
 use pofd_core::{Backend, EnvSpec};
 use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
@@ -88,6 +89,56 @@ impl std::fmt::Display for Optimizer {
             Optimizer::Ppo => "ppo",
             Optimizer::Trpo => "trpo",
         })
+    }
+}
+
+/// Where a run's demonstrations come from, as `demos` names them: `builtin:NAME` (shipped in
+/// the binary), `store:ID` (in a demo store), or else a `.npz` file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum DemoSource {
+    Builtin(String),
+    Store(String),
+    File(std::path::PathBuf),
+}
+
+impl DemoSource {
+    const BUILTIN: &str = "builtin:";
+    const STORE: &str = "store:";
+}
+
+impl std::str::FromStr for DemoSource {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<DemoSource, Error> {
+        let named = |prefix: &str, name: &str, what: &str| {
+            if name.is_empty() {
+                Err(Error::Config(format!(
+                    "demos = `{s}`: `{prefix}` needs {what}"
+                )))
+            } else {
+                Ok(name.to_string())
+            }
+        };
+        if let Some(name) = s.strip_prefix(DemoSource::BUILTIN) {
+            named(DemoSource::BUILTIN, name, "a name").map(DemoSource::Builtin)
+        } else if let Some(id) = s.strip_prefix(DemoSource::STORE) {
+            named(DemoSource::STORE, id, "a demonstration id").map(DemoSource::Store)
+        } else if s.is_empty() {
+            Err(Error::Config(
+                "demos is empty: name a .npz file, builtin:NAME or store:ID".into(),
+            ))
+        } else {
+            Ok(DemoSource::File(s.into()))
+        }
+    }
+}
+
+impl std::fmt::Display for DemoSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DemoSource::Builtin(name) => write!(f, "{}{name}", DemoSource::BUILTIN),
+            DemoSource::Store(id) => write!(f, "{}{id}", DemoSource::STORE),
+            DemoSource::File(path) => write!(f, "{}", path.display()),
+        }
     }
 }
 
@@ -271,11 +322,12 @@ impl Default for NormalizeConfig {
 #[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     pub env: String,
-    /// A sparse reward spec (`pofd_actor::SparseSpec` syntax); trains on it when set.
+    /// A sparse reward spec ([`SparseSpec`] syntax); trains on it when set.
     pub sparse: Option<String>,
     pub algo: Algo,
     pub optimizer: Optimizer,
-    /// Demonstrations: a `.npz` path, or `builtin:NAME` for one shipped with pofd.
+    /// Demonstrations ([`DemoSource`] syntax): a `.npz` path, `builtin:NAME` for one shipped
+    /// with pofd, `store:ID` for one in a demo store.
     pub demos: Option<String>,
     /// Total env steps.
     pub steps: u64,
@@ -332,6 +384,10 @@ pub struct TrainParams {
     /// Entries of the sparse reward's state the critic reads past the observation (0 unless
     /// `policy.critic_reward_state`, and 0 for GAIL, whose reward does not read the sparse one).
     pub reward_state_dim: usize,
+    /// The sparse reward, parsed and checked against the env.
+    pub sparse: Option<SparseSpec>,
+    /// Where the demonstrations come from.
+    pub demos: Option<DemoSource>,
 }
 
 impl TrainParams {
@@ -379,6 +435,22 @@ impl TrainConfig {
     /// Parses TOML, refusing unknown keys and wrong types with the key named.
     pub fn from_toml(text: &str) -> Result<TrainConfig, Error> {
         toml::from_str(text).map_err(|e| Error::Config(e.to_string()))
+    }
+
+    /// The sparse reward spec, parsed and checked against the env (a goal needs an env that
+    /// ends at one, progress a forward position, ...).
+    pub fn sparse_spec(&self) -> Result<Option<SparseSpec>, Error> {
+        let Some(text) = &self.sparse else {
+            return Ok(None);
+        };
+        let spec: SparseSpec = text.parse()?;
+        spec.check(pofd_core::env::spec(&self.env)?)?;
+        Ok(Some(spec))
+    }
+
+    /// Where the demonstrations come from, parsed.
+    pub fn demo_source(&self) -> Result<Option<DemoSource>, Error> {
+        self.demos.as_deref().map(str::parse).transpose()
     }
 
     /// Whether training reads demonstrations (a discriminator or behavioural cloning).
@@ -479,20 +551,23 @@ impl TrainConfig {
                 self.steps
             ));
         }
+        let sparse = self.sparse_spec()?;
+        let demos = self.demo_source()?;
         let reward_state_dim = if self.policy.critic_reward_state {
-            let sparse = self.sparse.as_deref().ok_or_else(|| {
-                Error::Config(
-                    "policy.critic_reward_state needs a sparse reward (`sparse` in the config)"
-                        .into(),
-                )
-            })?;
             let dim = sparse
-                .parse::<pofd_core::sparse::SparseSpec>()?
+                .as_ref()
+                .ok_or_else(|| {
+                    Error::Config(
+                        "policy.critic_reward_state needs a sparse reward (`sparse` in the config)"
+                            .into(),
+                    )
+                })?
                 .reward_state_dim();
             if dim == 0 {
                 return bad(format!(
-                    "policy.critic_reward_state: sparse reward `{sparse}` has no state beyond \
-                     the observation (only progress, survival and reach have one)"
+                    "policy.critic_reward_state: sparse reward `{}` has no state beyond the \
+                     observation (only progress, survival and reach have one)",
+                    self.sparse.as_deref().unwrap_or_default()
                 ));
             }
             // GAIL's reward is D's alone, a function of what the critic already sees: the
@@ -509,6 +584,8 @@ impl TrainConfig {
             batch,
             iterations,
             reward_state_dim,
+            sparse,
+            demos,
         })
     }
 }

@@ -10,6 +10,7 @@
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
 //! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
 //! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
+//! - [`bench`]: the hand-written policy paths timed against burn (`pofd bench backends`).
 //! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
 //!   distributed learner share it.
@@ -22,6 +23,7 @@
 
 pub mod adam;
 pub mod bc;
+pub mod bench;
 pub mod checkpoint;
 pub mod config;
 mod error;

@@ -12,7 +12,7 @@ use pofd_core::wire::{self, ChunkHeader};
 use pofd_proto::auth::read_token_file;
 use pofd_transport::{grpc, shm};
 
-use crate::config::{ConfigArgs, resolve_config, sparse_spec};
+use crate::config::{ConfigArgs, resolve_config};
 use crate::signals::shutdown_flag;
 
 /// How an actor reaches its learner.
@@ -59,7 +59,7 @@ pub struct ActorArgs {
 
 pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
-    let sparse = sparse_spec(&config)?;
+    let sparse = config.sparse_spec()?;
     config.clone().check()?;
     pofd_transport::check_run_id(&args.run)?;
     let envs = args.actor_envs.unwrap_or(config.envs);

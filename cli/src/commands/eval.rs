@@ -3,13 +3,9 @@
 
 use std::path::PathBuf;
 
-use pofd_actor::VecEnv;
-use pofd_core::policy::agent::Decision;
+use pofd_actor::evaluate::{EvalOptions, Evaluation, evaluate};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_learner::checkpoint::Checkpoint;
-use rand::SeedableRng;
-
-use crate::config::sparse_spec;
 
 #[derive(clap::Args)]
 pub struct EvalArgs {
@@ -33,90 +29,23 @@ pub struct EvalArgs {
     json: bool,
 }
 
-impl EvalArgs {
-    /// The defaults of `pofd eval --checkpoint F --episodes N`.
-    pub fn of(checkpoint: PathBuf, episodes: usize) -> EvalArgs {
-        EvalArgs {
-            checkpoint,
-            episodes,
-            envs: 8,
-            seed: 1_000_000,
-            stochastic: false,
-            json: true,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Evaluation {
-    pub env: String,
-    pub episodes: usize,
-    pub mean_return: f64,
-    pub std_return: f64,
-    pub mean_sparse_return: Option<f64>,
-    pub std_sparse_return: Option<f64>,
-    pub mean_length: f64,
-}
-
-/// Mean and (population) standard deviation.
-pub fn mean_std(v: &[f64]) -> (f64, f64) {
-    let m = v.iter().sum::<f64>() / v.len() as f64;
-    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
-    (m, var.sqrt())
-}
-
-pub fn evaluate(ckpt: &Checkpoint, args: &EvalArgs) -> anyhow::Result<Evaluation> {
-    anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
-    anyhow::ensure!(args.envs > 0, "--envs must be at least 1");
+/// A checkpoint's policy on its run's env and sparse reward.
+pub fn evaluate_checkpoint(ckpt: &Checkpoint, options: &EvalOptions) -> anyhow::Result<Evaluation> {
     let config = &ckpt.meta.config;
-    let spec = pofd_core::env::spec(&config.env)?;
     let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
-    weights.check_env(spec)?;
-    let agent = &weights.agent;
-    let sparse = sparse_spec(config)?;
-    let envs = args.envs.min(args.episodes);
-    let mut venv = VecEnv::new(&config.env, sparse.as_ref(), envs)?;
-    venv.reset(args.seed)?;
-    // Each env runs a fixed share, so short episodes are not over-represented.
-    let quota: Vec<usize> = (0..envs)
-        .map(|i| args.episodes / envs + usize::from(i < args.episodes % envs))
-        .collect();
-    let mut done = vec![0usize; envs];
-    let (mut dense, mut sparse_returns, mut lengths) = (Vec::new(), Vec::new(), Vec::new());
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(args.seed);
-    let mut normalized = Vec::new();
-    let mut decision = Decision::default();
-    while done.iter().zip(&quota).any(|(d, q)| d < q) {
-        weights.normalizer.normalize(venv.obs(), &mut normalized);
-        agent.decide(&normalized, !args.stochastic, &mut rng, &mut decision);
-        venv.step(&decision.env_actions)?;
-        for ep in venv.take_finished() {
-            if done[ep.env_index] < quota[ep.env_index] {
-                done[ep.env_index] += 1;
-                dense.push(ep.dense_return);
-                lengths.push(ep.length as f64);
-                if let Some(s) = ep.sparse_return {
-                    sparse_returns.push(s);
-                }
-            }
-        }
-    }
-    let (mean_return, std_return) = mean_std(&dense);
-    let sparse_stats = (!sparse_returns.is_empty()).then(|| mean_std(&sparse_returns));
-    Ok(Evaluation {
-        env: config.env.clone(),
-        episodes: dense.len(),
-        mean_return,
-        std_return,
-        mean_sparse_return: sparse_stats.map(|s| s.0),
-        std_sparse_return: sparse_stats.map(|s| s.1),
-        mean_length: mean_std(&lengths).0,
-    })
+    let sparse = config.sparse_spec()?;
+    Ok(evaluate(&weights, &config.env, sparse.as_ref(), options)?)
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let ckpt = Checkpoint::load(&args.checkpoint)?;
-    let e = evaluate(&ckpt, args)?;
+    let options = EvalOptions {
+        episodes: args.episodes,
+        envs: args.envs,
+        seed: args.seed,
+        stochastic: args.stochastic,
+    };
+    let e = evaluate_checkpoint(&ckpt, &options)?;
     if args.json {
         println!("{}", serde_json::to_string(&e)?);
     } else {

@@ -6,7 +6,6 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
-use pofd_learner::checkpoint::Checkpoint;
 use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
 use pofd_learner::run::{CheckpointStore, Ended, Run, RunOptions, Start};
 use pofd_learner::runner::Gatherer;
@@ -16,7 +15,8 @@ use pofd_transport::{grpc, shm};
 
 use crate::config::{ConfigArgs, load_demos, resolve_config};
 use crate::signals::shutdown_flag;
-use crate::store_link::StoreLink;
+use crate::store_link::StoreCheckpoints;
+use pofd_demo_store::blocking::BlockingClient;
 
 #[derive(clap::Args, Clone)]
 pub struct LearnerArgs {
@@ -55,26 +55,6 @@ pub struct LearnerArgs {
     supervised: bool,
 }
 
-/// The run's checkpoints in the demo store.
-struct StoreCheckpoints<'a> {
-    store: &'a mut StoreLink,
-    run: &'a str,
-}
-
-impl CheckpointStore for StoreCheckpoints<'_> {
-    fn newest(&mut self) -> Result<Option<Checkpoint>, pofd_learner::Error> {
-        self.store
-            .newest_checkpoint(self.run)
-            .map_err(pofd_learner::Error::hook)
-    }
-
-    fn put(&mut self, ckpt: &Checkpoint) -> Result<(), pofd_learner::Error> {
-        self.store
-            .put_checkpoint(self.run, ckpt)
-            .map_err(pofd_learner::Error::hook)
-    }
-}
-
 pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config)?;
     pofd_transport::check_run_id(&args.run)?;
@@ -85,7 +65,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         .map(read_token_file)
         .transpose()?;
     let mut store = match &args.store {
-        Some(url) => Some(StoreLink::connect(url)?.with_token(store_token)),
+        Some(url) => Some(BlockingClient::connect(url)?.with_token(store_token)),
         None => None,
     };
     let demos = load_demos(&config, store.as_mut())?;

@@ -10,7 +10,9 @@ use pofd_learner::policy_service::{self, LivePolicy, PolicyServer, Snapshot};
 use pofd_proto::v1 as pb;
 use pofd_proto::v1::policy_service_client::PolicyServiceClient;
 
-use crate::store_link::StoreLink;
+use pofd_demo_store::blocking::BlockingClient;
+
+use crate::store_link::StoreCheckpoints;
 
 #[derive(clap::Args)]
 pub struct PolicyArgs {
@@ -228,9 +230,13 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             (Checkpoint::load(path)?, run)
         }
         (None, Some(url), Some(run)) => {
-            let ckpt = StoreLink::connect(url)?
-                .newest_checkpoint(run)?
-                .ok_or_else(|| anyhow::anyhow!("run `{run}` has no checkpoint in {url}"))?;
+            let mut store = BlockingClient::connect(url)?;
+            let ckpt = StoreCheckpoints {
+                store: &mut store,
+                run,
+            }
+            .newest_checkpoint()?
+            .ok_or_else(|| anyhow::anyhow!("run `{run}` has no checkpoint in {url}"))?;
             (ckpt, run.clone())
         }
         _ => anyhow::bail!("pass --checkpoint FILE, or --store URL with --run ID"),

@@ -17,7 +17,7 @@ use pofd_learner::run::{Ended, Run, RunOptions, STOP_WINDOW, Start, fmt_return};
 use pofd_learner::runner::Gatherer;
 use pofd_transport::inproc;
 
-use crate::config::{ConfigArgs, load_demos, resolve_config, sparse_spec};
+use crate::config::{ConfigArgs, load_demos, resolve_config};
 use crate::presets;
 
 #[derive(clap::Args, Clone)]
@@ -127,7 +127,7 @@ pub fn train(
     stop_at_return: Option<f64>,
     start: Start,
 ) -> anyhow::Result<Ended> {
-    let sparse = sparse_spec(config)?;
+    let sparse = config.sparse_spec()?;
     let demos = load_demos(config, None)?;
     let options = RunOptions {
         start,

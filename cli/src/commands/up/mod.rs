@@ -15,7 +15,8 @@ use pofd_transport::shm;
 
 use crate::config::{ConfigArgs, load_demos, resolve_config};
 use crate::signals::shutdown_flag;
-use crate::store_link::{STORE_PREFIX, StoreLink};
+use pofd_demo_store::blocking::BlockingClient;
+use pofd_learner::config::DemoSource;
 use supervise::{Outcome, Supervised, supervise};
 
 #[derive(clap::Args, Clone)]
@@ -167,11 +168,11 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         // The preset's demonstration goes into the store (idempotent: the same content keeps
         // its id), and the learner reads it from there.
         if let Some(demo) = &demos {
-            let mut store = StoreLink::connect_within(&store_url, Duration::from_secs(20))
+            let mut store = BlockingClient::connect_within(&store_url, Duration::from_secs(20))
                 .with_context(|| format!("the demo store at {store_url} did not come up"))?
                 .with_token(store_token);
             let id = store.put_demo(demo)?;
-            config.demos = Some(format!("{STORE_PREFIX}{id}"));
+            config.demos = Some(DemoSource::Store(id).to_string());
         }
         let config_path = out.join("up.toml");
         std::fs::write(&config_path, toml::to_string(&config)?)?;

@@ -1,0 +1,218 @@
+//! `pofd reproduce`: the paper's Table 1 on this project's envs, with one command. Per env:
+//! the insufficiently trained demonstrator and its one recorded demonstration, then every
+//! method and seed, each final policy evaluated on the paper's protocol (500 episodes, dense
+//! return; Reacher sparse), DIR/table.md with the paper's columns beside ours, and one
+//! learning-curve PNG per env.
+//!
+//! Layout (what makes it resumable): DIR/ENV/demonstrator/, DIR/ENV/demo.npz,
+//! DIR/ENV/METHOD/seedS/ (a training directory, resumed from its latest.ckpt when
+//! interrupted) and DIR/ENV/METHOD/seedS/result.json once evaluated: a run with a result is
+//! never redone, so the table can be built across several sittings. Each run holds its
+//! directory's lock while it trains, and a run held by another process is left to it until
+//! this one's own runs are done, then waited for (its env's demonstrator is waited for at
+//! once), so several `pofd reproduce` over the same envs share the runs out between them and
+//! each writes the whole table.
+
+mod runs;
+mod table;
+mod tasks;
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use pofd_learner::config::Optimizer;
+
+use crate::commands::plot;
+
+use runs::{demonstration_once_free, held_lock, once_free, run_dir, run_one};
+use table::{goal_line, row, run_lines};
+use tasks::{Method, select_tasks};
+
+#[derive(clap::Args)]
+pub struct ReproduceArgs {
+    /// An env (cartpole, mountaincar, or its id) or `all`.
+    #[arg(long, default_value = "all")]
+    env: String,
+    /// Comma-separated: expert, ppo-sparse, gail, pofd.
+    #[arg(long, default_value = "expert,ppo-sparse,gail,pofd")]
+    methods: String,
+    /// Seeds per method (0..N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Env steps per run (default: each preset's).
+    #[arg(long)]
+    budget: Option<u64>,
+    /// Evaluation episodes per final policy (the paper's 500).
+    #[arg(long, default_value_t = 500)]
+    episodes: usize,
+    /// The policy optimiser of every run: ppo or trpo (default: the presets', ppo).
+    #[arg(long)]
+    optimizer: Option<String>,
+    /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
+    /// existing one is carried on from.
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress lines: only errors.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
+    let tasks = select_tasks(&args.env)?;
+    let methods = args
+        .methods
+        .split(',')
+        .map(|m| Method::parse(m.trim()))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    anyhow::ensure!(args.seeds > 0, "--seeds must be at least 1");
+    anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(
+        args.budget != Some(0),
+        "--budget must be at least 1 env step"
+    );
+    if let Some(o) = &args.optimizer {
+        o.parse::<Optimizer>()
+            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    // First every run no other process holds; then, once those are done, the ones another
+    // process held, waited for (and trained here if that process ended without them), so
+    // that each process's table is whole, whichever of several sharing the runs ends last.
+    let mut failures = Vec::new();
+    let mut envs = Vec::new();
+    for task in tasks {
+        let dir = args.out.join(task.key);
+        std::fs::create_dir_all(&dir)?;
+        let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
+        let (mut results, mut left) = (Vec::new(), Vec::new());
+        for &method in &methods {
+            for seed in 0..args.seeds {
+                // A failed run (a diverged one, say) is reported, not fatal: the other runs
+                // still make the table, and the next sitting tries it again.
+                match run_one(task, method, seed, &demo, &dir, args) {
+                    Ok(r) => results.push(r),
+                    Err(e) if held_lock(&e).is_some() => {
+                        if !args.quiet {
+                            eprintln!(
+                                "reproduce: another process is training or evaluating it; left to it"
+                            );
+                        }
+                        left.push((method, seed));
+                    }
+                    Err(e) => failures.push(format!("{e:#}")),
+                }
+            }
+        }
+        envs.push((task, dir, demo, demo_return, results, left));
+    }
+    let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+    for (task, dir, demo, demo_return, mut results, left) in envs {
+        for (method, seed) in left {
+            match once_free(
+                || run_one(task, method, seed, &demo, &dir, args),
+                |lock| {
+                    if !args.quiet {
+                        eprintln!(
+                            "reproduce: {} {} seed {seed}: waiting for the process that trains \
+                             or evaluates it (it holds {})",
+                            task.env,
+                            method.name(),
+                            lock.display()
+                        );
+                    }
+                },
+            ) {
+                Ok(r) => results.push(r),
+                Err(e) => failures.push(format!("{e:#}")),
+            }
+        }
+        results.sort_by_key(|r| {
+            let method = Method::ALL.iter().position(|m| m.name() == r.method);
+            (method, r.seed)
+        });
+        let run_dirs = methods
+            .iter()
+            .flat_map(|m| (0..args.seeds).map(|seed| run_dir(&dir, *m, seed)))
+            .filter(|d| d.join("metrics.jsonl").exists())
+            .collect();
+        plot::run(&plot::PlotArgs::of(
+            run_dirs,
+            dir.join("learning-curves.png"),
+            // Dense for every env: the expert's training has no sparse column to plot.
+            false,
+            format!(
+                "{}: dense return during training (demonstration {demo_return:.1})",
+                task.env
+            ),
+        ))?;
+        rows.push(row(task, demo_return, &methods, &results));
+        goals.push(goal_line(task, demo_return, &results));
+        runs.extend(run_lines(task, &results));
+    }
+    let table = format!(
+        "# pofd reproduce: the paper's Table 1, ours beside it\n\n\
+         Command: `pofd reproduce {}`\n\n\
+         Each of ours: mean +- std over seeds (seed count in brackets) of each final policy's \
+         mean dense return (Reacher: sparse) over {} evaluation episodes (deterministic actions). Demo: the paper's \
+         / ours. Env steps: the longest run; wall: the training seconds of all runs of the \
+         row.\n\n\
+         | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
+         | pofd | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         Against the goal (the issue's, by the means above): POfD at or above the paper's \
+         POfD, or else at or above our own dense expert; PPO-sparse below POfD; GAIL at or \
+         below the demonstration.\n\n\
+         | env | POfD | PPO-sparse | GAIL |\n\
+         |---|---|---|---|\n{}\n\n\
+         Every run: its final policy's dense return (mean +- std over the evaluation \
+         episodes), sparse return and episode length, its env steps and training seconds.\n\n\
+         | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|\n{}\n",
+        command_line(args),
+        args.episodes,
+        rows.join("\n"),
+        goals.join("\n"),
+        runs.join("\n")
+    );
+    let table = table
+        + &listed(
+            "Runs that failed (left out of the means; the next sitting retries them)",
+            &failures,
+        );
+    std::fs::write(args.out.join("table.md"), &table)?;
+    println!("{table}");
+    anyhow::ensure!(
+        failures.is_empty(),
+        "{} run(s) failed; see {}",
+        failures.len(),
+        args.out.join("table.md").display()
+    );
+    Ok(())
+}
+
+/// A titled bullet list under the tables, or nothing.
+fn listed(title: &str, items: &[String]) -> String {
+    if items.is_empty() {
+        return String::new();
+    }
+    let bullets: Vec<String> = items.iter().map(|i| format!("- {i}")).collect();
+    format!("\n{title}:\n\n{}\n", bullets.join("\n"))
+}
+
+fn command_line(args: &ReproduceArgs) -> String {
+    let mut parts = vec![
+        format!("--env {}", args.env),
+        format!("--methods {}", args.methods),
+        format!("--seeds {}", args.seeds),
+    ];
+    if let Some(b) = args.budget {
+        parts.push(format!("--budget {b}"));
+    }
+    parts.push(format!("--episodes {}", args.episodes));
+    if let Some(o) = &args.optimizer {
+        parts.push(format!("--optimizer {o}"));
+    }
+    parts.push(format!("--out {}", args.out.display()));
+    parts.join(" ")
+}

@@ -1,0 +1,313 @@
+//! The runs of one env: its demonstration (made once), then each method and seed trained,
+//! resumed or left to another process, and evaluated.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use pofd_core::demo::Demonstration;
+use pofd_learner::checkpoint::Checkpoint;
+use pofd_learner::config::{Algo, Optimizer};
+use pofd_learner::{IterationMetrics, TrainConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::commands::eval::evaluate_checkpoint;
+use crate::commands::record::record_checkpoint;
+use crate::commands::store::write_atomically;
+use crate::commands::train;
+use pofd_actor::evaluate::{EvalOptions, Evaluation};
+use pofd_actor::record::RecordOptions;
+use pofd_learner::run::{Ended, RunDir, Start, fmt_return};
+
+use super::ReproduceArgs;
+use super::tasks::{Method, Task, preset_config};
+
+/// What one finished run contributes to the table.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct RunResult {
+    pub(super) method: String,
+    pub(super) seed: u64,
+    pub(super) evaluation: Evaluation,
+    pub(super) env_steps: u64,
+    /// Training time, summed over the sittings it took (rollout + update of every iteration).
+    pub(super) wall_s: f64,
+}
+
+/// The recorded demonstration's returns (the .npz layout has no sparse return).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct DemoReturns {
+    pub(super) dense: f64,
+    pub(super) sparse: Option<f64>,
+}
+
+/// The demonstration of `task`: made once (demonstrator, then the recorded episodes in the
+/// band), then read back. Returns its path and its reported return.
+pub(super) fn demonstration(
+    task: &Task,
+    dir: &Path,
+    quiet: bool,
+) -> anyhow::Result<(PathBuf, f64)> {
+    let path = dir.join("demo.npz");
+    let returns_path = dir.join("demo.json");
+    if !returns_path.exists() {
+        let demonstrator = dir.join("demonstrator");
+        let done = demonstrator.join("final.ckpt");
+        let mut config = preset_config(task.dense_preset)?;
+        config.steps = task.demonstrator_budget.unwrap_or(config.steps);
+        // A demonstrator finished under another configuration (a smaller budget, say) is
+        // trained again, not recorded from; `train` refuses its latest.ckpt with the reason.
+        let finished =
+            Checkpoint::load(&done).is_ok_and(|c| c.meta.differs_from(&config, None).is_none());
+        if !finished {
+            let ended = train::train(
+                &config,
+                &demonstrator,
+                quiet,
+                Some(task.demonstrator_stop),
+                RESUME,
+            )
+            .with_context(|| format!("{}: the demonstrator", task.env))?;
+            // Short of the stop return, the band still decides whether its episodes will do.
+            if let (Ended::Budget { last_return, .. }, false) = (ended, quiet) {
+                eprintln!(
+                    "reproduce: {}: the demonstrator used its budget short of {} (last mean \
+                     {}); recording from its last policy",
+                    task.env,
+                    task.demonstrator_stop,
+                    fmt_return(last_return)
+                );
+            }
+        }
+        let ckpt = Checkpoint::load(&done)?;
+        let options = RecordOptions {
+            episodes: task.demo_episodes,
+            band: Some(task.demo_band),
+            max_tries: 200 * task.demo_episodes,
+            seed: 0,
+            deterministic: false,
+        };
+        let recording = record_checkpoint(
+            &ckpt,
+            &format!("pofd reproduce {}", done.display()),
+            &options,
+        )
+        .with_context(|| format!("{}: recording the demonstration", task.env))?;
+        let demo = &recording.demo;
+        let returns = DemoReturns {
+            dense: demo.mean_return().context("the recording has no return")?,
+            sparse: demo.mean_sparse_return(),
+        };
+        write_atomically(&path, &pofd_demo_store::npz::export(demo)?)?;
+        write_atomically(&returns_path, serde_json::to_string(&returns)?.as_bytes())?;
+    }
+    let returns: DemoReturns = serde_json::from_str(&std::fs::read_to_string(&returns_path)?)
+        .with_context(|| format!("{}: remove it to record again", returns_path.display()))?;
+    let reported = if task.report_sparse {
+        returns
+            .sparse
+            .context("the demonstration has no sparse return")?
+    } else {
+        returns.dense
+    };
+    Ok((path, reported))
+}
+
+/// [`demonstration`], waiting while another process trains the demonstrator: every run of
+/// the env needs its demonstration, and that process will have made it.
+pub(super) fn demonstration_once_free(
+    task: &Task,
+    dir: &Path,
+    quiet: bool,
+) -> anyhow::Result<(PathBuf, f64)> {
+    once_free(
+        || demonstration(task, dir, quiet),
+        |lock| {
+            if !quiet {
+                eprintln!(
+                    "reproduce: {}: waiting for the process that trains the demonstrator (it \
+                     holds {})",
+                    task.env,
+                    lock.display()
+                );
+            }
+        },
+    )
+}
+
+/// Every run of reproduce carries on what its directory holds, under the same settings.
+pub(super) const RESUME: Start = Start::Resume {
+    from: None,
+    budget_may_change: false,
+};
+
+/// The lock another process holds, when that is why `e` happened.
+pub(super) fn held_lock(e: &anyhow::Error) -> Option<&str> {
+    match e.downcast_ref::<pofd_learner::Error>() {
+        Some(pofd_learner::Error::RunInUse { lock, .. }) => Some(lock),
+        _ => None,
+    }
+}
+
+/// `attempt` again every 2 s while another process holds its run's lock (`waiting` is told
+/// which lock, once); then its own result, whatever it is.
+pub(super) fn once_free<T>(
+    attempt: impl Fn() -> anyhow::Result<T>,
+    waiting: impl FnOnce(&Path),
+) -> anyhow::Result<T> {
+    let mut waiting = Some(waiting);
+    loop {
+        let done = attempt();
+        let Some(lock) = done.as_ref().err().and_then(held_lock) else {
+            return done;
+        };
+        if let Some(tell) = waiting.take() {
+            tell(Path::new(lock));
+        }
+        std::thread::sleep(std::time::Duration::from_secs(2));
+    }
+}
+
+/// DIR/ENV/METHOD/seedS.
+pub(super) fn run_dir(env_dir: &Path, method: Method, seed: u64) -> PathBuf {
+    env_dir.join(method.name()).join(format!("seed{seed}"))
+}
+
+pub(super) fn method_config(
+    task: &Task,
+    method: Method,
+    seed: u64,
+    demo: &Path,
+    args: &ReproduceArgs,
+) -> anyhow::Result<TrainConfig> {
+    let mut config = match method {
+        Method::Expert => preset_config(task.dense_preset)?,
+        _ => preset_config(task.sparse_preset)?,
+    };
+    match method {
+        Method::Expert | Method::PpoSparse => {
+            config.algo = Algo::Ppo;
+            config.demos = None;
+        }
+        Method::Gail | Method::Pofd => {
+            config.algo = if method == Method::Gail {
+                Algo::Gail
+            } else {
+                Algo::Pofd
+            };
+            config.demos = Some(demo.display().to_string());
+        }
+    }
+    config.seed = seed;
+    if let Some(b) = args.budget {
+        config.steps = b;
+    }
+    if let Some(o) = &args.optimizer {
+        config.optimizer = o
+            .parse::<Optimizer>()
+            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
+    }
+    Ok(config)
+}
+
+pub(super) fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl"))?;
+    let (mut steps, mut wall) = (0, 0.0);
+    for line in text.lines() {
+        let m: IterationMetrics = serde_json::from_str(line)?;
+        steps = m.env_steps;
+        wall += m.rollout_s + m.update_s;
+    }
+    Ok((steps, wall))
+}
+
+/// The result of the run in `dir` when it has one, for `config` on `demos` only: a changed
+/// preset, flag or demonstration is a new run, refused until its directory is removed. The
+/// demonstration is compared by content, so DIR can be moved (or built on another machine)
+/// and its finished runs still count.
+pub(super) fn finished(
+    dir: &Path,
+    config: &TrainConfig,
+    demos: Option<&Demonstration>,
+) -> anyhow::Result<Option<RunResult>> {
+    let result_path = dir.join("result.json");
+    let Ok(text) = std::fs::read_to_string(&result_path) else {
+        return Ok(None);
+    };
+    let trained = Checkpoint::load(&dir.join("final.ckpt"))
+        .with_context(|| format!("{} has a result: remove it to redo the run", dir.display()))?;
+    if let Some(difference) = trained.meta.differs_from(config, demos) {
+        anyhow::bail!(
+            "{} was trained with {difference} than this command gives (a changed preset, \
+             --budget, --optimizer or demonstration); remove the directory to redo it",
+            dir.display()
+        );
+    }
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: remove it to redo the run", result_path.display()))
+}
+
+/// Trains and evaluates one run (its directory under `env_dir`) unless it already has a result.
+pub(super) fn run_one(
+    task: &Task,
+    method: Method,
+    seed: u64,
+    demo: &Path,
+    env_dir: &Path,
+    args: &ReproduceArgs,
+) -> anyhow::Result<RunResult> {
+    let dir = &run_dir(env_dir, method, seed);
+    let result_path = dir.join("result.json");
+    let config = method_config(task, method, seed, demo, args)?;
+    let demos = crate::config::load_demos(&config, None)?;
+    let demos = demos.as_ref();
+    if let Some(done) = finished(dir, &config, demos)? {
+        return Ok(done);
+    }
+    // The run is one process's, its evaluation too (two would spend the same minutes twice):
+    // a run another process holds is left to it before anything is said about it, so a
+    // process waiting for it does not announce it at every try.
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut _held = Some(RunDir::lock(dir)?);
+    // Another process may have finished it between the first look and the lock.
+    if let Some(done) = finished(dir, &config, demos)? {
+        return Ok(done);
+    }
+    if !args.quiet {
+        eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
+    }
+    let final_path = dir.join("final.ckpt");
+    // final.ckpt is written once training is over: then only the evaluation is left.
+    if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.differs_from(&config, demos).is_none()) {
+        _held = None; // train takes the lock itself
+        train::train(&config, dir, args.quiet, None, RESUME)
+            .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+        _held = Some(RunDir::lock(dir)?);
+        if let Some(done) = finished(dir, &config, demos)? {
+            return Ok(done);
+        }
+    }
+    let mut ckpt = Checkpoint::load(&final_path)?;
+    if ckpt.meta.config.sparse.is_none() {
+        // The dense expert is scored on the sparse reward too, for its line beside the
+        // others' (the env is the same; the sparse spec only adds the column).
+        ckpt.meta.config.sparse = preset_config(task.sparse_preset)?.sparse;
+    }
+    let options = EvalOptions {
+        episodes: args.episodes,
+        ..EvalOptions::default()
+    };
+    let evaluation = evaluate_checkpoint(&ckpt, &options)?;
+    let (env_steps, wall_s) = training_seconds(dir)?;
+    let result = RunResult {
+        method: method.name().into(),
+        seed,
+        evaluation,
+        env_steps,
+        wall_s,
+    };
+    write_atomically(
+        &result_path,
+        serde_json::to_string_pretty(&result)?.as_bytes(),
+    )?;
+    Ok(result)
+}

@@ -1,0 +1,101 @@
+//! A blocking handle on the demo store, for callers without an async runtime of their own
+//! (the learner process, `pofd up`, `pofd serve`): demonstrations by id, a run's newest
+//! checkpoint, checkpoint uploads. It owns a single-threaded runtime.
+
+use pofd_core::demo::Demonstration;
+use pofd_proto::v1 as pb;
+
+use crate::Error;
+use crate::client::{self, Client};
+
+pub struct BlockingClient {
+    runtime: tokio::runtime::Runtime,
+    client: Client,
+    pub url: String,
+    /// The store's bearer token, for writes to a store that requires one.
+    token: Option<String>,
+}
+
+impl BlockingClient {
+    pub fn connect(url: &str) -> Result<BlockingClient, Error> {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| Error::Transport(e.to_string()))?;
+        let client = runtime.block_on(client::connect(url))?;
+        Ok(BlockingClient {
+            runtime,
+            client,
+            url: url.into(),
+            token: None,
+        })
+    }
+
+    /// Writes carry this bearer token.
+    pub fn with_token(self, token: Option<String>) -> BlockingClient {
+        BlockingClient { token, ..self }
+    }
+
+    /// Connects, retrying while a just-started store comes up.
+    pub fn connect_within(url: &str, wait: std::time::Duration) -> Result<BlockingClient, Error> {
+        let deadline = std::time::Instant::now() + wait;
+        loop {
+            match BlockingClient::connect(url) {
+                Ok(s) => return Ok(s),
+                Err(e) if std::time::Instant::now() > deadline => return Err(e),
+                Err(_) => std::thread::sleep(std::time::Duration::from_millis(100)),
+            }
+        }
+    }
+
+    pub fn demo(&mut self, id: &str) -> Result<Demonstration, Error> {
+        let (_, demo) = self
+            .runtime
+            .block_on(client::get_demo(&mut self.client, id))
+            .map_err(|e| {
+                Error::Transport(format!("demonstration `{id}` from {}: {e}", self.url))
+            })?;
+        Ok(demo)
+    }
+
+    /// Stores a demonstration (idempotent: the same content keeps its id); returns the id.
+    pub fn put_demo(&mut self, demo: &Demonstration) -> Result<String, Error> {
+        let r = self.runtime.block_on(client::put_demo(
+            &mut self.client,
+            demo,
+            self.token.as_deref(),
+        ))?;
+        Ok(r.info.unwrap_or_default().id)
+    }
+
+    /// The run's newest checkpoint (its info and payload), if it has one.
+    pub fn newest_checkpoint(
+        &mut self,
+        run: &str,
+    ) -> Result<Option<(pb::CheckpointInfo, Vec<u8>)>, Error> {
+        match self
+            .runtime
+            .block_on(client::get_checkpoint(&mut self.client, run, None))
+        {
+            Ok(found) => Ok(Some(found)),
+            Err(Error::Status(s)) if s.code() == tonic::Code::NotFound => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
+    /// Uploads a checkpoint. One already stored with that run and version and the same
+    /// content is fine; a different one is refused by the store (reported).
+    pub fn put_checkpoint(
+        &mut self,
+        info: pb::CheckpointInfo,
+        payload: Vec<u8>,
+    ) -> Result<(), Error> {
+        self.runtime.block_on(client::put_checkpoint(
+            &mut self.client,
+            info,
+            payload,
+            self.token.as_deref(),
+        ))?;
+        Ok(())
+    }
+}
