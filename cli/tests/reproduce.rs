@@ -79,9 +79,9 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     first.wait().unwrap();
     assert!(!run.join("result.json").exists());
     let before = iterations(&run.join("metrics.jsonl")).len();
-    // The rows up to the checkpoint (iteration 20) carry wall-clock timings: a resumed run
-    // keeps them as they were, a restarted one would write them anew.
-    let head = |text: String| text.lines().take(20).collect::<Vec<_>>().join("\n");
+    // The rows up to the checkpoint (iteration 10: the default cadence) carry wall-clock
+    // timings: a resumed run keeps them as they were, a restarted one would write them anew.
+    let head = |text: String| text.lines().take(10).collect::<Vec<_>>().join("\n");
     let kept = head(std::fs::read_to_string(run.join("metrics.jsonl")).unwrap());
 
     // Between sittings DIR moves (another disk, another machine): its runs are the same runs,
@@ -105,7 +105,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         "resumed from the checkpoint, not restarted"
     );
     // Each row's rate counts its own iteration's steps; the first row after the resume
-    // must not count the steps taken before the kill (that is 21 iterations' steps or more
+    // must not count the steps taken before the kill (that is 11 iterations' steps or more
     // over one's seconds: 10x leaves room for rows slowed by tests running beside).
     let mut rates: Vec<f64> = metric_rows(&run.join("metrics.jsonl"))
         .iter()

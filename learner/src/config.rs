@@ -750,7 +750,10 @@ mod tests {
             .check()
         };
         assert_eq!(with("progress:1").unwrap().reward_state_dim, 1);
-        assert_eq!(checked("sparse = 'progress:1'\n").reward_state_dim, 0);
+        assert_eq!(
+            checked("env = 'Hopper-v4'\nsparse = 'progress:1'\n").reward_state_dim,
+            0
+        );
         let err = with("").unwrap_err().to_string();
         assert!(err.contains("needs a sparse reward"), "{err}");
         let err = with("threshold:3:0.5").unwrap_err().to_string();

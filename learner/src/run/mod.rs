@@ -154,10 +154,16 @@ impl Run {
         }
         let text = toml::to_string(config).map_err(|e| Error::Config(e.to_string()))?;
         dir.write("config.toml", text.as_bytes())?;
+        // A distributed run's lines come from the learner process among its siblings'.
+        let who = if options.run_id.is_some() {
+            "learner: "
+        } else {
+            ""
+        };
         let say = |what: &str, l: &Learner| {
             if !options.quiet {
                 eprintln!(
-                    "{what} at iteration {}, {} env steps",
+                    "{who}{what} at iteration {}, {} env steps",
                     l.iteration(),
                     l.env_steps()
                 );
