@@ -1,5 +1,6 @@
 """Whether two run directories trained the same run: metrics.jsonl row for row, every field
-but the wall-clock ones, and (when both have one) the same eval.json.
+but the wall-clock ones (fields renamed since are compared under today's name), and (when
+both have one) the same eval.json.
 
     pofd train --preset hopper-sparse --steps 20480 --seed 0 --out A --quiet
     pofd eval --checkpoint A/final.ckpt --episodes 20 --json > A/eval.json
@@ -14,11 +15,16 @@ import pathlib
 import sys
 
 WALL_CLOCK = {"steps_per_s", "rollout_s", "update_s"}
+# Fields renamed since: older files' name -> today's.
+RENAMED = {"ent_coef": "lambda2"}
 
 
 def rows(run):
     with open(run / "metrics.jsonl") as f:
-        return [{k: v for k, v in json.loads(line).items() if k not in WALL_CLOCK} for line in f]
+        return [
+            {RENAMED.get(k, k): v for k, v in json.loads(line).items() if k not in WALL_CLOCK}
+            for line in f
+        ]
 
 
 def main():

@@ -8,7 +8,7 @@ use anyhow::Context;
 use pofd_core::Backend;
 use pofd_core::demo::Demonstration;
 use pofd_learner::TrainConfig;
-use pofd_learner::config::{Algo, DemoSource, Optimizer};
+use pofd_learner::config::{Algo, DemoSource, Optimizer, migrate_legacy_toml};
 
 use crate::presets;
 use pofd_demo_store::blocking::BlockingClient;
@@ -80,10 +80,14 @@ pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
     if let Some(path) = &args.config {
         let user = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config {}", path.display()))?;
-        // The file overrides the preset key by key: merge the two TOML tables.
+        // The file overrides the preset key by key: merge the two TOML tables, each in
+        // today's layout first (a file's `ppo.rollout_steps` overrides a preset's
+        // `rollout.steps`).
         let mut base: toml::Table = toml::from_str(&text)?;
-        let over: toml::Table =
+        let mut over: toml::Table =
             toml::from_str(&user).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        migrate_legacy_toml(&mut base)?;
+        migrate_legacy_toml(&mut over)?;
         merge(&mut base, over);
         config = TrainConfig::from_toml(&toml::to_string(&base)?)
             .with_context(|| format!("config {}", path.display()))?;

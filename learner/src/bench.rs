@@ -14,7 +14,7 @@ use crate::Error;
 use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::ppo;
-use crate::update::{self, Batch};
+use crate::update::{self, Batch, SharedSettings};
 
 /// Medians over `reps` of the hand-written inference and PPO step against the same network
 /// and loss in burn (flex, ndarray), on `env`'s network: one row per path, microseconds for
@@ -60,6 +60,12 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
         minibatch: mb,
         ..PpoConfig::default()
     };
+    // SB3's defaults: no entropy bonus, advantages normalised.
+    let objective = SharedSettings {
+        lambda2: 0.0,
+        normalize_advantages: true,
+        max_grad_norm: 0.5,
+    };
     let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
 
     // The hand-written path: what pofd acts and trains with.
@@ -77,7 +83,15 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
         let (mut net, mut optim) = (agent.clone(), Adam::default());
         let reps = (reps / 20).max(2);
         let per_update = time_us(reps, &mut || {
-            ppo::update(&mut net, &mut optim, &batch, &cfg, 3e-4, &mut rng.clone());
+            ppo::update(
+                &mut net,
+                &mut optim,
+                &batch,
+                &cfg,
+                objective,
+                3e-4,
+                &mut rng.clone(),
+            );
         });
         row.push(per_update / 4.0);
     }
@@ -106,7 +120,7 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
             let reps = (reps / 20).max(2);
             row.push(time_us(reps, &mut || {
                 let n = net.take().expect("net");
-                let loss = ppo::reference_loss(&n, agent.kind, &minibatch, &cfg);
+                let loss = ppo::reference_loss(&n, agent.kind, &minibatch, &cfg, objective.lambda2);
                 let grads = GradientsParams::from_grads(loss.backward(), &n);
                 net = Some(optim.step(3e-4, n, grads));
             }));

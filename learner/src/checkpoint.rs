@@ -28,6 +28,7 @@ const FORMAT: u32 = 3;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
+    #[serde(deserialize_with = "crate::config::deserialize_migrating")]
     pub config: TrainConfig,
     pub iteration: usize,
     pub env_steps: u64,

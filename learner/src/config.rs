@@ -191,7 +191,7 @@ impl Schedule {
 #[serde(default, deny_unknown_fields)]
 pub struct PofdConfig {
     /// Weight of the shaping reward -log D (the paper's lambda1). The entropy bonus (the
-    /// paper's lambda2) is `ppo.ent_coef`.
+    /// paper's lambda2) is `entropy.lambda2`.
     pub lambda1: f64,
     pub schedule: Schedule,
     pub lambda1_floor: f64,
@@ -233,12 +233,70 @@ impl Default for BcConfig {
     }
 }
 
-/// PPO hyperparameters (SB3 defaults, plus learning-rate annealing on).
+/// What one iteration collects.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RolloutConfig {
+    /// Steps per env per iteration (SB3's n_steps); the batch is this times the env count.
+    pub steps: usize,
+}
+
+impl Default for RolloutConfig {
+    fn default() -> Self {
+        RolloutConfig { steps: 2048 }
+    }
+}
+
+/// Generalised advantage estimation, for both optimisers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GaeConfig {
+    pub gamma: f64,
+    pub lambda: f64,
+    /// Advantages normalised to mean 0 and std 1 over each minibatch (TRPO: the batch).
+    pub normalize: bool,
+}
+
+impl Default for GaeConfig {
+    fn default() -> Self {
+        GaeConfig {
+            gamma: 0.99,
+            lambda: 0.95,
+            normalize: true,
+        }
+    }
+}
+
+/// The causal-entropy bonus, the paper's lambda2, for both optimisers.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EntropyConfig {
+    pub lambda2: f64,
+    /// `linear`: the bonus falls to 0 over `decay_steps` env steps (0: the whole run), for a
+    /// bonus meant to end with the shaping term (no preset uses it: on HalfCheetah it
+    /// measured no better than a constant one).
+    pub schedule: Schedule,
+    pub decay_steps: u64,
+    /// Env steps before which the bonus is 0, and from which a linear one decays: a bonus
+    /// for the sparse reward's phase alone, once lambda1's decay has ended.
+    pub start: u64,
+}
+
+impl Default for EntropyConfig {
+    fn default() -> Self {
+        EntropyConfig {
+            lambda2: 0.0,
+            schedule: Schedule::Constant,
+            decay_steps: 0,
+            start: 0,
+        }
+    }
+}
+
+/// PPO's own update (SB3 defaults, plus learning-rate annealing on).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PpoConfig {
-    /// Steps per env per iteration (SB3's n_steps); the batch is this times the env count.
-    pub rollout_steps: usize,
     pub epochs: usize,
     pub minibatch: usize,
     pub clip: f64,
@@ -250,31 +308,17 @@ pub struct PpoConfig {
     /// decay over the whole run gives a 10M run's first 3M a higher rate than a 3M run's).
     pub lr_decay_steps: u64,
     pub lr_floor: f64,
-    pub gamma: f64,
-    pub gae_lambda: f64,
-    /// Entropy bonus weight (the paper's lambda2).
-    pub ent_coef: f64,
-    /// `linear`: the bonus falls to 0 over `ent_decay_steps` env steps (0: the whole run),
-    /// for a bonus meant to end with the shaping term (no preset uses it: on HalfCheetah it
-    /// measured no better than a constant one).
-    pub ent_schedule: Schedule,
-    pub ent_decay_steps: u64,
-    /// Env steps before which the bonus is 0, and from which a linear one decays: a bonus
-    /// for the sparse reward's phase alone, once lambda1's decay has ended.
-    pub ent_start: u64,
     pub vf_coef: f64,
-    /// Global gradient-norm clip.
+    /// Global gradient-norm clip (TRPO's critic steps clip by it too).
     pub max_grad_norm: f64,
     /// Stops an update's epochs at the first minibatch whose approximate KL from the
     /// rollout's policy passes 1.5 times this (SB3's `target_kl`; 0: never).
     pub target_kl: f64,
-    pub normalize_advantage: bool,
 }
 
 impl Default for PpoConfig {
     fn default() -> Self {
         PpoConfig {
-            rollout_steps: 2048,
             epochs: 10,
             minibatch: 64,
             clip: 0.2,
@@ -282,16 +326,9 @@ impl Default for PpoConfig {
             anneal_lr: true,
             lr_decay_steps: 0,
             lr_floor: 0.0,
-            gamma: 0.99,
-            gae_lambda: 0.95,
-            ent_coef: 0.0,
-            ent_schedule: Schedule::Constant,
-            ent_decay_steps: 0,
-            ent_start: 0,
             vf_coef: 0.5,
             max_grad_norm: 0.5,
             target_kl: 0.0,
-            normalize_advantage: true,
         }
     }
 }
@@ -340,7 +377,10 @@ pub struct TrainConfig {
     /// Checkpoint every K iterations (0: only at the end).
     pub checkpoint_every: usize,
     pub policy: PolicyConfig,
-    /// The rollout, GAE and entropy settings of both optimisers, and PPO's update.
+    pub rollout: RolloutConfig,
+    pub gae: GaeConfig,
+    pub entropy: EntropyConfig,
+    /// PPO's own update; TRPO's is `trpo`.
     pub ppo: PpoConfig,
     pub trpo: TrpoConfig,
     pub normalize: NormalizeConfig,
@@ -363,6 +403,9 @@ impl Default for TrainConfig {
             backend: Backend::Flex,
             checkpoint_every: 0,
             policy: PolicyConfig::default(),
+            rollout: RolloutConfig::default(),
+            gae: GaeConfig::default(),
+            entropy: EntropyConfig::default(),
             ppo: PpoConfig::default(),
             trpo: TrpoConfig::default(),
             normalize: NormalizeConfig::default(),
@@ -415,26 +458,33 @@ impl TrainParams {
         env_steps + self.batch as u64 > self.config.steps
     }
 
-    /// The entropy bonus after `env_steps`.
-    pub fn ent_coef(&self, env_steps: u64) -> f64 {
+    /// The entropy bonus lambda2 after `env_steps`.
+    pub fn lambda2(&self, env_steps: u64) -> f64 {
         let c = &self.config;
-        let p = &c.ppo;
-        if env_steps < p.ent_start {
+        let e = &c.entropy;
+        if env_steps < e.start {
             return 0.0;
         }
         let decay = Decay {
-            start: p.ent_start,
-            steps: p.ent_decay_steps,
+            start: e.start,
+            steps: e.decay_steps,
         };
-        p.ent_schedule
-            .at(p.ent_coef, 0.0, decay, c.steps, env_steps)
+        e.schedule.at(e.lambda2, 0.0, decay, c.steps, env_steps)
     }
 }
 
 impl TrainConfig {
-    /// Parses TOML, refusing unknown keys and wrong types with the key named.
+    /// Parses TOML, refusing unknown keys and wrong types with the key named. Files that
+    /// use the keys of before the `rollout`, `gae` and `entropy` tables still load.
     pub fn from_toml(text: &str) -> Result<TrainConfig, Error> {
-        toml::from_str(text).map_err(|e| Error::Config(e.to_string()))
+        let bad = |e: &dyn std::fmt::Display| Error::Config(e.to_string());
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| bad(&e))?;
+        if !migrate_legacy_toml(&mut table)? {
+            return toml::from_str(text).map_err(|e| bad(&e));
+        }
+        // Parsed again from the migrated text, so that errors still name the key and value.
+        let migrated = toml::to_string(&table).map_err(|e| bad(&e))?;
+        toml::from_str(&migrated).map_err(|e| bad(&e))
     }
 
     /// The sparse reward spec, parsed and checked against the env (a goal needs an env that
@@ -469,14 +519,14 @@ impl TrainConfig {
         if self.envs == 0 || self.envs > 4096 {
             return bad(format!("envs must be in 1..=4096, got {}", self.envs));
         }
-        if p.rollout_steps == 0 || p.epochs == 0 || p.minibatch == 0 {
-            return bad("ppo.rollout_steps, ppo.epochs and ppo.minibatch must be positive".into());
+        if self.rollout.steps == 0 || p.epochs == 0 || p.minibatch == 0 {
+            return bad("rollout.steps, ppo.epochs and ppo.minibatch must be positive".into());
         }
-        let batch = p.rollout_steps * self.envs;
+        let batch = self.rollout.steps * self.envs;
         if p.minibatch > batch {
             return bad(format!(
                 "ppo.minibatch ({}) is larger than a batch ({} steps x {} envs)",
-                p.minibatch, p.rollout_steps, self.envs
+                p.minibatch, self.rollout.steps, self.envs
             ));
         }
         let positive = [
@@ -491,13 +541,16 @@ impl TrainConfig {
                 return bad(format!("{name} must be a positive number, got {v}"));
             }
         }
-        for (name, v) in [("ppo.gamma", p.gamma), ("ppo.gae_lambda", p.gae_lambda)] {
+        for (name, v) in [
+            ("gae.gamma", self.gae.gamma),
+            ("gae.lambda", self.gae.lambda),
+        ] {
             if !(0.0..=1.0).contains(&v) {
                 return bad(format!("{name} must be in [0, 1], got {v}"));
             }
         }
         let non_negative = [
-            ("ppo.ent_coef", p.ent_coef),
+            ("entropy.lambda2", self.entropy.lambda2),
             ("ppo.vf_coef", p.vf_coef),
             ("ppo.target_kl", p.target_kl),
         ];
@@ -590,188 +643,8 @@ impl TrainConfig {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn checked(toml: &str) -> TrainParams {
-        TrainConfig::from_toml(toml).unwrap().check().unwrap()
-    }
-
-    #[test]
-    fn toml_overrides_defaults_and_refuses_unknown_keys() {
-        let c = TrainConfig::from_toml("env = 'Hopper-v4'\n[ppo]\nlr = 1e-3\n").unwrap();
-        assert_eq!(c.env, "Hopper-v4");
-        assert_eq!(c.ppo.lr, 1e-3);
-        assert_eq!(c.ppo.epochs, 10);
-        let err = TrainConfig::from_toml("[ppo]\nlearning_rate = 1e-3\n")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("learning_rate"), "{err}");
-        let err = TrainConfig::from_toml("envs = 'four'\n")
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("envs"), "{err}");
-    }
-
-    #[test]
-    fn check_names_the_bad_value() {
-        let mut c = TrainConfig::default();
-        c.ppo.gamma = 1.5;
-        assert!(c.check().unwrap_err().to_string().contains("ppo.gamma"));
-        let c = TrainConfig {
-            env: "Nope-v1".into(),
-            ..TrainConfig::default()
-        };
-        assert!(c.check().unwrap_err().to_string().contains("Nope-v1"));
-        let mut c = TrainConfig::default();
-        c.ppo.minibatch = 5000;
-        assert!(c.check().unwrap_err().to_string().contains("minibatch"));
-        let mut c = TrainConfig::default();
-        c.ppo.target_kl = -0.01;
-        assert!(c.check().unwrap_err().to_string().contains("ppo.target_kl"));
-        let p = TrainConfig {
-            steps: 10_000,
-            envs: 2,
-            ..TrainConfig::default()
-        }
-        .check()
-        .unwrap();
-        assert_eq!((p.batch, p.iterations), (4096, 2));
-        let mut c = TrainConfig::default();
-        c.pofd.lambda1_floor = 0.5;
-        assert!(
-            c.check()
-                .unwrap_err()
-                .to_string()
-                .contains("pofd.lambda1_floor")
-        );
-        let mut c = TrainConfig {
-            algo: Algo::Pofd,
-            ..TrainConfig::default()
-        };
-        c.discriminator.lr = 0.0;
-        assert!(
-            c.check()
-                .unwrap_err()
-                .to_string()
-                .contains("discriminator.lr")
-        );
-        let err = "dqn".parse::<Algo>().unwrap_err().to_string();
-        assert!(err.contains("dqn") && err.contains("gail"), "{err}");
-    }
-
-    #[test]
-    fn lambda1_follows_its_schedule_and_is_zero_for_ppo() {
-        let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
-                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\nlambda1_floor = 0.2\n";
-        let p = checked(toml);
-        assert_eq!(p.lambda1(0), 1.0);
-        assert!((p.lambda1(5_000) - 0.6).abs() < 1e-12);
-        assert_eq!(p.lambda1(20_000), 0.2);
-        let mut c = p.config.clone();
-        c.algo = Algo::Gail;
-        assert_eq!(c.clone().check().unwrap().lambda1(20_000), 1.0);
-        c.algo = Algo::Ppo;
-        assert_eq!(c.check().unwrap().lambda1(0), 0.0);
-    }
-
-    #[test]
-    fn lambda1_holds_until_its_decay_starts() {
-        let toml = "algo = 'pofd'\nsteps = 10_000\n[ppo]\nrollout_steps = 1000\n\
-                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\ndecay_start = 4_000\n";
-        let p = checked(toml);
-        assert_eq!((p.lambda1(0), p.lambda1(4_000)), (1.0, 1.0));
-        assert!((p.lambda1(7_000) - 0.5).abs() < 1e-12);
-        assert_eq!(p.lambda1(10_000), 0.0);
-        let p = checked(&format!("{toml}decay_steps = 2_000\n"));
-        assert!((p.lambda1(5_000) - 0.5).abs() < 1e-12);
-        assert_eq!(p.lambda1(6_000), 0.0);
-        let err = TrainConfig::from_toml(&toml.replace("4_000", "10_000"))
-            .unwrap()
-            .check()
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("pofd.decay_start"), "{err}");
-    }
-
-    #[test]
-    fn ent_coef_follows_its_schedule() {
-        let toml = "steps = 10_000\n[ppo]\nrollout_steps = 1000\nent_coef = 0.01\n";
-        let params = |extra: &str| checked(&format!("{toml}{extra}"));
-        let p = params("");
-        assert_eq!((p.ent_coef(0), p.ent_coef(10_000)), (0.01, 0.01));
-        let p = params("ent_schedule = 'linear'\n");
-        assert!((p.ent_coef(2_500) - 0.0075).abs() < 1e-12);
-        assert_eq!(p.ent_coef(10_000), 0.0);
-        let p = params("ent_schedule = 'linear'\nent_decay_steps = 4_000\n");
-        assert!((p.ent_coef(2_000) - 0.005).abs() < 1e-12);
-        assert_eq!(p.ent_coef(6_000), 0.0);
-        let p = params("ent_start = 4_000\n");
-        assert_eq!((p.ent_coef(3_999), p.ent_coef(4_000)), (0.0, 0.01));
-        let p = params("ent_schedule = 'linear'\nent_start = 4_000\n");
-        assert!((p.ent_coef(7_000) - 0.005).abs() < 1e-12);
-        assert_eq!(p.ent_coef(10_000), 0.0);
-        let err = TrainConfig::from_toml("[ppo]\nent_schedule = 'cosine'\n").unwrap_err();
-        assert!(err.to_string().contains("cosine"), "{err}");
-    }
-
-    #[test]
-    fn lr_anneals_over_its_own_steps_then_holds_its_floor() {
-        // 10_500 steps make 10 iterations of 1000: the undivided decay spans 10_000.
-        let toml = "steps = 10_500\n[ppo]\nrollout_steps = 1000\nminibatch = 100\nlr = 1e-3\n";
-        let params = |extra: &str| checked(&format!("{toml}{extra}"));
-        let p = params("");
-        assert_eq!((p.lr(0), p.lr(10_000)), (1e-3, 0.0));
-        assert!((p.lr(2_500) - 7.5e-4).abs() < 1e-15);
-        let p = params("anneal_lr = false\nlr_floor = 1e-4\n");
-        assert_eq!(p.lr(9_000), 1e-3);
-        let p = params("lr_decay_steps = 4_000\nlr_floor = 1e-4\n");
-        assert!((p.lr(2_000) - 5.5e-4).abs() < 1e-15);
-        assert_eq!((p.lr(4_000), p.lr(9_000)), (1e-4, 1e-4));
-        let mut c = params("").config;
-        c.ppo.lr_floor = 2e-3;
-        let err = c.check().unwrap_err().to_string();
-        assert!(err.contains("ppo.lr_floor"), "{err}");
-    }
-
-    #[test]
-    fn the_critic_reads_the_reward_state_only_of_a_sparse_reward_that_has_one() {
-        let with = |sparse: &str| {
-            let sparse = if sparse.is_empty() {
-                String::new()
-            } else {
-                format!("sparse = '{sparse}'\n")
-            };
-            TrainConfig::from_toml(&format!(
-                "env = 'Hopper-v4'\n{sparse}[policy]\ncritic_reward_state = true\n"
-            ))
-            .unwrap()
-            .check()
-        };
-        assert_eq!(with("progress:1").unwrap().reward_state_dim, 1);
-        assert_eq!(
-            checked("env = 'Hopper-v4'\nsparse = 'progress:1'\n").reward_state_dim,
-            0
-        );
-        let err = with("").unwrap_err().to_string();
-        assert!(err.contains("needs a sparse reward"), "{err}");
-        let err = with("threshold:3:0.5").unwrap_err().to_string();
-        assert!(err.contains("no state beyond"), "{err}");
-        let err = with("progres:1").unwrap_err().to_string();
-        assert!(err.contains("progres:1"), "{err}");
-        let mut gail = TrainConfig::from_toml(
-            "env = 'Hopper-v4'\nsparse = 'progress:1'\n[policy]\ncritic_reward_state = true\n",
-        )
-        .unwrap();
-        gail.algo = Algo::Gail;
-        gail.demos = Some("builtin:hopper-v4".into());
-        assert_eq!(gail.check().unwrap().reward_state_dim, 0);
-    }
-}
-
-/// TRPO's own settings; the rollout, GAE, entropy bonus and advantage normalisation are the
-/// `[ppo]` section's.
+/// TRPO's own settings; the rollout, GAE (with advantage normalisation) and entropy bonus
+/// are the `rollout`, `gae` and `entropy` tables', shared with PPO.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TrpoConfig {
@@ -836,5 +709,289 @@ impl TrpoConfig {
             );
         }
         None
+    }
+}
+
+/// Keys that moved out of `[ppo]` into tables of their own: (old key in `[ppo]`, new table,
+/// new key). Config files and checkpoints written before keep loading.
+const MOVED_FROM_PPO: [(&str, &str, &str); 8] = [
+    ("rollout_steps", "rollout", "steps"),
+    ("gamma", "gae", "gamma"),
+    ("gae_lambda", "gae", "lambda"),
+    ("normalize_advantage", "gae", "normalize"),
+    ("ent_coef", "entropy", "lambda2"),
+    ("ent_schedule", "entropy", "schedule"),
+    ("ent_decay_steps", "entropy", "decay_steps"),
+    ("ent_start", "entropy", "start"),
+];
+
+/// Moves the keys of [`MOVED_FROM_PPO`] to their tables (a key given in both places keeps
+/// the new table's); says whether there was any.
+fn migrate_legacy_keys(config: &mut serde_json::Map<String, serde_json::Value>) -> bool {
+    use serde_json::Value;
+    let Some(Value::Object(ppo)) = config.get_mut("ppo") else {
+        return false;
+    };
+    let moved: Vec<(&str, &str, Value)> = MOVED_FROM_PPO
+        .iter()
+        .filter_map(|&(old, table, key)| Some((table, key, ppo.remove(old)?)))
+        .collect();
+    let any = !moved.is_empty();
+    for (table, key, value) in moved {
+        if let Value::Object(t) = config
+            .entry(table)
+            .or_insert_with(|| Value::Object(serde_json::Map::new()))
+        {
+            t.entry(key).or_insert(value);
+        }
+    }
+    any
+}
+
+/// [`migrate_legacy_keys`] on a TOML table (a config file, a preset); says whether any key
+/// moved.
+pub fn migrate_legacy_toml(config: &mut toml::Table) -> Result<bool, Error> {
+    let bad = |e: &dyn std::fmt::Display| Error::Config(e.to_string());
+    let serde_json::Value::Object(mut json) =
+        serde_json::to_value(&*config).map_err(|e| bad(&e))?
+    else {
+        return Ok(false);
+    };
+    if !migrate_legacy_keys(&mut json) {
+        return Ok(false);
+    }
+    *config = serde_json::from_value(serde_json::Value::Object(json)).map_err(|e| bad(&e))?;
+    Ok(true)
+}
+
+/// [`TrainConfig`]'s serde for configurations stored as JSON (checkpoints), with the keys of
+/// before the `rollout`, `gae` and `entropy` tables moved as [`TrainConfig::from_toml`] moves
+/// them.
+pub fn deserialize_migrating<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<TrainConfig, D::Error> {
+    use serde::de::Error as _;
+    let mut value = serde_json::Value::deserialize(d)?;
+    if let serde_json::Value::Object(map) = &mut value {
+        migrate_legacy_keys(map);
+    }
+    serde_json::from_value(value).map_err(D::Error::custom)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn checked(toml: &str) -> TrainParams {
+        TrainConfig::from_toml(toml).unwrap().check().unwrap()
+    }
+
+    #[test]
+    fn toml_overrides_defaults_and_refuses_unknown_keys() {
+        let c = TrainConfig::from_toml("env = 'Hopper-v4'\n[ppo]\nlr = 1e-3\n").unwrap();
+        assert_eq!(c.env, "Hopper-v4");
+        assert_eq!(c.ppo.lr, 1e-3);
+        assert_eq!(c.ppo.epochs, 10);
+        let err = TrainConfig::from_toml("[ppo]\nlearning_rate = 1e-3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("learning_rate"), "{err}");
+        let err = TrainConfig::from_toml("envs = 'four'\n")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("envs"), "{err}");
+    }
+
+    #[test]
+    fn check_names_the_bad_value() {
+        let mut c = TrainConfig::default();
+        c.gae.gamma = 1.5;
+        assert!(c.check().unwrap_err().to_string().contains("gae.gamma"));
+        let c = TrainConfig {
+            env: "Nope-v1".into(),
+            ..TrainConfig::default()
+        };
+        assert!(c.check().unwrap_err().to_string().contains("Nope-v1"));
+        let mut c = TrainConfig::default();
+        c.ppo.minibatch = 5000;
+        assert!(c.check().unwrap_err().to_string().contains("minibatch"));
+        let mut c = TrainConfig::default();
+        c.ppo.target_kl = -0.01;
+        assert!(c.check().unwrap_err().to_string().contains("ppo.target_kl"));
+        let p = TrainConfig {
+            steps: 10_000,
+            envs: 2,
+            ..TrainConfig::default()
+        }
+        .check()
+        .unwrap();
+        assert_eq!((p.batch, p.iterations), (4096, 2));
+        let mut c = TrainConfig::default();
+        c.pofd.lambda1_floor = 0.5;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("pofd.lambda1_floor")
+        );
+        let mut c = TrainConfig {
+            algo: Algo::Pofd,
+            ..TrainConfig::default()
+        };
+        c.discriminator.lr = 0.0;
+        assert!(
+            c.check()
+                .unwrap_err()
+                .to_string()
+                .contains("discriminator.lr")
+        );
+        let err = "dqn".parse::<Algo>().unwrap_err().to_string();
+        assert!(err.contains("dqn") && err.contains("gail"), "{err}");
+    }
+
+    #[test]
+    fn lambda1_follows_its_schedule_and_is_zero_for_ppo() {
+        let toml = "algo = 'pofd'\nsteps = 10_000\n[rollout]\nsteps = 1000\n\
+                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\nlambda1_floor = 0.2\n";
+        let p = checked(toml);
+        assert_eq!(p.lambda1(0), 1.0);
+        assert!((p.lambda1(5_000) - 0.6).abs() < 1e-12);
+        assert_eq!(p.lambda1(20_000), 0.2);
+        let mut c = p.config.clone();
+        c.algo = Algo::Gail;
+        assert_eq!(c.clone().check().unwrap().lambda1(20_000), 1.0);
+        c.algo = Algo::Ppo;
+        assert_eq!(c.check().unwrap().lambda1(0), 0.0);
+    }
+
+    #[test]
+    fn lambda1_holds_until_its_decay_starts() {
+        let toml = "algo = 'pofd'\nsteps = 10_000\n[rollout]\nsteps = 1000\n\
+                    [pofd]\nlambda1 = 1.0\nschedule = 'linear'\ndecay_start = 4_000\n";
+        let p = checked(toml);
+        assert_eq!((p.lambda1(0), p.lambda1(4_000)), (1.0, 1.0));
+        assert!((p.lambda1(7_000) - 0.5).abs() < 1e-12);
+        assert_eq!(p.lambda1(10_000), 0.0);
+        let p = checked(&format!("{toml}decay_steps = 2_000\n"));
+        assert!((p.lambda1(5_000) - 0.5).abs() < 1e-12);
+        assert_eq!(p.lambda1(6_000), 0.0);
+        let err = TrainConfig::from_toml(&toml.replace("4_000", "10_000"))
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("pofd.decay_start"), "{err}");
+    }
+
+    #[test]
+    fn lambda2_follows_its_schedule() {
+        let toml = "steps = 10_000\n[rollout]\nsteps = 1000\n[entropy]\nlambda2 = 0.01\n";
+        let params = |extra: &str| checked(&format!("{toml}{extra}"));
+        let p = params("");
+        assert_eq!((p.lambda2(0), p.lambda2(10_000)), (0.01, 0.01));
+        let p = params("schedule = 'linear'\n");
+        assert!((p.lambda2(2_500) - 0.0075).abs() < 1e-12);
+        assert_eq!(p.lambda2(10_000), 0.0);
+        let p = params("schedule = 'linear'\ndecay_steps = 4_000\n");
+        assert!((p.lambda2(2_000) - 0.005).abs() < 1e-12);
+        assert_eq!(p.lambda2(6_000), 0.0);
+        let p = params("start = 4_000\n");
+        assert_eq!((p.lambda2(3_999), p.lambda2(4_000)), (0.0, 0.01));
+        let p = params("schedule = 'linear'\nstart = 4_000\n");
+        assert!((p.lambda2(7_000) - 0.005).abs() < 1e-12);
+        assert_eq!(p.lambda2(10_000), 0.0);
+        let err = TrainConfig::from_toml("[entropy]\nschedule = 'cosine'\n").unwrap_err();
+        assert!(err.to_string().contains("cosine"), "{err}");
+    }
+
+    #[test]
+    fn keys_of_before_the_rollout_gae_and_entropy_tables_still_load() {
+        let legacy = "[ppo]\nrollout_steps = 64\ngamma = 0.98\ngae_lambda = 0.8\n\
+                      normalize_advantage = false\nent_coef = 0.01\nent_schedule = 'linear'\n\
+                      ent_decay_steps = 7\nent_start = 5\nepochs = 3\n";
+        let c = TrainConfig::from_toml(legacy).unwrap();
+        assert_eq!(c.rollout.steps, 64);
+        assert_eq!(
+            (c.gae.gamma, c.gae.lambda, c.gae.normalize),
+            (0.98, 0.8, false)
+        );
+        let e = &c.entropy;
+        assert_eq!(
+            (e.lambda2, e.schedule, e.decay_steps, e.start),
+            (0.01, Schedule::Linear, 7, 5)
+        );
+        assert_eq!(c.ppo.epochs, 3);
+        // The same as a checkpoint of before stores it (JSON).
+        let mut json = serde_json::to_value(TrainConfig::default()).unwrap();
+        let ppo = json["ppo"].as_object_mut().unwrap();
+        ppo.insert("rollout_steps".into(), 64.into());
+        ppo.insert("ent_coef".into(), 0.01.into());
+        for table in ["rollout", "gae", "entropy"] {
+            json.as_object_mut().unwrap().remove(table);
+        }
+        let meta = deserialize_migrating(json).unwrap();
+        assert_eq!((meta.rollout.steps, meta.entropy.lambda2), (64, 0.01));
+        // Both places: the new table's value stands.
+        let both = TrainConfig::from_toml("[rollout]\nsteps = 32\n[ppo]\nrollout_steps = 64\n");
+        assert_eq!(both.unwrap().rollout.steps, 32);
+        // A bad value under an old key is still named.
+        let err = TrainConfig::from_toml("[ppo]\nrollout_steps = 'many'\n").unwrap_err();
+        assert!(
+            err.to_string().contains("steps") && err.to_string().contains("many"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn lr_anneals_over_its_own_steps_then_holds_its_floor() {
+        // 10_500 steps make 10 iterations of 1000: the undivided decay spans 10_000.
+        let toml = "steps = 10_500\n[rollout]\nsteps = 1000\n[ppo]\nminibatch = 100\nlr = 1e-3\n";
+        let params = |extra: &str| checked(&format!("{toml}{extra}"));
+        let p = params("");
+        assert_eq!((p.lr(0), p.lr(10_000)), (1e-3, 0.0));
+        assert!((p.lr(2_500) - 7.5e-4).abs() < 1e-15);
+        let p = params("anneal_lr = false\nlr_floor = 1e-4\n");
+        assert_eq!(p.lr(9_000), 1e-3);
+        let p = params("lr_decay_steps = 4_000\nlr_floor = 1e-4\n");
+        assert!((p.lr(2_000) - 5.5e-4).abs() < 1e-15);
+        assert_eq!((p.lr(4_000), p.lr(9_000)), (1e-4, 1e-4));
+        let mut c = params("").config;
+        c.ppo.lr_floor = 2e-3;
+        let err = c.check().unwrap_err().to_string();
+        assert!(err.contains("ppo.lr_floor"), "{err}");
+    }
+
+    #[test]
+    fn the_critic_reads_the_reward_state_only_of_a_sparse_reward_that_has_one() {
+        let with = |sparse: &str| {
+            let sparse = if sparse.is_empty() {
+                String::new()
+            } else {
+                format!("sparse = '{sparse}'\n")
+            };
+            TrainConfig::from_toml(&format!(
+                "env = 'Hopper-v4'\n{sparse}[policy]\ncritic_reward_state = true\n"
+            ))
+            .unwrap()
+            .check()
+        };
+        assert_eq!(with("progress:1").unwrap().reward_state_dim, 1);
+        assert_eq!(
+            checked("env = 'Hopper-v4'\nsparse = 'progress:1'\n").reward_state_dim,
+            0
+        );
+        let err = with("").unwrap_err().to_string();
+        assert!(err.contains("needs a sparse reward"), "{err}");
+        let err = with("threshold:3:0.5").unwrap_err().to_string();
+        assert!(err.contains("no state beyond"), "{err}");
+        let err = with("progres:1").unwrap_err().to_string();
+        assert!(err.contains("progres:1"), "{err}");
+        let mut gail = TrainConfig::from_toml(
+            "env = 'Hopper-v4'\nsparse = 'progress:1'\n[policy]\ncritic_reward_state = true\n",
+        )
+        .unwrap();
+        gail.algo = Algo::Gail;
+        gail.demos = Some("builtin:hopper-v4".into());
+        assert_eq!(gail.check().unwrap().reward_state_dim, 0);
     }
 }

@@ -24,10 +24,10 @@ use serde::{Deserialize, Serialize};
 use crate::Error;
 use crate::adam::Adam;
 use crate::bc::{self, BcReport};
-use crate::config::{Optimizer, PpoConfig, TrainParams};
+use crate::config::{Optimizer, TrainParams};
 use crate::gae::gae;
 use crate::reward::{RewardScaler, Shaping, training_reward};
-use crate::update::{Batch, UpdateStats};
+use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
 
 /// Recent episodes the reported returns average over.
@@ -55,9 +55,10 @@ pub struct IterationMetrics {
     pub dropped_chunks: usize,
     /// The shaping weight this iteration used (0 for ppo).
     pub lambda1: f64,
-    /// The entropy bonus this iteration used (absent from runs older than its schedule).
-    #[serde(default)]
-    pub ent_coef: f64,
+    /// The entropy bonus lambda2 this iteration used (`ent_coef` in older files; absent from
+    /// runs older than its schedule).
+    #[serde(default, alias = "ent_coef")]
+    pub lambda2: f64,
     /// The discriminator's update (pofd, gail).
     pub discriminator: Option<DiscriminatorStats>,
 }
@@ -271,14 +272,15 @@ impl Learner {
         let judgement = self.judge(&batch, chunks);
         let lambda1 = self.params.lambda1(self.env_steps);
         let rewards = self.training_rewards(chunks, judgement.as_ref(), lambda1);
-        let ppo_cfg = PpoConfig {
-            ent_coef: self.params.ent_coef(self.env_steps),
-            ..self.params.config.ppo.clone()
-        };
-        self.advantages(&mut batch, chunks, &rewards, &ppo_cfg);
+        self.advantages(&mut batch, chunks, &rewards);
         let episodes = self.note_episodes(chunks);
+        let shared = SharedSettings {
+            lambda2: self.params.lambda2(self.env_steps),
+            normalize_advantages: self.params.config.gae.normalize,
+            max_grad_norm: self.params.config.ppo.max_grad_norm,
+        };
         let lr = self.lr();
-        let stats = self.optimise(&batch, &ppo_cfg, lr)?;
+        let stats = self.optimise(&batch, shared, lr)?;
         self.commit(chunks, batch.len());
         Ok(self.metrics(IterationMetrics {
             episodes,
@@ -286,7 +288,7 @@ impl Learner {
             lr,
             update_s: start.elapsed().as_secs_f64(),
             lambda1,
-            ent_coef: ppo_cfg.ent_coef,
+            lambda2: shared.lambda2,
             discriminator: judgement.map(|j| j.stats),
             ..IterationMetrics::default()
         }))
@@ -363,7 +365,7 @@ impl Learner {
         lambda1: f64,
     ) -> Vec<Vec<f64>> {
         let algo = self.params.config.algo;
-        let gamma = self.params.config.ppo.gamma;
+        let gamma = self.params.config.gae.gamma;
         let absorbing = judgement.and_then(|j| j.absorbing_logit);
         let shaping = match absorbing {
             Some(_) => Shaping::LogRatio,
@@ -396,13 +398,8 @@ impl Learner {
 
     /// Algorithm 1, step 5 (first half): advantages and returns by GAE, chunk by chunk
     /// (bootstrapping on truncation, not on termination).
-    fn advantages(
-        &self,
-        batch: &mut Batch,
-        chunks: &[Chunk],
-        rewards: &[Vec<f64>],
-        ppo_cfg: &PpoConfig,
-    ) {
+    fn advantages(&self, batch: &mut Batch, chunks: &[Chunk], rewards: &[Vec<f64>]) {
+        let gae_cfg = &self.params.config.gae;
         for (chunk, rewards) in chunks.iter().zip(rewards) {
             let (adv, ret) = gae(
                 chunk.num_envs,
@@ -412,8 +409,8 @@ impl Learner {
                 &chunk.truncated,
                 &chunk.bootstrap_values,
                 &chunk.last_values,
-                ppo_cfg.gamma,
-                ppo_cfg.gae_lambda,
+                gae_cfg.gamma,
+                gae_cfg.lambda,
             );
             batch.advantages.extend(adv.iter().map(|&x| x as f32));
             batch.returns.extend(ret.iter().map(|&x| x as f32));
@@ -436,21 +433,23 @@ impl Learner {
     }
 
     /// Algorithm 1, step 5 (second half): the policy update, with the entropy bonus lambda2
-    /// (`ppo_cfg.ent_coef`). It works on a copy: a diverged update leaves the last good
-    /// network and is an error.
+    /// in `shared`. It works on a copy: a diverged update leaves the last good network and
+    /// is an error.
     fn optimise(
         &mut self,
         batch: &Batch,
-        ppo_cfg: &PpoConfig,
+        shared: SharedSettings,
         lr: f64,
     ) -> Result<UpdateStats, Error> {
         let mut net = self.net.clone();
-        let stats = match self.params.config.optimizer {
+        let config = &self.params.config;
+        let stats = match config.optimizer {
             Optimizer::Ppo => ppo::update(
                 &mut net,
                 &mut self.optimizer,
                 batch,
-                ppo_cfg,
+                &config.ppo,
+                shared,
                 lr,
                 &mut self.rng,
             ),
@@ -458,8 +457,8 @@ impl Learner {
                 &mut net,
                 &mut self.optimizer,
                 batch,
-                ppo_cfg,
-                &self.params.config.trpo,
+                shared,
+                &config.trpo,
                 &mut self.rng,
                 &self.device,
             ),
@@ -652,7 +651,7 @@ mod tests {
     fn params(algo: &str) -> TrainParams {
         TrainConfig::from_toml(&format!(
             "algo = '{algo}'\nsparse = 'survival:200'\nsteps = 640\n\
-             [ppo]\nrollout_steps = 64\nminibatch = 32\nepochs = 2\n"
+             [rollout]\nsteps = 64\n[ppo]\nminibatch = 32\nepochs = 2\n"
         ))
         .unwrap()
         .check()
@@ -721,13 +720,13 @@ mod tests {
     #[test]
     fn the_entropy_bonus_follows_its_schedule_over_the_iterations() {
         let mut config = params("ppo").config;
-        config.ppo.ent_coef = 0.01;
-        config.ppo.ent_schedule = crate::config::Schedule::Linear;
+        config.entropy.lambda2 = 0.01;
+        config.entropy.schedule = crate::config::Schedule::Linear;
         let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
         let first = learner.update(&[chunk(64, 1.0)]).unwrap();
         let second = learner.update(&[chunk(64, 1.0)]).unwrap();
-        assert_eq!(first.ent_coef, 0.01);
-        assert!((second.ent_coef - 0.009).abs() < 1e-12, "{second:?}");
+        assert_eq!(first.lambda2, 0.01);
+        assert!((second.lambda2 - 0.009).abs() < 1e-12, "{second:?}");
     }
 
     #[test]

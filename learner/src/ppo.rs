@@ -13,7 +13,8 @@ use rand::seq::SliceRandom;
 use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::update::{
-    Batch, Minibatch, UpdateStats, Workspace, clip_global_norm, log_prob_entropy, value_loss,
+    Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, log_prob_entropy,
+    value_loss,
 };
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
@@ -25,6 +26,7 @@ pub fn reference_loss(
     kind: ActionKind,
     mb: &Minibatch,
     cfg: &PpoConfig,
+    lambda2: f64,
 ) -> Tensor<1> {
     let (out, values) = net.forward(mb.obs.clone(), mb.critic_obs.clone());
     let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
@@ -33,7 +35,7 @@ pub fn reference_loss(
     let clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * mb.advantages.clone();
     let policy_loss = surrogate.min_pair(clipped).mean().neg();
     let value_loss = (values - mb.returns.clone()).square().mean();
-    policy_loss + value_loss.mul_scalar(cfg.vf_coef) - entropy.mean().mul_scalar(cfg.ent_coef)
+    policy_loss + value_loss.mul_scalar(cfg.vf_coef) - entropy.mean().mul_scalar(lambda2)
 }
 
 /// One minibatch's PPO loss on `ws.rows`: fills `ws.grads` with its gradient and returns
@@ -41,6 +43,7 @@ pub fn reference_loss(
 fn loss_and_gradient(
     agent: &Agent,
     cfg: &PpoConfig,
+    lambda2: f64,
     ws: &mut Workspace,
     ratios: &mut Vec<f64>,
 ) -> [f64; 3] {
@@ -102,7 +105,7 @@ fn loss_and_gradient(
                 }
             }
             // The entropy's gradient in each log-std is 1.
-            g_log_std.iter_mut().for_each(|g| *g -= cfg.ent_coef as f32);
+            g_log_std.iter_mut().for_each(|g| *g -= lambda2 as f32);
         }
         ActionKind::Discrete { .. } => {
             let mut log_p = vec![0f64; k];
@@ -128,7 +131,7 @@ fn loss_and_gradient(
                     // d log p_chosen / d logit_c = 1[c = chosen] - p_c;
                     // d H / d logit_c = -p_c (log p_c + H).
                     ws.d_policy[i * k + c] =
-                        (d_lp * (indicator - p) + cfg.ent_coef / mf * p * (lp + h)) as f32;
+                        (d_lp * (indicator - p) + lambda2 / mf * p * (lp + h)) as f32;
                 }
             }
         }
@@ -150,6 +153,7 @@ pub fn update(
     optimizer: &mut Adam,
     batch: &Batch,
     cfg: &PpoConfig,
+    shared: SharedSettings,
     lr: f64,
     rng: &mut impl rand::Rng,
 ) -> UpdateStats {
@@ -160,8 +164,8 @@ pub fn update(
     'epochs: for _ in 0..cfg.epochs {
         order.shuffle(rng);
         for idx in order.chunks(cfg.minibatch) {
-            ws.rows.gather(batch, idx, cfg.normalize_advantage);
-            let [pl, vl, ent] = loss_and_gradient(agent, cfg, &mut ws, &mut ratios);
+            ws.rows.gather(batch, idx, shared.normalize_advantages);
+            let [pl, vl, ent] = loss_and_gradient(agent, cfg, shared.lambda2, &mut ws, &mut ratios);
             let m = ratios.len() as f64;
             let kl = ratios.iter().map(|&r| r - 1.0 - r.ln()).sum::<f64>() / m;
             // SB3's early stop: the policy has left the trust region the clip stands for,
@@ -169,7 +173,7 @@ pub fn update(
             if cfg.target_kl > 0.0 && kl > 1.5 * cfg.target_kl {
                 break 'epochs;
             }
-            stats.grad_norm += clip_global_norm(&mut ws.grads, cfg.max_grad_norm);
+            stats.grad_norm += clip_global_norm(&mut ws.grads, shared.max_grad_norm);
             optimizer.step(&mut agent.params, &ws.grads, lr);
             stats.approx_kl += kl;
             stats.clip_fraction += ratios
@@ -271,10 +275,8 @@ pub(crate) mod tests {
     #[test]
     fn the_hand_written_gradient_is_burns() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-        let cfg = PpoConfig {
-            ent_coef: 0.05,
-            ..PpoConfig::default()
-        };
+        let cfg = PpoConfig::default();
+        let lambda2 = 0.05;
         let cases = kinds().into_iter().flat_map(|kind| [(kind, 0), (kind, 1)]);
         for (kind, k) in cases {
             let agent = agent(kind, 4, k);
@@ -283,7 +285,7 @@ pub(crate) mod tests {
             let mut ws = Workspace::default();
             ws.rows.gather(&b, &idx, true);
             let mut ratios = Vec::new();
-            let [pl, vl, ent] = loss_and_gradient(&agent, &cfg, &mut ws, &mut ratios);
+            let [pl, vl, ent] = loss_and_gradient(&agent, &cfg, lambda2, &mut ws, &mut ratios);
             let clipped = ratios
                 .iter()
                 .filter(|r| (*r - 1.0).abs() > cfg.clip)
@@ -293,9 +295,9 @@ pub(crate) mod tests {
             let device = Device::flex().autodiff();
             let net = agent.to_net(&device);
             let mb = gather(&b, kind, &idx, true, &device);
-            let loss = reference_loss(&net, kind, &mb, &cfg);
+            let loss = reference_loss(&net, kind, &mb, &cfg, lambda2);
             let expected_loss = scalar(loss.clone());
-            let total = pl + cfg.vf_coef * vl - cfg.ent_coef * ent;
+            let total = pl + cfg.vf_coef * vl - lambda2 * ent;
             assert!(
                 (total - expected_loss).abs() < 1e-4,
                 "{kind:?}: loss {total} vs {expected_loss}"
@@ -342,11 +344,15 @@ pub(crate) mod tests {
             let cfg = PpoConfig {
                 epochs: 4,
                 minibatch: 4,
-                normalize_advantage: false,
                 ..PpoConfig::default()
             };
+            let raw = SharedSettings {
+                lambda2: 0.0,
+                normalize_advantages: false,
+                max_grad_norm: 0.5,
+            };
             let mut optim = Adam::default();
-            let stats = update(&mut agent, &mut optim, &b, &cfg, 1e-2, &mut rng);
+            let stats = update(&mut agent, &mut optim, &b, &cfg, raw, 1e-2, &mut rng);
             let after = log_probs(&agent, &b);
             assert!(
                 after[0] > before[0] && after[2] > before[2],
@@ -377,7 +383,20 @@ pub(crate) mod tests {
                     ..PpoConfig::default()
                 };
                 let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
-                let stats = update(&mut agent, &mut Adam::default(), &b, &cfg, 1e-2, &mut rng);
+                let objective = SharedSettings {
+                    lambda2: 0.0,
+                    normalize_advantages: true,
+                    max_grad_norm: 0.5,
+                };
+                let stats = update(
+                    &mut agent,
+                    &mut Adam::default(),
+                    &b,
+                    &cfg,
+                    objective,
+                    1e-2,
+                    &mut rng,
+                );
                 (stats.minibatches, log_probs(&agent, &b))
             };
             let (all, _) = run(0.0);

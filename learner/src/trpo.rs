@@ -19,11 +19,10 @@ use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
 use crate::adam::Adam;
-use crate::config::PpoConfig;
 use crate::config::TrpoConfig;
 use crate::update::{
-    Batch, Minibatch, UpdateStats, Workspace, clip_global_norm, gather, log_prob_entropy, scalar,
-    value_loss,
+    Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, gather,
+    log_prob_entropy, scalar, value_loss,
 };
 
 /// Solves `A x = b` for a symmetric positive definite `A` given as its product with a
@@ -235,12 +234,12 @@ impl OldPolicy {
     }
 }
 
-/// The surrogate objective `mean(ratio * advantage) + ent_coef * entropy` (to maximise).
-fn surrogate(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, ent_coef: f64) -> Tensor<1> {
+/// The surrogate objective `mean(ratio * advantage) + lambda2 * entropy` (to maximise).
+fn surrogate(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, lambda2: f64) -> Tensor<1> {
     let out = net.policy.forward(mb.obs.clone());
     let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
     let ratio = (log_probs - mb.old_log_probs.clone()).exp();
-    (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(ent_coef)
+    (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(lambda2)
 }
 
 /// Mean KL(old || net) over the batch's observations.
@@ -318,7 +317,7 @@ pub fn update(
     agent: &mut Agent,
     optimizer: &mut Adam,
     batch: &Batch,
-    ppo: &PpoConfig,
+    shared: SharedSettings,
     cfg: &TrpoConfig,
     rng: &mut impl rand::Rng,
     device: &Device,
@@ -327,12 +326,12 @@ pub fn update(
     let net = agent.to_net(device);
     let params = PolicyParams::of(&net);
     let all: Vec<usize> = (0..batch.len()).collect();
-    let mb = gather(batch, kind, &all, ppo.normalize_advantage, device);
+    let mb = gather(batch, kind, &all, shared.normalize_advantages, device);
     let old = OldPolicy::of(&net, kind, &mb.obs);
     let theta_old = PolicyParams::values(&net);
-    let objective = surrogate(&net, kind, &mb, ppo.ent_coef);
-    let before = scalar(objective.clone());
-    let g = params.gradient(&net, objective);
+    let surrogate_before = surrogate(&net, kind, &mb, shared.lambda2);
+    let before = scalar(surrogate_before.clone());
+    let g = params.gradient(&net, surrogate_before);
     let grad_norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
     let mut stats = UpdateStats {
         grad_norm,
@@ -358,7 +357,7 @@ pub fn update(
                     .collect();
                 let candidate = params.with_values(net.clone(), &theta);
                 let kl = mean_kl(&candidate, kind, mb.obs.clone(), &old);
-                let after = scalar(surrogate(&candidate, kind, &mb, ppo.ent_coef));
+                let after = scalar(surrogate(&candidate, kind, &mb, shared.lambda2));
                 if kl.is_finite() && kl <= cfg.max_kl && after > before {
                     net = candidate;
                     stats.approx_kl = kl;
@@ -393,7 +392,7 @@ pub fn update(
             let mut grads = std::mem::take(&mut ws.grads);
             stats.value_loss += value_loss(agent, &mut ws, 1.0, &mut grads);
             stats.minibatches += 1;
-            clip_global_norm(&mut grads, ppo.max_grad_norm);
+            clip_global_norm(&mut grads, shared.max_grad_norm);
             optimizer.step(&mut agent.params[policy_len..], &grads, cfg.value_lr);
             ws.grads = grads;
         }
@@ -526,17 +525,24 @@ mod tests {
         for kind in kinds() {
             let net = ActorCritic::new(4, 0, kind, &PolicyConfig::default(), &device);
             let b = batch(&net, kind, 256, &device);
-            let ppo = PpoConfig::default();
+
             let cfg = TrpoConfig::default();
             let all: Vec<usize> = (0..b.len()).collect();
-            let mb = gather(&b, kind, &all, ppo.normalize_advantage, &device);
+            let objective = SharedSettings {
+                lambda2: 0.0,
+                normalize_advantages: true,
+                max_grad_norm: 0.5,
+            };
+            let mb = gather(&b, kind, &all, objective.normalize_advantages, &device);
             let old = OldPolicy::of(&net, kind, &mb.obs);
             let before = scalar(surrogate(&net, kind, &mb, 0.0));
             let mut optim = Adam::default();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let mut agent = Agent::of(&net, kind);
             let value_before = agent.layout.split(&agent.params).2.to_vec();
-            let stats = update(&mut agent, &mut optim, &b, &ppo, &cfg, &mut rng, &device);
+            let stats = update(
+                &mut agent, &mut optim, &b, objective, &cfg, &mut rng, &device,
+            );
             let new = agent.to_net(&device);
             let kl = mean_kl(&new, kind, mb.obs.clone(), &old);
             let after = scalar(surrogate(&new, kind, &mb, 0.0));

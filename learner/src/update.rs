@@ -51,6 +51,16 @@ impl Batch {
     }
 }
 
+/// What both optimisers read besides their own settings, as it stands this iteration: the
+/// entropy bonus lambda2 (`entropy`), advantage normalisation (`gae.normalize`), and the
+/// gradient-norm clip (`ppo.max_grad_norm`: PPO's whole step, TRPO's critic steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SharedSettings {
+    pub lambda2: f64,
+    pub normalize_advantages: bool,
+    pub max_grad_norm: f64,
+}
+
 /// Averages over the minibatches of one update (a part of every metrics row).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {

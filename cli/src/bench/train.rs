@@ -85,7 +85,7 @@ struct TrainTiming {
 /// One iteration of the in-process trainer without its threads: collect a chunk with the
 /// current policy, update.
 fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<IterationMetrics> {
-    let steps = learner.params().config.ppo.rollout_steps;
+    let steps = learner.params().config.rollout.steps;
     let t0 = std::time::Instant::now();
     let chunk = rollout.collect(
         learner.policy(),
@@ -125,7 +125,7 @@ fn time_training(
         update_s += m.update_s;
     }
     let wall_s = start.elapsed().as_secs_f64();
-    let steps = (config.ppo.rollout_steps * config.envs * iterations) as f64;
+    let steps = (config.rollout.steps * config.envs * iterations) as f64;
     Ok(TrainTiming {
         steps_per_s: steps / wall_s,
         rollout_s,
@@ -150,7 +150,7 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     }
     let name = args.preset.clone().unwrap_or_else(|| "defaults".into());
     base.backend = args.backend.parse()?;
-    let batch = base.ppo.rollout_steps * base.envs;
+    let batch = base.rollout.steps * base.envs;
     base.steps = (batch * (args.iterations + 1)) as u64;
     let steps = (batch * args.iterations) as f64;
     let demo = match crate::config::load_demos(&base, None)? {

@@ -284,7 +284,7 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     let limit = bare.map(|b| b * cores as f64);
 
     let chunk_bytes = pofd_core::wire::encoded_len(
-        config.ppo.rollout_steps,
+        config.rollout.steps,
         config.envs,
         spec.obs_dim,
         spec.action_dim(),
@@ -327,7 +327,7 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     }
     println!(
         "{} ({} steps, {} envs, rollout {}), whole runs as processes, same run:",
-        spec.id, config.steps, config.envs, config.ppo.rollout_steps
+        spec.id, config.steps, config.envs, config.rollout.steps
     );
     println!(
         "{:<20} {:>8} {:>12} {:>9} {:>12}  peak RSS MiB",

@@ -75,12 +75,8 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
     let actor_id = parse_actor_id(&args.actor_id)?;
     let seed = config.seed.wrapping_add(u64::from(actor_id) * 1_000_003);
     let mut rollout = Rollout::new(venv, seed, actor_id)?;
-    let chunk_bytes = wire::encoded_len(
-        config.ppo.rollout_steps,
-        envs,
-        spec.obs_dim,
-        spec.action_dim(),
-    );
+    let chunk_bytes =
+        wire::encoded_len(config.rollout.steps, envs, spec.obs_dim, spec.action_dim());
     let (mut chunks, mut weights): (Box<dyn ChunkTx>, Box<dyn WeightsRx>) = match args.transport {
         Transport::Shm => {
             anyhow::ensure!(
@@ -113,7 +109,7 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
             run_id: args.run.clone(),
             env_id: spec.id.into(),
         },
-        rollout_steps: config.ppo.rollout_steps,
+        rollout_steps: config.rollout.steps,
         max_lag: args.max_lag,
     };
     let stats = runner::run(

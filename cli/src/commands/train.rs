@@ -177,7 +177,7 @@ fn act(
             run_id: IN_PROCESS_RUN.into(),
             env_id: spec.id.into(),
         },
-        rollout_steps: config.ppo.rollout_steps,
+        rollout_steps: config.rollout.steps,
         max_lag: 0,
     };
     runner::run(
