@@ -180,41 +180,38 @@ fn write_config(dir: &std::path::Path, text: &str) -> String {
 fn bad_training_input_names_what_is_wrong() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-bad-{}", std::process::id()));
     let out = dir.to_str().unwrap();
-    let cases: [(&[&str], &str); 8] = [
-        (&["--algo", "pofd"], "needs demonstrations"),
+    // Exit 1: the run refuses it. Exit 2: closed sets, refused by the command line itself,
+    // naming the flag, the value and what it could be.
+    let cases: [(&[&str], &str, i32); 11] = [
+        (&["--algo", "pofd"], "needs demonstrations", 1),
         (
             &["--algo", "gail", "--demos", "/nonexistent.npz"],
             "/nonexistent.npz",
+            1,
         ),
         (
             &["--algo", "pofd", "--demos", "builtin:mountaincar-v0"],
             "observation size 2, but CartPole-v1 has 4",
+            1,
         ),
-        (&["--demos", "builtin:walker"], "cartpole-v1"),
-        (&["--preset", "walker"], "cartpole-sparse"),
-        (&["--env", "Hopper-v4", "--sparse", "goal"], "goal"),
-        (&["--sparse", "progress:"], "progress:UNIT"),
-        (&["--env", "Hoper-v4"], "Hopper-v4"),
+        (&["--demos", "builtin:walker"], "cartpole-v1", 1),
+        (&["--preset", "walker"], "cartpole-sparse", 1),
+        (&["--env", "Hopper-v4", "--sparse", "goal"], "goal", 1),
+        (&["--sparse", "progress:"], "progress:UNIT", 1),
+        (&["--env", "Hoper-v4"], "Hopper-v4", 1),
+        (&["--algo", "sac"], "'sac' for '--algo <ALGO>'", 2),
+        (&["--optimizer", "sgd"], "[possible values: ppo, trpo]", 2),
+        (
+            &["--backend", "cuda"],
+            "[possible values: flex, ndarray]",
+            2,
+        ),
     ];
-    for (args, needle) in cases {
+    for (args, needle, code) in cases {
         let mut full = vec!["train", "--out", out, "--steps", "4096"];
         full.extend_from_slice(args);
         let o = pofd(&full);
-        assert_eq!(o.status.code(), Some(1), "{args:?}");
-        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
-    }
-    // Closed sets are refused by the command line itself (exit 2), naming the flag, the
-    // value and what it could be.
-    let closed: [(&[&str], &str); 3] = [
-        (&["--algo", "sac"], "'sac' for '--algo <ALGO>'"),
-        (&["--optimizer", "sgd"], "[possible values: ppo, trpo]"),
-        (&["--backend", "cuda"], "[possible values: flex, ndarray]"),
-    ];
-    for (args, needle) in closed {
-        let mut full = vec!["train", "--out", out, "--steps", "4096"];
-        full.extend_from_slice(args);
-        let o = pofd(&full);
-        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert_eq!(o.status.code(), Some(code), "{args:?}");
         assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
     }
     let cfg = write_config(&dir, "[ppo]\nlearning_rate = 0.1\n");

@@ -905,6 +905,45 @@ mod tests {
     }
 
     #[test]
+    fn a_demo_source_is_parsed_once_and_says_what_is_missing() {
+        let parsed = |s: &str| s.parse::<DemoSource>();
+        assert_eq!(
+            parsed("builtin:hopper-v4").unwrap(),
+            DemoSource::Builtin("hopper-v4".into())
+        );
+        assert_eq!(
+            parsed("store:ab12").unwrap(),
+            DemoSource::Store("ab12".into())
+        );
+        assert_eq!(
+            parsed("d/demo.npz").unwrap(),
+            DemoSource::File("d/demo.npz".into())
+        );
+        for text in ["builtin:hopper-v4", "store:ab12", "d/demo.npz"] {
+            assert_eq!(parsed(text).unwrap().to_string(), text);
+        }
+        for (text, needle) in [
+            ("builtin:", "needs a name"),
+            ("store:", "needs a demonstration id"),
+        ] {
+            let err = parsed(text).unwrap_err().to_string();
+            assert!(err.contains(text) && err.contains(needle), "{err}");
+        }
+        let params = checked("demos = 'builtin:cartpole-v1'\nsparse = 'survival:200'\n");
+        assert_eq!(
+            params.demos,
+            Some(DemoSource::Builtin("cartpole-v1".into()))
+        );
+        assert!(params.sparse.is_some());
+        let err = TrainConfig::from_toml("env = 'Hopper-v4'\nsparse = 'goal'\n")
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("goal") && err.contains("Hopper-v4"), "{err}");
+    }
+
+    #[test]
     fn keys_of_before_the_rollout_gae_and_entropy_tables_still_load() {
         let legacy = "[ppo]\nrollout_steps = 64\ngamma = 0.98\ngae_lambda = 0.8\n\
                       normalize_advantage = false\nent_coef = 0.01\nent_schedule = 'linear'\n\
