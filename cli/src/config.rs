@@ -1,17 +1,13 @@
 //! The training configuration as the commands take it: the flags every training command
-//! shares, resolved over the defaults, a preset and a config file; its sparse reward and its
-//! demonstrations, read and checked against the env.
+//! shares, applied over the defaults, a preset and a config file
+//! ([`pofd_learner::presets::layered`]).
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use pofd_core::Backend;
-use pofd_core::demo::Demonstration;
 use pofd_learner::TrainConfig;
-use pofd_learner::config::{Algo, DemoSource, Optimizer, migrate_legacy_toml};
-
-use crate::presets;
-use pofd_demo_store::blocking::BlockingClient;
+use pofd_learner::config::{Algo, Optimizer};
+use pofd_learner::presets;
 
 /// The flags that make a training configuration (shared by train, expert, learner, actor, up).
 #[derive(clap::Args, Clone)]
@@ -72,26 +68,7 @@ impl ConfigArgs {
 
 /// Defaults, then the preset, then the config file, then the flags.
 pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
-    let mut text = String::new();
-    if let Some(name) = &args.preset {
-        text = presets::preset(name)?.to_string();
-    }
-    let mut config = TrainConfig::from_toml(&text).context("preset")?;
-    if let Some(path) = &args.config {
-        let user = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read config {}", path.display()))?;
-        // The file overrides the preset key by key: merge the two TOML tables, each in
-        // today's layout first (a file's `ppo.rollout_steps` overrides a preset's
-        // `rollout.steps`).
-        let mut base: toml::Table = toml::from_str(&text)?;
-        let mut over: toml::Table =
-            toml::from_str(&user).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        migrate_legacy_toml(&mut base)?;
-        migrate_legacy_toml(&mut over)?;
-        merge(&mut base, over);
-        config = TrainConfig::from_toml(&toml::to_string(&base)?)
-            .with_context(|| format!("config {}", path.display()))?;
-    }
+    let mut config = presets::layered(args.preset.as_deref(), args.config.as_deref())?;
     if let Some(env) = &args.env {
         config.env = env.clone();
     }
@@ -129,52 +106,4 @@ pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
         config.checkpoint_every = k;
     }
     Ok(config)
-}
-
-fn merge(base: &mut toml::Table, over: toml::Table) {
-    for (k, v) in over {
-        match (base.get_mut(&k), v) {
-            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
-            (_, v) => {
-                base.insert(k, v);
-            }
-        }
-    }
-}
-
-/// The config's demonstrations, read and checked against its env (None when it names none).
-/// One in a demo store needs `store`.
-pub fn load_demos(
-    config: &TrainConfig,
-    store: Option<&mut BlockingClient>,
-) -> anyhow::Result<Option<Demonstration>> {
-    let Some(source) = config.demo_source()? else {
-        return Ok(None);
-    };
-    let spec = pofd_core::env::spec(&config.env)?;
-    let bytes = match &source {
-        DemoSource::Store(id) => {
-            let store = store.ok_or_else(|| {
-                anyhow::anyhow!(
-                    "demos = `{source}` lives in a demo store: train with `pofd up` or `pofd \
-                     learner --store URL`"
-                )
-            })?;
-            let demo = store.demo(id)?;
-            anyhow::ensure!(
-                demo.env_id == config.env,
-                "demonstration `{id}` is of {}, the run trains {}",
-                demo.env_id,
-                config.env
-            );
-            return Ok(Some(demo));
-        }
-        DemoSource::Builtin(name) => crate::demos::builtin(name)?.to_vec(),
-        DemoSource::File(path) => std::fs::read(path)
-            .with_context(|| format!("cannot read demonstrations {}", path.display()))?,
-    };
-    let name = source.to_string();
-    let (demo, _notes) = pofd_demo_store::npz::import(&bytes, spec, &name)
-        .with_context(|| format!("demonstrations {name}"))?;
-    Ok(Some(demo))
 }

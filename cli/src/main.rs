@@ -1,11 +1,8 @@
 //! `pofd`, the one user-facing binary. Each subcommand is a thin layer over the library
 //! crates; this file only parses the command line and reports errors.
 //!
-//! - [`commands`]: one module per command (`up` with its supervisor).
-//! - [`config`]: the flags every training command shares, resolved into a configuration, and
-//!   its sparse reward and demonstrations read and checked.
-//! - [`presets`], [`demos`]: the presets and demonstrations embedded in the binary.
-//! - [`reproduce`]: the paper's Table 1 (`pofd reproduce`).
+//! - [`commands`]: one module per command.
+//! - [`config`]: the flags every training command shares, resolved into a configuration.
 //! - [`bench`](mod@bench): `pofd bench ...`.
 //! - [`signals`]: stopping on a signal. [`store_link`]: the demo store as a run's
 //!   checkpoint store.
@@ -15,16 +12,15 @@
 mod bench;
 mod commands;
 mod config;
-mod demos;
-mod presets;
-mod reproduce;
 mod signals;
 mod store_link;
 
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use commands::{actor, envs, eval, learner, plot, policy, record, store, train, up};
+use commands::{
+    actor, envs, eval, learner, plot, policy, presets, record, reproduce, store, train, up,
+};
 
 #[derive(Parser)]
 #[command(

@@ -10,6 +10,7 @@
 //! - [`link`]: the transport traits chunks and weights travel through (implemented in
 //!   `pofd-transport`).
 //! - [`demo`]: demonstrations and their validation.
+//! - [`file`]: files written whole or not at all.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
@@ -29,6 +30,7 @@ pub mod chunk;
 pub mod demo;
 pub mod env;
 pub mod error;
+pub mod file;
 pub mod link;
 pub mod normalizer;
 pub mod policy;

@@ -21,6 +21,8 @@ pub enum LinkError {
     RunId(String),
     #[error("the other side of the {0} channel is gone")]
     Disconnected(&'static str),
+    #[error("{received} of {sent} chunks arrived")]
+    Lost { sent: usize, received: usize },
     #[error("a {what} of {len} bytes is over this channel's limit of {max}")]
     TooLarge {
         what: &'static str,

@@ -13,6 +13,6 @@ data:
   preset: cartpole-sparse
   # Envs each actor replica steps (the learner's batch is the preset's).
   actor-envs: "4"
-  # Applied after the preset (same keys as the preset files in cli/presets/).
+  # Applied after the preset (same keys as the preset files in learner/presets/).
   config.toml: |
     # steps = 150_000

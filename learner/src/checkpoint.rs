@@ -11,7 +11,6 @@
 //! by a burn record of the network) and format 1 (three sections), both with fresh moments
 //! for the actor-critic's Adam.
 
-use std::io::Write;
 use std::path::Path;
 
 use pofd_core::chunk::EpisodeStats;
@@ -228,12 +227,7 @@ impl Checkpoint {
             path: path.display().to_string(),
             reason: e.to_string(),
         };
-        let tmp = path.with_extension("ckpt.tmp");
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&self.to_bytes()).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)?;
-        Ok(())
+        pofd_core::file::write_atomically(path, &self.to_bytes()).map_err(io)
     }
 
     pub fn load(path: &Path) -> Result<Checkpoint, Error> {

@@ -32,6 +32,9 @@ pub enum Error {
     /// A checkpoint that this run will not start from, and why.
     #[error("{0}")]
     Refused(String),
+    /// An error of one part of the configuration, and which part (a preset, a config file).
+    #[error("{what}: {inner}")]
+    In { what: String, inner: Box<Error> },
     /// What the caller's per-iteration hook (metrics, checkpoints) failed with, as it said it.
     #[error("{0}")]
     Hook(String),

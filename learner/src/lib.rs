@@ -2,6 +2,8 @@
 //!
 //! - [`config`]: the training configuration (serde, with Stable-Baselines3-like defaults),
 //!   validated once into [`config::TrainParams`].
+//! - [`presets`]: the embedded presets, and a configuration resolved over defaults, a preset
+//!   and a config file.
 //! - [`reward`]: the paper's shaped reward r - lambda1 log D, what each algorithm trains on,
 //!   the lambda1 schedule, reward scaling.
 //! - [`gae`]: generalised advantage estimation over chunks.
@@ -31,6 +33,7 @@ pub mod gae;
 pub mod learner;
 pub mod policy_service;
 pub mod ppo;
+pub mod presets;
 pub mod reward;
 pub mod run;
 pub mod runner;

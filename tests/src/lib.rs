@@ -6,8 +6,9 @@
 
 #![forbid(unsafe_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// `target/<profile>/pofd`, next to `target/<profile>/deps/<this test>`.
@@ -212,4 +213,33 @@ pub fn scratch(name: &str) -> PathBuf {
 /// The shared-memory services of `run` that still exist.
 pub fn services_of(run: &str) -> Vec<String> {
     pofd_transport::shm::services_of(run).expect("iceoryx2 service list")
+}
+
+/// Starts `pofd demo-store` on 127.0.0.1:0 with extra flags; returns it and its URL (read
+/// from the line it prints when listening).
+pub fn spawn_store(data: &std::path::Path, extra: &[&str]) -> (std::process::Child, String) {
+    let mut child = pofd()
+        .args([
+            "demo-store",
+            "--listen",
+            "127.0.0.1:0",
+            "--data",
+            data.to_str().unwrap(),
+        ])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("pofd demo-store starts");
+    let mut line = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    let addr = line
+        .split_whitespace()
+        .find(|w| w.starts_with("127.0.0.1:"))
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .trim_end_matches(',')
+        .to_string();
+    (child, format!("http://{addr}"))
 }

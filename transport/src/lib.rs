@@ -7,9 +7,11 @@
 //!   run id, event wake-ups instead of busy polling.
 //! - [`grpc`]: actors on other hosts, through the learner's ActorService.
 //! - [`mix`]: several transports as one (shared-memory and gRPC actors in one run).
+//! - [`bench`]: what one chunk costs each of them (`pofd bench up`).
 
 #![forbid(unsafe_code)]
 
+pub mod bench;
 pub mod grpc;
 pub mod inproc;
 pub mod mix;

@@ -1,8 +1,10 @@
 //! `pofd bench train` (whole-process training env steps/s of a preset, and the time per env
 //! step by part) and `pofd bench backends` (the hand-written policy paths against burn).
 
-use pofd_actor::rollout::Rollout;
-use pofd_learner::{IterationMetrics, Learner};
+use pofd_core::Backend;
+use pofd_lab::bench::{env_seconds, random_demo, time_training};
+use pofd_learner::config::Algo;
+use pofd_learner::presets;
 
 #[derive(clap::Args)]
 pub struct TrainBenchArgs {
@@ -15,17 +17,38 @@ pub struct TrainBenchArgs {
     env: Option<String>,
     /// Which trainers to time, in one run: ppo, pofd, gail, and gail-imitation (GAIL with
     /// imitation's discriminator settings: 32x32, 4 steps of 1024 + 1024 pairs).
-    #[arg(long, default_value = "ppo", value_delimiter = ',')]
-    algos: Vec<String>,
+    #[arg(long, value_enum, default_value = "ppo", value_delimiter = ',')]
+    algos: Vec<Trainer>,
     /// Iterations to time (after one untimed warm-up iteration).
     #[arg(long, default_value_t = 5)]
     iterations: usize,
-    /// flex or ndarray.
-    #[arg(long, default_value = "flex")]
-    backend: String,
+    /// burn's backend.
+    #[arg(long, value_enum, default_value = "flex")]
+    backend: Backend,
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+/// A trainer `pofd bench train` times.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Trainer {
+    Ppo,
+    Pofd,
+    Gail,
+    /// GAIL with imitation's discriminator settings.
+    GailImitation,
+}
+
+impl Trainer {
+    fn name(self) -> &'static str {
+        match self {
+            Trainer::Ppo => "ppo",
+            Trainer::Pofd => "pofd",
+            Trainer::Gail => "gail",
+            Trainer::GailImitation => "gail-imitation",
+        }
+    }
 }
 
 /// `pofd bench backends`: policy inference and PPO minibatch steps on flex and ndarray.
@@ -39,138 +62,23 @@ pub struct BackendBenchArgs {
     reps: usize,
 }
 
-/// 2048 steps of uniformly random actions as a demonstration: its quality does not matter
-/// for throughput (imitation's GAIL benchmark uses the same).
-fn random_demo(env: &str) -> anyhow::Result<pofd_core::demo::Demonstration> {
-    let spec = pofd_core::env::spec(env)?;
-    let steps = 2048;
-    let mut venv = pofd_actor::VecEnv::new(env, None, 1)?;
-    venv.reset(0)?;
-    let actions = pofd_actor::bench::random_actions(spec, steps, 1);
-    let (mut obs, mut lengths, mut at) = (Vec::new(), Vec::new(), 0);
-    for row in actions.chunks_exact(spec.action_dim()) {
-        obs.extend(venv.obs().iter().map(|&x| x as f32));
-        venv.step(row)?;
-        for ep in venv.take_finished() {
-            lengths.push(ep.length);
-            at += ep.length;
-        }
-    }
-    if at < steps {
-        lengths.push(steps - at);
-    }
-    Ok(pofd_core::demo::Demonstration {
-        env_id: spec.id.into(),
-        source: "random actions".into(),
-        obs_dim: spec.obs_dim,
-        action_dim: spec.action_dim(),
-        discrete: matches!(spec.action, pofd_core::env::ActionSpec::Discrete { .. }),
-        obs,
-        actions: actions.iter().map(|&a| a as f32).collect(),
-        rewards: None,
-        episode_lengths: lengths,
-        episode_returns: None,
-        sparse_returns: None,
-    })
-}
-
-/// One trainer's throughput.
-struct TrainTiming {
-    steps_per_s: f64,
-    rollout_s: f64,
-    update_s: f64,
-    wall_s: f64,
-}
-
-/// One iteration of the in-process trainer without its threads: collect a chunk with the
-/// current policy, update.
-fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> anyhow::Result<IterationMetrics> {
-    let steps = learner.params().config.rollout.steps;
-    let t0 = std::time::Instant::now();
-    let chunk = rollout.collect(
-        learner.policy(),
-        learner.normalizer(),
-        learner.version(),
-        steps,
-    )?;
-    let rollout_s = t0.elapsed().as_secs_f64();
-    let mut m = learner.update(&[chunk])?;
-    m.rollout_s = rollout_s;
-    m.steps_per_s = learner.params().batch as f64 / (rollout_s + m.update_s);
-    Ok(m)
-}
-
-fn time_training(
-    config: &pofd_learner::TrainConfig,
-    demo: Option<&pofd_core::demo::Demonstration>,
-    iterations: usize,
-) -> anyhow::Result<TrainTiming> {
-    use pofd_actor::VecEnv;
-    use std::time::Instant;
-
-    let params = config.clone().check()?;
-    let sparse = config.sparse_spec()?;
-    let mut rollout = Rollout::new(
-        VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
-        0,
-        0,
-    )?;
-    let mut learner = Learner::new(params, demo)?;
-    iterate(&mut rollout, &mut learner)?;
-    let start = Instant::now();
-    let (mut rollout_s, mut update_s) = (0.0, 0.0);
-    for _ in 0..iterations {
-        let m = iterate(&mut rollout, &mut learner)?;
-        rollout_s += m.rollout_s;
-        update_s += m.update_s;
-    }
-    let wall_s = start.elapsed().as_secs_f64();
-    let steps = (config.rollout.steps * config.envs * iterations) as f64;
-    Ok(TrainTiming {
-        steps_per_s: steps / wall_s,
-        rollout_s,
-        update_s,
-        wall_s,
-    })
-}
-
 pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
-    use pofd_actor::VecEnv;
-    use pofd_learner::config::Algo;
-    use std::time::Instant;
-
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
-    let text = match &args.preset {
-        Some(p) => crate::presets::preset(p)?,
-        None => "",
-    };
-    let mut base = pofd_learner::TrainConfig::from_toml(text)?;
+    let mut base = presets::layered(args.preset.as_deref(), None)?;
     if let Some(env) = &args.env {
         base.env = env.clone();
     }
     let name = args.preset.clone().unwrap_or_else(|| "defaults".into());
-    base.backend = args.backend.parse()?;
+    base.backend = args.backend;
     let batch = base.rollout.steps * base.envs;
     base.steps = (batch * (args.iterations + 1)) as u64;
     let steps = (batch * args.iterations) as f64;
-    let demo = match crate::config::load_demos(&base, None)? {
+    let demo = match pofd_lab::demos::load(&base, None)? {
         Some(d) => d,
         None => random_demo(&base.env)?,
     };
     // The env alone, same env count and steps, random actions.
-    let spec = pofd_core::env::spec(&base.env)?;
-    let sparse = base.sparse_spec()?;
-    let mut venv = VecEnv::new(&base.env, sparse.as_ref(), base.envs)?;
-    venv.reset(0)?;
-    let actions = pofd_actor::bench::random_actions(spec, batch, 0);
-    let a = spec.action_dim() * base.envs;
-    let t0 = Instant::now();
-    for _ in 0..args.iterations {
-        for row in actions.chunks_exact(a) {
-            venv.step(row)?;
-        }
-    }
-    let env_s = t0.elapsed().as_secs_f64();
+    let env_s = env_seconds(&base, args.iterations)?;
     let per_step = |s: f64| 1e6 * s / steps;
     if !args.json {
         println!(
@@ -183,16 +91,15 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
         );
     }
     let mut ppo_rate = None;
-    for algo in &args.algos {
+    for &trainer in &args.algos {
+        let algo = trainer.name();
         let mut config = base.clone();
-        let imitation_like = algo == "gail-imitation";
-        config.algo = if imitation_like {
-            Algo::Gail
-        } else {
-            algo.parse::<Algo>()
-                .map_err(|e| anyhow::anyhow!("--algos: {e}, gail-imitation"))?
+        config.algo = match trainer {
+            Trainer::Ppo => Algo::Ppo,
+            Trainer::Pofd => Algo::Pofd,
+            Trainer::Gail | Trainer::GailImitation => Algo::Gail,
         };
-        if imitation_like {
+        if let Trainer::GailImitation = trainer {
             config.discriminator.hidden = vec![32, 32];
             config.discriminator.steps = 4;
             config.discriminator.minibatch = 2048;
@@ -207,7 +114,7 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
             "preset": name,
             "trainer": algo,
             "env": base.env,
-            "backend": args.backend,
+            "backend": args.backend.to_string(),
             "envs": base.envs,
             "batch": batch,
             "iterations": args.iterations,

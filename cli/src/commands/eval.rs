@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use pofd_actor::evaluate::{EvalOptions, Evaluation, evaluate};
-use pofd_core::policy::weights::PolicyWeights;
+use pofd_actor::evaluate::EvalOptions;
+use pofd_lab::policy::evaluate_checkpoint;
 use pofd_learner::checkpoint::Checkpoint;
 
 #[derive(clap::Args)]
@@ -27,14 +27,6 @@ pub struct EvalArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
-}
-
-/// A checkpoint's policy on its run's env and sparse reward.
-pub fn evaluate_checkpoint(ckpt: &Checkpoint, options: &EvalOptions) -> anyhow::Result<Evaluation> {
-    let config = &ckpt.meta.config;
-    let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
-    let sparse = config.sparse_spec()?;
-    Ok(evaluate(&weights, &config.env, sparse.as_ref(), options)?)
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {

@@ -13,7 +13,7 @@ use pofd_proto::auth::{Auth, read_token_file};
 use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{grpc, shm};
 
-use crate::config::{ConfigArgs, load_demos, resolve_config};
+use crate::config::{ConfigArgs, resolve_config};
 use crate::signals::shutdown_flag;
 use crate::store_link::StoreCheckpoints;
 use pofd_demo_store::blocking::BlockingClient;
@@ -68,7 +68,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         Some(url) => Some(BlockingClient::connect(url)?.with_token(store_token)),
         None => None,
     };
-    let demos = load_demos(&config, store.as_mut())?;
+    let demos = pofd_lab::demos::load(&config, store.as_mut())?;
     let mut checkpoints = store.as_mut().map(|store| StoreCheckpoints {
         store,
         run: &args.run,
@@ -161,7 +161,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         );
     }
     let png = args.out.join("learning-curve.png");
-    crate::commands::plot::curve(&args.out, &png, &args.run)?;
+    pofd_lab::plot::curve(&args.out, &png, &args.run)?;
     if !args.quiet {
         eprintln!("learner: learning curve {}", png.display());
     }

@@ -1,5 +1,5 @@
-//! One module per subcommand (`up` has its supervisor beside it). Each parses its flags,
-//! resolves what they name and hands the work to the library crates.
+//! One module per subcommand. Each parses its flags, resolves what they name and hands the
+//! work to the library crates (most to pofd-lab).
 
 pub mod actor;
 pub mod envs;
@@ -7,7 +7,17 @@ pub mod eval;
 pub mod learner;
 pub mod plot;
 pub mod policy;
+pub mod presets;
 pub mod record;
+pub mod reproduce;
 pub mod store;
 pub mod train;
 pub mod up;
+
+use anyhow::Context;
+
+/// Writes a file the user asked for whole or not at all, naming it when that fails.
+fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    pofd_core::file::write_atomically(path, bytes)
+        .with_context(|| format!("cannot write {}", path.display()))
+}

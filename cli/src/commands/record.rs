@@ -3,8 +3,8 @@
 
 use std::path::PathBuf;
 
-use pofd_actor::record::{RecordOptions, Recording, ReturnBand, record};
-use pofd_core::policy::weights::PolicyWeights;
+use pofd_actor::record::{RecordOptions, ReturnBand};
+use pofd_lab::policy::record_checkpoint;
 use pofd_learner::checkpoint::Checkpoint;
 
 #[derive(clap::Args)]
@@ -32,23 +32,6 @@ pub struct RecordArgs {
     out: PathBuf,
 }
 
-/// Records a checkpoint's policy on its run's env.
-pub fn record_checkpoint(
-    ckpt: &Checkpoint,
-    source: &str,
-    options: &RecordOptions,
-) -> anyhow::Result<Recording> {
-    let config = &ckpt.meta.config;
-    let weights = PolicyWeights::from_bytes(&ckpt.weights)?;
-    Ok(record(
-        &weights,
-        &config.env,
-        config.sparse_spec()?,
-        source,
-        options,
-    )?)
-}
-
 pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
     let band = args
@@ -68,7 +51,8 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         deterministic: args.deterministic,
     };
     let r = record_checkpoint(&ckpt, &source, &options)?;
-    crate::commands::store::write_atomically(&args.out, &pofd_demo_store::npz::export(&r.demo)?)?;
+    let npz = pofd_demo_store::npz::export(&r.demo)?;
+    super::write_file(&args.out, &npz)?;
     let returns = r.demo.episode_returns.as_deref().unwrap_or_default();
     eprintln!(
         "kept {} of {} sampled episodes ({} steps), dense returns {:?}; wrote {}",

@@ -160,14 +160,6 @@ fn checkpoint_json(c: &pb::CheckpointInfo) -> serde_json::Value {
     })
 }
 
-/// Writes `bytes` to `path` by a temporary file and a rename: never a half-written file.
-pub fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
-}
-
 pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
     let token = token(args)?;
     runtime()?.block_on(async {
@@ -244,7 +236,7 @@ pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
             }
             DemosCommand::Export { id, file } => {
                 let (_, demo) = client::get_demo(&mut c, id).await?;
-                write_atomically(file, &pofd_demo_store::npz::export(&demo)?)?;
+                super::write_file(file, &pofd_demo_store::npz::export(&demo)?)?;
                 if !args.json {
                     println!(
                         "wrote {} ({} steps, {} episodes)",
@@ -307,7 +299,7 @@ pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result
             }
             CheckpointsCommand::Get { run, version, out } => {
                 let (info, data) = client::get_checkpoint(&mut c, run, *version).await?;
-                write_atomically(out, &data)?;
+                super::write_file(out, &data)?;
                 if args.json {
                     println!("{}", checkpoint_json(&info));
                 } else {

@@ -59,10 +59,7 @@ impl RunDir {
     /// Writes `DIR/file` in full (a temporary file renamed over it).
     pub fn write(&self, file: &str, contents: &[u8]) -> Result<(), Error> {
         let path = self.join(file);
-        let tmp = path.with_extension("partial");
-        std::fs::write(&tmp, contents)
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| io(&path, "cannot write", e))
+        pofd_core::file::write_atomically(&path, contents).map_err(|e| io(&path, "cannot write", e))
     }
 
     /// Claims the directory for distributed run `run`; refused when it is another run's.

@@ -3,23 +3,23 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use pofd_actor::evaluate::{EvalOptions, Evaluation};
+use pofd_actor::record::RecordOptions;
 use pofd_core::demo::Demonstration;
+use pofd_core::file::write_atomically;
 use pofd_learner::checkpoint::Checkpoint;
-use pofd_learner::config::{Algo, Optimizer};
+use pofd_learner::config::Algo;
+use pofd_learner::presets::preset_config;
+use pofd_learner::run::{Ended, RunDir, Start, fmt_return};
 use pofd_learner::{IterationMetrics, TrainConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::commands::eval::evaluate_checkpoint;
-use crate::commands::record::record_checkpoint;
-use crate::commands::store::write_atomically;
-use crate::commands::train;
-use pofd_actor::evaluate::{EvalOptions, Evaluation};
-use pofd_actor::record::RecordOptions;
-use pofd_learner::run::{Ended, RunDir, Start, fmt_return};
+use crate::error::{Error, Result, Within};
+use crate::local;
+use crate::policy::{evaluate_checkpoint, record_checkpoint};
 
-use super::ReproduceArgs;
-use super::tasks::{Method, Task, preset_config};
+use super::Reproduction;
+use super::tasks::{Method, Task};
 
 /// What one finished run contributes to the table.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -41,11 +41,7 @@ pub(super) struct DemoReturns {
 
 /// The demonstration of `task`: made once (demonstrator, then the recorded episodes in the
 /// band), then read back. Returns its path and its reported return.
-pub(super) fn demonstration(
-    task: &Task,
-    dir: &Path,
-    quiet: bool,
-) -> anyhow::Result<(PathBuf, f64)> {
+pub(super) fn demonstration(task: &Task, dir: &Path, quiet: bool) -> Result<(PathBuf, f64)> {
     let path = dir.join("demo.npz");
     let returns_path = dir.join("demo.json");
     if !returns_path.exists() {
@@ -58,14 +54,14 @@ pub(super) fn demonstration(
         let finished =
             Checkpoint::load(&done).is_ok_and(|c| c.meta.differs_from(&config, None).is_none());
         if !finished {
-            let ended = train::train(
+            let ended = local::train(
                 &config,
                 &demonstrator,
                 quiet,
                 Some(task.demonstrator_stop),
                 RESUME,
             )
-            .with_context(|| format!("{}: the demonstrator", task.env))?;
+            .within(|| format!("{}: the demonstrator", task.env))?;
             // Short of the stop return, the band still decides whether its episodes will do.
             if let (Ended::Budget { last_return, .. }, false) = (ended, quiet) {
                 eprintln!(
@@ -90,21 +86,23 @@ pub(super) fn demonstration(
             &format!("pofd reproduce {}", done.display()),
             &options,
         )
-        .with_context(|| format!("{}: recording the demonstration", task.env))?;
+        .within(|| format!("{}: recording the demonstration", task.env))?;
         let demo = &recording.demo;
         let returns = DemoReturns {
-            dense: demo.mean_return().context("the recording has no return")?,
+            dense: demo
+                .mean_return()
+                .ok_or_else(|| Error::Invalid("the recording has no return".into()))?,
             sparse: demo.mean_sparse_return(),
         };
-        write_atomically(&path, &pofd_demo_store::npz::export(demo)?)?;
-        write_atomically(&returns_path, serde_json::to_string(&returns)?.as_bytes())?;
+        write_file(&path, &pofd_demo_store::npz::export(demo)?)?;
+        write_file(&returns_path, serde_json::to_string(&returns)?.as_bytes())?;
     }
     let returns: DemoReturns = serde_json::from_str(&std::fs::read_to_string(&returns_path)?)
-        .with_context(|| format!("{}: remove it to record again", returns_path.display()))?;
+        .within(|| format!("{}: remove it to record again", returns_path.display()))?;
     let reported = if task.report_sparse {
         returns
             .sparse
-            .context("the demonstration has no sparse return")?
+            .ok_or_else(|| Error::Invalid("the demonstration has no sparse return".into()))?
     } else {
         returns.dense
     };
@@ -117,7 +115,7 @@ pub(super) fn demonstration_once_free(
     task: &Task,
     dir: &Path,
     quiet: bool,
-) -> anyhow::Result<(PathBuf, f64)> {
+) -> Result<(PathBuf, f64)> {
     once_free(
         || demonstration(task, dir, quiet),
         |lock| {
@@ -139,24 +137,16 @@ pub(super) const RESUME: Start = Start::Resume {
     budget_may_change: false,
 };
 
-/// The lock another process holds, when that is why `e` happened.
-pub(super) fn held_lock(e: &anyhow::Error) -> Option<&str> {
-    match e.downcast_ref::<pofd_learner::Error>() {
-        Some(pofd_learner::Error::RunInUse { lock, .. }) => Some(lock),
-        _ => None,
-    }
-}
-
 /// `attempt` again every 2 s while another process holds its run's lock (`waiting` is told
 /// which lock, once); then its own result, whatever it is.
 pub(super) fn once_free<T>(
-    attempt: impl Fn() -> anyhow::Result<T>,
+    attempt: impl Fn() -> Result<T>,
     waiting: impl FnOnce(&Path),
-) -> anyhow::Result<T> {
+) -> Result<T> {
     let mut waiting = Some(waiting);
     loop {
         let done = attempt();
-        let Some(lock) = done.as_ref().err().and_then(held_lock) else {
+        let Some(lock) = done.as_ref().err().and_then(Error::held_lock) else {
             return done;
         };
         if let Some(tell) = waiting.take() {
@@ -176,8 +166,8 @@ pub(super) fn method_config(
     method: Method,
     seed: u64,
     demo: &Path,
-    args: &ReproduceArgs,
-) -> anyhow::Result<TrainConfig> {
+    args: &Reproduction,
+) -> Result<TrainConfig> {
     let mut config = match method {
         Method::Expert => preset_config(task.dense_preset)?,
         _ => preset_config(task.sparse_preset)?,
@@ -200,15 +190,13 @@ pub(super) fn method_config(
     if let Some(b) = args.budget {
         config.steps = b;
     }
-    if let Some(o) = &args.optimizer {
-        config.optimizer = o
-            .parse::<Optimizer>()
-            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
+    if let Some(o) = args.optimizer {
+        config.optimizer = o;
     }
     Ok(config)
 }
 
-pub(super) fn training_seconds(dir: &Path) -> anyhow::Result<(u64, f64)> {
+pub(super) fn training_seconds(dir: &Path) -> Result<(u64, f64)> {
     let text = std::fs::read_to_string(dir.join("metrics.jsonl"))?;
     let (mut steps, mut wall) = (0, 0.0);
     for line in text.lines() {
@@ -227,23 +215,23 @@ pub(super) fn finished(
     dir: &Path,
     config: &TrainConfig,
     demos: Option<&Demonstration>,
-) -> anyhow::Result<Option<RunResult>> {
+) -> Result<Option<RunResult>> {
     let result_path = dir.join("result.json");
     let Ok(text) = std::fs::read_to_string(&result_path) else {
         return Ok(None);
     };
     let trained = Checkpoint::load(&dir.join("final.ckpt"))
-        .with_context(|| format!("{} has a result: remove it to redo the run", dir.display()))?;
+        .within(|| format!("{} has a result: remove it to redo the run", dir.display()))?;
     if let Some(difference) = trained.meta.differs_from(config, demos) {
-        anyhow::bail!(
+        return Err(Error::Invalid(format!(
             "{} was trained with {difference} than this command gives (a changed preset, \
              --budget, --optimizer or demonstration); remove the directory to redo it",
             dir.display()
-        );
+        )));
     }
     serde_json::from_str(&text)
         .map(Some)
-        .with_context(|| format!("{}: remove it to redo the run", result_path.display()))
+        .within(|| format!("{}: remove it to redo the run", result_path.display()))
 }
 
 /// Trains and evaluates one run (its directory under `env_dir`) unless it already has a result.
@@ -253,12 +241,12 @@ pub(super) fn run_one(
     seed: u64,
     demo: &Path,
     env_dir: &Path,
-    args: &ReproduceArgs,
-) -> anyhow::Result<RunResult> {
+    args: &Reproduction,
+) -> Result<RunResult> {
     let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
     let config = method_config(task, method, seed, demo, args)?;
-    let demos = crate::config::load_demos(&config, None)?;
+    let demos = crate::demos::load(&config, None)?;
     let demos = demos.as_ref();
     if let Some(done) = finished(dir, &config, demos)? {
         return Ok(done);
@@ -266,7 +254,7 @@ pub(super) fn run_one(
     // The run is one process's, its evaluation too (two would spend the same minutes twice):
     // a run another process holds is left to it before anything is said about it, so a
     // process waiting for it does not announce it at every try.
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    std::fs::create_dir_all(dir).within(|| format!("cannot create {}", dir.display()))?;
     let mut _held = Some(RunDir::lock(dir)?);
     // Another process may have finished it between the first look and the lock.
     if let Some(done) = finished(dir, &config, demos)? {
@@ -279,8 +267,8 @@ pub(super) fn run_one(
     // final.ckpt is written once training is over: then only the evaluation is left.
     if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.differs_from(&config, demos).is_none()) {
         _held = None; // train takes the lock itself
-        train::train(&config, dir, args.quiet, None, RESUME)
-            .with_context(|| format!("{} {} seed {seed}", task.env, method.name()))?;
+        local::train(&config, dir, args.quiet, None, RESUME)
+            .within(|| format!("{} {} seed {seed}", task.env, method.name()))?;
         _held = Some(RunDir::lock(dir)?);
         if let Some(done) = finished(dir, &config, demos)? {
             return Ok(done);
@@ -305,9 +293,13 @@ pub(super) fn run_one(
         env_steps,
         wall_s,
     };
-    write_atomically(
+    write_file(
         &result_path,
         serde_json::to_string_pretty(&result)?.as_bytes(),
     )?;
     Ok(result)
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomically(path, bytes).within(|| format!("cannot write {}", path.display()))
 }

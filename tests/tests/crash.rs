@@ -2,8 +2,6 @@
 //! server is killed with SIGKILL at random moments, 50 times. After every restart each
 //! acknowledged put must be readable and intact, and everything listed must be whole.
 
-mod common;
-
 use std::process::{Child, Command};
 use std::time::Duration;
 
@@ -15,7 +13,7 @@ use pofd_proto::v1 as pb;
 use rand::{Rng, SeedableRng};
 
 fn spawn_server(dir: &std::path::Path) -> (Child, String) {
-    common::spawn_store(dir, &[])
+    pofd_e2e::spawn_store(dir, &[])
 }
 
 fn demo(n: u32, steps: usize) -> Demonstration {

@@ -19,63 +19,49 @@ mod tasks;
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use pofd_learner::config::Optimizer;
 
-use crate::commands::plot;
+use crate::error::{Result, Within, ensure};
+use crate::plot;
 
-use runs::{demonstration_once_free, held_lock, once_free, run_dir, run_one};
+use runs::{demonstration_once_free, once_free, run_dir, run_one};
 use table::{goal_line, row, run_lines};
-use tasks::{Method, select_tasks};
+pub use tasks::Method;
+use tasks::select_tasks;
 
-#[derive(clap::Args)]
-pub struct ReproduceArgs {
-    /// An env (cartpole, mountaincar, or its id) or `all`.
-    #[arg(long, default_value = "all")]
-    env: String,
-    /// Comma-separated: expert, ppo-sparse, gail, pofd.
-    #[arg(long, default_value = "expert,ppo-sparse,gail,pofd")]
-    methods: String,
+/// What to reproduce, and where.
+#[derive(Debug, Clone)]
+pub struct Reproduction {
+    /// An env (cartpole, mountaincar, or its id), several comma-separated, or `all`.
+    pub env: String,
+    pub methods: Vec<Method>,
     /// Seeds per method (0..N).
-    #[arg(long, default_value_t = 3)]
-    seeds: u64,
+    pub seeds: u64,
     /// Env steps per run (default: each preset's).
-    #[arg(long)]
-    budget: Option<u64>,
+    pub budget: Option<u64>,
     /// Evaluation episodes per final policy (the paper's 500).
-    #[arg(long, default_value_t = 500)]
-    episodes: usize,
-    /// The policy optimiser of every run: ppo or trpo (default: the presets', ppo).
-    #[arg(long)]
-    optimizer: Option<String>,
-    /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
-    /// existing one is carried on from.
-    #[arg(long)]
-    out: PathBuf,
+    pub episodes: usize,
+    /// The policy optimiser of every run (default: the presets').
+    pub optimizer: Option<Optimizer>,
+    /// The directory of the runs and the table; an existing one is carried on from.
+    pub out: PathBuf,
     /// No progress lines: only errors.
-    #[arg(long)]
-    quiet: bool,
+    pub quiet: bool,
 }
 
-pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
+/// Makes what `args.out` lacks of the reproduction, writes DIR/table.md and prints it; fails
+/// when a run failed (the table lists it).
+pub fn run(args: &Reproduction) -> Result<()> {
     let tasks = select_tasks(&args.env)?;
-    let methods = args
-        .methods
-        .split(',')
-        .map(|m| Method::parse(m.trim()))
-        .collect::<anyhow::Result<Vec<_>>>()?;
-    anyhow::ensure!(args.seeds > 0, "--seeds must be at least 1");
-    anyhow::ensure!(args.episodes > 0, "--episodes must be at least 1");
-    anyhow::ensure!(
-        args.budget != Some(0),
-        "--budget must be at least 1 env step"
-    );
-    if let Some(o) = &args.optimizer {
-        o.parse::<Optimizer>()
-            .map_err(|e| anyhow::anyhow!("--optimizer: {e}"))?;
-    }
+    let methods = &args.methods;
+    ensure(!methods.is_empty(), || "--methods names none".into())?;
+    ensure(args.seeds > 0, || "--seeds must be at least 1".into())?;
+    ensure(args.episodes > 0, || "--episodes must be at least 1".into())?;
+    ensure(args.budget != Some(0), || {
+        "--budget must be at least 1 env step".into()
+    })?;
     std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+        .within(|| format!("cannot create {}", args.out.display()))?;
     // First every run no other process holds; then, once those are done, the ones another
     // process held, waited for (and trained here if that process ended without them), so
     // that each process's table is whole, whichever of several sharing the runs ends last.
@@ -86,13 +72,13 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         std::fs::create_dir_all(&dir)?;
         let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
         let (mut results, mut left) = (Vec::new(), Vec::new());
-        for &method in &methods {
+        for &method in methods {
             for seed in 0..args.seeds {
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
                 // still make the table, and the next sitting tries it again.
                 match run_one(task, method, seed, &demo, &dir, args) {
                     Ok(r) => results.push(r),
-                    Err(e) if held_lock(&e).is_some() => {
+                    Err(e) if e.held_lock().is_some() => {
                         if !args.quiet {
                             eprintln!(
                                 "reproduce: another process is training or evaluating it; left to it"
@@ -136,17 +122,17 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
             .flat_map(|m| (0..args.seeds).map(|seed| run_dir(&dir, *m, seed)))
             .filter(|d| d.join("metrics.jsonl").exists())
             .collect();
-        plot::run(&plot::PlotArgs::of(
-            run_dirs,
-            dir.join("learning-curves.png"),
+        plot::draw(&plot::Plot {
+            dirs: run_dirs,
+            png: dir.join("learning-curves.png"),
             // Dense for every env: the expert's training has no sparse column to plot.
-            false,
-            format!(
+            sparse: false,
+            title: Some(format!(
                 "{}: dense return during training (demonstration {demo_return:.1})",
                 task.env
-            ),
-        ))?;
-        rows.push(row(task, demo_return, &methods, &results));
+            )),
+        })?;
+        rows.push(row(task, demo_return, methods, &results));
         goals.push(goal_line(task, demo_return, &results));
         runs.extend(run_lines(task, &results));
     }
@@ -182,13 +168,13 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         );
     std::fs::write(args.out.join("table.md"), &table)?;
     println!("{table}");
-    anyhow::ensure!(
-        failures.is_empty(),
-        "{} run(s) failed; see {}",
-        failures.len(),
-        args.out.join("table.md").display()
-    );
-    Ok(())
+    ensure(failures.is_empty(), || {
+        format!(
+            "{} run(s) failed; see {}",
+            failures.len(),
+            args.out.join("table.md").display()
+        )
+    })
 }
 
 /// A titled bullet list under the tables, or nothing.
@@ -200,10 +186,11 @@ fn listed(title: &str, items: &[String]) -> String {
     format!("\n{title}:\n\n{}\n", bullets.join("\n"))
 }
 
-fn command_line(args: &ReproduceArgs) -> String {
+fn command_line(args: &Reproduction) -> String {
+    let methods: Vec<&str> = args.methods.iter().map(|m| m.name()).collect();
     let mut parts = vec![
         format!("--env {}", args.env),
-        format!("--methods {}", args.methods),
+        format!("--methods {}", methods.join(",")),
         format!("--seeds {}", args.seeds),
     ];
     if let Some(b) = args.budget {

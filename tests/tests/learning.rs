@@ -13,13 +13,8 @@
 //!   state and its log-ratio reward (`discriminator.absorbing`) stays near the demonstration
 //!   on most seeds.
 
-use std::process::Command;
-
 fn pofd(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_pofd"))
-        .args(args)
-        .output()
-        .expect("pofd runs");
+    let out = pofd_e2e::pofd().args(args).output().expect("pofd runs");
     assert!(
         out.status.success(),
         "pofd {args:?} failed: {}",

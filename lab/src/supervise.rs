@@ -2,15 +2,17 @@
 //! backoff when it crashes (but not forever when it fails right after starting), and
 //! stopped with SIGTERM, then SIGKILL after a grace period.
 
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
+use crate::error::{Result, Within, ensure};
 
 /// A supervised child: how to start it, and its restarts.
 pub struct Supervised {
     name: String,
+    program: PathBuf,
     args: Vec<String>,
     child: Option<Child>,
     started: Instant,
@@ -27,9 +29,11 @@ const QUICK_FAILURE: Duration = Duration::from_secs(5);
 const MAX_QUICK_FAILURES: u32 = 5;
 
 impl Supervised {
-    pub fn new(name: String, args: Vec<String>) -> Supervised {
+    /// `program args`, called `name` in what the supervisor says.
+    pub fn new(name: String, program: PathBuf, args: Vec<String>) -> Supervised {
         Supervised {
             name,
+            program,
             args,
             child: None,
             started: Instant::now(),
@@ -40,6 +44,7 @@ impl Supervised {
         }
     }
 
+    /// Its successful exit ends the run.
     pub fn finishing_the_run(mut self) -> Supervised {
         self.finishes_run = true;
         self
@@ -47,9 +52,10 @@ impl Supervised {
 }
 
 impl Supervised {
-    pub fn start(&mut self, quiet: bool) -> anyhow::Result<()> {
-        let exe = std::env::current_exe()?;
-        let mut cmd = Command::new(exe);
+    /// Starts it (its output is dropped unless it finishes the run; with `quiet`, its
+    /// errors too).
+    pub fn start(&mut self, quiet: bool) -> Result<()> {
+        let mut cmd = Command::new(&self.program);
         cmd.args(&self.args).stdin(Stdio::null());
         if !self.finishes_run {
             cmd.stdout(Stdio::null());
@@ -61,12 +67,13 @@ impl Supervised {
         }
         self.child = Some(
             cmd.spawn()
-                .with_context(|| format!("cannot start {}", self.name))?,
+                .within(|| format!("cannot start {}", self.name))?,
         );
         self.started = Instant::now();
         Ok(())
     }
 
+    /// Stops it: SIGTERM, then SIGKILL if it is still there after 10 s.
     pub fn terminate(&mut self) {
         if let Some(child) = &mut self.child {
             // SIGTERM first (graceful), then SIGKILL after a grace period.
@@ -88,6 +95,7 @@ impl Supervised {
     }
 }
 
+/// Why [`supervise`] returned.
 pub enum Outcome {
     Finished,
     Interrupted,
@@ -95,11 +103,7 @@ pub enum Outcome {
 
 /// Starts every child, restarts crashed ones with exponential backoff (0.5 s doubling to
 /// 10 s), and returns when the learner has finished or on Ctrl-C / SIGTERM.
-pub fn supervise(
-    children: &mut [Supervised],
-    stop: &AtomicBool,
-    quiet: bool,
-) -> anyhow::Result<Outcome> {
+pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) -> Result<Outcome> {
     loop {
         if stop.load(Ordering::Relaxed) {
             return Ok(Outcome::Interrupted);
@@ -119,11 +123,13 @@ pub fn supervise(
             }
             if c.started.elapsed() < QUICK_FAILURE {
                 c.quick_failures += 1;
-                anyhow::ensure!(
-                    c.quick_failures < MAX_QUICK_FAILURES,
-                    "{} failed {MAX_QUICK_FAILURES} times in a row right after starting ({status}); its error is above",
-                    c.name
-                );
+                ensure(c.quick_failures < MAX_QUICK_FAILURES, || {
+                    format!(
+                        "{} failed {MAX_QUICK_FAILURES} times in a row right after starting \
+                         ({status}); its error is above",
+                        c.name
+                    )
+                })?;
             } else {
                 c.quick_failures = 0;
             }

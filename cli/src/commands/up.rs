@@ -2,8 +2,6 @@
 //! actors as processes of this same binary, supervises them (restarts with backoff, clean
 //! shutdown on Ctrl-C, no orphans) and imports the preset's demonstration into the store.
 
-mod supervise;
-
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -13,11 +11,11 @@ use pofd_learner::run::owner;
 use pofd_proto::auth::read_token_file;
 use pofd_transport::shm;
 
-use crate::config::{ConfigArgs, load_demos, resolve_config};
+use crate::config::{ConfigArgs, resolve_config};
 use crate::signals::shutdown_flag;
 use pofd_demo_store::blocking::BlockingClient;
+use pofd_lab::supervise::{Outcome, Supervised, supervise};
 use pofd_learner::config::DemoSource;
-use supervise::{Outcome, Supervised, supervise};
 
 #[derive(clap::Args, Clone)]
 pub struct UpArgs {
@@ -103,7 +101,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     }
     let mut config = resolve_config(&config_args)?;
     config.clone().check()?;
-    let demos = load_demos(&config, None)?;
+    let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;
     let base = config_args
         .preset
@@ -141,6 +139,8 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         Some(f) => flags(&[(name, f.display().to_string())]),
         None => vec![],
     };
+    // Every child is a process of this same binary.
+    let exe = std::env::current_exe().context("cannot find this program's path")?;
     let store_url = match &args.store {
         Some(url) => url.clone(),
         None => {
@@ -148,6 +148,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             let data = out.join("store");
             let mut store = Supervised::new(
                 "demo store".into(),
+                exe.clone(),
                 [
                     vec!["demo-store".to_string()],
                     flags(&[
@@ -164,7 +165,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         }
     };
     let stop = shutdown_flag(false);
-    let result = (|| {
+    let result = (|| -> anyhow::Result<Outcome> {
         // The preset's demonstration goes into the store (idempotent: the same content keeps
         // its id), and the learner reads it from there.
         if let Some(demo) = &demos {
@@ -211,7 +212,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             store_token_flag("store-token-file"),
         ]
         .concat();
-        children.push(Supervised::new("learner".into(), learner).finishing_the_run());
+        children.push(Supervised::new("learner".into(), exe.clone(), learner).finishing_the_run());
         for i in 0..n {
             let actor = [
                 vec!["actor".to_string()],
@@ -223,7 +224,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
                 vec!["--supervised".into()],
             ]
             .concat();
-            children.push(Supervised::new(format!("actor {i}"), actor));
+            children.push(Supervised::new(format!("actor {i}"), exe.clone(), actor));
         }
         if !args.quiet {
             eprintln!(
@@ -234,7 +235,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
                 out.display()
             );
         }
-        supervise(&mut children, &stop, args.quiet)
+        Ok(supervise(&mut children, &stop, args.quiet)?)
     })();
     // Actors first, the store last: the learner's final checkpoint goes to it.
     for c in children.iter_mut().rev() {

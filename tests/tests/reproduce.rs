@@ -17,7 +17,7 @@ fn reproduce_with_budget(out: &str, methods: &str, budget: &str) -> Command {
 }
 
 fn reproduce_saying_what_it_does(out: &str, methods: &str, budget: &str) -> Command {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_pofd"));
+    let mut cmd = pofd_e2e::pofd();
     cmd.args([
         "reproduce",
         "--env",
@@ -303,8 +303,8 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     );
 
     let bad = reproduce(out, "pofd,dqfd").output().unwrap();
-    assert_eq!(bad.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("unknown method `dqfd`"));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("invalid value 'dqfd' for '--methods"));
     std::fs::remove_dir_all(&dir).ok();
 }
 

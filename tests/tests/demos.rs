@@ -1,14 +1,9 @@
 //! `pofd demos` and `pofd checkpoints` against a real `pofd demo-store` process.
 
-mod common;
-
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn pofd(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pofd"))
-        .args(args)
-        .output()
-        .expect("pofd runs")
+    pofd_e2e::pofd().args(args).output().expect("pofd runs")
 }
 
 fn text(b: &[u8]) -> String {
@@ -59,7 +54,7 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
     std::fs::create_dir_all(&dir).unwrap();
     let token = dir.join("token");
     std::fs::write(&token, "t0ken\n").unwrap();
-    let (mut server, store) = common::spawn_store(
+    let (mut server, store) = pofd_e2e::spawn_store(
         &dir.join("data"),
         &["--token-file", token.to_str().unwrap()],
     );

@@ -1,10 +1,9 @@
 //! Table 1 as typed data: each env's sparse reward, presets, demonstration band and the
 //! paper's numbers; the methods compared.
 
-use pofd_learner::TrainConfig;
-
-use crate::presets;
 use pofd_actor::record::ReturnBand;
+
+use crate::error::{Error, Result};
 
 /// One row of the paper's Table 1 and how this project reproduces it.
 pub(super) struct Task {
@@ -164,8 +163,10 @@ pub(super) const TASKS: [Task; 8] = [
     },
 ];
 
+/// A column of the table: how one run trains.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Method {
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Method {
     /// Dense-reward training to the budget: the paper's expert column.
     Expert,
     PpoSparse,
@@ -174,14 +175,14 @@ pub(super) enum Method {
 }
 
 impl Method {
-    pub(super) const ALL: [Method; 4] = [
+    pub const ALL: [Method; 4] = [
         Method::Expert,
         Method::PpoSparse,
         Method::Gail,
         Method::Pofd,
     ];
 
-    pub(super) fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Method::Expert => "expert",
             Method::PpoSparse => "ppo-sparse",
@@ -189,20 +190,9 @@ impl Method {
             Method::Pofd => "pofd",
         }
     }
-
-    pub(super) fn parse(s: &str) -> anyhow::Result<Method> {
-        Method::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--methods: unknown method `{s}`; valid: expert, ppo-sparse, gail, pofd"
-                )
-            })
-    }
 }
 
-pub(super) fn select_tasks(spec: &str) -> anyhow::Result<Vec<&'static Task>> {
+pub(super) fn select_tasks(spec: &str) -> Result<Vec<&'static Task>> {
     if spec == "all" {
         return Ok(TASKS.iter().collect());
     }
@@ -213,15 +203,11 @@ pub(super) fn select_tasks(spec: &str) -> anyhow::Result<Vec<&'static Task>> {
                 .find(|t| t.key == name || t.env == name)
                 .ok_or_else(|| {
                     let known: Vec<&str> = TASKS.iter().map(|t| t.key).collect();
-                    anyhow::anyhow!(
+                    Error::Invalid(format!(
                         "--env `{name}`: no reproduction task for it yet; available: {}, all",
                         known.join(", ")
-                    )
+                    ))
                 })
         })
         .collect()
-}
-
-pub(super) fn preset_config(name: &str) -> anyhow::Result<TrainConfig> {
-    Ok(TrainConfig::from_toml(presets::preset(name)?)?)
 }
