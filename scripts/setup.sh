@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what pofd needs on a fresh Debian 12 machine with a Rust toolchain, skipping what
-# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev) and libclang (bindgen), and
-# cargo-nextest for the tests. Safe to run again.
+# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev) and libclang (bindgen),
+# cargo-nextest for the tests, and the Python packages the tests check pofd's files with.
+# Safe to run again.
 set -euo pipefail
 
 packages=(libmujoco-dev libclang-dev pkg-config)
@@ -25,4 +26,17 @@ esac
 if ! cargo nextest --version >/dev/null 2>&1; then
     echo "setup: installing cargo-nextest"
     cargo install --locked cargo-nextest
+fi
+
+# Python packages the tests read pofd's outputs with, as users would: TensorBoard's event
+# reader (the run's event files) and onnxruntime (an exported policy).
+python_packages=(tensorboard==2.22.0 onnxruntime==1.32.0 numpy==2.4.6)
+python_missing=()
+for p in "${python_packages[@]}"; do
+    name=${p%%==*}
+    python3 -c "import $name" 2>/dev/null || python_missing+=("$p")
+done
+if [ ${#python_missing[@]} -gt 0 ]; then
+    echo "setup: installing ${python_missing[*]} from PyPI"
+    python3 -m pip install -q --disable-pip-version-check "${python_missing[@]}"
 fi

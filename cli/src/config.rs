@@ -12,7 +12,8 @@ use pofd_learner::presets;
 /// The flags that make a training configuration (shared by train, expert, learner, actor, up).
 #[derive(clap::Args, Clone)]
 pub struct ConfigArgs {
-    /// A preset embedded in the binary (`pofd presets` lists them).
+    /// A preset embedded in the binary (`pofd presets` lists them); `none`: the defaults
+    /// alone (without a preset or a config file, --env trains with its tuned preset).
     #[arg(long)]
     pub preset: Option<String>,
     /// A TOML config file (same keys as the presets); applied after the preset.
@@ -59,6 +60,9 @@ pub struct ConfigArgs {
     checkpoint_every: Option<usize>,
 }
 
+/// `--preset none`: the defaults alone, not the env's tuned preset.
+pub const NO_PRESET: &str = "none";
+
 impl ConfigArgs {
     /// Neither a preset, a config file nor an env: the defaults alone.
     pub fn names_nothing(&self) -> bool {
@@ -66,9 +70,30 @@ impl ConfigArgs {
     }
 }
 
-/// Defaults, then the preset, then the config file, then the flags.
-pub fn resolve_config(args: &ConfigArgs) -> anyhow::Result<TrainConfig> {
-    let mut config = presets::layered(args.preset.as_deref(), args.config.as_deref())?;
+/// Defaults, then the preset, then the config file, then the flags. With neither a preset nor
+/// a config file, the env's tuned preset for what the flags ask (its sparse-reward one for
+/// pofd, gail, demonstrations or a sparse reward, else its dense one), as rl-baselines3-zoo
+/// does, said in one line unless `quiet`; `--preset none` is the defaults alone.
+pub fn resolve_config(args: &ConfigArgs, quiet: bool) -> anyhow::Result<TrainConfig> {
+    let preset = match (args.preset.as_deref(), &args.config, &args.env) {
+        (Some(NO_PRESET), _, _) => None,
+        (Some(name), _, _) => Some(name),
+        (None, None, Some(env)) => {
+            let sparse = args.sparse.is_some()
+                || args.demos.is_some()
+                || matches!(args.algo, Some(Algo::Pofd | Algo::Gail));
+            let tuned = presets::tuned_for(env, sparse);
+            if let (Some(name), false) = (tuned, quiet) {
+                eprintln!(
+                    "pofd: no preset named: {env} trains with the `{name}` preset's settings \
+                     (flags override them; --preset {NO_PRESET}: the defaults alone)"
+                );
+            }
+            tuned
+        }
+        (None, _, _) => None,
+    };
+    let mut config = presets::layered(preset, args.config.as_deref())?;
     if let Some(env) = &args.env {
         config.env = env.clone();
     }

@@ -19,7 +19,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use commands::{
-    actor, envs, eval, learner, plot, policy, presets, record, reproduce, store, train, up,
+    actor, envs, eval, export, learner, plot, policy, presets, record, reproduce, store, train, up,
 };
 
 #[derive(Parser)]
@@ -62,6 +62,8 @@ enum Command {
     Actor(actor::ActorArgs),
     /// Evaluate a checkpoint's policy on fresh episodes.
     Eval(eval::EvalArgs),
+    /// A checkpoint's policy as an ONNX model (onnxruntime and others run it without pofd).
+    Export(export::ExportArgs),
     /// Learning curves from training directories, as a PNG.
     Plot(plot::PlotArgs),
     /// The paper's Table 1 on this project's envs: demonstrator, demonstration, every method
@@ -103,6 +105,7 @@ fn main() -> ExitCode {
         Command::Health(args) => policy::health(&args),
         Command::Actor(args) => actor::run(&args),
         Command::Eval(args) => eval::run(&args),
+        Command::Export(args) => export::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::DemoStore(args) => store::serve(&args),

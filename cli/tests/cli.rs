@@ -142,6 +142,8 @@ fn train_and_eval_round_trip_through_a_checkpoint() {
     // Its critic read the reward state: a run from it whose critic would not is refused.
     let branch = pofd(&[
         "train",
+        "--preset",
+        "none",
         "--env",
         "Hopper-v4",
         "--sparse",
@@ -447,7 +449,8 @@ fn a_run_started_from_another_runs_checkpoint_carries_on_its_steps_under_its_own
     let dir = std::env::temp_dir().join(format!("pofd-cli-from-{}", std::process::id()));
     let path = |name: &str| dir.join(name).to_str().unwrap().to_string();
     let train = |extra: &[&str]| {
-        let mut args = vec!["train", "--env", "CartPole-v1"];
+        // The defaults' 2048 steps an iteration, not the env's tuned preset.
+        let mut args = vec!["train", "--preset", "none", "--env", "CartPole-v1"];
         args.extend_from_slice(extra);
         pofd(&args)
     };

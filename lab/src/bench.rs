@@ -10,6 +10,7 @@ use pofd_actor::VecEnv;
 use pofd_actor::rollout::Rollout;
 use pofd_core::demo::Demonstration;
 use pofd_core::env::ActionSpec;
+use pofd_learner::run::EventFile;
 use pofd_learner::{IterationMetrics, Learner, TrainConfig};
 
 use crate::error::{Error, Result};
@@ -22,6 +23,8 @@ pub struct TrainTiming {
     pub rollout_s: f64,
     /// Seconds in the learner's updates.
     pub update_s: f64,
+    /// Seconds writing each iteration's TensorBoard event, as a run does.
+    pub events_s: f64,
     pub wall_s: f64,
 }
 
@@ -92,20 +95,28 @@ pub fn time_training(
         0,
     )?;
     let mut learner = Learner::new(params, demo)?;
+    let events_dir = std::env::temp_dir().join(format!("pofd-bench-events-{}", std::process::id()));
+    std::fs::create_dir_all(&events_dir)?;
+    let mut events = EventFile::open(&events_dir, None)?;
     iterate(&mut rollout, &mut learner)?;
     let start = Instant::now();
-    let (mut rollout_s, mut update_s) = (0.0, 0.0);
+    let (mut rollout_s, mut update_s, mut events_s) = (0.0, 0.0, 0.0);
     for _ in 0..iterations {
         let m = iterate(&mut rollout, &mut learner)?;
+        let t0 = Instant::now();
+        events.record(&m)?;
+        events_s += t0.elapsed().as_secs_f64();
         rollout_s += m.rollout_s;
         update_s += m.update_s;
     }
     let wall_s = start.elapsed().as_secs_f64();
+    std::fs::remove_dir_all(&events_dir)?;
     let steps = (config.rollout.steps * config.envs * iterations) as f64;
     Ok(TrainTiming {
         steps_per_s: steps / wall_s,
         rollout_s,
         update_s,
+        events_s,
         wall_s,
     })
 }

@@ -61,11 +61,17 @@ pub fn all() -> Result<Vec<(&'static str, TrainConfig)>, Error> {
         .collect()
 }
 
-/// The dense-reward PPO preset for an env, if there is one (what `pofd expert` starts from).
-pub fn dense_for(env: &str) -> Option<&'static str> {
+/// The preset tuned for `env`: its sparse-reward one (POfD) when `sparse`, else its dense
+/// PPO one (what `pofd expert` starts from), if it has one.
+pub fn tuned_for(env: &str, sparse: bool) -> Option<&'static str> {
     PRESETS.iter().find_map(|(name, text)| {
         let c = TrainConfig::from_toml(text).ok()?;
-        (c.env == env && c.sparse.is_none() && c.algo == Algo::Ppo).then_some(*name)
+        let fits = if sparse {
+            c.sparse.is_some()
+        } else {
+            c.sparse.is_none() && c.algo == Algo::Ppo
+        };
+        (c.env == env && fits).then_some(*name)
     })
 }
 
@@ -133,6 +139,14 @@ mod tests {
         assert_eq!((c.seed, c.rollout.steps), (7, 64));
         assert_eq!((c.env.as_str(), c.sparse), (base.env.as_str(), base.sparse));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn each_env_with_presets_has_a_tuned_dense_and_sparse_one() {
+        assert_eq!(tuned_for("CartPole-v1", false), Some("cartpole"));
+        assert_eq!(tuned_for("CartPole-v1", true), Some("cartpole-sparse"));
+        assert_eq!(tuned_for("Hopper-v4", true), Some("hopper-sparse"));
+        assert_eq!(tuned_for("Swimmer-v4", false), None);
     }
 
     #[test]

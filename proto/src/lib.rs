@@ -4,11 +4,13 @@
 //! - [`v1`]: the generated messages and services.
 //! - [`convert`]: core types to and from messages, and content hashes.
 //! - [`auth`]: bearer tokens (files, checks on the server, headers on the client).
+//! - [`onnx`]: a policy as an ONNX model (the messages of onnx.proto it needs).
 
 #![forbid(unsafe_code)]
 
 pub mod auth;
 pub mod convert;
+pub mod onnx;
 
 #[allow(clippy::all)]
 pub mod v1 {

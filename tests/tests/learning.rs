@@ -12,6 +12,7 @@
 //! - GAIL from that demonstration survives to 500 on -log D alone, and with the absorbing
 //!   state and its log-ratio reward (`discriminator.absorbing`) stays near the demonstration
 //!   on most seeds.
+//! - A run that names no preset trains with the env's tuned one.
 
 fn pofd(args: &[&str]) -> std::process::Output {
     let out = pofd_e2e::pofd().args(args).output().expect("pofd runs");
@@ -126,4 +127,49 @@ fn gail_survives_on_minus_log_d_and_imitates_the_demonstration_with_the_absorbin
     // Seeds 0-5 measured 38.4, 20.8, 68.1, 17.4, 109.8, 500: one in six still learns to last.
     let near = absorbing.iter().filter(|r| **r < 150.0).count();
     assert!(near >= 2, "absorbing state: {absorbing:?}");
+}
+
+/// A new user's first run names the env, the algorithm, the sparse reward and a
+/// demonstration file, but no preset: it trains with the env's tuned sparse preset (the
+/// defaults alone reached 160 and 200 on two seeds where the preset reaches 500), so its
+/// configuration is the preset's with those flags, and `--preset none` is the defaults.
+#[test]
+fn a_run_without_a_preset_takes_the_env_s_tuned_one() {
+    let dir = std::env::temp_dir().join(format!("pofd-no-preset-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let demo = dir.join("my-demo.npz");
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz"),
+        &demo,
+    )
+    .unwrap();
+    let demo = demo.to_str().unwrap();
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.join(name);
+        let mut args = vec!["train", "--steps", "2048", "--demos", demo];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let o = pofd(&args);
+        let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+        (config, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let new_user = [
+        "--env",
+        "CartPole-v1",
+        "--algo",
+        "pofd",
+        "--sparse",
+        "survival:200",
+    ];
+    let (unnamed, said) = run("unnamed", &new_user);
+    let (named, _) = run("named", &["--preset", "cartpole-sparse"]);
+    assert_eq!(unnamed, named);
+    assert!(
+        said.contains("`cartpole-sparse` preset") && said.contains("--preset none"),
+        "{said}"
+    );
+    let (defaults, said) = run("defaults", &[&["--preset", "none"][..], &new_user].concat());
+    assert_ne!(defaults, named);
+    assert!(!said.contains("preset's settings"), "{said}");
+    std::fs::remove_dir_all(&dir).ok();
 }

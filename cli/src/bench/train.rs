@@ -86,8 +86,8 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
             base.env, base.envs, args.backend, args.iterations
         );
         println!(
-            "{:<15} {:>12} {:>8} {:>8} {:>8} {:>8} {:>8}",
-            "trainer", "env steps/s", "vs ppo", "total", "env", "infer", "update"
+            "{:<15} {:>12} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "trainer", "env steps/s", "vs ppo", "total", "env", "infer", "update", "events"
         );
     }
     let mut ppo_rate = None;
@@ -124,19 +124,21 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
             "env_us_per_step": per_step(env_s),
             "inference_us_per_step": per_step((t.rollout_s - env_s).max(0.0)),
             "update_us_per_step": per_step(t.update_s),
+            "events_us_per_step": per_step(t.events_s),
         });
         if args.json {
             println!("{row}");
         } else {
             println!(
-                "{:<15} {:>12.0} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1}",
+                "{:<15} {:>12.0} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.3}",
                 algo,
                 t.steps_per_s,
                 ratio.map_or_else(|| "-".into(), |r| format!("{r:.3}")),
                 per_step(t.wall_s),
                 per_step(env_s),
                 per_step((t.rollout_s - env_s).max(0.0)),
-                per_step(t.update_s)
+                per_step(t.update_s),
+                per_step(t.events_s)
             );
         }
     }

@@ -31,7 +31,7 @@ pub struct UpBenchArgs {
 }
 
 pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args.config)?;
+    let config = resolve_config(&args.config, false)?;
     config.clone().check()?;
     let exe = std::env::current_exe().context("cannot find this program's path")?;
     let spec = pofd_core::env::spec(&config.env)?;

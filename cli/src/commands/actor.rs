@@ -58,7 +58,7 @@ pub struct ActorArgs {
 }
 
 pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args.config)?;
+    let config = resolve_config(&args.config, false)?;
     let sparse = config.sparse_spec()?;
     config.clone().check()?;
     pofd_transport::check_run_id(&args.run)?;

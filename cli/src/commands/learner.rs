@@ -56,7 +56,7 @@ pub struct LearnerArgs {
 }
 
 pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args.config)?;
+    let config = resolve_config(&args.config, args.quiet)?;
     pofd_transport::check_run_id(&args.run)?;
     let stop = shutdown_flag(args.supervised);
     let store_token = args

@@ -4,6 +4,7 @@
 pub mod actor;
 pub mod envs;
 pub mod eval;
+pub mod export;
 pub mod learner;
 pub mod plot;
 pub mod policy;

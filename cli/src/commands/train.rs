@@ -31,7 +31,7 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&args.config)?;
+    let config = resolve_config(&args.config, args.quiet)?;
     let start = start_of(args);
     train(&config, &args.out, args.quiet, None, start)?;
     Ok(())
@@ -66,13 +66,13 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
         args.stop_at_return.is_finite(),
         "--stop-at-return must be a number"
     );
-    let mut config = resolve_config(&args.train.config)?;
+    let mut config = resolve_config(&args.train.config, args.train.quiet)?;
     if args.train.config.preset.is_none()
-        && let Some(name) = presets::dense_for(&config.env)
+        && let Some(name) = presets::tuned_for(&config.env, false)
     {
         let mut with_preset = args.train.config.clone();
         with_preset.preset = Some(name.to_string());
-        config = resolve_config(&with_preset)?;
+        config = resolve_config(&with_preset, true)?;
     }
     anyhow::ensure!(
         config.sparse.is_none() && config.algo == Algo::Ppo,

@@ -99,7 +99,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     if config_args.names_nothing() {
         config_args.preset = Some(DEFAULT_PRESET.into());
     }
-    let mut config = resolve_config(&config_args)?;
+    let mut config = resolve_config(&config_args, args.quiet)?;
     config.clone().check()?;
     let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;

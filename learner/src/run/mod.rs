@@ -4,7 +4,8 @@
 //! in-process channels and `pofd learner` shared memory and gRPC; nothing else differs.
 //!
 //! Files of a run directory: `config.toml` (the resolved configuration), `metrics.jsonl`
-//! (one [`IterationMetrics`] row per iteration), `latest.ckpt` (every
+//! (one [`IterationMetrics`] row per iteration), `events.out.tfevents.*` (the same numbers
+//! for TensorBoard, [`events`]), `latest.ckpt` (every
 //! [`Cadence::every`] iterations and at the end; what a resumed run continues from),
 //! `best.ckpt`, `final.ckpt` (when the run is over), `run-id` (a distributed run's id),
 //! `run.lock`, and `iter-NNNNNN.ckpt` when `checkpoint_every` is set and no store keeps the
@@ -12,6 +13,7 @@
 
 mod best;
 mod dir;
+pub mod events;
 mod progress;
 
 use std::path::Path;
@@ -21,6 +23,7 @@ use pofd_core::policy::weights::PolicyWeights;
 
 pub use best::Best;
 pub use dir::{RunDir, check_owner, owner};
+pub use events::EventFile;
 pub use progress::{Progress, STOP_WINDOW, fmt_return};
 
 use crate::checkpoint::Checkpoint;
@@ -199,6 +202,7 @@ impl Run {
             options.stop_at_return,
             learner.env_steps(),
             resumed.is_some(),
+            EventFile::open(dir.path(), resumed.is_some().then(|| learner.env_steps()))?,
         )?;
         let best = match resumed {
             Some(_) => Best::open(dir.path()),

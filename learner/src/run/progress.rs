@@ -1,10 +1,12 @@
 //! What a run reports as it goes: a row per iteration in `DIR/metrics.jsonl` (with the
-//! wall-clock rate), the progress line on stderr, and the stop return of `pofd expert`.
+//! wall-clock rate) and the same numbers in its TensorBoard event file, the progress line on
+//! stderr, and the stop return of `pofd expert`.
 
 use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
 
+use super::events::EventFile;
 use crate::checkpoint::Checkpoint;
 use crate::{Error, IterationMetrics, Learner};
 
@@ -20,6 +22,7 @@ pub fn fmt_return(x: Option<f64>) -> String {
 
 pub struct Progress {
     metrics: std::fs::File,
+    events: EventFile,
     total: u64,
     quiet: bool,
     tty: bool,
@@ -47,6 +50,7 @@ impl Progress {
         stop_at_return: Option<f64>,
         start_steps: u64,
         append: bool,
+        events: EventFile,
     ) -> Result<Progress, Error> {
         let metrics = std::fs::OpenOptions::new()
             .create(true)
@@ -61,6 +65,7 @@ impl Progress {
             })?;
         Ok(Progress {
             metrics,
+            events,
             total,
             quiet,
             tty: std::io::stderr().is_terminal() && !quiet,
@@ -100,6 +105,7 @@ impl Progress {
             what: "cannot append to".into(),
             reason: e.to_string(),
         })?;
+        self.events.record(&m)?;
         let overall =
             (m.env_steps - self.first_steps) as f64 / self.started.elapsed().as_secs_f64();
         let mut line = format!(
