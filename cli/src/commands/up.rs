@@ -3,10 +3,11 @@
 //! shutdown on Ctrl-C, no orphans) and imports the preset's demonstration into the store.
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
+use pofd_learner::TrainConfig;
 use pofd_learner::run::owner;
 use pofd_proto::auth::read_token_file;
 use pofd_transport::shm;
@@ -103,66 +104,19 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     config.clone().check()?;
     let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;
-    let base = config_args
-        .preset
-        .clone()
-        .unwrap_or_else(|| config.env.to_lowercase().replace(['.', '_'], "-"));
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)?
-        .as_secs();
-    // Without --run, an --out that holds a run names it: the same command carries it on.
-    let held = match (&args.run, &args.out) {
-        (None, Some(out)) => owner(out)?,
-        _ => None,
-    };
-    let run = args
-        .run
-        .clone()
-        .or(held)
-        .unwrap_or_else(|| format!("{base}-{stamp}"));
-    pofd_transport::check_run_id(&run)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
-    // Before the store starts: the learner would refuse it too, but after a child had run.
-    pofd_learner::run::check_owner(&out, &run)?;
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (run, out) = run_and_dir(args, &config_args, &config)?;
     let policy_addr = fixed_port(args.policy_listen)?;
-    let mut children = Vec::new();
     let store_token = args
         .store_token_file
         .as_deref()
         .map(read_token_file)
         .transpose()?;
-    let store_token_flag = |name: &str| match &args.store_token_file {
-        Some(f) => flags(&[(name, f.display().to_string())]),
-        None => vec![],
-    };
     // Every child is a process of this same binary.
     let exe = std::env::current_exe().context("cannot find this program's path")?;
+    let mut children = Vec::new();
     let store_url = match &args.store {
         Some(url) => url.clone(),
-        None => {
-            let addr = fixed_port(args.store_listen)?;
-            let data = out.join("store");
-            let mut store = Supervised::new(
-                "demo store".into(),
-                exe.clone(),
-                [
-                    vec!["demo-store".to_string()],
-                    flags(&[
-                        ("listen", addr.to_string()),
-                        ("data", data.display().to_string()),
-                    ]),
-                    store_token_flag("token-file"),
-                ]
-                .concat(),
-            );
-            store.start(args.quiet)?;
-            children.push(store);
-            format!("http://{addr}")
-        }
+        None => start_store(args, &out, &exe, &mut children)?,
     };
     let stop = shutdown_flag(false);
     let result = (|| -> anyhow::Result<Outcome> {
@@ -191,27 +145,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             ("config", config_path.display().to_string()),
             ("max-lag", args.max_lag.to_string()),
         ]);
-        let learner = [
-            vec!["learner".to_string()],
-            common.clone(),
-            flags(&[
-                ("out", out.display().to_string()),
-                ("store", store_url.clone()),
-                ("listen", policy_addr.to_string()),
-            ]),
-            vec!["--supervised".into()],
-            if args.quiet {
-                vec!["--quiet".into()]
-            } else {
-                vec![]
-            },
-            match &args.actor_token_file {
-                Some(f) => flags(&[("actor-token-file", f.display().to_string())]),
-                None => vec![],
-            },
-            store_token_flag("store-token-file"),
-        ]
-        .concat();
+        let learner = learner_args(args, &common, &out, &store_url, policy_addr);
         children.push(Supervised::new("learner".into(), exe.clone(), learner).finishing_the_run());
         for i in 0..n {
             let actor = [
@@ -253,5 +187,103 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags (--steps may change)",
             out.display()
         ),
+    }
+}
+
+/// The run's id and directory: --run, else the run an existing --out holds (so the same
+/// command carries it on), else the preset or env name and the start time; the directory
+/// is --out, else runs/RUN. Refused before anything starts when the directory is another
+/// run's.
+fn run_and_dir(
+    args: &UpArgs,
+    config_args: &ConfigArgs,
+    config: &TrainConfig,
+) -> anyhow::Result<(String, PathBuf)> {
+    let held = match (&args.run, &args.out) {
+        (None, Some(out)) => owner(out)?,
+        _ => None,
+    };
+    let run = match args.run.clone().or(held) {
+        Some(run) => run,
+        None => {
+            let base = config_args
+                .preset
+                .clone()
+                .unwrap_or_else(|| config.env.to_lowercase().replace(['.', '_'], "-"));
+            let stamp = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)?
+                .as_secs();
+            format!("{base}-{stamp}")
+        }
+    };
+    pofd_transport::check_run_id(&run)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&run));
+    pofd_learner::run::check_owner(&out, &run)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    Ok((run, out))
+}
+
+/// Starts the run's own demo store (its data in DIR/store); returns its URL.
+fn start_store(
+    args: &UpArgs,
+    out: &Path,
+    exe: &Path,
+    children: &mut Vec<Supervised>,
+) -> anyhow::Result<String> {
+    let addr = fixed_port(args.store_listen)?;
+    let mut store = Supervised::new(
+        "demo store".into(),
+        exe.to_path_buf(),
+        [
+            vec!["demo-store".to_string()],
+            flags(&[
+                ("listen", addr.to_string()),
+                ("data", out.join("store").display().to_string()),
+            ]),
+            token_flag("token-file", &args.store_token_file),
+        ]
+        .concat(),
+    );
+    store.start(args.quiet)?;
+    children.push(store);
+    Ok(format!("http://{addr}"))
+}
+
+/// The learner's command line.
+fn learner_args(
+    args: &UpArgs,
+    common: &[String],
+    out: &Path,
+    store_url: &str,
+    policy_addr: SocketAddr,
+) -> Vec<String> {
+    [
+        vec!["learner".to_string()],
+        common.to_vec(),
+        flags(&[
+            ("out", out.display().to_string()),
+            ("store", store_url.to_string()),
+            ("listen", policy_addr.to_string()),
+        ]),
+        vec!["--supervised".into()],
+        if args.quiet {
+            vec!["--quiet".into()]
+        } else {
+            vec![]
+        },
+        token_flag("actor-token-file", &args.actor_token_file),
+        token_flag("store-token-file", &args.store_token_file),
+    ]
+    .concat()
+}
+
+/// `--NAME FILE` when a token file is given.
+fn token_flag(name: &str, file: &Option<PathBuf>) -> Vec<String> {
+    match file {
+        Some(f) => flags(&[(name, f.display().to_string())]),
+        None => vec![],
     }
 }
