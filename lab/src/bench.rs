@@ -81,44 +81,70 @@ fn iterate(rollout: &mut Rollout, learner: &mut Learner) -> Result<IterationMetr
     Ok(m)
 }
 
-/// `iterations` iterations of `config` after one untimed warm-up iteration.
-pub fn time_training(
-    config: &TrainConfig,
-    demo: Option<&Demonstration>,
-    iterations: usize,
-) -> Result<TrainTiming> {
-    let params = config.clone().check()?;
-    let sparse = config.sparse_spec()?;
-    let mut rollout = Rollout::new(
-        VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
-        0,
-        0,
-    )?;
-    let mut learner = Learner::new(params, demo)?;
-    let events_dir = std::env::temp_dir().join(format!("pofd-bench-events-{}", std::process::id()));
-    std::fs::create_dir_all(&events_dir)?;
-    let mut events = EventFile::open(&events_dir, None)?;
-    iterate(&mut rollout, &mut learner)?;
-    let start = Instant::now();
-    let (mut rollout_s, mut update_s, mut events_s) = (0.0, 0.0, 0.0);
-    for _ in 0..iterations {
-        let m = iterate(&mut rollout, &mut learner)?;
-        let t0 = Instant::now();
-        events.record(&m)?;
-        events_s += t0.elapsed().as_secs_f64();
-        rollout_s += m.rollout_s;
-        update_s += m.update_s;
+/// A trainer kept between rounds of timing (warmed up by one untimed iteration), so the
+/// rows of a benchmark can be interleaved: each round times every trainer once.
+pub struct TimedTrainer {
+    rollout: Rollout,
+    learner: Learner,
+    events: EventFile,
+    events_dir: std::path::PathBuf,
+}
+
+impl TimedTrainer {
+    /// `config` (its budget must hold the warm-up and every timed iteration).
+    pub fn new(config: &TrainConfig, demo: Option<&Demonstration>) -> Result<TimedTrainer> {
+        let params = config.clone().check()?;
+        let sparse = config.sparse_spec()?;
+        let mut rollout = Rollout::new(
+            VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
+            0,
+            0,
+        )?;
+        let mut learner = Learner::new(params, demo)?;
+        let events_dir = std::env::temp_dir().join(format!(
+            "pofd-bench-events-{}-{}",
+            std::process::id(),
+            config.algo
+        ));
+        std::fs::create_dir_all(&events_dir)?;
+        let events = EventFile::open(&events_dir, None)?;
+        iterate(&mut rollout, &mut learner)?;
+        Ok(TimedTrainer {
+            rollout,
+            learner,
+            events,
+            events_dir,
+        })
     }
-    let wall_s = start.elapsed().as_secs_f64();
-    std::fs::remove_dir_all(&events_dir)?;
-    let steps = (config.rollout.steps * config.envs * iterations) as f64;
-    Ok(TrainTiming {
-        steps_per_s: steps / wall_s,
-        rollout_s,
-        update_s,
-        events_s,
-        wall_s,
-    })
+
+    /// `iterations` more iterations, each writing its TensorBoard event as a run does.
+    pub fn time(&mut self, iterations: usize) -> Result<TrainTiming> {
+        let start = Instant::now();
+        let (mut rollout_s, mut update_s, mut events_s) = (0.0, 0.0, 0.0);
+        for _ in 0..iterations {
+            let m = iterate(&mut self.rollout, &mut self.learner)?;
+            let t0 = Instant::now();
+            self.events.record(&m)?;
+            events_s += t0.elapsed().as_secs_f64();
+            rollout_s += m.rollout_s;
+            update_s += m.update_s;
+        }
+        let wall_s = start.elapsed().as_secs_f64();
+        let steps = (self.learner.params().batch * iterations) as f64;
+        Ok(TrainTiming {
+            steps_per_s: steps / wall_s,
+            rollout_s,
+            update_s,
+            events_s,
+            wall_s,
+        })
+    }
+}
+
+impl Drop for TimedTrainer {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.events_dir);
+    }
 }
 
 /// Seconds the config's envs alone take for `iterations` batches of random actions (the

@@ -27,6 +27,14 @@ pub struct Intake {
     pub lost: u64,
 }
 
+impl Intake {
+    /// The share of the chunks that arrived whole and of this run that were too old to
+    /// train on: steps the actors simulated for nothing.
+    pub fn stale_fraction(&self) -> f64 {
+        self.stale as f64 / (self.accepted + self.stale).max(1) as f64
+    }
+}
+
 /// Turns arriving bytes into batches for one run.
 pub struct Gatherer {
     run_id: String,

@@ -110,4 +110,5 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
     assert_eq!(learner.iteration(), 2);
     assert_eq!((intake.stale, intake.accepted), (1, 2));
+    assert!((intake.stale_fraction() - 1.0 / 3.0).abs() < 1e-12);
 }

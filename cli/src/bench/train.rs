@@ -2,7 +2,8 @@
 //! step by part) and `pofd bench backends` (the hand-written policy paths against burn).
 
 use pofd_core::Backend;
-use pofd_lab::bench::{env_seconds, random_demo, time_training};
+use pofd_core::stats::median;
+use pofd_lab::bench::{TimedTrainer, TrainTiming, env_seconds, random_demo};
 use pofd_learner::config::Algo;
 use pofd_learner::presets;
 
@@ -19,9 +20,12 @@ pub struct TrainBenchArgs {
     /// imitation's discriminator settings: 32x32, 4 steps of 1024 + 1024 pairs).
     #[arg(long, value_enum, default_value = "ppo", value_delimiter = ',')]
     algos: Vec<Trainer>,
-    /// Iterations to time (after one untimed warm-up iteration).
+    /// Iterations each row times per round (after one untimed warm-up iteration).
     #[arg(long, default_value_t = 5)]
     iterations: usize,
+    /// Rounds: each times every row once, in turn; medians and spreads are over rounds.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// burn's backend.
     #[arg(long, value_enum, default_value = "flex")]
     backend: Backend,
@@ -62,8 +66,16 @@ pub struct BackendBenchArgs {
     reps: usize,
 }
 
+/// The median of `xs` and their lowest and highest.
+fn spread(xs: &[f64]) -> (f64, f64, f64) {
+    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    (median(xs.to_vec()), lo, hi)
+}
+
 pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
+    anyhow::ensure!(args.rounds > 0, "--rounds must be at least 1");
     let mut base = presets::layered(args.preset.as_deref(), None)?;
     if let Some(env) = &args.env {
         base.env = env.clone();
@@ -71,28 +83,14 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let name = args.preset.clone().unwrap_or_else(|| "defaults".into());
     base.backend = args.backend;
     let batch = base.rollout.steps * base.envs;
-    base.steps = (batch * (args.iterations + 1)) as u64;
+    base.steps = (batch * (1 + args.rounds * args.iterations)) as u64;
     let steps = (batch * args.iterations) as f64;
     let demo = match pofd_lab::demos::load(&base, None)? {
         Some(d) => d,
         None => random_demo(&base.env)?,
     };
-    // The env alone, same env count and steps, random actions.
-    let env_s = env_seconds(&base, args.iterations)?;
-    let per_step = |s: f64| 1e6 * s / steps;
-    if !args.json {
-        println!(
-            "{name} ({}, {} envs, {} backend), {} iterations of {batch} steps; per env step in us:",
-            base.env, base.envs, args.backend, args.iterations
-        );
-        println!(
-            "{:<15} {:>12} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
-            "trainer", "env steps/s", "vs ppo", "total", "env", "infer", "update", "events"
-        );
-    }
-    let mut ppo_rate = None;
+    let mut trainers = Vec::new();
     for &trainer in &args.algos {
-        let algo = trainer.name();
         let mut config = base.clone();
         config.algo = match trainer {
             Trainer::Ppo => Algo::Ppo,
@@ -104,45 +102,91 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
             config.discriminator.steps = 4;
             config.discriminator.minibatch = 2048;
         }
-        let uses_demo = config.needs_demos();
-        let t = time_training(&config, uses_demo.then_some(&demo), args.iterations)?;
-        if config.algo == Algo::Ppo {
-            ppo_rate.get_or_insert(t.steps_per_s);
+        let demo = config.needs_demos().then_some(&demo);
+        trainers.push((trainer, TimedTrainer::new(&config, demo)?));
+    }
+    // Rounds of every row in turn, the env alone (same env count and steps, random actions)
+    // among them, so a busy moment of the machine lands on all rows of a round alike.
+    let mut env_s = Vec::new();
+    let mut timings: Vec<Vec<TrainTiming>> = vec![Vec::new(); trainers.len()];
+    for _ in 0..args.rounds {
+        env_s.push(env_seconds(&base, args.iterations)?);
+        for ((_, trainer), times) in trainers.iter_mut().zip(&mut timings) {
+            times.push(trainer.time(args.iterations)?);
         }
-        let ratio = ppo_rate.map(|p| t.steps_per_s / p);
-        let row = serde_json::json!({
-            "preset": name,
-            "trainer": algo,
-            "env": base.env,
-            "backend": args.backend.to_string(),
-            "envs": base.envs,
-            "batch": batch,
-            "iterations": args.iterations,
-            "steps_per_s": t.steps_per_s,
-            "ratio_to_ppo": ratio,
-            "us_per_step": per_step(t.wall_s),
-            "env_us_per_step": per_step(env_s),
-            "inference_us_per_step": per_step((t.rollout_s - env_s).max(0.0)),
-            "update_us_per_step": per_step(t.update_s),
-            "events_us_per_step": per_step(t.events_s),
+    }
+    let per_step = |s: f64| 1e6 * s / steps;
+    let env_us = per_step(median(env_s));
+    // Each round's rate over the same round's ppo rate (the first ppo row).
+    let ppo = args.algos.iter().position(|t| matches!(t, Trainer::Ppo));
+    if !args.json {
+        println!(
+            "{name} ({}, {} envs, {} backend), {} rounds of {} iterations of {batch} steps, \
+             rows interleaved; medians (lowest-highest); per env step in us:",
+            base.env, base.envs, args.backend, args.rounds, args.iterations
+        );
+        println!(
+            "{:<15} {:>20} {:>20} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "trainer", "env steps/s", "vs ppo", "total", "env", "infer", "update", "events"
+        );
+    }
+    let mut unsteady = Vec::new();
+    for ((trainer, _), times) in trainers.iter().zip(&timings) {
+        let rates: Vec<f64> = times.iter().map(|t| t.steps_per_s).collect();
+        let (rate, rate_lo, rate_hi) = spread(&rates);
+        let ratio = ppo.map(|p| {
+            let r: Vec<f64> = times
+                .iter()
+                .zip(&timings[p])
+                .map(|(t, b)| t.steps_per_s / b.steps_per_s)
+                .collect();
+            spread(&r)
         });
+        if let Some((r, lo, hi)) = ratio
+            && (hi - lo) > 0.05 * r
+        {
+            unsteady.push(trainer.name());
+        }
+        let part = |f: fn(&TrainTiming) -> f64| per_step(median(times.iter().map(f).collect()));
+        let (total, update, events) = (
+            part(|t| t.wall_s),
+            part(|t| t.update_s),
+            part(|t| t.events_s),
+        );
+        let infer = (part(|t| t.rollout_s) - env_us).max(0.0);
         if args.json {
+            let row = serde_json::json!({
+                "preset": name, "trainer": trainer.name(), "env": base.env,
+                "backend": args.backend.to_string(), "envs": base.envs, "batch": batch,
+                "iterations": args.iterations, "rounds": args.rounds,
+                "steps_per_s": rate, "steps_per_s_min": rate_lo, "steps_per_s_max": rate_hi,
+                "ratio_to_ppo": ratio.map(|r| r.0), "ratio_to_ppo_min": ratio.map(|r| r.1),
+                "ratio_to_ppo_max": ratio.map(|r| r.2), "us_per_step": total,
+                "env_us_per_step": env_us, "inference_us_per_step": infer,
+                "update_us_per_step": update, "events_us_per_step": events,
+            });
             println!("{row}");
         } else {
             println!(
-                "{:<15} {:>12.0} {:>8} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.3}",
-                algo,
-                t.steps_per_s,
-                ratio.map_or_else(|| "-".into(), |r| format!("{r:.3}")),
-                per_step(t.wall_s),
-                per_step(env_s),
-                per_step((t.rollout_s - env_s).max(0.0)),
-                per_step(t.update_s),
-                per_step(t.events_s)
+                "{:<15} {:>20} {:>20} {total:>8.1} {env_us:>8.1} {infer:>8.1} {update:>8.1} \
+                 {events:>8.3}",
+                trainer.name(),
+                format!("{rate:.0} ({rate_lo:.0}-{rate_hi:.0})"),
+                ratio.map_or_else(
+                    || "-".into(),
+                    |(r, lo, hi)| format!("{r:.3} ({lo:.3}-{hi:.3})")
+                ),
             );
         }
     }
     if !args.json {
+        if !unsteady.is_empty() {
+            println!(
+                "the ratio of {} to ppo moved more than 5% between rounds: the machine was \
+                 busy; trust it only with more --rounds",
+                unsteady.join(", ")
+            );
+        }
         println!(
             "anchors (tools/anchors/README.md; compare only with peers run in the same sitting): \
              on 2026-12-20's AMD EPYC, Stable-Baselines3 PPO 1,553 and imitation GAIL 1,309 \

@@ -137,9 +137,11 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     if !args.quiet {
         let i = &finished.intake;
         eprintln!(
-            "learner: chunks accepted {}, stale {}, invalid {}, foreign {}, lost {}{}",
+            "learner: chunks accepted {}, stale {} ({:.1}% of the steps simulated, dropped), \
+             invalid {}, foreign {}, lost {}{}",
             i.accepted,
             i.stale,
+            100.0 * i.stale_fraction(),
             i.invalid,
             i.foreign,
             i.lost,
