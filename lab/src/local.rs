@@ -83,6 +83,8 @@ fn act(
         },
         rollout_steps: config.rollout.steps,
         max_lag: 0,
+        share: (0, 1),
+        chunks_per_update: 1,
     };
     runner::run(
         &mut rollout,

@@ -153,6 +153,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
                 common.clone(),
                 flags(&[
                     ("actor-id", i.to_string()),
+                    ("actor-count", n.to_string()),
                     ("actor-envs", per_actor.to_string()),
                 ]),
                 vec!["--supervised".into()],
