@@ -91,6 +91,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    signals::quiet_on_closed_stdout();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Envs(args) => envs::run(&args),
@@ -115,6 +116,10 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.downcast_ref::<signals::Stopped>().is_some() => {
+            eprintln!("pofd: {e}");
+            ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("pofd: error: {e:#}");
             ExitCode::FAILURE

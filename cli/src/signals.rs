@@ -1,4 +1,4 @@
-//! How pofd's commands notice that they should stop.
+//! How pofd's commands notice that they should stop, and how they say they did.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,4 +38,30 @@ pub fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
         });
     }
     flag
+}
+
+/// A command stopped on purpose (Ctrl-C, SIGTERM) before its end: `pofd` exits 130, as a
+/// shell reports a program that SIGINT ended, with this saying how to carry on.
+#[derive(Debug)]
+pub struct Stopped(pub String);
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Stopped {}
+
+/// Output to a pipe whose reader has gone (`pofd demos ls | head`): the process ends at once
+/// and quietly with 141, as a program that SIGPIPE ended, instead of a panic's backtrace.
+pub fn quiet_on_closed_stdout() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let message = info.payload_as_str().unwrap_or_default();
+        if message.contains("failed printing to stdout") && message.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        report(info);
+    }));
 }

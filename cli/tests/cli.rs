@@ -594,6 +594,7 @@ fn a_second_process_on_a_run_directory_in_use_is_refused_and_the_first_is_untouc
         "CartPole-v1",
         "--steps",
         "2048",
+        "--overwrite",
         "--out",
         out,
         "--quiet",
@@ -637,8 +638,33 @@ fn train_keeps_the_best_policy_and_a_new_run_drops_an_earlier_ones() {
         &dir,
         "[ppo]\nrollout_steps = 64\nminibatch = 64\nepochs = 1\n",
     );
-    let short = train("64", &["--config", &config]);
+    // A new run into the directory of another is refused unless told to replace it.
+    let refused = train("64", &["--config", &config]);
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(
+        stderr(&refused).contains("holds a run already") && best.exists(),
+        "{}",
+        stderr(&refused)
+    );
+    let short = train("64", &["--config", &config, "--overwrite"]);
     assert!(short.status.success(), "{}", stderr(&short));
     assert!(!best.exists(), "a best.ckpt from the earlier run");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `pofd presets | head -1`: once the reader of its output is gone, pofd ends quietly with
+/// 141 (as a program SIGPIPE ends) instead of a panic's backtrace.
+#[test]
+fn output_into_a_closed_pipe_ends_quietly() {
+    for args in [&["presets"][..], &["envs"]] {
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_pofd"))
+            .args(args)
+            .stdout(writer)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(141), "{args:?}: {}", stderr(&out));
+        assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
+    }
 }

@@ -167,11 +167,9 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
     kill(up.id(), "INT");
     let out = up.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        !out.status.success(),
-        "an interrupted run is not a finished one"
-    );
-    assert!(err.contains("interrupted"), "{err}");
+    // An interrupted run is not a finished one: 130, as a shell reports a SIGINT.
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("stopped; the run resumes"), "{err}");
     for p in pids {
         assert!(!alive(p), "child {p} outlived pofd up");
     }

@@ -14,7 +14,7 @@ use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{grpc, shm};
 
 use crate::config::{ConfigArgs, resolve_config};
-use crate::signals::shutdown_flag;
+use crate::signals::{Stopped, shutdown_flag};
 use crate::store_link::StoreCheckpoints;
 use pofd_demo_store::blocking::BlockingClient;
 
@@ -157,10 +157,11 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         env_steps,
     } = finished.ended
     {
-        anyhow::bail!(
-            "stopped at iteration {iteration}, {env_steps} env steps; {} holds it",
+        return Err(Stopped(format!(
+            "learner: stopped at iteration {iteration}, {env_steps} env steps; {} holds it",
             args.out.join("latest.ckpt").display()
-        );
+        ))
+        .into());
     }
     let png = args.out.join("learning-curve.png");
     pofd_lab::plot::curve(&args.out, &png, &args.run)?;

@@ -28,6 +28,10 @@ pub struct TrainArgs {
     /// lambda1. With --resume, a run that has its own latest.ckpt continues from that instead.
     #[arg(long, value_name = "CKPT")]
     pub from: Option<PathBuf>,
+    /// Train into an --out that holds another run, replacing its files (without this, such a
+    /// directory is refused).
+    #[arg(long, conflicts_with = "resume")]
+    pub overwrite: bool,
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
@@ -45,7 +49,10 @@ fn start_of(args: &TrainArgs) -> Start<'_> {
             budget_may_change: false,
         }
     } else {
-        Start::New { from }
+        Start::New {
+            from,
+            overwrite: args.overwrite,
+        }
     }
 }
 

@@ -13,7 +13,7 @@ use pofd_proto::auth::read_token_file;
 use pofd_transport::shm;
 
 use crate::config::{ConfigArgs, resolve_config};
-use crate::signals::shutdown_flag;
+use crate::signals::{Stopped, shutdown_flag};
 use pofd_demo_store::blocking::BlockingClient;
 use pofd_lab::supervise::{Outcome, Supervised, supervise};
 use pofd_learner::config::DemoSource;
@@ -184,10 +184,12 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Outcome::Interrupted => anyhow::bail!(
-            "interrupted; the run resumes from its latest checkpoint with `pofd up --run {run} --out {}` and the same flags (--steps may change)",
+        Outcome::Interrupted => Err(Stopped(format!(
+            "stopped; the run resumes from its latest checkpoint with `pofd up --run {run} --out \
+             {}` and the same flags (--steps may change)",
             out.display()
-        ),
+        ))
+        .into()),
     }
 }
 

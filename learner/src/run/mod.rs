@@ -49,8 +49,12 @@ pub trait CheckpointStore {
 #[derive(Debug, Clone, Copy)]
 pub enum Start<'a> {
     /// A new run, or a branch of another run's checkpoint (its policy, optimiser,
-    /// discriminator and env steps under this run's configuration).
-    New { from: Option<&'a Path> },
+    /// discriminator and env steps under this run's configuration). A directory that holds
+    /// a run already is refused unless `overwrite`: its files would be replaced.
+    New {
+        from: Option<&'a Path>,
+        overwrite: bool,
+    },
     /// Carries on the run the directory (or the store) holds when there is one, else as
     /// `New`. `budget_may_change`: the run may be carried on to another `steps` (and
     /// `checkpoint_every`); otherwise its configuration must be the same.
@@ -123,7 +127,16 @@ impl Run {
             check_owner(dir.path(), run)?;
         }
         let (resumed, from) = match options.start {
-            Start::New { from } => (None, from),
+            Start::New { from, overwrite } => {
+                if !overwrite && let Some(file) = held_run(&dir) {
+                    return Err(Error::Refused(format!(
+                        "{} holds a run already (its {file}): --resume carries it on, \
+                         --overwrite replaces it, or train into another --out",
+                        dir.path().display()
+                    )));
+                }
+                (None, from)
+            }
             Start::Resume {
                 from,
                 budget_may_change,
@@ -131,6 +144,11 @@ impl Run {
                 let resumed = resumable(&dir, store)?;
                 if let Some(ckpt) = &resumed {
                     refuse_another_run(ckpt, config, demos, budget_may_change, &dir, options)?;
+                } else if let (Some(file), false) = (held_run(&dir), options.quiet) {
+                    eprintln!(
+                        "{} has no checkpoint to resume: a new run replaces its {file}",
+                        dir.path().display()
+                    );
                 }
                 (resumed, from)
             }
@@ -332,6 +350,13 @@ fn resumable(
         return Ok(Some(Checkpoint::load(&latest)?));
     }
     Ok(None)
+}
+
+/// The file that shows a run was trained in `dir`, if one does.
+fn held_run(dir: &RunDir) -> Option<&'static str> {
+    [METRICS, "latest.ckpt", "final.ckpt"]
+        .into_iter()
+        .find(|f| std::fs::metadata(dir.join(f)).is_ok_and(|m| m.len() > 0))
 }
 
 fn where_from(dir: &RunDir, options: &RunOptions) -> String {
