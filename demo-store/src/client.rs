@@ -1,5 +1,6 @@
 //! Client helpers: streaming puts and gets over the generated client.
 
+use crate::storage::verified;
 use bytes::Bytes;
 use pofd_core::demo::Demonstration;
 use pofd_proto::v1 as pb;
@@ -98,6 +99,7 @@ pub async fn get_demo(
         Part::Data(d) => Some(Piece::Data(d)),
     })
     .await?;
+    let payload = verified(&format!("demonstration {id}"), &info.content_hash, payload)?;
     let demo = pb::Demonstration::decode(payload.as_slice())
         .map_err(|e| Error::Transport(format!("GetDemo payload: {e}")))?;
     Ok((info, demo_from_proto(demo)))
@@ -131,11 +133,14 @@ pub async fn get_checkpoint(
         version,
     };
     let stream = client.get_checkpoint(req).await?.into_inner();
-    assemble(stream, "GetCheckpoint", |c| match c.part? {
+    let (info, payload) = assemble(stream, "GetCheckpoint", |c| match c.part? {
         Part::Info(i) => Some(Piece::Info(i)),
         Part::Data(d) => Some(Piece::Data(d)),
     })
-    .await
+    .await?;
+    let what = format!("checkpoint {} version {}", info.run_id, info.version);
+    let payload = verified(&what, &info.content_hash, payload)?;
+    Ok((info, payload))
 }
 
 pub async fn delete_demo(

@@ -10,6 +10,9 @@ pub enum Error {
     Conflict(String),
     #[error("storage: {0}")]
     Storage(String),
+    /// Stored or received bytes that do not match their content hash: never served or used.
+    #[error("{0}")]
+    Corrupt(String),
     #[error("{0}")]
     Npz(String),
     #[error("cannot reach the demo store: {0}")]
@@ -24,6 +27,7 @@ impl From<Error> for tonic::Status {
             Error::Invalid(m) | Error::Npz(m) => tonic::Status::invalid_argument(m),
             Error::NotFound(m) => tonic::Status::not_found(m),
             Error::Conflict(m) => tonic::Status::already_exists(m),
+            Error::Corrupt(m) => tonic::Status::data_loss(m),
             Error::Storage(m) | Error::Transport(m) => tonic::Status::internal(m),
             Error::Status(s) => s,
         }

@@ -8,6 +8,7 @@
 use std::path::Path;
 use std::sync::Arc;
 
+use pofd_proto::convert::content_hash;
 use pofd_proto::v1::{CheckpointInfo, DemoInfo};
 use prost::Message;
 use redb::{Database, ReadableDatabase, ReadableTable, TableDefinition};
@@ -26,6 +27,18 @@ pub struct Storage {
 
 fn db_err(e: impl std::fmt::Display) -> Error {
     Error::Storage(e.to_string())
+}
+
+/// `data` when it is what `hash` says it is: a stored byte is verified before it is served.
+/// (An empty hash, of an item stored before hashes were kept, cannot be checked.)
+pub fn verified(what: &str, hash: &str, data: Vec<u8>) -> Result<Vec<u8>, Error> {
+    if hash.is_empty() || content_hash(&data) == hash {
+        return Ok(data);
+    }
+    Err(Error::Corrupt(format!(
+        "{what}: its bytes do not match their content hash {hash} (the store's file is \
+         damaged); it is not served"
+    )))
 }
 
 impl Storage {
@@ -106,6 +119,7 @@ impl Storage {
             .ok_or_else(|| Error::Storage(format!("demonstration {id} has no data")))?
             .value()
             .to_vec();
+        let data = verified(&format!("demonstration {id}"), &info.content_hash, data)?;
         Ok(Some((info, data)))
     }
 
@@ -212,6 +226,11 @@ impl Storage {
             .ok_or_else(|| Error::Storage(format!("checkpoint {run_id}/{v} has no data")))?
             .value()
             .to_vec();
+        let data = verified(
+            &format!("checkpoint {run_id} version {v}"),
+            &info.content_hash,
+            data,
+        )?;
         Ok(Some((info, data)))
     }
 }

@@ -34,7 +34,11 @@ fn temp_dir(name: &str) -> TempDir {
 }
 
 async fn start(token: Option<&str>) -> Server {
-    let dir = temp_dir("srv");
+    start_in(temp_dir("srv"), token).await
+}
+
+/// A server over the data directory `dir`.
+async fn start_in(dir: TempDir, token: Option<&str>) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let url = format!("http://{}", listener.local_addr().unwrap());
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
@@ -512,5 +516,78 @@ async fn health_and_reflection_answer() {
         names.contains(&"pofd.v1.DemoStore".to_string()),
         "{names:?}"
     );
+    server.stop().await;
+}
+
+/// A byte flipped in a stored demonstration and in a stored checkpoint (the store stopped,
+/// its file edited, the store started again): each is refused on read with DATA_LOSS naming
+/// it, never served; the listing and the other items still answer.
+#[tokio::test]
+async fn a_flipped_byte_in_a_stored_item_is_reported_on_read_never_served() {
+    let server = start(None).await;
+    let mut c = server.client().await;
+    let demo = hopper_demo(1000, 9, 700.0);
+    let damaged = client::put_demo(&mut c, &demo, None)
+        .await
+        .unwrap()
+        .info
+        .unwrap();
+    let intact = client::put_demo(&mut c, &hopper_demo(500, 10, 600.0), None)
+        .await
+        .unwrap()
+        .info
+        .unwrap();
+    let payload: Vec<u8> = (0..200_000u32).map(|i| (i * 13 % 241) as u8).collect();
+    client::put_checkpoint(&mut c, ckpt_info("run-x", 1), payload.clone(), None)
+        .await
+        .unwrap();
+    let Server {
+        url: _,
+        stop,
+        task,
+        _dir: dir,
+    } = server;
+    stop.unwrap().send(()).ok();
+    task.await.unwrap();
+
+    // Flip one byte inside each payload where the database file holds it.
+    let file = dir.0.join("store.redb");
+    let mut bytes = std::fs::read(&file).unwrap();
+    let obs: Vec<u8> = demo.obs[200..208]
+        .iter()
+        .flat_map(|x| x.to_le_bytes())
+        .collect();
+    let mut flipped = 0;
+    for pattern in [&obs[..], &payload[5000..5032]] {
+        let at: Vec<usize> = bytes
+            .windows(pattern.len())
+            .enumerate()
+            .filter(|(_, w)| *w == pattern)
+            .map(|(i, _)| i)
+            .collect();
+        assert!(!at.is_empty(), "the payload is in the file");
+        for i in at {
+            bytes[i + 3] ^= 0x10;
+            flipped += 1;
+        }
+    }
+    assert!(flipped >= 2);
+    std::fs::write(&file, &bytes).unwrap();
+
+    let server = start_in(dir, None).await;
+    let mut c = server.client().await;
+    let (status, message) = code(client::get_demo(&mut c, &damaged.id).await);
+    assert_eq!(status, Code::DataLoss, "{message}");
+    assert!(
+        message.contains(&damaged.id) && message.contains("content hash"),
+        "{message}"
+    );
+    let (status, message) = code(client::get_checkpoint(&mut c, "run-x", Some(1)).await);
+    assert_eq!(status, Code::DataLoss, "{message}");
+    assert!(message.contains("run-x version 1"), "{message}");
+    let (_, got) = client::get_demo(&mut c, &intact.id).await.unwrap();
+    assert_eq!(got, hopper_demo(500, 10, 600.0), "the intact one is served");
+    let listed = c.list_demos(pb::ListDemosRequest::default()).await.unwrap();
+    assert_eq!(listed.into_inner().demos.len(), 2);
     server.stop().await;
 }
