@@ -22,10 +22,26 @@ pub async fn serve(
     auth: Auth,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
+    let storage = open(data_dir).await?;
+    serve_storage(listener, storage, auth, shutdown).await
+}
+
+/// Opens the store's database under `data_dir` (off the async threads; a database library
+/// that panics on a damaged file is an error here, not a crash).
+pub async fn open(data_dir: &Path) -> Result<Storage, Error> {
     let dir = data_dir.to_path_buf();
-    let storage = tokio::task::spawn_blocking(move || Storage::open(&dir))
+    tokio::task::spawn_blocking(move || Storage::open(&dir))
         .await
-        .map_err(|e| Error::Storage(e.to_string()))??;
+        .map_err(|e| Error::Storage(format!("{}: {e}", data_dir.display())))?
+}
+
+/// Serves an opened store until `shutdown`.
+pub async fn serve_storage(
+    listener: TcpListener,
+    storage: Storage,
+    auth: Auth,
+    shutdown: impl Future<Output = ()> + Send,
+) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
     health
         .set_serving::<DemoStoreServer<DemoStoreService>>()

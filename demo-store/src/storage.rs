@@ -42,11 +42,21 @@ pub fn verified(what: &str, hash: &str, data: Vec<u8>) -> Result<Vec<u8>, Error>
 }
 
 impl Storage {
-    /// Opens (or creates) `DIR/store.redb`.
+    /// Opens (or creates) `DIR/store.redb`. A file that is there but empty, or whose tables
+    /// cannot be read through, is refused here, not at the first request.
     pub fn open(dir: &Path) -> Result<Storage, Error> {
         std::fs::create_dir_all(dir)
             .map_err(|e| Error::Storage(format!("{}: {e}", dir.display())))?;
-        let db = Database::create(dir.join("store.redb")).map_err(db_err)?;
+        let file = dir.join("store.redb");
+        if std::fs::metadata(&file).is_ok_and(|m| m.len() == 0) {
+            return Err(Error::Storage(format!(
+                "{} is empty (0 bytes), not a store: restore it, or remove it to start an \
+                 empty store",
+                file.display()
+            )));
+        }
+        let db = Database::create(&file)
+            .map_err(|e| Error::Storage(format!("{}: {e}", file.display())))?;
         let mut txn = db.begin_write().map_err(db_err)?;
         txn.set_quick_repair(true);
         txn.open_table(DEMO_INFO).map_err(db_err)?;
@@ -54,7 +64,13 @@ impl Storage {
         txn.open_table(CKPT_INFO).map_err(db_err)?;
         txn.open_table(CKPT_DATA).map_err(db_err)?;
         txn.commit().map_err(db_err)?;
-        Ok(Storage { db: Arc::new(db) })
+        let storage = Storage { db: Arc::new(db) };
+        // Every info row read once: a damaged index fails now, with the file named.
+        storage
+            .list_demos()
+            .and_then(|_| storage.list_checkpoints(""))
+            .map_err(|e| Error::Storage(format!("{}: {e}", file.display())))?;
+        Ok(storage)
     }
 
     /// A write transaction with quick repair: redb then saves its allocator state and commits

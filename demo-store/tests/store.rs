@@ -591,3 +591,18 @@ async fn a_flipped_byte_in_a_stored_item_is_reported_on_read_never_served() {
     assert_eq!(listed.into_inner().demos.len(), 2);
     server.stop().await;
 }
+
+/// A 0-byte database file is an error naming it, not a new, empty store.
+#[tokio::test]
+async fn an_empty_database_file_is_refused_at_open() {
+    let dir = temp_dir("empty");
+    std::fs::write(dir.0.join("store.redb"), b"").unwrap();
+    let Err(e) = pofd_demo_store::server::open(&dir.0).await else {
+        panic!("an empty file opened as a store");
+    };
+    assert!(e.to_string().contains("is empty (0 bytes)"), "{e}");
+    assert_eq!(
+        std::fs::metadata(dir.0.join("store.redb")).unwrap().len(),
+        0
+    );
+}

@@ -89,6 +89,9 @@ pub fn layered(preset_name: Option<&str>, file: Option<&Path>) -> Result<TrainCo
         reason: e.to_string(),
     })?;
     let named = |e: toml::de::Error| Error::Config(format!("{}: {e}", path.display()));
+    // The file read alone first: what is wrong with it is said at its own lines, not at
+    // those of the merged text.
+    TrainConfig::from_toml(&user).map_err(|e| within(&format!("config {}", path.display()), e))?;
     let mut base: toml::Table =
         toml::from_str(text).map_err(|e| within("preset", Error::Config(e.to_string())))?;
     let mut over: toml::Table = toml::from_str(&user).map_err(named)?;
@@ -147,6 +150,19 @@ mod tests {
         assert_eq!(tuned_for("CartPole-v1", true), Some("cartpole-sparse"));
         assert_eq!(tuned_for("Hopper-v4", true), Some("hopper-sparse"));
         assert_eq!(tuned_for("Swimmer-v4", false), None);
+    }
+
+    #[test]
+    fn a_bad_value_in_a_file_is_reported_at_the_file_s_own_line() {
+        let dir = std::env::temp_dir().join(format!("pofd-presets-line-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("bad.toml");
+        std::fs::write(&file, "seed = 3\n\n[ppo]\nepochs = \"ten\"\n").unwrap();
+        let e = layered(Some("hopper-sparse"), Some(&file))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bad.toml") && e.contains("line 4"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

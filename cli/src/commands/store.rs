@@ -113,6 +113,8 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {}", args.listen))?;
         let addr = listener.local_addr()?;
+        // Said once the database is open: a store that cannot open it never says it listens.
+        let storage = pofd_demo_store::server::open(&args.data).await?;
         println!(
             "pofd demo-store listening on {addr}, data in {}",
             args.data.display()
@@ -121,7 +123,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             crate::signals::interrupted().await;
             eprintln!("pofd demo-store: shutting down after in-flight requests");
         };
-        pofd_demo_store::server::serve(listener, &args.data, auth, shutdown).await?;
+        pofd_demo_store::server::serve_storage(listener, storage, auth, shutdown).await?;
         Ok(())
     })
 }
