@@ -32,12 +32,33 @@ pub fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
         let f = flag.clone();
         std::thread::spawn(move || {
             while std::os::unix::process::parent_id() == parent {
-                std::thread::sleep(Duration::from_millis(200));
+                std::thread::sleep(PARENT_POLL);
             }
             f.store(true, Ordering::Relaxed);
         });
     }
     flag
+}
+
+/// How often a supervised process looks for its parent.
+const PARENT_POLL: Duration = Duration::from_millis(200);
+
+/// Resolves on Ctrl-C or SIGTERM, or, with `supervised`, once the process that started this
+/// one is gone (even SIGKILLed, it leaves no orphan behind).
+pub async fn stopped(supervised: bool) {
+    let parent = std::os::unix::process::parent_id();
+    let orphaned = async {
+        loop {
+            tokio::time::sleep(PARENT_POLL).await;
+            if supervised && std::os::unix::process::parent_id() != parent {
+                return;
+            }
+        }
+    };
+    tokio::select! {
+        _ = interrupted() => {}
+        _ = orphaned => {}
+    }
 }
 
 /// A command stopped on purpose (Ctrl-C, SIGTERM) before its end: `pofd` exits 130, as a

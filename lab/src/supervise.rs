@@ -17,6 +17,8 @@ pub struct Supervised {
     child: Option<Child>,
     started: Instant,
     restarts: u32,
+    /// Crashes since the child last ran a healthy while: how long the next restart waits.
+    backoff_level: u32,
     /// Failures in a row within `QUICK_FAILURE` of starting: a child that cannot start
     /// (bad config, missing library) is not restarted forever.
     quick_failures: u32,
@@ -26,6 +28,8 @@ pub struct Supervised {
 }
 
 const QUICK_FAILURE: Duration = Duration::from_secs(5);
+/// A child that ran this long before it exited was healthy: its backoff starts again.
+const HEALTHY: Duration = Duration::from_secs(60);
 const MAX_QUICK_FAILURES: u32 = 5;
 
 impl Supervised {
@@ -38,6 +42,7 @@ impl Supervised {
             child: None,
             started: Instant::now(),
             restarts: 0,
+            backoff_level: 0,
             quick_failures: 0,
             next_start: Instant::now(),
             finishes_run: false,
@@ -95,14 +100,20 @@ impl Supervised {
     }
 }
 
+/// The wait before a restart after `level` crashes in a row: 1 s doubling to 10 s.
+fn backoff(level: u32) -> Duration {
+    Duration::from_millis(500 * (1 << level.min(5))).min(Duration::from_secs(10))
+}
+
 /// Why [`supervise`] returned.
 pub enum Outcome {
     Finished,
     Interrupted,
 }
 
-/// Starts every child, restarts crashed ones with exponential backoff (0.5 s doubling to
-/// 10 s), and returns when the learner has finished or on Ctrl-C / SIGTERM.
+/// Starts every child, restarts crashed ones with exponential backoff (`backoff`; afresh
+/// for a child that ran a healthy while), and returns when the learner has finished or on
+/// Ctrl-C / SIGTERM.
 pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) -> Result<Outcome> {
     loop {
         if stop.load(Ordering::Relaxed) {
@@ -134,8 +145,13 @@ pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) ->
                 c.quick_failures = 0;
             }
             c.restarts += 1;
-            let backoff =
-                Duration::from_millis(500 * (1 << c.restarts.min(5))).min(Duration::from_secs(10));
+            // A child that ran a healthy while before it crashed starts the backoff afresh.
+            c.backoff_level = if c.started.elapsed() >= HEALTHY {
+                1
+            } else {
+                c.backoff_level + 1
+            };
+            let backoff = backoff(c.backoff_level);
             c.next_start = Instant::now() + backoff;
             eprintln!(
                 "pofd up: {} exited ({status}); restart {} in {:.1} s",
@@ -145,5 +161,16 @@ pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) ->
             );
         }
         std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_backoff_doubles_to_ten_seconds() {
+        let waits: Vec<u64> = (1..=6).map(|l| backoff(l).as_millis() as u64).collect();
+        assert_eq!(waits, [1000, 2000, 4000, 8000, 10000, 10000]);
     }
 }

@@ -245,3 +245,32 @@ fn up_stops_on_sigint_leaving_nothing_behind_and_the_same_command_resumes() {
     assert!(err.contains(&resumed), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn up_sigkilled_leaves_no_process_behind() {
+    let dir = scratch("up-sigkill");
+    let run = format!("e2e-sigkill-{}", std::process::id());
+    let mut cmd = up_cartpole_sparse(&run, 1);
+    let mut up = cmd
+        .args(["--steps", "1000000", "--quiet", "--out"])
+        .arg(&dir)
+        .spawn()
+        .unwrap();
+    wait_for(Duration::from_secs(60), "iteration 3", || {
+        (last_iteration(&dir) >= 3).then_some(())
+    });
+    let pids: Vec<(u32, String)> = children(up.id());
+    assert_eq!(pids.len(), 3, "store, learner, actor: {pids:?}");
+    kill(up.id(), "KILL");
+    up.wait().unwrap();
+    // Each child sees its parent gone within a poll and stops (the store finishes its
+    // in-flight requests, the learner checkpoints).
+    for (pid, role) in pids {
+        wait_for(
+            Duration::from_secs(20),
+            &format!("{role} ({pid}) to exit"),
+            || (!alive(pid)).then_some(()),
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

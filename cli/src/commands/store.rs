@@ -20,6 +20,9 @@ pub struct ServeArgs {
     /// File holding a bearer token that every write must carry.
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// Started by `pofd up`: stop when it is gone.
+    #[arg(long, hide = true)]
+    supervised: bool,
 }
 
 #[derive(clap::Args)]
@@ -120,7 +123,7 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             args.data.display()
         );
         let shutdown = async {
-            crate::signals::interrupted().await;
+            crate::signals::stopped(args.supervised).await;
             eprintln!("pofd demo-store: shutting down after in-flight requests");
         };
         pofd_demo_store::server::serve_storage(listener, storage, auth, shutdown).await?;

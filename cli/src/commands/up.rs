@@ -247,6 +247,7 @@ fn start_store(
                 ("data", out.join("store").display().to_string()),
             ]),
             token_flag("token-file", &args.store_token_file),
+            vec!["--supervised".into()],
         ]
         .concat(),
     );
