@@ -668,3 +668,76 @@ fn output_into_a_closed_pipe_ends_quietly() {
         assert!(!stderr(&out).contains("panicked"), "{}", stderr(&out));
     }
 }
+
+/// The benchmarks run their rows over rounds and print a row per trainer or run, with the
+/// median and every round's figure (the JSON lines a table is made from).
+#[test]
+fn benchmarks_interleave_their_rows_over_rounds() {
+    let train = pofd(&[
+        "bench",
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--algos",
+        "ppo,pofd",
+        "--iterations",
+        "1",
+        "--rounds",
+        "2",
+        "--json",
+    ]);
+    assert!(train.status.success(), "{}", stderr(&train));
+    let rows: Vec<serde_json::Value> = stdout(&train)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for row in &rows {
+        let (lo, mid, hi) = (
+            row["steps_per_s_min"].as_f64().unwrap(),
+            row["steps_per_s"].as_f64().unwrap(),
+            row["steps_per_s_max"].as_f64().unwrap(),
+        );
+        assert!(0.0 < lo && lo <= mid && mid <= hi, "{row}");
+    }
+    assert_eq!(rows[0]["ratio_to_ppo"], 1.0);
+
+    let up = pofd(&[
+        "bench",
+        "up",
+        "--preset",
+        "cartpole-sparse",
+        "--steps",
+        "2048",
+        "--actors",
+        "1",
+        "--rounds",
+        "2",
+        "--chunks",
+        "20",
+        "--json",
+    ]);
+    assert!(up.status.success(), "{}", stderr(&up));
+    let lines: Vec<serde_json::Value> = stdout(&up)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let runs: Vec<&str> = lines.iter().filter_map(|l| l["run"].as_str()).collect();
+    assert_eq!(
+        runs,
+        ["train (in-process)", "up, 1 actor", "up, 1 gRPC actor"]
+    );
+    for l in lines.iter().filter(|l| l["run"].is_string()) {
+        assert_eq!(
+            l["env_steps_per_s_rounds"].as_array().unwrap().len(),
+            2,
+            "{l}"
+        );
+    }
+    assert!(
+        lines.last().unwrap()["transport"]["shm_us_per_chunk"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+}

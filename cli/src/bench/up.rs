@@ -27,6 +27,10 @@ pub struct UpBenchArgs {
     /// Chunks per transport measurement.
     #[arg(long, default_value_t = 2000)]
     chunks: usize,
+    /// Rounds: each runs every row once, in turn, with the physics limit; medians and
+    /// spreads are over rounds.
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
@@ -40,7 +44,30 @@ struct Transports {
     grpc: (f64, f64),
 }
 
+/// The bare `mj_step` loop of the env on one core (None for envs without MuJoCo).
+fn bare_rate(spec: &'static pofd_core::EnvSpec) -> anyhow::Result<Option<f64>> {
+    let params = pofd_actor::bench::BenchParams {
+        envs: vec![spec.id.to_string()],
+        steps: None,
+        rounds: 1,
+        seed: 0,
+    };
+    Ok(pofd_actor::bench::bench_env(spec, &params)?.bare_steps_per_s)
+}
+
+/// The median of `xs` with their lowest and highest, as the table prints it.
+fn spread(xs: &[f64], digits: usize) -> String {
+    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let m = pofd_core::stats::median(xs.to_vec());
+    if xs.len() == 1 {
+        return format!("{m:.digits$}");
+    }
+    format!("{m:.digits$} ({lo:.digits$}-{hi:.digits$})")
+}
+
 pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(args.rounds > 0, "--rounds must be at least 1");
     let config = resolve_config(&args.config, false)?;
     config.clone().check()?;
     let spec = pofd_core::env::spec(&config.env)?;
@@ -48,40 +75,59 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     std::fs::create_dir_all(&dir)?;
     let config_path = dir.join("config.toml");
     std::fs::write(&config_path, toml::to_string(&config)?)?;
-    let rows = whole_runs(&dir, &config_path, &args.actors)?;
     let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
-    let bare = pofd_actor::bench::bench_env(
-        spec,
-        &pofd_actor::bench::BenchParams {
-            envs: vec![spec.id.to_string()],
-            steps: None,
-            rounds: 3,
-            seed: 0,
-        },
-    )?
-    .bare_steps_per_s;
+    // Rounds of every whole run in turn, with the physics limit measured in each round
+    // beside what it divides.
+    let mut rounds = Vec::new();
+    for r in 0..args.rounds {
+        let limit = bare_rate(spec)?.map(|b| b * cores as f64);
+        let round_dir = dir.join(format!("round{r}"));
+        rounds.push((whole_runs(&round_dir, &config_path, &args.actors)?, limit));
+    }
     let chunk_bytes = pofd_core::wire::encoded_len(
         config.rollout.steps,
         config.envs,
         spec.obs_dim,
         spec.action_dim(),
     );
-    let transports = transports(chunk_bytes, args.chunks)?;
+    let t = transports(chunk_bytes, args.chunks)?;
     std::fs::remove_dir_all(&dir).ok();
     let steps = config.steps as f64;
-    let base = steps / rows[0].1.wall_s;
-    let limit = bare.map(|b| b * cores as f64);
-    let t = &transports;
+    let names: Vec<String> = rounds[0].0.iter().map(|(n, _)| n.clone()).collect();
+    let of_round = |i: usize, f: &dyn Fn(f64, f64, Option<f64>) -> Option<f64>| -> Vec<f64> {
+        rounds
+            .iter()
+            .filter_map(|(rows, limit)| {
+                let rate = steps / rows[i].1.wall_s;
+                f(rate, steps / rows[0].1.wall_s, *limit)
+            })
+            .collect()
+    };
+    let peak_rss = |i: usize| {
+        let mut peak: std::collections::BTreeMap<String, f64> = Default::default();
+        for (rows, _) in &rounds {
+            for (role, mib) in &rows[i].1.peak_rss {
+                let m = peak.entry(role.clone()).or_insert(0.0);
+                *m = m.max(*mib);
+            }
+        }
+        peak
+    };
     if args.json {
-        for (name, timed) in &rows {
-            let rate = steps / timed.wall_s;
-            let rss: std::collections::BTreeMap<_, _> = timed.peak_rss.iter().cloned().collect();
+        for (i, name) in names.iter().enumerate() {
+            let rates = of_round(i, &|rate, _, _| Some(rate));
+            let vs_train = of_round(i, &|rate, base, _| Some(rate / base));
+            let of_limit = of_round(i, &|rate, _, limit| limit.map(|l| rate / l));
+            let median =
+                |v: &Vec<f64>| (!v.is_empty()).then(|| pofd_core::stats::median(v.clone()));
             println!(
                 "{}",
                 serde_json::json!({
-                    "run": name, "env": spec.id, "steps": config.steps, "wall_s": timed.wall_s,
-                    "env_steps_per_s": rate, "vs_train": rate / base,
-                    "of_physics_limit": limit.map(|l| rate / l), "peak_rss_mib": rss,
+                    "run": name, "env": spec.id, "steps": config.steps, "rounds": args.rounds,
+                    "env_steps_per_s": median(&rates), "env_steps_per_s_rounds": rates,
+                    "vs_train": median(&vs_train), "vs_train_rounds": vs_train,
+                    "of_physics_limit": median(&of_limit), "of_physics_limit_rounds": of_limit,
+                    "peak_rss_mib": peak_rss(i),
                 })
             );
         }
@@ -92,37 +138,45 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
                 "shm_mb_per_s": t.shm.1, "inproc_us_per_chunk": t.inproc.0,
                 "inproc_mb_per_s": t.inproc.1, "grpc_us_per_chunk": t.grpc.0,
                 "grpc_mb_per_s": t.grpc.1},
-                "bare_mj_step_per_s": bare, "cores": cores,
+                "physics_limit_rounds": rounds.iter().map(|(_, l)| *l).collect::<Vec<_>>(),
+                "cores": cores,
             })
         );
         return Ok(());
     }
     println!(
-        "{} ({} steps, {} envs, rollout {}), whole runs as processes, same run:",
-        spec.id, config.steps, config.envs, config.rollout.steps
+        "{} ({} steps, {} envs, rollout {}), whole runs as processes, {} round(s) of every run \
+         in turn; medians (lowest-highest):",
+        spec.id, config.steps, config.envs, config.rollout.steps, args.rounds
     );
     println!(
-        "{:<20} {:>8} {:>12} {:>9} {:>12}  peak RSS MiB",
-        "run", "wall s", "env steps/s", "vs train", "of limit"
+        "{:<20} {:>22} {:>20} {:>20}  peak RSS MiB",
+        "run", "env steps/s", "vs train", "of limit"
     );
-    for (name, timed) in &rows {
-        let rate = steps / timed.wall_s;
-        let rss: Vec<String> = timed
-            .peak_rss
+    for (i, name) in names.iter().enumerate() {
+        let of_limit = of_round(i, &|rate, _, limit| limit.map(|l| rate / l));
+        let rss: Vec<String> = peak_rss(i)
             .iter()
             .map(|(r, m)| format!("{r} {m:.0}"))
             .collect();
         println!(
-            "{name:<20} {:>8.1} {:>12.0} {:>9.3} {:>12}  {}",
-            timed.wall_s,
-            rate,
-            rate / base,
-            limit.map_or("-".into(), |l| format!("{:.3}", rate / l)),
+            "{name:<20} {:>22} {:>20} {:>20}  {}",
+            spread(&of_round(i, &|rate, _, _| Some(rate)), 0),
+            spread(&of_round(i, &|rate, base, _| Some(rate / base)), 3),
+            if of_limit.is_empty() {
+                "-".into()
+            } else {
+                spread(&of_limit, 3)
+            },
             rss.join(", ")
         );
     }
-    if let (Some(b), Some(l)) = (bare, limit) {
-        println!("physics limit: bare mj_step loop {b:.0} steps/s x {cores} cores = {l:.0}");
+    let limits: Vec<f64> = rounds.iter().filter_map(|(_, l)| *l).collect();
+    if !limits.is_empty() {
+        println!(
+            "physics limit: the bare mj_step loop x {cores} cores, measured in each round: {}",
+            spread(&limits, 0)
+        );
     }
     println!(
         "transport, send + receive of one {}-byte chunk in one thread, {} chunks:",
