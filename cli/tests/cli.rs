@@ -741,3 +741,45 @@ fn benchmarks_interleave_their_rows_over_rounds() {
             > 0.0
     );
 }
+
+/// A token file others can read is warned about; an empty one is refused, naming it.
+#[test]
+fn token_files_are_checked() {
+    use std::io::{BufRead, BufReader};
+    use std::os::unix::fs::PermissionsExt;
+    let dir = std::env::temp_dir().join(format!("pofd-cli-token-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let token = dir.join("token");
+    let serve = |mode: u32| {
+        std::fs::write(&token, "s3cret\n").unwrap();
+        std::fs::set_permissions(&token, std::fs::Permissions::from_mode(mode)).unwrap();
+        let mut store = Command::new(env!("CARGO_BIN_EXE_pofd"))
+            .args(["demo-store", "--listen", "127.0.0.1:0", "--token-file"])
+            .arg(&token)
+            .arg("--data")
+            .arg(dir.join("store"))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(store.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(line.contains("listening"), "{line}");
+        store.kill().unwrap();
+        stderr(&store.wait_with_output().unwrap())
+    };
+    let loose = serve(0o644);
+    assert!(
+        loose.contains("can be read by other users (mode 644)"),
+        "{loose}"
+    );
+    let tight = serve(0o600);
+    assert!(!tight.contains("warning"), "{tight}");
+    std::fs::write(&token, "\n").unwrap();
+    let empty = pofd(&["demos", "ls", "--token-file", token.to_str().unwrap()]);
+    assert_eq!(empty.status.code(), Some(1));
+    assert!(stderr(&empty).contains("is empty"), "{}", stderr(&empty));
+    std::fs::remove_dir_all(&dir).ok();
+}

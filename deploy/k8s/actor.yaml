@@ -65,3 +65,5 @@ spec:
         - name: token
           secret:
             secretName: pofd-token
+            # Readable by the container's user only: the token is a password.
+            defaultMode: 0400

@@ -91,6 +91,8 @@ def main():
                     for key, value in secrets[v["secret"]["secretName"]].items():
                         with open(os.path.join(d, key), "w") as f:
                             f.write(value)
+                        # As the kubelet would mount it (Kubernetes' default is 0644).
+                        os.chmod(os.path.join(d, key), v["secret"].get("defaultMode", 0o644))
                 mounts[m["mountPath"]] = d
         return mounts
 

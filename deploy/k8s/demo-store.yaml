@@ -72,6 +72,8 @@ spec:
         - name: token
           secret:
             secretName: pofd-token
+            # Readable by the container's user only: the token is a password.
+            defaultMode: 0400
   volumeClaimTemplates:
     - metadata:
         name: data

@@ -96,6 +96,8 @@ spec:
         - name: token
           secret:
             secretName: pofd-token
+            # Readable by the container's user only: the token is a password.
+            defaultMode: 0400
         # Metrics and local checkpoints; the durable ones are in the demo store.
         - name: run
           emptyDir: {}

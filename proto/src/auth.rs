@@ -40,10 +40,6 @@ impl Auth {
         Auth { token }
     }
 
-    pub fn from_file(path: &std::path::Path) -> Result<Auth, TokenFileError> {
-        Ok(Auth::new(Some(read_token_file(path)?)))
-    }
-
     /// Passes when no token is configured or the request carries `authorization: Bearer T`;
     /// `what` names the guarded thing in the refusal ("a write", "an actor").
     pub fn check(&self, metadata: &MetadataMap, what: &str) -> Result<(), Status> {

@@ -243,3 +243,10 @@ pub fn spawn_store(data: &std::path::Path, extra: &[&str]) -> (std::process::Chi
         .to_string();
     (child, format!("http://{addr}"))
 }
+
+/// Writes a bearer token file as a user should: readable by its owner only.
+pub fn write_token(path: &Path, token: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::write(path, format!("{token}\n")).unwrap();
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).unwrap();
+}

@@ -53,7 +53,7 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
     let dir = std::env::temp_dir().join(format!("pofd-cli-demos-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let token = dir.join("token");
-    std::fs::write(&token, "t0ken\n").unwrap();
+    pofd_e2e::write_token(&token, "t0ken");
     let (mut server, store) = pofd_e2e::spawn_store(
         &dir.join("data"),
         &["--token-file", token.to_str().unwrap()],

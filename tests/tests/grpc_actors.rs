@@ -14,8 +14,8 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     let dir = scratch("grpc");
     let run = format!("e2e-grpc-{}", std::process::id());
     let (token, wrong) = (dir.join("token"), dir.join("wrong"));
-    std::fs::write(&token, "s3cret-token\n").unwrap();
-    std::fs::write(&wrong, "not-the-token\n").unwrap();
+    write_token(&token, "s3cret-token");
+    write_token(&wrong, "not-the-token");
     let out = dir.join("run");
     let mut up = Reaped(
         up_cartpole_sparse(&run, 1)

@@ -9,7 +9,6 @@ use pofd_actor::rollout::Rollout;
 use pofd_actor::runner::{self, ActorOptions};
 use pofd_core::link::{ChunkTx, WeightsRx};
 use pofd_core::wire::{self, ChunkHeader};
-use pofd_proto::auth::read_token_file;
 use pofd_transport::{grpc, shm};
 
 use crate::config::{ConfigArgs, resolve_config};
@@ -100,7 +99,7 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
             let token = args
                 .token_file
                 .as_deref()
-                .map(read_token_file)
+                .map(super::token_file)
                 .transpose()?;
             (
                 Box::new(grpc::GrpcChunkTx::connect(url, token.clone())?),

@@ -9,7 +9,7 @@ use std::sync::atomic::Ordering;
 use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
 use pofd_learner::run::{CheckpointStore, Ended, Run, RunOptions, Start};
 use pofd_learner::runner::Gatherer;
-use pofd_proto::auth::{Auth, read_token_file};
+use pofd_proto::auth::Auth;
 use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{grpc, shm};
 
@@ -62,7 +62,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let store_token = args
         .store_token_file
         .as_deref()
-        .map(read_token_file)
+        .map(super::token_file)
         .transpose()?;
     let mut store = match &args.store {
         Some(url) => Some(BlockingClient::connect(url)?.with_token(store_token)),
@@ -94,7 +94,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let spec = learner.params().spec;
     let live = LivePolicy::new(Snapshot::of(learner, learner.weights()));
     let auth = match &args.actor_token_file {
-        Some(f) => Auth::from_file(f)?,
+        Some(f) => Auth::new(Some(super::token_file(f)?)),
         None => Auth::new(None),
     };
     let (actor_service, grpc_chunks, grpc_weights) =

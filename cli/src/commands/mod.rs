@@ -22,3 +22,20 @@ fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
     pofd_core::file::write_atomically(path, bytes)
         .with_context(|| format!("cannot write {}", path.display()))
 }
+
+/// A bearer token file, read (an empty one is refused), with a warning when users other than
+/// its owner may read it: the token is a password.
+fn token_file(path: &std::path::Path) -> anyhow::Result<String> {
+    use std::os::unix::fs::PermissionsExt;
+    let token = pofd_proto::auth::read_token_file(path)?;
+    if let Ok(meta) = std::fs::metadata(path)
+        && meta.permissions().mode() & 0o044 != 0
+    {
+        eprintln!(
+            "pofd: warning: token file {} can be read by other users (mode {:o}); chmod 600 it",
+            path.display(),
+            meta.permissions().mode() & 0o777
+        );
+    }
+    Ok(token)
+}

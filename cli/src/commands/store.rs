@@ -108,7 +108,7 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
     let auth = match &args.token_file {
-        Some(f) => Auth::from_file(f)?,
+        Some(f) => Auth::new(Some(super::token_file(f)?)),
         None => Auth::new(None),
     };
     runtime()?.block_on(async {
@@ -132,15 +132,10 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
 }
 
 fn token(args: &StoreArgs) -> anyhow::Result<Option<String>> {
-    match &args.token_file {
-        None => Ok(None),
-        Some(f) => Ok(Some(
-            std::fs::read_to_string(f)
-                .with_context(|| format!("cannot read --token-file {}", f.display()))?
-                .trim()
-                .to_string(),
-        )),
-    }
+    args.token_file
+        .as_deref()
+        .map(super::token_file)
+        .transpose()
 }
 
 fn fmt_opt(x: Option<f64>) -> String {

@@ -9,7 +9,6 @@ use std::time::Duration;
 use anyhow::Context;
 use pofd_learner::TrainConfig;
 use pofd_learner::run::owner;
-use pofd_proto::auth::read_token_file;
 use pofd_transport::shm;
 
 use crate::config::{ConfigArgs, resolve_config};
@@ -109,7 +108,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     let store_token = args
         .store_token_file
         .as_deref()
-        .map(read_token_file)
+        .map(super::token_file)
         .transpose()?;
     // Every child is a process of this same binary.
     let exe = std::env::current_exe().context("cannot find this program's path")?;
