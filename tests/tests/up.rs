@@ -274,3 +274,43 @@ fn up_sigkilled_leaves_no_process_behind() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn up_on_a_busy_port_fails_at_once_naming_it() {
+    let dir = scratch("up-busy");
+    let busy = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = busy.local_addr().unwrap().to_string();
+    let started = std::time::Instant::now();
+    let out = pofd()
+        .args([
+            "up",
+            "--preset",
+            "cartpole-sparse",
+            "--actors",
+            "1",
+            "--quiet",
+        ])
+        .args([
+            "--store-listen",
+            &addr,
+            "--policy-listen",
+            "127.0.0.1:0",
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains(&format!("--store-listen {addr} is not free")),
+        "{err}"
+    );
+    // Before anything started: no child retried its bind for seconds.
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -73,13 +73,16 @@ fn actor_count(spec: &str) -> anyhow::Result<usize> {
     Ok(n)
 }
 
-/// Port 0 becomes a free port now, so that a restarted child keeps its address.
-fn fixed_port(addr: SocketAddr) -> anyhow::Result<SocketAddr> {
-    if addr.port() != 0 {
-        return Ok(addr);
-    }
-    let probe = std::net::TcpListener::bind(addr)
-        .with_context(|| format!("cannot find a free port on {}", addr.ip()))?;
+/// The address a child will listen on, found free now: a busy port fails at once, named, not
+/// after the child's retries; port 0 becomes a free port now, so that a restarted child keeps
+/// its address.
+fn free_address(addr: SocketAddr, flag: &str) -> anyhow::Result<SocketAddr> {
+    let probe = std::net::TcpListener::bind(addr).with_context(|| {
+        format!(
+            "--{flag} {addr} is not free (another pofd up, or another program, listens \
+             there): choose another address, or port 0 for a free one"
+        )
+    })?;
     Ok(probe.local_addr()?)
 }
 
@@ -104,7 +107,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;
     let (run, out) = run_and_dir(args, &config_args, &config)?;
-    let policy_addr = fixed_port(args.policy_listen)?;
+    let policy_addr = free_address(args.policy_listen, "policy-listen")?;
     let store_token = args
         .store_token_file
         .as_deref()
@@ -235,7 +238,7 @@ fn start_store(
     exe: &Path,
     children: &mut Vec<Supervised>,
 ) -> anyhow::Result<String> {
-    let addr = fixed_port(args.store_listen)?;
+    let addr = free_address(args.store_listen, "store-listen")?;
     let mut store = Supervised::new(
         "demo store".into(),
         exe.to_path_buf(),
