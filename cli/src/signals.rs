@@ -24,19 +24,9 @@ pub fn shutdown_flag(supervised: bool) -> Arc<AtomicBool> {
             .enable_all()
             .build()
             .expect("signal runtime");
-        rt.block_on(interrupted());
+        rt.block_on(stopped(supervised));
         f.store(true, Ordering::Relaxed);
     });
-    if supervised {
-        let parent = std::os::unix::process::parent_id();
-        let f = flag.clone();
-        std::thread::spawn(move || {
-            while std::os::unix::process::parent_id() == parent {
-                std::thread::sleep(PARENT_POLL);
-            }
-            f.store(true, Ordering::Relaxed);
-        });
-    }
     flag
 }
 

@@ -101,11 +101,11 @@ impl TimedTrainer {
             0,
         )?;
         let mut learner = Learner::new(params, demo)?;
-        let events_dir = std::env::temp_dir().join(format!(
-            "pofd-bench-events-{}-{}",
-            std::process::id(),
-            config.algo
-        ));
+        // One directory per trainer: gail and gail-imitation share an algo.
+        static TRAINERS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = TRAINERS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let events_dir =
+            std::env::temp_dir().join(format!("pofd-bench-events-{}-{n}", std::process::id()));
         std::fs::create_dir_all(&events_dir)?;
         let events = EventFile::open(&events_dir, None)?;
         iterate(&mut rollout, &mut learner)?;

@@ -2,7 +2,7 @@
 //! step by part) and `pofd bench backends` (the hand-written policy paths against burn).
 
 use pofd_core::Backend;
-use pofd_core::stats::median;
+use pofd_core::stats::{median, median_range};
 use pofd_lab::bench::{TimedTrainer, TrainTiming, env_seconds, random_demo};
 use pofd_learner::config::Algo;
 use pofd_learner::presets;
@@ -66,13 +66,6 @@ pub struct BackendBenchArgs {
     reps: usize,
 }
 
-/// The median of `xs` and their lowest and highest.
-fn spread(xs: &[f64]) -> (f64, f64, f64) {
-    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    (median(xs.to_vec()), lo, hi)
-}
-
 pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.iterations > 0, "--iterations must be at least 1");
     anyhow::ensure!(args.rounds > 0, "--rounds must be at least 1");
@@ -133,14 +126,14 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let mut unsteady = Vec::new();
     for ((trainer, _), times) in trainers.iter().zip(&timings) {
         let rates: Vec<f64> = times.iter().map(|t| t.steps_per_s).collect();
-        let (rate, rate_lo, rate_hi) = spread(&rates);
+        let (rate, rate_lo, rate_hi) = median_range(&rates);
         let ratio = ppo.map(|p| {
             let r: Vec<f64> = times
                 .iter()
                 .zip(&timings[p])
                 .map(|(t, b)| t.steps_per_s / b.steps_per_s)
                 .collect();
-            spread(&r)
+            median_range(&r)
         });
         if let Some((r, lo, hi)) = ratio
             && (hi - lo) > 0.05 * r

@@ -57,9 +57,7 @@ fn bare_rate(spec: &'static pofd_core::EnvSpec) -> anyhow::Result<Option<f64>> {
 
 /// The median of `xs` with their lowest and highest, as the table prints it.
 fn spread(xs: &[f64], digits: usize) -> String {
-    let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
-    let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let m = pofd_core::stats::median(xs.to_vec());
+    let (m, lo, hi) = pofd_core::stats::median_range(xs);
     if xs.len() == 1 {
         return format!("{m:.digits$}");
     }

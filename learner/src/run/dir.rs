@@ -14,7 +14,7 @@ use crate::Error;
 /// In a run directory, the id of the run whose checkpoints and metrics it holds.
 const RUN_ID_FILE: &str = "run-id";
 
-fn io(path: &Path, what: &str, e: std::io::Error) -> Error {
+pub(super) fn io(path: &Path, what: &str, e: std::io::Error) -> Error {
     Error::Io {
         path: path.display().to_string(),
         what: what.into(),

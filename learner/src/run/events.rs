@@ -10,6 +10,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use prost::Message;
 
+use super::dir::io;
 use crate::{Error, IterationMetrics};
 
 /// What every event file's name holds (TensorBoard reads the files whose names contain it).
@@ -236,14 +237,6 @@ fn now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
-}
-
-fn io(path: &Path, what: &str, e: std::io::Error) -> Error {
-    Error::Io {
-        path: path.display().to_string(),
-        what: what.into(),
-        reason: e.to_string(),
-    }
 }
 
 #[cfg(test)]
