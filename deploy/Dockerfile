@@ -26,8 +26,8 @@ RUN apt-get update \
     && apt-get install -y --no-install-recommends libmujoco2.2.2 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --uid 10001 --create-home pofd \
-    && mkdir -p /data /tmp/iceoryx2 /home/pofd/run \
-    && chown pofd:pofd /data /tmp/iceoryx2 /home/pofd/run
+    && mkdir -p /data /tmp/iceoryx2 /home/pofd/run /secrets /ca \
+    && chown pofd:pofd /data /tmp/iceoryx2 /home/pofd/run /secrets /ca
 COPY --from=binary /pofd /usr/local/bin/pofd
 # One UID in every container: iceoryx2's shared memory and files are per user.
 USER 10001

@@ -2,16 +2,40 @@
 # default preset; `docker compose up --scale actor=N` runs N actor replicas. Variables are
 # in .env. Learner and actors share one IPC namespace (the learner's), iceoryx2's root
 # directory (a volume) and one UID, so they talk over shared memory as `pofd up` does.
+#
+# Secure by default: the `secrets` service makes a development CA, one certificate for the
+# services and a bearer token (kept across restarts, in volumes); the store and the learner
+# serve TLS, writes and gRPC actors need the token, and the learner's port is published on
+# 127.0.0.1 only. From the host:
+#   mkdir -p ca && docker compose cp learner:/secrets/tls/ca.crt ca/ca.crt
+#   pofd policy --learner https://127.0.0.1:50052 --tls ./ca info
 name: pofd
 
 services:
+  secrets:
+    image: ${POFD_IMAGE:-pofd:latest}
+    entrypoint: ["/bin/sh", "-ec"]
+    command:
+      - >-
+        pofd certs --out /secrets/tls --ca /ca --name pofd-compose
+        --host demo-store --host learner &&
+        pofd token /secrets/token
+    volumes:
+      - ca:/ca
+      - secrets:/secrets
+
   demo-store:
     image: ${POFD_IMAGE:-pofd:latest}
-    command: ["demo-store", "--listen", "0.0.0.0:50051", "--data", "/data"]
+    command: ["demo-store", "--listen", "0.0.0.0:50051", "--data", "/data",
+              "--tls", "/secrets/tls", "--token-file", "/secrets/token"]
     volumes:
       - store-data:/data
+      - secrets:/secrets:ro
+    depends_on:
+      secrets:
+        condition: service_completed_successfully
     healthcheck:
-      test: ["CMD", "pofd", "health", "http://127.0.0.1:50051"]
+      test: ["CMD", "pofd", "health", "https://127.0.0.1:50051", "--tls", "/secrets/tls"]
       interval: 2s
       timeout: 5s
       retries: 30
@@ -26,7 +50,13 @@ services:
       - --preset
       - ${POFD_PRESET:-cartpole-sparse}
       - --store
-      - http://demo-store:50051
+      - https://demo-store:50051
+      - --store-token-file
+      - /secrets/token
+      - --actor-token-file
+      - /secrets/token
+      - --tls
+      - /secrets/tls
       - --listen
       - 0.0.0.0:50052
       - --out
@@ -37,13 +67,16 @@ services:
     volumes:
       - iceoryx2:/tmp/iceoryx2
       - run-data:/home/pofd/run
+      - secrets:/secrets:ro
     ports:
-      - ${POFD_POLICY_PORT:-50052}:50052
+      # This host only; publish on another address deliberately (the service is TLS and
+      # actors need the token, but the PolicyService answers anyone who trusts the CA).
+      - 127.0.0.1:${POFD_POLICY_PORT:-50052}:50052
     depends_on:
       demo-store:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "pofd", "health", "http://127.0.0.1:50052"]
+      test: ["CMD", "pofd", "health", "https://127.0.0.1:50052", "--tls", "/secrets/tls"]
       interval: 2s
       timeout: 5s
       retries: 30
@@ -71,6 +104,8 @@ services:
     restart: unless-stopped
 
 volumes:
+  ca:
+  secrets:
   store-data:
   run-data:
   iceoryx2:

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # End-to-end test of deploy/docker-compose.yml, for real: builds the image from this build's
 # binary on a locally made Debian 12 base (no registry is reachable here), runs
-# `docker compose up` with 2 actor replicas on the sparse CartPole preset, waits for the
-# learner to report a mean return >= 400 through `pofd policy info` from the host, kills one
+# `docker compose up` with 2 actor replicas on the sparse CartPole preset (TLS and a token,
+# from the compose file's secrets service), checks that the learner's port is on 127.0.0.1
+# only and refuses plaintext, waits for the learner to report a mean return >= 400 through
+# `pofd policy info` from the host (trusting the compose CA), kills one
 # actor container mid-run and checks that training goes on, then `docker compose down -v`
 # and checks that no container, network or volume is left. Starts dockerd when none runs
 # and stops it again. Installs what is missing (docker.io, debootstrap, the compose plugin).
@@ -68,7 +70,7 @@ DOCKER_BUILDKIT=0 docker build -q -f deploy/Dockerfile --build-arg BINARY=host \
   --build-arg BASE=pofd-base:bookworm --build-arg BUILDER=pofd-base:bookworm \
   -t "$image" "$work/ctx" >"$work/build.log" 2>&1 || { cat "$work/build.log"; exit 1; }
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
-learner=http://127.0.0.1:$port
+learner=https://127.0.0.1:$port
 # A longer run than the preset's, so that the checks happen while it trains: the check reads
 # sampled training returns, which can take 276k steps to pass 475 (seen in the k8s check).
 # The bar is 400, not 475: those returns peaked at 458 in one k8s run and at 470 in one CI
@@ -78,13 +80,25 @@ cat > "$work/longer.yml" <<YAML
 services:
   learner:
     command: [learner, --run, ci-compose, --preset, cartpole-sparse, --steps, "500000",
-              --store, "http://demo-store:50051", --listen, "0.0.0.0:50052", --out, /home/pofd/run]
+              --store, "https://demo-store:50051", --store-token-file, /secrets/token,
+              --actor-token-file, /secrets/token, --tls, /secrets/tls,
+              --listen, "0.0.0.0:50052", --out, /home/pofd/run]
 YAML
 cd deploy
 export POFD_IMAGE=$image POFD_POLICY_PORT=$port POFD_RUN=ci-compose
 compose=(docker compose -p "$project" -f docker-compose.yml -f "$work/longer.yml")
 "${compose[@]}" up -d --scale actor=2 >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
-info() { "$pofd" policy --learner "$learner" --json info 2>/dev/null || true; }
+# The host trusts the CA the secrets service made, as README's recipe does.
+mkdir -p "$work/ca"
+"${compose[@]}" cp learner:/secrets/tls/ca.crt "$work/ca/ca.crt" >/dev/null
+info() { "$pofd" policy --learner "$learner" --tls "$work/ca" --json info 2>/dev/null || true; }
+# Plaintext is refused, and the port is on loopback only.
+if "$pofd" policy --learner "http://127.0.0.1:$port" info >/dev/null 2>&1; then
+  echo "compose: a plaintext client was answered"; exit 1
+fi
+published=$("${compose[@]}" port learner 50052)
+[ "${published%:*}" = 127.0.0.1 ] || { echo "compose: the learner is published on $published"; exit 1; }
+echo "compose: the learner is published on $published only, TLS (plaintext refused)"
 field() { python3 -c "import json,sys; v=json.loads(sys.stdin.read().strip() or '{}').get('$1'); print(-1e9 if v is None else v)"; }
 wait_until() { # seconds, python condition on `it` (iteration) and `ret` (mean return)
   local deadline=$((SECONDS + $1))

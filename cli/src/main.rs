@@ -4,6 +4,7 @@
 //! - [`commands`]: one module per command.
 //! - [`config`]: the flags every training command shares, resolved into a configuration.
 //! - [`bench`](mod@bench): `pofd bench ...`.
+//! - [`secure`]: the TLS and token flags of servers and clients.
 //! - [`signals`]: stopping on a signal. [`store_link`]: the demo store as a run's
 //!   checkpoint store.
 
@@ -12,6 +13,7 @@
 mod bench;
 mod commands;
 mod config;
+mod secure;
 mod signals;
 mod store_link;
 
@@ -19,7 +21,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use commands::{
-    actor, envs, eval, export, learner, plot, policy, presets, record, reproduce, store, train, up,
+    actor, certs, envs, eval, export, learner, plot, policy, presets, record, reproduce, store,
+    train, up,
 };
 
 #[derive(Parser)]
@@ -85,6 +88,10 @@ enum Command {
         #[command(subcommand)]
         command: store::CheckpointsCommand,
     },
+    /// A development CA and TLS certificates for `--tls DIR`.
+    Certs(certs::CertsArgs),
+    /// A random bearer token file for `--token-file`.
+    Token(certs::TokenArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -112,6 +119,8 @@ fn main() -> ExitCode {
         Command::DemoStore(args) => store::serve(&args),
         Command::Demos { store, command } => store::demos(&store, &command),
         Command::Checkpoints { store, command } => store::checkpoints(&store, &command),
+        Command::Certs(args) => certs::run(&args),
+        Command::Token(args) => certs::token(&args),
         Command::Bench(cmd) => bench::run(&cmd),
     };
     match result {

@@ -17,12 +17,12 @@ pub async fn measure(dir: &Path, reps: usize) -> Result<[(&'static str, f64, f64
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let data = dir.to_path_buf();
     let server = tokio::spawn(async move {
-        crate::server::serve(listener, &data, crate::auth::Auth::new(None), async {
+        crate::server::serve(listener, &data, Default::default(), async {
             stopped.await.ok();
         })
         .await
     });
-    let mut c = client::connect(&url).await?;
+    let mut c = client::connect(&pofd_proto::remote::Remote::new(url.clone())).await?;
     let steps = 1000;
     let demo = |k: usize| pofd_core::demo::Demonstration {
         env_id: "Hopper-v4".into(),
@@ -45,7 +45,7 @@ pub async fn measure(dir: &Path, reps: usize) -> Result<[(&'static str, f64, f64
     let mut ids = Vec::new();
     for d in &demos {
         ids.push(
-            client::put_demo(&mut c, d, None)
+            client::put_demo(&mut c, d)
                 .await?
                 .info
                 .unwrap_or_default()
@@ -70,7 +70,7 @@ pub async fn measure(dir: &Path, reps: usize) -> Result<[(&'static str, f64, f64
         let mut payload = ckpt.clone();
         payload[0] = v as u8;
         payload[1] = (v >> 8) as u8;
-        client::put_checkpoint(&mut c, info, payload, None).await?;
+        client::put_checkpoint(&mut c, info, payload).await?;
     }
     let put_ckpt_s = t.elapsed().as_secs_f64();
     let t = Instant::now();

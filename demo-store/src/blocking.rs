@@ -7,40 +7,36 @@ use pofd_proto::v1 as pb;
 
 use crate::Error;
 use crate::client::{self, Client};
+use pofd_proto::remote::Remote;
 
 pub struct BlockingClient {
     runtime: tokio::runtime::Runtime,
     client: Client,
     pub url: String,
-    /// The store's bearer token, for writes to a store that requires one.
-    token: Option<String>,
 }
 
 impl BlockingClient {
-    pub fn connect(url: &str) -> Result<BlockingClient, Error> {
+    pub fn connect(store: &Remote) -> Result<BlockingClient, Error> {
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .map_err(|e| Error::Transport(e.to_string()))?;
-        let client = runtime.block_on(client::connect(url))?;
+        let client = runtime.block_on(client::connect(store))?;
         Ok(BlockingClient {
             runtime,
             client,
-            url: url.into(),
-            token: None,
+            url: store.url.clone(),
         })
     }
 
-    /// Writes carry this bearer token.
-    pub fn with_token(self, token: Option<String>) -> BlockingClient {
-        BlockingClient { token, ..self }
-    }
-
     /// Connects, retrying while a just-started store comes up.
-    pub fn connect_within(url: &str, wait: std::time::Duration) -> Result<BlockingClient, Error> {
+    pub fn connect_within(
+        store: &Remote,
+        wait: std::time::Duration,
+    ) -> Result<BlockingClient, Error> {
         let deadline = std::time::Instant::now() + wait;
         loop {
-            match BlockingClient::connect(url) {
+            match BlockingClient::connect(store) {
                 Ok(s) => return Ok(s),
                 Err(e) if std::time::Instant::now() > deadline => return Err(e),
                 Err(_) => std::thread::sleep(std::time::Duration::from_millis(100)),
@@ -60,11 +56,9 @@ impl BlockingClient {
 
     /// Stores a demonstration (idempotent: the same content keeps its id); returns the id.
     pub fn put_demo(&mut self, demo: &Demonstration) -> Result<String, Error> {
-        let r = self.runtime.block_on(client::put_demo(
-            &mut self.client,
-            demo,
-            self.token.as_deref(),
-        ))?;
+        let r = self
+            .runtime
+            .block_on(client::put_demo(&mut self.client, demo))?;
         Ok(r.info.unwrap_or_default().id)
     }
 
@@ -90,12 +84,8 @@ impl BlockingClient {
         info: pb::CheckpointInfo,
         payload: Vec<u8>,
     ) -> Result<(), Error> {
-        self.runtime.block_on(client::put_checkpoint(
-            &mut self.client,
-            info,
-            payload,
-            self.token.as_deref(),
-        ))?;
+        self.runtime
+            .block_on(client::put_checkpoint(&mut self.client, info, payload))?;
         Ok(())
     }
 }

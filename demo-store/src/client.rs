@@ -1,33 +1,29 @@
-//! Client helpers: streaming puts and gets over the generated client.
+//! Client helpers: streaming puts and gets over the generated client. The connection
+//! carries the remote's TLS and token, so every call (reads included) is authenticated.
 
 use crate::storage::verified;
 use bytes::Bytes;
 use pofd_core::demo::Demonstration;
+use pofd_proto::remote::{AuthedChannel, Remote};
 use pofd_proto::v1 as pb;
 use pofd_proto::v1::demo_store_client::DemoStoreClient;
 use prost::Message;
-use tonic::transport::Channel;
 
 use crate::Error;
 use crate::server::MAX_MESSAGE_BYTES;
 use crate::service::PIECE_BYTES;
 use pofd_proto::convert::{demo_from_proto, encode_demo};
 
-pub type Client = DemoStoreClient<Channel>;
+pub type Client = DemoStoreClient<AuthedChannel>;
 
-pub async fn connect(url: &str) -> Result<Client, Error> {
-    let client = DemoStoreClient::connect(url.to_string())
-        .await
-        .map_err(|e| Error::Transport(format!("{url}: {e}")))?;
-    Ok(client
+pub async fn connect(store: &Remote) -> Result<Client, Error> {
+    let channel = store.connect().await.map_err(|e| match e {
+        pofd_proto::Error::Token(m) => Error::Invalid(m),
+        e => Error::Transport(e.to_string()),
+    })?;
+    Ok(DemoStoreClient::new(channel)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES))
-}
-
-fn with_token<T>(msg: T, token: Option<&str>) -> Result<tonic::Request<T>, Error> {
-    let mut req = tonic::Request::new(msg);
-    pofd_proto::auth::bearer(&mut req, token).map_err(|e| Error::Invalid(e.to_string()))?;
-    Ok(req)
 }
 
 fn split(payload: Vec<u8>) -> Vec<Bytes> {
@@ -42,23 +38,23 @@ fn split(payload: Vec<u8>) -> Vec<Bytes> {
 pub async fn put_demo(
     client: &mut Client,
     demo: &Demonstration,
-    token: Option<&str>,
 ) -> Result<pb::PutDemoResponse, Error> {
-    put_demo_bytes(client, encode_demo(demo), token).await
+    put_demo_bytes(client, encode_demo(demo)).await
 }
 
 /// Streams an already encoded demonstration (or anything claiming to be one).
 pub async fn put_demo_bytes(
     client: &mut Client,
     payload: Vec<u8>,
-    token: Option<&str>,
 ) -> Result<pb::PutDemoResponse, Error> {
     let pieces: Vec<pb::PutDemoChunk> = split(payload)
         .into_iter()
         .map(|data| pb::PutDemoChunk { data })
         .collect();
-    let req = with_token(tokio_stream::iter(pieces), token)?;
-    Ok(client.put_demo(req).await?.into_inner())
+    Ok(client
+        .put_demo(tokio_stream::iter(pieces))
+        .await?
+        .into_inner())
 }
 
 /// A streamed get: its info message, then the payload pieces.
@@ -109,7 +105,6 @@ pub async fn put_checkpoint(
     client: &mut Client,
     info: pb::CheckpointInfo,
     payload: Vec<u8>,
-    token: Option<&str>,
 ) -> Result<pb::PutCheckpointResponse, Error> {
     use pb::put_checkpoint_chunk::Part;
     let mut msgs = vec![pb::PutCheckpointChunk {
@@ -118,8 +113,10 @@ pub async fn put_checkpoint(
     msgs.extend(split(payload).into_iter().map(|d| pb::PutCheckpointChunk {
         part: Some(Part::Data(d)),
     }));
-    let req = with_token(tokio_stream::iter(msgs), token)?;
-    Ok(client.put_checkpoint(req).await?.into_inner())
+    Ok(client
+        .put_checkpoint(tokio_stream::iter(msgs))
+        .await?
+        .into_inner())
 }
 
 pub async fn get_checkpoint(
@@ -143,11 +140,10 @@ pub async fn get_checkpoint(
     Ok((info, payload))
 }
 
-pub async fn delete_demo(
-    client: &mut Client,
-    id: &str,
-    token: Option<&str>,
-) -> Result<bool, Error> {
-    let req = with_token(pb::DeleteDemoRequest { id: id.into() }, token)?;
-    Ok(client.delete_demo(req).await?.into_inner().deleted)
+pub async fn delete_demo(client: &mut Client, id: &str) -> Result<bool, Error> {
+    Ok(client
+        .delete_demo(pb::DeleteDemoRequest { id: id.into() })
+        .await?
+        .into_inner()
+        .deleted)
 }

@@ -18,7 +18,20 @@ pub enum Error {
     #[error("cannot reach the demo store: {0}")]
     Transport(String),
     #[error("{}: {}", .0.code(), .0.message())]
-    Status(#[from] tonic::Status),
+    Status(tonic::Status),
+}
+
+impl From<tonic::Status> for Error {
+    /// A status the server sent stays one (its code matters to callers); one the connection
+    /// made (a TLS alert, nobody listening) says what happened to the connection.
+    fn from(status: tonic::Status) -> Error {
+        use std::error::Error as _;
+        if status.source().is_some() {
+            Error::Transport(pofd_proto::remote::describe(&status))
+        } else {
+            Error::Status(status)
+        }
+    }
 }
 
 impl From<Error> for tonic::Status {

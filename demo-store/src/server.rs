@@ -1,5 +1,6 @@
-//! Serving: the DemoStore service plus gRPC health and reflection on one listener, with a
-//! graceful shutdown that lets in-flight requests (writes included) finish.
+//! Serving: the DemoStore service plus gRPC health and reflection on one listener (TLS when
+//! given one), with a graceful shutdown that lets in-flight requests (writes included)
+//! finish.
 
 use std::future::Future;
 use std::path::Path;
@@ -8,9 +9,9 @@ use pofd_proto::v1::demo_store_server::DemoStoreServer;
 use tokio::net::TcpListener;
 
 use crate::Error;
-use crate::auth::Auth;
 use crate::service::DemoStoreService;
 use crate::storage::Storage;
+pub use pofd_proto::auth::Guard;
 
 /// Largest gRPC message accepted or sent (payloads stream in 1 MiB pieces below it).
 pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
@@ -19,11 +20,11 @@ pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
 pub async fn serve(
     listener: TcpListener,
     data_dir: &Path,
-    auth: Auth,
+    guard: Guard,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let storage = open(data_dir).await?;
-    serve_storage(listener, storage, auth, shutdown).await
+    serve_storage(listener, storage, guard, shutdown).await
 }
 
 /// Opens the store's database under `data_dir` (off the async threads; a database library
@@ -39,7 +40,7 @@ pub async fn open(data_dir: &Path) -> Result<Storage, Error> {
 pub async fn serve_storage(
     listener: TcpListener,
     storage: Storage,
-    auth: Auth,
+    guard: Guard,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -50,10 +51,11 @@ pub async fn serve_storage(
         .register_encoded_file_descriptor_set(pofd_proto::v1::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| Error::Storage(format!("reflection: {e}")))?;
-    let store = DemoStoreServer::new(DemoStoreService::new(storage, auth))
+    let store = DemoStoreServer::new(DemoStoreService::new(storage, guard.auth))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    tonic::transport::Server::builder()
+    pofd_proto::tls::server(guard.tls.as_ref())
+        .map_err(|e| Error::Invalid(e.to_string()))?
         .add_service(health_service)
         .add_service(reflection)
         .add_service(store)

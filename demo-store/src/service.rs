@@ -113,6 +113,7 @@ impl DemoStore for DemoStoreService {
         &self,
         request: Request<pb::ListDemosRequest>,
     ) -> Result<Response<pb::ListDemosResponse>, Status> {
+        self.auth.check_read(request.metadata())?;
         let r = request.into_inner();
         if !r.env_id.is_empty() {
             pofd_core::env::spec(&r.env_id)
@@ -146,6 +147,7 @@ impl DemoStore for DemoStoreService {
         &self,
         request: Request<pb::GetDemoRequest>,
     ) -> Result<Response<Self::GetDemoStream>, Status> {
+        self.auth.check_read(request.metadata())?;
         let id = request.into_inner().id;
         let storage = self.storage.clone();
         let lookup = id.clone();
@@ -236,6 +238,7 @@ impl DemoStore for DemoStoreService {
         &self,
         request: Request<pb::GetCheckpointRequest>,
     ) -> Result<Response<Self::GetCheckpointStream>, Status> {
+        self.auth.check_read(request.metadata())?;
         let r = request.into_inner();
         check_run_id(&r.run_id)?;
         let storage = self.storage.clone();
@@ -262,6 +265,7 @@ impl DemoStore for DemoStoreService {
         &self,
         request: Request<pb::ListCheckpointsRequest>,
     ) -> Result<Response<pb::ListCheckpointsResponse>, Status> {
+        self.auth.check_read(request.metadata())?;
         let run_id = request.into_inner().run_id;
         if !run_id.is_empty() {
             check_run_id(&run_id)?;

@@ -3,7 +3,9 @@
 use pofd_core::demo::Demonstration;
 use pofd_demo_store::auth::Auth;
 use pofd_demo_store::client::{self, Client};
+use pofd_demo_store::server::Guard;
 use pofd_proto::convert::encode_demo;
+use pofd_proto::remote::Remote;
 use pofd_proto::v1 as pb;
 use tonic::Code;
 
@@ -39,13 +41,18 @@ async fn start(token: Option<&str>) -> Server {
 
 /// A server over the data directory `dir`.
 async fn start_in(dir: TempDir, token: Option<&str>) -> Server {
+    start_guarded(dir, Auth::new(token.map(String::from)).into()).await
+}
+
+/// A server guarded by `guard` (its token check, and TLS when it has any).
+async fn start_guarded(dir: TempDir, guard: Guard) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let url = format!("http://{}", listener.local_addr().unwrap());
+    let scheme = if guard.tls.is_some() { "https" } else { "http" };
+    let url = format!("{scheme}://{}", listener.local_addr().unwrap());
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let data = dir.0.clone();
-    let auth = Auth::new(token.map(String::from));
     let task = tokio::spawn(async move {
-        pofd_demo_store::server::serve(listener, &data, auth, async {
+        pofd_demo_store::server::serve(listener, &data, guard, async {
             rx.await.ok();
         })
         .await
@@ -61,7 +68,12 @@ async fn start_in(dir: TempDir, token: Option<&str>) -> Server {
 
 impl Server {
     async fn client(&self) -> Client {
-        client::connect(&self.url).await.unwrap()
+        self.client_with(None).await
+    }
+    /// A client whose every request carries `token`.
+    async fn client_with(&self, token: Option<&str>) -> Client {
+        let remote = Remote::new(self.url.clone()).with_token(token.map(String::from));
+        client::connect(&remote).await.unwrap()
     }
     async fn stop(mut self) {
         self.stop.take().unwrap().send(()).ok();
@@ -115,7 +127,7 @@ async fn demonstrations_and_checkpoints_round_trip_bit_exact() {
     let server = start(None).await;
     let mut c = server.client().await;
     let demo = hopper_demo(1000, 1, 850.0);
-    let put = client::put_demo(&mut c, &demo, None).await.unwrap();
+    let put = client::put_demo(&mut c, &demo).await.unwrap();
     let info = put.info.unwrap();
     assert!(!put.existed);
     assert_eq!(
@@ -128,7 +140,7 @@ async fn demonstrations_and_checkpoints_round_trip_bit_exact() {
     assert_eq!(got_info.content_hash, info.content_hash);
 
     let payload: Vec<u8> = (0..1_000_000u32).map(|i| (i * 7 % 251) as u8).collect();
-    let put = client::put_checkpoint(&mut c, ckpt_info("run-a", 3), payload.clone(), None)
+    let put = client::put_checkpoint(&mut c, ckpt_info("run-a", 3), payload.clone())
         .await
         .unwrap();
     assert_eq!(put.info.unwrap().size_bytes, 1_000_000);
@@ -163,7 +175,7 @@ async fn payloads_over_4_mib_stream_in_pieces() {
         sparse_returns: None,
     };
     assert!(encode_demo(&demo).len() > 5 << 20);
-    let id = client::put_demo(&mut c, &demo, None)
+    let id = client::put_demo(&mut c, &demo)
         .await
         .unwrap()
         .info
@@ -171,7 +183,7 @@ async fn payloads_over_4_mib_stream_in_pieces() {
         .id;
     assert_eq!(client::get_demo(&mut c, &id).await.unwrap().1, demo);
     let big: Vec<u8> = (0..(9u32 << 20)).map(|i| (i % 253) as u8).collect();
-    client::put_checkpoint(&mut c, ckpt_info("big", 1), big.clone(), None)
+    client::put_checkpoint(&mut c, ckpt_info("big", 1), big.clone())
         .await
         .unwrap();
     assert_eq!(
@@ -186,7 +198,7 @@ async fn lists_filter_by_env_and_return_and_checkpoints_by_run() {
     let server = start(None).await;
     let mut c = server.client().await;
     for (seed, ret) in [(1, 100.0), (2, 500.0), (3, 900.0)] {
-        client::put_demo(&mut c, &hopper_demo(20, seed, ret), None)
+        client::put_demo(&mut c, &hopper_demo(20, seed, ret))
             .await
             .unwrap();
     }
@@ -197,7 +209,7 @@ async fn lists_filter_by_env_and_return_and_checkpoints_by_run() {
     cartpole.discrete = true;
     cartpole.obs.truncate(20);
     cartpole.actions = vec![0.0, 1.0, 0.0, 1.0, 1.0];
-    client::put_demo(&mut c, &cartpole, None).await.unwrap();
+    client::put_demo(&mut c, &cartpole).await.unwrap();
     let list = |env: &str, lo: Option<f64>, hi: Option<f64>| pb::ListDemosRequest {
         env_id: env.into(),
         min_return: lo,
@@ -248,7 +260,7 @@ async fn lists_filter_by_env_and_return_and_checkpoints_by_run() {
     assert_eq!(err.code(), Code::InvalidArgument);
 
     for (run, v) in [("a", 1), ("a", 2), ("a", 10), ("b", 1)] {
-        client::put_checkpoint(&mut c, ckpt_info(run, v), vec![v as u8; 10], None)
+        client::put_checkpoint(&mut c, ckpt_info(run, v), vec![v as u8; 10])
             .await
             .unwrap();
     }
@@ -283,8 +295,8 @@ async fn re_putting_the_same_content_is_idempotent() {
     let server = start(None).await;
     let mut c = server.client().await;
     let demo = hopper_demo(50, 4, 10.0);
-    let first = client::put_demo(&mut c, &demo, None).await.unwrap();
-    let again = client::put_demo(&mut c, &demo, None).await.unwrap();
+    let first = client::put_demo(&mut c, &demo).await.unwrap();
+    let again = client::put_demo(&mut c, &demo).await.unwrap();
     assert!(!first.existed && again.existed);
     assert_eq!(first.info.unwrap().id, again.info.unwrap().id);
     let all = c
@@ -293,15 +305,15 @@ async fn re_putting_the_same_content_is_idempotent() {
         .unwrap()
         .into_inner();
     assert_eq!(all.demos.len(), 1);
-    let k1 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None)
+    let k1 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3])
         .await
         .unwrap();
-    let k2 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3], None)
+    let k2 = client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![1, 2, 3])
         .await
         .unwrap();
     assert!(!k1.existed && k2.existed);
     // The same version with other content is refused; the stored one is untouched.
-    let (code, msg) = code(client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![9], None).await);
+    let (code, msg) = code(client::put_checkpoint(&mut c, ckpt_info("r", 1), vec![9]).await);
     assert_eq!(code, Code::AlreadyExists, "{msg}");
     assert_eq!(
         client::get_checkpoint(&mut c, "r", Some(1))
@@ -351,14 +363,14 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
     for (mutate, field) in cases {
         let mut d = good.clone();
         mutate(&mut d);
-        let (code, msg) = code(client::put_demo(&mut c, &d, None).await);
+        let (code, msg) = code(client::put_demo(&mut c, &d).await);
         assert_eq!(code, Code::InvalidArgument, "{field}: {msg}");
         assert!(msg.contains(field), "{field}: {msg}");
     }
-    let (code_empty, msg) = code(client::put_demo_bytes(&mut c, vec![], None).await);
+    let (code_empty, msg) = code(client::put_demo_bytes(&mut c, vec![]).await);
     assert_eq!(code_empty, Code::InvalidArgument);
     assert!(msg.contains("empty"), "{msg}");
-    let (code_garbage, msg) = code(client::put_demo_bytes(&mut c, vec![0xff; 100], None).await);
+    let (code_garbage, msg) = code(client::put_demo_bytes(&mut c, vec![0xff; 100]).await);
     assert_eq!(code_garbage, Code::InvalidArgument);
     assert!(msg.contains("Demonstration"), "{msg}");
     // Checkpoints.
@@ -384,7 +396,7 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
         (ckpt_info("a", 1), vec![], "data"),
     ];
     for (info, data, field) in bad_ckpts {
-        let (code, msg) = code(client::put_checkpoint(&mut c, info, data, None).await);
+        let (code, msg) = code(client::put_checkpoint(&mut c, info, data).await);
         assert_eq!(code, Code::InvalidArgument, "{field}: {msg}");
         assert!(msg.contains(field), "{field}: {msg}");
     }
@@ -429,28 +441,31 @@ async fn every_validation_error_is_invalid_argument_naming_the_field() {
 #[tokio::test]
 async fn writes_need_the_token_and_reads_do_not() {
     let server = start(Some("s3cret")).await;
-    let mut c = server.client().await;
+    let mut anonymous = server.client().await;
+    let mut wrong = server.client_with(Some("wrong")).await;
+    let mut c = server.client_with(Some("s3cret")).await;
     let demo = hopper_demo(10, 6, 1.0);
-    let (missing, msg) = code(client::put_demo(&mut c, &demo, None).await);
+    let (missing, msg) = code(client::put_demo(&mut anonymous, &demo).await);
     assert_eq!(missing, Code::Unauthenticated, "{msg}");
     assert_eq!(
-        code(client::put_demo(&mut c, &demo, Some("wrong")).await).0,
+        code(client::put_demo(&mut wrong, &demo).await).0,
         Code::Unauthenticated
     );
     assert_eq!(
-        code(client::put_checkpoint(&mut c, ckpt_info("a", 1), vec![1], None).await).0,
+        code(client::put_checkpoint(&mut anonymous, ckpt_info("a", 1), vec![1]).await).0,
         Code::Unauthenticated
     );
-    let id = client::put_demo(&mut c, &demo, Some("s3cret"))
+    let id = client::put_demo(&mut c, &demo)
         .await
         .unwrap()
         .info
         .unwrap()
         .id;
     // Reads are open.
-    assert_eq!(client::get_demo(&mut c, &id).await.unwrap().1, demo);
+    assert_eq!(client::get_demo(&mut anonymous, &id).await.unwrap().1, demo);
     assert_eq!(
-        c.list_demos(pb::ListDemosRequest::default())
+        anonymous
+            .list_demos(pb::ListDemosRequest::default())
             .await
             .unwrap()
             .into_inner()
@@ -459,15 +474,39 @@ async fn writes_need_the_token_and_reads_do_not() {
         1
     );
     assert_eq!(
-        code(client::delete_demo(&mut c, &id, None).await).0,
+        code(client::delete_demo(&mut anonymous, &id).await).0,
         Code::Unauthenticated
     );
-    assert!(
-        client::delete_demo(&mut c, &id, Some("s3cret"))
-            .await
-            .unwrap()
-    );
+    assert!(client::delete_demo(&mut c, &id).await.unwrap());
     assert_eq!(code(client::get_demo(&mut c, &id).await).0, Code::NotFound);
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_store_guarding_reads_needs_the_token_for_them() {
+    let auth = Auth::new(Some("s3cret".into())).guarding_reads(true);
+    let server = start_guarded(temp_dir("reads"), auth.into()).await;
+    let mut c = server.client_with(Some("s3cret")).await;
+    let mut anonymous = server.client().await;
+    let demo = hopper_demo(10, 8, 1.0);
+    let id = client::put_demo(&mut c, &demo)
+        .await
+        .unwrap()
+        .info
+        .unwrap()
+        .id;
+    assert_eq!(client::get_demo(&mut c, &id).await.unwrap().1, demo);
+    let (refused, msg) = code(client::get_demo(&mut anonymous, &id).await);
+    assert_eq!(refused, Code::Unauthenticated, "{msg}");
+    assert!(msg.contains("read"), "{msg}");
+    let listing = anonymous
+        .list_checkpoints(pb::ListCheckpointsRequest::default())
+        .await;
+    assert_eq!(listing.unwrap_err().code(), Code::Unauthenticated);
+    assert_eq!(
+        code(client::get_checkpoint(&mut anonymous, "r", None).await).0,
+        Code::Unauthenticated
+    );
     server.stop().await;
 }
 
@@ -527,18 +566,14 @@ async fn a_flipped_byte_in_a_stored_item_is_reported_on_read_never_served() {
     let server = start(None).await;
     let mut c = server.client().await;
     let demo = hopper_demo(1000, 9, 700.0);
-    let damaged = client::put_demo(&mut c, &demo, None)
-        .await
-        .unwrap()
-        .info
-        .unwrap();
-    let intact = client::put_demo(&mut c, &hopper_demo(500, 10, 600.0), None)
+    let damaged = client::put_demo(&mut c, &demo).await.unwrap().info.unwrap();
+    let intact = client::put_demo(&mut c, &hopper_demo(500, 10, 600.0))
         .await
         .unwrap()
         .info
         .unwrap();
     let payload: Vec<u8> = (0..200_000u32).map(|i| (i * 13 % 241) as u8).collect();
-    client::put_checkpoint(&mut c, ckpt_info("run-x", 1), payload.clone(), None)
+    client::put_checkpoint(&mut c, ckpt_info("run-x", 1), payload.clone())
         .await
         .unwrap();
     let Server {

@@ -30,8 +30,8 @@ spec:
           args: [actor, --run, $(POFD_RUN), --preset, $(POFD_PRESET),
                  --config, /etc/pofd/config/config.toml,
                  --actor-id, auto, --actor-envs, $(POFD_ACTOR_ENVS),
-                 --transport, grpc, --learner, "http://pofd-learner:50052",
-                 --token-file, /etc/pofd/token/token]
+                 --transport, grpc, --learner, "https://pofd-learner:50052",
+                 --token-file, /etc/pofd/token/token, --tls, /etc/pofd/tls]
           env:
             - name: POFD_RUN
               valueFrom:
@@ -56,7 +56,14 @@ spec:
             - name: token
               mountPath: /etc/pofd/token
               readOnly: true
+            - name: tls
+              mountPath: /etc/pofd/tls
+              readOnly: true
       volumes:
+        - name: tls
+          secret:
+            secretName: pofd-tls
+            defaultMode: 0400
         - name: config
           configMap:
             name: pofd-config

@@ -2,13 +2,16 @@
 """Runs the containers of deploy/k8s/*.yaml as processes on this host, with the commands the
 manifests give them, and checks that they make a working run: the demo store comes up
 healthy, the learner fetches its demonstration and checkpoints to the store with the Secret's
-token, the actor replicas join over gRPC with it, and the learner reports a mean return of at
-least the threshold through `pofd policy info`.
+token, the actor replicas join over gRPC with it, all of it over mutual TLS, and the learner
+reports a mean return of at least the threshold through `pofd policy info`; a client without
+a certificate is refused.
 
 What a cluster would provide is mapped onto the host: each Service name and each container's
 0.0.0.0 listen address become 127.0.0.1 on a free port, ConfigMap and Secret mounts become
-files, volumes become directories, and `--actor-id auto` (a seed from the pod's host name,
-which all processes here share) becomes a distinct number per replica.
+files, volumes become directories, a TLS Secret's placeholders become a certificate from
+`pofd certs` (as cert-manager or `kubectl create secret` would provide one), and
+`--actor-id auto` (a seed from the pod's host name, which all processes here share) becomes a
+distinct number per replica.
 
 Usage: as-processes.py POFD_BINARY MANIFEST_DIR [MIN_RETURN]
 """
@@ -60,6 +63,16 @@ def main():
     config["config.toml"] = "steps = 500_000\n" + config["config.toml"]
     secrets = {n: s.get("stringData", {}) for n, s in by_kind["Secret"].items()}
     work = tempfile.mkdtemp(prefix="pofd-k8s-")
+    tls = os.path.join(work, "tls")
+    for name, secret in by_kind["Secret"].items():
+        if secret.get("type") == "kubernetes.io/tls":
+            hosts = [a for svc in by_kind["Service"] for a in ("--host", svc)]
+            subprocess.run([pofd, "certs", "--out", tls] + hosts, check=True,
+                           capture_output=True)
+            secrets[name] = {}
+            for key in ("ca.crt", "tls.crt", "tls.key"):
+                with open(os.path.join(tls, key)) as f:
+                    secrets[name][key] = f.read()
 
     # Services: name:port -> 127.0.0.1:free, and which pods (by label) listen behind them.
     address = {}
@@ -130,7 +143,8 @@ def main():
     def healthy(url, seconds):
         deadline = time.time() + seconds
         while time.time() < deadline:
-            if subprocess.run([pofd, "health", url], capture_output=True).returncode == 0:
+            if subprocess.run([pofd, "health", url, "--tls", tls],
+                              capture_output=True).returncode == 0:
                 return
             for name, p in children:
                 if p.poll() is not None:
@@ -146,8 +160,8 @@ def main():
         raise SystemExit(1)
 
     try:
-        store = "http://" + address["pofd-demo-store:50051"]
-        learner = "http://" + address["pofd-learner:50052"]
+        store = "https://" + address["pofd-demo-store:50051"]
+        learner = "https://" + address["pofd-learner:50052"]
         start("StatefulSet", "pofd-demo-store")
         healthy(store, 30)
         start("Deployment", "pofd-learner")
@@ -157,8 +171,8 @@ def main():
             start("Deployment", "pofd-actor", r)
         deadline, info = time.time() + 300, {}
         while time.time() < deadline:
-            out = subprocess.run([pofd, "policy", "--learner", learner, "--json", "info"],
-                                 capture_output=True, text=True)
+            out = subprocess.run([pofd, "policy", "--learner", learner, "--tls", tls,
+                                  "--json", "info"], capture_output=True, text=True)
             if out.returncode == 0 and out.stdout.strip():
                 info = json.loads(out.stdout)
                 if info["mean_return"] is not None and info["mean_return"] >= min_return:
@@ -169,10 +183,17 @@ def main():
             time.sleep(1)
         else:
             fail(f"no mean return >= {min_return} within 300 s (last: {info})")
-        listed = subprocess.run([pofd, "checkpoints", "--store", store, "--json", "ls",
-                                 "--run", config["run"]], capture_output=True, text=True)
+        listed = subprocess.run([pofd, "checkpoints", "--store", store, "--tls", tls,
+                                 "--json", "ls", "--run", config["run"]],
+                                capture_output=True, text=True)
         if listed.returncode != 0 or not json.loads(listed.stdout):
             fail(f"no checkpoint of run {config['run']} in the store: {listed.stderr}")
+        # Mutual TLS: trusting the CA is not enough, a client must present a certificate.
+        bare = os.path.join(tls, "ca")
+        unsigned = subprocess.run([pofd, "checkpoints", "--store", store, "--tls", bare,
+                                   "ls"], capture_output=True, text=True)
+        if unsigned.returncode == 0:
+            fail("the store answered a client without a certificate")
         print(f"k8s-local: {replicas} gRPC actors; the learner reports mean return "
               f"{info['mean_return']} at iteration {info['iteration']}; "
               f"{len(json.loads(listed.stdout))} checkpoints in the store", flush=True)

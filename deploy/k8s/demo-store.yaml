@@ -42,19 +42,22 @@ spec:
         - name: demo-store
           image: pofd:latest
           args: [demo-store, --listen, "0.0.0.0:50051", --data, /data,
-                 --token-file, /etc/pofd/token/token]
+                 --token-file, /etc/pofd/token/token, --tls, /etc/pofd/tls, --mtls]
           ports:
             - name: grpc
               containerPort: 50051
-          # The store serves the standard gRPC health service.
+          # Kubernetes' own gRPC probe speaks no TLS: `pofd health` does, with the pod's
+          # certificate.
           readinessProbe:
-            grpc:
-              port: 50051
+            exec:
+              command: [pofd, health, "https://127.0.0.1:50051", --tls, /etc/pofd/tls]
             periodSeconds: 2
+            timeoutSeconds: 5
           livenessProbe:
-            grpc:
-              port: 50051
+            exec:
+              command: [pofd, health, "https://127.0.0.1:50051", --tls, /etc/pofd/tls]
             periodSeconds: 10
+            timeoutSeconds: 5
             failureThreshold: 6
           resources:
             requests:
@@ -68,7 +71,14 @@ spec:
             - name: token
               mountPath: /etc/pofd/token
               readOnly: true
+            - name: tls
+              mountPath: /etc/pofd/tls
+              readOnly: true
       volumes:
+        - name: tls
+          secret:
+            secretName: pofd-tls
+            defaultMode: 0400
         - name: token
           secret:
             secretName: pofd-token

@@ -45,9 +45,10 @@ spec:
           image: pofd:latest
           args: [learner, --run, $(POFD_RUN), --preset, $(POFD_PRESET),
                  --config, /etc/pofd/config/config.toml,
-                 --store, "http://pofd-demo-store:50051",
+                 --store, "https://pofd-demo-store:50051",
                  --store-token-file, /etc/pofd/token/token,
                  --actor-token-file, /etc/pofd/token/token,
+                 --tls, /etc/pofd/tls, --mtls,
                  --listen, "0.0.0.0:50052", --out, /home/pofd/run]
           env:
             - name: POFD_RUN
@@ -59,14 +60,18 @@ spec:
           ports:
             - name: grpc
               containerPort: 50052
+          # Kubernetes' own gRPC probe speaks no TLS: `pofd health` does, with the pod's
+          # certificate.
           readinessProbe:
-            grpc:
-              port: 50052
+            exec:
+              command: [pofd, health, "https://127.0.0.1:50052", --tls, /etc/pofd/tls]
             periodSeconds: 2
+            timeoutSeconds: 5
           livenessProbe:
-            grpc:
-              port: 50052
+            exec:
+              command: [pofd, health, "https://127.0.0.1:50052", --tls, /etc/pofd/tls]
             periodSeconds: 10
+            timeoutSeconds: 5
             failureThreshold: 6
           # The PPO and discriminator updates run on one core.
           resources:
@@ -82,12 +87,19 @@ spec:
             - name: token
               mountPath: /etc/pofd/token
               readOnly: true
+            - name: tls
+              mountPath: /etc/pofd/tls
+              readOnly: true
             - name: run
               mountPath: /home/pofd/run
             # iceoryx2's services live in /dev/shm, which is 64 MiB in a pod by default.
             - name: shm
               mountPath: /dev/shm
       volumes:
+        - name: tls
+          secret:
+            secretName: pofd-tls
+            defaultMode: 0400
         - name: config
           configMap:
             name: pofd-config

@@ -206,8 +206,8 @@ fn children(pid: u32) -> Vec<(u32, String)> {
 
 /// Runs `program ARGS` to the end, sampling the peak RSS of it and its children (each
 /// named by its first argument). With a companion (`pofd actor --transport grpc ...` args,
-/// and the run directory whose endpoints.json gives the learner's URL), starts it once the
-/// learner is up and stops it at the end.
+/// and the run directory whose endpoints.json gives the learner's URL and the run's token),
+/// starts it once the learner is up and stops it at the end.
 pub fn time_process(
     program: &Path,
     args: &[String],
@@ -238,9 +238,11 @@ pub fn time_process(
             && let Ok(e) = serde_json::from_str::<serde_json::Value>(&text)
             && let Some(url) = e["policy"].as_str()
         {
+            let token = e["token"].as_str().map(|t| ["--token-file", t]);
             let spawned = Command::new(program)
                 .args(actor)
                 .args(["--learner", url])
+                .args(token.iter().flatten())
                 .stderr(Stdio::null())
                 .spawn()?;
             remote = Some(spawned);

@@ -13,6 +13,7 @@ use pofd_core::EnvSpec;
 use pofd_core::policy::Agent;
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
+use pofd_proto::auth::Guard;
 use pofd_proto::v1 as pb;
 use pofd_proto::v1::policy_service_server::{PolicyService, PolicyServiceServer};
 use rand::SeedableRng;
@@ -230,11 +231,13 @@ impl PolicyService for PolicyServer {
     }
 }
 
-/// Serves the policy, health and reflection on `listener` until `shutdown` resolves.
+/// Serves the policy, health and reflection on `listener` until `shutdown` resolves, TLS
+/// and the policy's token as `guard` says (health and reflection stay open to probes).
 pub async fn serve(
     listener: TcpListener,
     server: PolicyServer,
     extra: tonic::service::Routes,
+    guard: Guard,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -245,11 +248,17 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| Error::Serve(format!("reflection: {e}")))?;
+    let auth = guard.auth;
+    let policy = PolicyServiceServer::with_interceptor(server, move |req: Request<()>| {
+        auth.check(req.metadata(), "the policy")?;
+        Ok(req)
+    });
     let routes = extra
         .add_service(health_service)
         .add_service(reflection)
-        .add_service(PolicyServiceServer::new(server));
-    tonic::transport::Server::builder()
+        .add_service(policy);
+    pofd_proto::tls::server(guard.tls.as_ref())
+        .map_err(|e| Error::Serve(e.to_string()))?
         .add_routes(routes)
         .serve_with_incoming_shutdown(
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
@@ -277,7 +286,10 @@ impl PolicyEndpoint {
         listen: SocketAddr,
         server: PolicyServer,
         extra: tonic::service::Routes,
+        guard: Guard,
     ) -> Result<PolicyEndpoint, Error> {
+        // TLS material that does not load fails the start, not the serving thread.
+        pofd_proto::tls::server(guard.tls.as_ref()).map_err(|e| Error::Serve(e.to_string()))?;
         let runtime = tokio::runtime::Builder::new_multi_thread()
             .worker_threads(1)
             .enable_all()
@@ -304,7 +316,7 @@ impl PolicyEndpoint {
             };
             let result = runtime.block_on(async {
                 tokio::select! {
-                    r = serve(listener, server, extra, shutdown) => r,
+                    r = serve(listener, server, extra, guard, shutdown) => r,
                     () = deadline => Ok(()),
                 }
             });

@@ -4,6 +4,8 @@
 //! - [`v1`]: the generated messages and services.
 //! - [`convert`]: core types to and from messages, and content hashes.
 //! - [`auth`]: bearer tokens (files, checks on the server, headers on the client).
+//! - [`remote`]: a service as clients reach it (URL, TLS, token).
+//! - [`tls`]: TLS on servers and clients, the exposure rule, and development certificates.
 //! - [`onnx`]: a policy as an ONNX model (the messages of onnx.proto it needs).
 
 #![forbid(unsafe_code)]
@@ -11,6 +13,23 @@
 pub mod auth;
 pub mod convert;
 pub mod onnx;
+pub mod remote;
+pub mod tls;
+
+/// What can go wrong with a token or TLS material.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A token file or token that cannot be used.
+    #[error("{0}")]
+    Token(String),
+    /// TLS material that cannot be used, a URL that does not match it, or a server that
+    /// cannot be reached.
+    #[error("{0}")]
+    Tls(String),
+    /// A listener that would be reachable beyond this host without TLS and a token.
+    #[error("{0}")]
+    Exposed(String),
+}
 
 #[allow(clippy::all)]
 pub mod v1 {

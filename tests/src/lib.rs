@@ -216,7 +216,7 @@ pub fn services_of(run: &str) -> Vec<String> {
 }
 
 /// Starts `pofd demo-store` on 127.0.0.1:0 with extra flags; returns it and its URL (read
-/// from the line it prints when listening).
+/// from the line it prints when listening: https:// with --tls).
 pub fn spawn_store(data: &std::path::Path, extra: &[&str]) -> (std::process::Child, String) {
     let mut child = pofd()
         .args([
@@ -235,13 +235,13 @@ pub fn spawn_store(data: &std::path::Path, extra: &[&str]) -> (std::process::Chi
     BufReader::new(child.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let addr = line
+    let url = line
         .split_whitespace()
-        .find(|w| w.starts_with("127.0.0.1:"))
-        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .find(|w| w.starts_with("http://") || w.starts_with("https://"))
+        .unwrap_or_else(|| panic!("no URL in {line:?}"))
         .trim_end_matches(',')
         .to_string();
-    (child, format!("http://{addr}"))
+    (child, url)
 }
 
 /// Writes a bearer token file as a user should: readable by its owner only.

@@ -9,6 +9,7 @@ use pofd_core::demo::Demonstration;
 use pofd_demo_store::client;
 use pofd_proto::convert::content_hash;
 use pofd_proto::convert::encode_demo;
+use pofd_proto::remote::Remote;
 use pofd_proto::v1 as pb;
 use rand::{Rng, SeedableRng};
 
@@ -39,7 +40,7 @@ enum Acked {
 }
 
 async fn verify(url: &str, acked: &[Acked]) {
-    let mut c = client::connect(url)
+    let mut c = client::connect(&Remote::new(url))
         .await
         .expect("restarted server answers");
     for a in acked {
@@ -108,7 +109,7 @@ async fn acknowledged_puts_survive_50_sigkills() {
         let start = next;
         let sizes: Vec<usize> = (0..10_000).map(|_| rng.random_range(10..4000)).collect();
         let writer = tokio::spawn(async move {
-            let Ok(mut c) = client::connect(&url).await else {
+            let Ok(mut c) = client::connect(&Remote::new(url.clone())).await else {
                 return start;
             };
             let mut n = start;
@@ -123,12 +124,12 @@ async fn acknowledged_puts_survive_50_sigkills() {
                         env_id: "Hopper-v4".into(),
                         ..Default::default()
                     };
-                    client::put_checkpoint(&mut c, info, data.clone(), None)
+                    client::put_checkpoint(&mut c, info, data.clone())
                         .await
                         .map(|_| Acked::Checkpoint(n as u64, data))
                 } else {
                     let d = demo(n, steps);
-                    client::put_demo(&mut c, &d, None)
+                    client::put_demo(&mut c, &d)
                         .await
                         .map(|r| Acked::Demo(r.info.unwrap().id, Box::new(d)))
                 };
@@ -170,7 +171,7 @@ async fn sigterm_finishes_the_write_in_flight() {
     let dir = std::env::temp_dir().join(format!("pofd-sigterm-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (mut server, url) = spawn_server(&dir);
-    let mut c = client::connect(&url).await.unwrap();
+    let mut c = client::connect(&Remote::new(url.clone())).await.unwrap();
     let payload: Vec<u8> = (0..(48u32 << 20)).map(|i| (i % 249) as u8).collect();
     let expected = payload.clone();
     let put = tokio::spawn(async move {
@@ -180,7 +181,7 @@ async fn sigterm_finishes_the_write_in_flight() {
             env_id: "Hopper-v4".into(),
             ..Default::default()
         };
-        client::put_checkpoint(&mut c, info, payload, None).await
+        client::put_checkpoint(&mut c, info, payload).await
     });
     tokio::time::sleep(Duration::from_millis(30)).await;
     let pid = server.id().to_string();
@@ -192,7 +193,7 @@ async fn sigterm_finishes_the_write_in_flight() {
     // Either the put was in flight and finished, or SIGTERM came first and it was refused;
     // an acknowledged put must be there after the restart.
     let (mut server, url) = spawn_server(&dir);
-    let mut c = client::connect(&url).await.unwrap();
+    let mut c = client::connect(&Remote::new(url.clone())).await.unwrap();
     match acked {
         Ok(_) => assert_eq!(
             client::get_checkpoint(&mut c, "term", Some(1))

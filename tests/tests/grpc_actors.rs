@@ -1,8 +1,8 @@
 //! Actors on "other hosts": two `pofd actor --transport grpc` processes against a learner on
-//! 127.0.0.1, next to one shared-memory actor of `pofd up`, in one run; a remote actor with
-//! the wrong token is refused. One token guards both the learner's actors and the demo
-//! store's writes, as in deploy/k8s: the learner checkpoints to the store with it, and a
-//! write without it is refused.
+//! 127.0.0.1, next to one shared-memory actor of `pofd up`, in one run, all of it over
+//! mutual TLS (`pofd certs`); a remote actor with the wrong token is refused. One token
+//! guards both the learner's actors and the demo store's writes, as in deploy/k8s: the
+//! learner checkpoints to the store with it, and a write without it is refused.
 
 use std::process::Stdio;
 use std::time::Duration;
@@ -16,9 +16,22 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     let (token, wrong) = (dir.join("token"), dir.join("wrong"));
     write_token(&token, "s3cret-token");
     write_token(&wrong, "not-the-token");
+    let (server_tls, client_tls) = (dir.join("tls-server"), dir.join("tls-client"));
+    let ca = server_tls.join("ca");
+    pofd_ok(&["certs", "--out", server_tls.to_str().unwrap()]);
+    pofd_ok(&[
+        "certs",
+        "--out",
+        client_tls.to_str().unwrap(),
+        "--ca",
+        ca.to_str().unwrap(),
+    ]);
     let out = dir.join("run");
     let mut up = Reaped(
         up_cartpole_sparse(&run, 1)
+            .arg("--tls")
+            .arg(&server_tls)
+            .arg("--mtls")
             .arg("--actor-token-file")
             .arg(&token)
             .arg("--store-token-file")
@@ -34,6 +47,7 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     });
     let learner = endpoints["policy"].as_str().unwrap().to_string();
     let store = endpoints["store"].as_str().unwrap().to_string();
+    assert!(learner.starts_with("https://") && store.starts_with("https://"));
     let config = out.join("up.toml");
     let remote = |id: &str, token: &std::path::Path| {
         let mut cmd = pofd();
@@ -49,7 +63,9 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
         .args(["--actor-id", id, "--actor-envs", "4", "--config"])
         .arg(&config)
         .arg("--token-file")
-        .arg(token);
+        .arg(token)
+        .arg("--tls")
+        .arg(&client_tls);
         cmd
     };
 
@@ -76,6 +92,8 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
                     "--run",
                     &run,
                 ])
+                .arg("--tls")
+                .arg(&client_tls)
                 .output()
                 .unwrap();
             let rows: serde_json::Value = serde_json::from_slice(&listed.stdout).ok()?;
@@ -84,6 +102,8 @@ fn grpc_and_shared_memory_actors_train_one_run_and_a_wrong_token_is_refused() {
     );
     let untokened = pofd()
         .args(["demos", "rm", "--store", &store, "any-id"])
+        .arg("--tls")
+        .arg(&client_tls)
         .output()
         .unwrap();
     let why = String::from_utf8_lossy(&untokened.stderr);

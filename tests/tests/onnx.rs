@@ -58,11 +58,11 @@ fn served_actions(ckpt: &Path, obs: &[Vec<f64>]) -> Vec<Vec<f64>> {
     BufReader::new(serve.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let addr = line.rsplit(' ').next().unwrap().trim().to_string();
+    let url = line.rsplit(' ').next().unwrap().trim().to_string();
     let mut args = vec![
         "policy".to_string(),
         "--learner".into(),
-        format!("http://{addr}"),
+        url,
         "--json".into(),
         "act".into(),
     ];

@@ -40,8 +40,7 @@ fn serve_answers_info_act_and_watch_and_refuses_bad_observations() {
     BufReader::new(serve.stdout.take().unwrap())
         .read_line(&mut line)
         .unwrap();
-    let addr = line.split_whitespace().last().unwrap().to_string();
-    let url = format!("http://{addr}");
+    let url = line.split_whitespace().last().unwrap().to_string();
     let policy = |args: &[&str]| {
         pofd()
             .args(["policy", "--learner", &url, "--json"])

@@ -4,6 +4,9 @@
 
 use std::time::{Duration, Instant};
 
+use pofd_proto::remote::Remote;
+use pofd_proto::tls::{ServerTls, TlsDir};
+
 use crate::{ChunkRx, ChunkTx, Error};
 
 /// us per chunk and MB/s of sending then receiving `n` chunks of `bytes` bytes.
@@ -38,8 +41,19 @@ pub fn round_trip(
     Ok((1e6 * s / n as f64, (bytes * n) as f64 / s / 1e6))
 }
 
-/// [`round_trip`] through a learner's ActorService on loopback.
-pub fn grpc_round_trip(run: &str, bytes: usize, n: usize) -> Result<(f64, f64), Error> {
+/// TLS for [`grpc_round_trip`]: the server's, and the client's directory.
+pub struct LoopbackTls<'a> {
+    pub server: &'a ServerTls,
+    pub client: &'a TlsDir,
+}
+
+/// [`round_trip`] through a learner's ActorService on loopback, over TLS when given.
+pub fn grpc_round_trip(
+    run: &str,
+    bytes: usize,
+    n: usize,
+    tls: Option<LoopbackTls>,
+) -> Result<(f64, f64), Error> {
     let server = |e: std::io::Error| Error::Grpc {
         what: "loopback server",
         detail: e.to_string(),
@@ -53,10 +67,16 @@ pub fn grpc_round_trip(run: &str, bytes: usize, n: usize) -> Result<(f64, f64), 
     let listener = runtime
         .block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))
         .map_err(server)?;
-    let url = format!("http://{}", listener.local_addr().map_err(server)?);
+    let scheme = if tls.is_some() { "https" } else { "http" };
+    let url = format!("{scheme}://{}", listener.local_addr().map_err(server)?);
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+    let tls_error = |e: pofd_proto::Error| Error::Grpc {
+        what: "TLS",
+        detail: e.to_string(),
+    };
     runtime.spawn(
-        tonic::transport::Server::builder()
+        pofd_proto::tls::server(tls.as_ref().map(|t| t.server))
+            .map_err(tls_error)?
             .add_service(service)
             .serve_with_incoming_shutdown(
                 tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
@@ -65,7 +85,8 @@ pub fn grpc_round_trip(run: &str, bytes: usize, n: usize) -> Result<(f64, f64), 
                 },
             ),
     );
-    let mut tx = crate::grpc::GrpcChunkTx::connect(&url, None)?;
+    let learner = Remote::new(url).with_tls(tls.map(|t| t.client.clone()));
+    let mut tx = crate::grpc::GrpcChunkTx::connect(&learner)?;
     let cost = round_trip(&mut tx, &mut rx, bytes, n);
     drop(tx);
     let _ = stop.send(());

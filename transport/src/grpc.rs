@@ -1,8 +1,8 @@
 //! gRPC for actors on other hosts: `pofd.v1.ActorService`, served by the learner beside its
 //! PolicyService. Chunks travel as a client stream (one encoded chunk per message, the same
 //! bytes as over shared memory, validated by the same learner code), weights as a server
-//! stream that starts with the newest. Both calls carry the run id's bearer token when the
-//! learner has one.
+//! stream that starts with the newest. Both calls carry the actor's bearer token, over TLS
+//! when the learner's URL is `https://`.
 //!
 //! - Learner side: [`actor_service`] gives the tonic service plus the learner's ends, a
 //!   [`ChunkRx`] (an in-process queue the streams feed) and a [`WeightsTx`] (a watch channel).
@@ -12,7 +12,8 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use pofd_proto::auth::{Auth, bearer};
+use pofd_proto::auth::Auth;
+use pofd_proto::remote::{AuthedChannel, Remote, chain, refused_by_tls};
 use pofd_proto::v1 as pb;
 use pofd_proto::v1::actor_service_client::ActorServiceClient;
 use pofd_proto::v1::actor_service_server::{ActorService, ActorServiceServer};
@@ -155,12 +156,11 @@ fn runtime() -> Result<tokio::runtime::Runtime, Error> {
         .map_err(|e| grpc("runtime")(e.to_string()))
 }
 
-fn channel(url: &str) -> Result<tonic::transport::Channel, Error> {
-    Ok(tonic::transport::Endpoint::from_shared(url.to_string())
-        .map_err(|e| grpc("learner url")(format!("{url}: {e}")))?
-        .tcp_nodelay(true)
-        .connect_timeout(Duration::from_secs(2))
-        .connect_lazy())
+fn channel(runtime: &tokio::runtime::Runtime, learner: &Remote) -> Result<AuthedChannel, Error> {
+    let _guard = runtime.enter();
+    learner
+        .connect_lazy()
+        .map_err(|e| grpc("learner")(e.to_string()))
 }
 
 /// A chunk stream in flight: where chunks go, and the call that ends with the stream.
@@ -172,26 +172,19 @@ type OpenStream = (
 /// An actor's chunk stream to a learner.
 pub struct GrpcChunkTx {
     runtime: tokio::runtime::Runtime,
-    channel: tonic::transport::Channel,
-    token: Option<String>,
+    channel: AuthedChannel,
     stream: Option<OpenStream>,
     /// Why the last stream ended, for the actor's log.
     pub last_error: Option<String>,
 }
 
 impl GrpcChunkTx {
-    pub fn connect(url: &str, token: Option<String>) -> Result<GrpcChunkTx, Error> {
+    pub fn connect(learner: &Remote) -> Result<GrpcChunkTx, Error> {
         let runtime = runtime()?;
-        let channel = {
-            let _guard = runtime.enter();
-            channel(url)?
-        };
-        // A token that cannot be a header is refused now, not on every send.
-        bearer(&mut Request::new(()), token.as_deref()).map_err(|e| grpc("token")(e.0))?;
+        let channel = channel(&runtime, learner)?;
         Ok(GrpcChunkTx {
             runtime,
             channel,
-            token,
             stream: None,
             last_error: None,
         })
@@ -202,8 +195,7 @@ impl GrpcChunkTx {
         let mut client = ActorServiceClient::new(self.channel.clone())
             .max_encoding_message_size(MAX_MESSAGE_BYTES)
             .max_decoding_message_size(MAX_MESSAGE_BYTES);
-        let mut req = Request::new(tokio_stream::wrappers::ReceiverStream::new(rx));
-        bearer(&mut req, self.token.as_deref()).expect("checked at connect");
+        let req = Request::new(tokio_stream::wrappers::ReceiverStream::new(rx));
         let task = self
             .runtime
             .spawn(async move { client.stream_chunks(req).await.map(|_| ()) });
@@ -224,6 +216,9 @@ impl ChunkTx for GrpcChunkTx {
                 Ok(Err(status)) => {
                     if status.code() == tonic::Code::Unauthenticated {
                         return Err(grpc("chunk stream")(status.message().to_string()));
+                    }
+                    if refused_by_tls(&status) {
+                        return Err(grpc("chunk stream")(chain(&status)));
                     }
                     Some(format!("{}: {}", status.code(), status.message()))
                 }
@@ -254,13 +249,9 @@ pub struct GrpcWeightsRx {
 }
 
 impl GrpcWeightsRx {
-    pub fn connect(url: &str, run_id: &str, token: Option<String>) -> Result<GrpcWeightsRx, Error> {
+    pub fn connect(learner: &Remote, run_id: &str) -> Result<GrpcWeightsRx, Error> {
         let runtime = runtime()?;
-        let channel = {
-            let _guard = runtime.enter();
-            channel(url)?
-        };
-        bearer(&mut Request::new(()), token.as_deref()).map_err(|e| grpc("token")(e.0))?;
+        let channel = channel(&runtime, learner)?;
         let newest = Arc::new(Mutex::new(None));
         let refused = Arc::new(Mutex::new(None));
         let (slot, refusal, run) = (newest.clone(), refused.clone(), run_id.to_string());
@@ -268,10 +259,9 @@ impl GrpcWeightsRx {
             loop {
                 let mut client = ActorServiceClient::new(channel.clone())
                     .max_decoding_message_size(MAX_MESSAGE_BYTES);
-                let mut req = Request::new(pb::WatchWeightsRequest {
+                let req = pb::WatchWeightsRequest {
                     run_id: run.clone(),
-                });
-                bearer(&mut req, token.as_deref()).expect("checked at connect");
+                };
                 match client.watch_weights(req).await {
                     Ok(stream) => {
                         let mut stream = stream.into_inner();
@@ -286,6 +276,10 @@ impl GrpcWeightsRx {
                         ) =>
                     {
                         *refusal.lock().expect("refusal") = Some(status.message().to_string());
+                        return;
+                    }
+                    Err(status) if refused_by_tls(&status) => {
+                        *refusal.lock().expect("refusal") = Some(chain(&status));
                         return;
                     }
                     Err(_) => {} // not up yet, or restarting

@@ -13,7 +13,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use pofd_lab::bench::{Timed, time_process};
-use pofd_transport::bench::{grpc_round_trip, round_trip};
+use pofd_transport::bench::{LoopbackTls, grpc_round_trip, round_trip};
 
 use crate::config::{ConfigArgs, resolve_config};
 
@@ -42,6 +42,7 @@ struct Transports {
     shm: (f64, f64),
     inproc: (f64, f64),
     grpc: (f64, f64),
+    grpc_tls: (f64, f64),
 }
 
 /// The bare `mj_step` loop of the env on one core (None for envs without MuJoCo).
@@ -135,7 +136,8 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
                 "transport": {"chunk_bytes": t.chunk_bytes, "shm_us_per_chunk": t.shm.0,
                 "shm_mb_per_s": t.shm.1, "inproc_us_per_chunk": t.inproc.0,
                 "inproc_mb_per_s": t.inproc.1, "grpc_us_per_chunk": t.grpc.0,
-                "grpc_mb_per_s": t.grpc.1},
+                "grpc_mb_per_s": t.grpc.1, "grpc_tls_us_per_chunk": t.grpc_tls.0,
+                "grpc_tls_mb_per_s": t.grpc_tls.1},
                 "physics_limit_rounds": rounds.iter().map(|(_, l)| *l).collect::<Vec<_>>(),
                 "cores": cores,
             })
@@ -184,6 +186,7 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
         ("shared memory", t.shm),
         ("in-process", t.inproc),
         ("gRPC loopback", t.grpc),
+        ("gRPC + TLS", t.grpc_tls),
     ] {
         println!("  {name:<14} {us:>8.1} us/chunk {mb:>9.0} MB/s");
     }
@@ -261,11 +264,32 @@ fn transports(chunk_bytes: usize, n: usize) -> anyhow::Result<Transports> {
     let shm = round_trip(&mut shm_tx, &mut shm_rx, chunk_bytes, n).context("shared memory")?;
     let (mut in_tx, mut in_rx) = pofd_transport::inproc::chunk_channel(16);
     let inproc = round_trip(&mut in_tx, &mut in_rx, chunk_bytes, n).context("in-process")?;
-    let grpc = grpc_round_trip(&run, chunk_bytes, n).context("gRPC")?;
+    let grpc = grpc_round_trip(&run, chunk_bytes, n, None).context("gRPC")?;
+    // TLS with a throwaway development CA, as `pofd certs` makes one.
+    let certs = std::env::temp_dir().join(format!("{run}-tls"));
+    pofd_proto::tls::issue(&pofd_proto::tls::Issue {
+        ca_dir: &certs.join("ca"),
+        out: &certs,
+        name: "bench",
+        hosts: &[],
+        days: 1,
+    })?;
+    let dir = pofd_proto::tls::TlsDir::load(&certs)?;
+    let server = pofd_proto::tls::ServerTls {
+        dir: dir.clone(),
+        mutual: true,
+    };
+    let tls = LoopbackTls {
+        server: &server,
+        client: &dir,
+    };
+    let grpc_tls = grpc_round_trip(&run, chunk_bytes, n, Some(tls)).context("gRPC + TLS")?;
+    std::fs::remove_dir_all(&certs).ok();
     Ok(Transports {
         chunk_bytes,
         shm,
         inproc,
         grpc,
+        grpc_tls,
     })
 }

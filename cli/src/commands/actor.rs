@@ -55,6 +55,9 @@ pub struct ActorArgs {
     /// Bearer token file for a learner that requires one (--transport grpc).
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// TLS to an https:// learner (--transport grpc).
+    #[command(flatten)]
+    tls: crate::secure::TlsArgs,
     /// Started by `pofd up`: exit when it is gone.
     #[arg(long, hide = true)]
     supervised: bool,
@@ -83,8 +86,8 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
     let (mut chunks, mut weights): (Box<dyn ChunkTx>, Box<dyn WeightsRx>) = match args.transport {
         Transport::Shm => {
             anyhow::ensure!(
-                args.learner.is_none() && args.token_file.is_none(),
-                "--learner and --token-file are for --transport grpc"
+                args.learner.is_none() && args.token_file.is_none() && args.tls.tls.is_none(),
+                "--learner, --token-file and --tls are for --transport grpc"
             );
             (
                 Box::new(shm::ShmChunkTx::open(&args.run, actor_id, chunk_bytes)?),
@@ -96,14 +99,12 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
                 .learner
                 .as_deref()
                 .ok_or_else(|| anyhow::anyhow!("--transport grpc needs --learner URL"))?;
-            let token = args
-                .token_file
-                .as_deref()
-                .map(super::token_file)
-                .transpose()?;
+            let learner = args
+                .tls
+                .remote(url, crate::secure::token(args.token_file.as_deref())?)?;
             (
-                Box::new(grpc::GrpcChunkTx::connect(url, token.clone())?),
-                Box::new(grpc::GrpcWeightsRx::connect(url, &args.run, token)?),
+                Box::new(grpc::GrpcChunkTx::connect(&learner)?),
+                Box::new(grpc::GrpcWeightsRx::connect(&learner, &args.run)?),
             )
         }
     };

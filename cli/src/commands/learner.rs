@@ -14,6 +14,7 @@ use pofd_transport::mix::{FanoutTx, MergedRx};
 use pofd_transport::{grpc, shm};
 
 use crate::config::{ConfigArgs, resolve_config};
+use crate::secure::{ServeTlsArgs, token};
 use crate::signals::{Stopped, shutdown_flag};
 use crate::store_link::StoreCheckpoints;
 use pofd_demo_store::blocking::BlockingClient;
@@ -33,7 +34,7 @@ pub struct LearnerArgs {
     /// from DIR/latest.ckpt).
     #[arg(long)]
     store: Option<String>,
-    /// Bearer token file for the demo store's writes (checkpoints), when it requires one.
+    /// Bearer token file for the demo store, when it requires one.
     #[arg(long)]
     store_token_file: Option<PathBuf>,
     /// Address of the PolicyService (port 0 picks one; the address is written to
@@ -47,6 +48,14 @@ pub struct LearnerArgs {
     /// need none).
     #[arg(long)]
     actor_token_file: Option<PathBuf>,
+    /// Bearer token file that clients of the PolicyService must present (default: it is
+    /// open to whoever reaches it).
+    #[arg(long)]
+    policy_token_file: Option<PathBuf>,
+    /// TLS of the PolicyService and ActorService (and of the connection to an https://
+    /// store, with the same directory).
+    #[command(flatten)]
+    tls: ServeTlsArgs,
     /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
@@ -59,13 +68,23 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config, args.quiet)?;
     pofd_transport::check_run_id(&args.run)?;
     let stop = shutdown_flag(args.supervised);
-    let store_token = args
-        .store_token_file
-        .as_deref()
-        .map(super::token_file)
-        .transpose()?;
+    let actor_auth = Auth::new(token(args.actor_token_file.as_deref())?);
+    // The listener's exposure counts the actor token: it guards what may change training.
+    let guard = args
+        .tls
+        .guard("--listen", args.listen, actor_auth.clone())?;
+    let policy_guard = pofd_proto::auth::Guard {
+        auth: Auth::new(token(args.policy_token_file.as_deref())?),
+        tls: guard.tls,
+    };
     let mut store = match &args.store {
-        Some(url) => Some(BlockingClient::connect(url)?.with_token(store_token)),
+        Some(url) => {
+            let remote = args
+                .tls
+                .tls
+                .remote(url, token(args.store_token_file.as_deref())?)?;
+            Some(BlockingClient::connect(&remote)?)
+        }
         None => None,
     };
     let demos = pofd_lab::demos::load(&config, store.as_mut())?;
@@ -93,21 +112,19 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let learner = run.learner();
     let spec = learner.params().spec;
     let live = LivePolicy::new(Snapshot::of(learner, learner.weights()));
-    let auth = match &args.actor_token_file {
-        Some(f) => Auth::new(Some(super::token_file(f)?)),
-        None => Auth::new(None),
-    };
     let (actor_service, grpc_chunks, grpc_weights) =
-        grpc::actor_service(&args.run, auth, shm::CHUNK_BUFFER);
+        grpc::actor_service(&args.run, actor_auth, shm::CHUNK_BUFFER);
     let endpoint = PolicyEndpoint::start(
         args.listen,
         PolicyServer::new(&args.run, &config.algo.to_string(), spec, &live),
         tonic::service::Routes::new(actor_service),
+        policy_guard,
     )?;
     std::fs::write(args.out.join("policy.addr"), endpoint.addr.to_string())?;
     if !args.quiet {
         eprintln!(
-            "learner: PolicyService and ActorService on http://{}",
+            "learner: PolicyService and ActorService on {}://{}",
+            args.tls.scheme(),
             endpoint.addr
         );
     }

@@ -2,6 +2,7 @@
 //! work to the library crates (most to pofd-lab).
 
 pub mod actor;
+pub mod certs;
 pub mod envs;
 pub mod eval;
 pub mod export;
@@ -21,21 +22,4 @@ use anyhow::Context;
 fn write_file(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
     pofd_core::file::write_atomically(path, bytes)
         .with_context(|| format!("cannot write {}", path.display()))
-}
-
-/// A bearer token file, read (an empty one is refused), with a warning when users other than
-/// its owner may read it: the token is a password.
-fn token_file(path: &std::path::Path) -> anyhow::Result<String> {
-    use std::os::unix::fs::PermissionsExt;
-    let token = pofd_proto::auth::read_token_file(path)?;
-    if let Ok(meta) = std::fs::metadata(path)
-        && meta.permissions().mode() & 0o044 != 0
-    {
-        eprintln!(
-            "pofd: warning: token file {} can be read by other users (mode {:o}); chmod 600 it",
-            path.display(),
-            meta.permissions().mode() & 0o777
-        );
-    }
-    Ok(token)
 }

@@ -12,6 +12,7 @@ use pofd_proto::v1::policy_service_client::PolicyServiceClient;
 
 use pofd_demo_store::blocking::BlockingClient;
 
+use crate::secure::{ServeTlsArgs, TlsArgs, token};
 use crate::store_link::StoreCheckpoints;
 
 #[derive(clap::Args)]
@@ -19,6 +20,11 @@ pub struct PolicyArgs {
     /// The PolicyService's URL (a learner's, or `pofd serve`'s).
     #[arg(long, default_value = "http://127.0.0.1:50052", global = true)]
     learner: String,
+    /// Bearer token file, for a PolicyService that requires one.
+    #[arg(long, global = true)]
+    token_file: Option<PathBuf>,
+    #[command(flatten)]
+    tls: TlsArgs,
     /// Print JSON.
     #[arg(long, global = true)]
     json: bool,
@@ -57,7 +63,7 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 }
 
 fn status(e: tonic::Status) -> anyhow::Error {
-    anyhow::anyhow!("{}: {}", e.code(), e.message())
+    anyhow::anyhow!("{}", pofd_proto::remote::describe(&e))
 }
 
 fn parse_rows(rows: &[String]) -> anyhow::Result<Vec<f64>> {
@@ -75,9 +81,10 @@ fn parse_rows(rows: &[String]) -> anyhow::Result<Vec<f64>> {
 
 pub fn client(args: &PolicyArgs) -> anyhow::Result<()> {
     runtime()?.block_on(async {
-        let mut c = PolicyServiceClient::connect(args.learner.clone())
-            .await
-            .with_context(|| format!("cannot reach the policy at {}", args.learner))?;
+        let remote = args
+            .tls
+            .remote(&args.learner, token(args.token_file.as_deref())?)?;
+        let mut c = PolicyServiceClient::new(remote.connect().await?);
         match &args.command {
             PolicyCommand::Info => {
                 let i = c
@@ -175,16 +182,14 @@ pub struct HealthArgs {
     /// The service name to ask about (default: the server as a whole).
     #[arg(long, default_value = "")]
     service: String,
+    #[command(flatten)]
+    tls: TlsArgs,
 }
 
 pub fn health(args: &HealthArgs) -> anyhow::Result<()> {
     use tonic_health::pb::health_check_response::ServingStatus;
     runtime()?.block_on(async {
-        let channel = tonic::transport::Endpoint::from_shared(args.url.clone())?
-            .connect_timeout(std::time::Duration::from_secs(2))
-            .connect()
-            .await
-            .with_context(|| format!("cannot reach {}", args.url))?;
+        let channel = args.tls.remote(&args.url, None)?.connect().await?;
         let status = tonic_health::pb::health_client::HealthClient::new(channel)
             .check(tonic_health::pb::HealthCheckRequest {
                 service: args.service.clone(),
@@ -218,9 +223,22 @@ pub struct ServeArgs {
     /// Address of the PolicyService (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50052")]
     listen: SocketAddr,
+    /// Bearer token file that clients must present.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// Bearer token file for a --store that requires one.
+    #[arg(long, requires = "store")]
+    store_token_file: Option<PathBuf>,
+    #[command(flatten)]
+    tls: ServeTlsArgs,
 }
 
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    let guard = args.tls.guard(
+        "--listen",
+        args.listen,
+        pofd_proto::auth::Auth::new(token(args.token_file.as_deref())?),
+    )?;
     let (ckpt, run) = match (&args.checkpoint, &args.store, &args.run) {
         (Some(path), _, run) => {
             let run = run.clone().unwrap_or_else(|| {
@@ -230,7 +248,12 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             (Checkpoint::load(path)?, run)
         }
         (None, Some(url), Some(run)) => {
-            let mut store = BlockingClient::connect(url)?;
+            let mut store = BlockingClient::connect(
+                &args
+                    .tls
+                    .tls
+                    .remote(url, token(args.store_token_file.as_deref())?)?,
+            )?;
             let ckpt = StoreCheckpoints {
                 store: &mut store,
                 run,
@@ -254,15 +277,17 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             .await
             .with_context(|| format!("cannot listen on {}", args.listen))?;
         println!(
-            "pofd serve: run {run} ({} on {}), policy version {version}, on {}",
+            "pofd serve: run {run} ({} on {}), policy version {version}, on {}://{}",
             algo,
             spec.id,
+            args.tls.scheme(),
             listener.local_addr()?
         );
         policy_service::serve(
             listener,
             server,
             tonic::service::Routes::default(),
+            guard,
             crate::signals::interrupted(),
         )
         .await?;

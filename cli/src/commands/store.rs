@@ -9,6 +9,8 @@ use pofd_demo_store::auth::Auth;
 use pofd_demo_store::client;
 use pofd_proto::v1 as pb;
 
+use crate::secure::{ServeTlsArgs, TlsArgs, token};
+
 #[derive(clap::Args)]
 pub struct ServeArgs {
     /// Address to listen on (port 0 picks a free port; the chosen address is printed).
@@ -20,6 +22,11 @@ pub struct ServeArgs {
     /// File holding a bearer token that every write must carry.
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// Reads (listings, demonstrations, checkpoints) need the token too.
+    #[arg(long, requires = "token_file")]
+    guard_reads: bool,
+    #[command(flatten)]
+    tls: ServeTlsArgs,
     /// Started by `pofd up`: stop when it is gone.
     #[arg(long, hide = true)]
     supervised: bool,
@@ -30,9 +37,12 @@ pub struct StoreArgs {
     /// The demo store's URL.
     #[arg(long, default_value = "http://127.0.0.1:50051", global = true)]
     store: String,
-    /// Bearer token file for writes.
+    /// Bearer token file, sent with every request (writes need it; reads when the store
+    /// guards them).
     #[arg(long, global = true)]
     token_file: Option<PathBuf>,
+    #[command(flatten)]
+    tls: TlsArgs,
     /// Print JSON instead of a table.
     #[arg(long, global = true)]
     json: bool,
@@ -107,10 +117,8 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 }
 
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
-    let auth = match &args.token_file {
-        Some(f) => Auth::new(Some(super::token_file(f)?)),
-        None => Auth::new(None),
-    };
+    let auth = Auth::new(token(args.token_file.as_deref())?).guarding_reads(args.guard_reads);
+    let guard = args.tls.guard("--listen", args.listen, auth)?;
     runtime()?.block_on(async {
         let listener = tokio::net::TcpListener::bind(args.listen)
             .await
@@ -119,23 +127,25 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         // Said once the database is open: a store that cannot open it never says it listens.
         let storage = pofd_demo_store::server::open(&args.data).await?;
         println!(
-            "pofd demo-store listening on {addr}, data in {}",
+            "pofd demo-store listening on {}://{addr}, data in {}",
+            args.tls.scheme(),
             args.data.display()
         );
         let shutdown = async {
             crate::signals::stopped(args.supervised).await;
             eprintln!("pofd demo-store: shutting down after in-flight requests");
         };
-        pofd_demo_store::server::serve_storage(listener, storage, auth, shutdown).await?;
+        pofd_demo_store::server::serve_storage(listener, storage, guard, shutdown).await?;
         Ok(())
     })
 }
 
-fn token(args: &StoreArgs) -> anyhow::Result<Option<String>> {
-    args.token_file
-        .as_deref()
-        .map(super::token_file)
-        .transpose()
+/// The store as these flags reach it.
+async fn connect(args: &StoreArgs) -> anyhow::Result<client::Client> {
+    let remote = args
+        .tls
+        .remote(&args.store, token(args.token_file.as_deref())?)?;
+    Ok(client::connect(&remote).await?)
 }
 
 fn fmt_opt(x: Option<f64>) -> String {
@@ -161,9 +171,8 @@ fn checkpoint_json(c: &pb::CheckpointInfo) -> serde_json::Value {
 }
 
 pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
-    let token = token(args)?;
     runtime()?.block_on(async {
-        let mut c = client::connect(&args.store).await?;
+        let mut c = connect(args).await?;
         match cmd {
             DemosCommand::Ls {
                 env,
@@ -212,7 +221,7 @@ pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
                     .unwrap_or_else(|| format!("import:{}", file.display()));
                 let (demo, notes) = pofd_demo_store::npz::import(&bytes, spec, &source)
                     .with_context(|| format!("{}", file.display()))?;
-                let r = client::put_demo(&mut c, &demo, token.as_deref()).await?;
+                let r = client::put_demo(&mut c, &demo).await?;
                 let info = r.info.unwrap_or_default();
                 if args.json {
                     println!(
@@ -247,7 +256,7 @@ pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
                 }
             }
             DemosCommand::Rm { id } => {
-                let deleted = client::delete_demo(&mut c, id, token.as_deref()).await?;
+                let deleted = client::delete_demo(&mut c, id).await?;
                 anyhow::ensure!(deleted, "no demonstration with id `{id}`");
                 if !args.json {
                     println!("deleted {id}");
@@ -260,7 +269,7 @@ pub fn demos(args: &StoreArgs, cmd: &DemosCommand) -> anyhow::Result<()> {
 
 pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result<()> {
     runtime()?.block_on(async {
-        let mut c = client::connect(&args.store).await?;
+        let mut c = connect(args).await?;
         match cmd {
             CheckpointsCommand::Ls { run } => {
                 let req = pb::ListCheckpointsRequest {

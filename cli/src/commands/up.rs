@@ -12,6 +12,7 @@ use pofd_learner::run::owner;
 use pofd_transport::shm;
 
 use crate::config::{ConfigArgs, resolve_config};
+use crate::secure::{ServeTlsArgs, ensure_token_file, token_file};
 use crate::signals::{Stopped, shutdown_flag};
 use pofd_demo_store::blocking::BlockingClient;
 use pofd_lab::supervise::{Outcome, Supervised, supervise};
@@ -36,7 +37,7 @@ pub struct UpArgs {
     #[arg(long)]
     store: Option<String>,
     /// Bearer token file of the demo store: the one `pofd up` starts requires it for writes,
-    /// one named by --store gets it with them.
+    /// one named by --store gets it with every request (default: the run's token).
     #[arg(long)]
     store_token_file: Option<PathBuf>,
     /// Address of the demo store `pofd up` starts (port 0: a free one).
@@ -45,9 +46,17 @@ pub struct UpArgs {
     /// Address of the learner's PolicyService and ActorService (port 0: a free one).
     #[arg(long, default_value = "127.0.0.1:50052")]
     policy_listen: SocketAddr,
-    /// Bearer token file that gRPC actors joining the run must present.
+    /// Bearer token file that gRPC actors joining the run must present (default: the
+    /// run's token, DIR/token, made at the first start, readable by its owner only).
     #[arg(long)]
     actor_token_file: Option<PathBuf>,
+    /// Bearer token file that clients of the learner's PolicyService must present
+    /// (default: none, the policy is open to whoever reaches it).
+    #[arg(long)]
+    policy_token_file: Option<PathBuf>,
+    /// TLS of the store and the learner (both serve with the same directory).
+    #[command(flatten)]
+    tls: ServeTlsArgs,
     /// Oldest policy version a chunk may have acted with, behind the current one (0: every
     /// chunk acted with the newest policy).
     #[arg(long, default_value_t = 1)]
@@ -107,27 +116,36 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;
     let (run, out) = run_and_dir(args, &config_args, &config)?;
+    let tokens = Tokens::of(args, &out)?;
+    // Refused here, before anything starts, as the children would refuse it.
+    let guard_of = |flag, addr, file: &Path| -> anyhow::Result<()> {
+        let auth = pofd_proto::auth::Auth::new(Some(token_file(file)?));
+        args.tls.guard(flag, addr, auth).map(|_| ())
+    };
+    guard_of("--policy-listen", args.policy_listen, &tokens.actor)?;
+    if args.store.is_none() {
+        guard_of("--store-listen", args.store_listen, &tokens.store)?;
+    }
     let policy_addr = free_address(args.policy_listen, "policy-listen")?;
-    let store_token = args
-        .store_token_file
-        .as_deref()
-        .map(super::token_file)
-        .transpose()?;
     // Every child is a process of this same binary.
     let exe = std::env::current_exe().context("cannot find this program's path")?;
     let mut children = Vec::new();
     let store_url = match &args.store {
         Some(url) => url.clone(),
-        None => start_store(args, &out, &exe, &mut children)?,
+        None => start_store(args, &tokens, &out, &exe, &mut children)?,
     };
+    let policy_url = format!("{}://{policy_addr}", args.tls.scheme());
     let stop = shutdown_flag(false);
     let result = (|| -> anyhow::Result<Outcome> {
         // The preset's demonstration goes into the store (idempotent: the same content keeps
         // its id), and the learner reads it from there.
         if let Some(demo) = &demos {
-            let mut store = BlockingClient::connect_within(&store_url, Duration::from_secs(20))
-                .with_context(|| format!("the demo store at {store_url} did not come up"))?
-                .with_token(store_token);
+            let remote = args
+                .tls
+                .tls
+                .remote(&store_url, Some(token_file(&tokens.store)?))?;
+            let mut store = BlockingClient::connect_within(&remote, Duration::from_secs(20))
+                .with_context(|| format!("the demo store at {store_url} did not come up"))?;
             let id = store.put_demo(demo)?;
             config.demos = Some(DemoSource::Store(id).to_string());
         }
@@ -136,7 +154,8 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         std::fs::write(
             out.join("endpoints.json"),
             serde_json::to_string_pretty(&serde_json::json!({
-                "run": run, "store": store_url, "policy": format!("http://{policy_addr}"),
+                "run": run, "store": store_url, "policy": policy_url,
+                "token": tokens.actor, "tls": args.tls.tls.tls,
             }))?,
         )?;
         // Envs are shared out among the actors, rounded up so that one chunk from each fills
@@ -147,7 +166,7 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             ("config", config_path.display().to_string()),
             ("max-lag", args.max_lag.to_string()),
         ]);
-        let learner = learner_args(args, &common, &out, &store_url, policy_addr);
+        let learner = learner_args(args, &tokens, &common, &out, &store_url, policy_addr);
         children.push(Supervised::new("learner".into(), exe.clone(), learner).finishing_the_run());
         for i in 0..n {
             let actor = [
@@ -165,11 +184,12 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
         }
         if !args.quiet {
             eprintln!(
-                "pofd up: run {run}, {} on {}, learner + {n} actor{} x {per_actor} envs, store {store_url}, policy http://{policy_addr}, in {}",
+                "pofd up: run {run}, {} on {}, learner + {n} actor{} x {per_actor} envs, store {store_url}, policy {policy_url}, in {}; gRPC actors and store writes need the token in {}",
                 config.algo,
                 config.env,
                 if n == 1 { "" } else { "s" },
-                out.display()
+                out.display(),
+                tokens.actor.display()
             );
         }
         Ok(supervise(&mut children, &stop, args.quiet)?)
@@ -231,9 +251,29 @@ fn run_and_dir(
     Ok((run, out))
 }
 
+/// The token files of a run: the user's, or else the run's own (DIR/token).
+struct Tokens {
+    store: PathBuf,
+    actor: PathBuf,
+}
+
+impl Tokens {
+    fn of(args: &UpArgs, out: &Path) -> anyhow::Result<Tokens> {
+        let own = out.join("token");
+        if args.store_token_file.is_none() || args.actor_token_file.is_none() {
+            ensure_token_file(&own)?;
+        }
+        Ok(Tokens {
+            store: args.store_token_file.clone().unwrap_or_else(|| own.clone()),
+            actor: args.actor_token_file.clone().unwrap_or(own),
+        })
+    }
+}
+
 /// Starts the run's own demo store (its data in DIR/store); returns its URL.
 fn start_store(
     args: &UpArgs,
+    tokens: &Tokens,
     out: &Path,
     exe: &Path,
     children: &mut Vec<Supervised>,
@@ -247,20 +287,22 @@ fn start_store(
             flags(&[
                 ("listen", addr.to_string()),
                 ("data", out.join("store").display().to_string()),
+                ("token-file", tokens.store.display().to_string()),
             ]),
-            token_flag("token-file", &args.store_token_file),
+            args.tls.child_flags(),
             vec!["--supervised".into()],
         ]
         .concat(),
     );
     store.start(args.quiet)?;
     children.push(store);
-    Ok(format!("http://{addr}"))
+    Ok(format!("{}://{addr}", args.tls.scheme()))
 }
 
 /// The learner's command line.
 fn learner_args(
     args: &UpArgs,
+    tokens: &Tokens,
     common: &[String],
     out: &Path,
     store_url: &str,
@@ -273,15 +315,17 @@ fn learner_args(
             ("out", out.display().to_string()),
             ("store", store_url.to_string()),
             ("listen", policy_addr.to_string()),
+            ("actor-token-file", tokens.actor.display().to_string()),
+            ("store-token-file", tokens.store.display().to_string()),
         ]),
+        args.tls.child_flags(),
         vec!["--supervised".into()],
         if args.quiet {
             vec!["--quiet".into()]
         } else {
             vec![]
         },
-        token_flag("actor-token-file", &args.actor_token_file),
-        token_flag("store-token-file", &args.store_token_file),
+        token_flag("policy-token-file", &args.policy_token_file),
     ]
     .concat()
 }
