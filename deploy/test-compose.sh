@@ -90,7 +90,7 @@ compose=(docker compose -p "$project" -f docker-compose.yml -f "$work/longer.yml
 "${compose[@]}" up -d --scale actor=2 >"$work/up.log" 2>&1 || { cat "$work/up.log"; exit 1; }
 # The host trusts the CA the secrets service made, as README's recipe does.
 mkdir -p "$work/ca"
-"${compose[@]}" cp learner:/secrets/tls/ca.crt "$work/ca/ca.crt" >/dev/null
+"${compose[@]}" cp learner:/secrets/tls/ca.crt "$work/ca/ca.crt" >/dev/null 2>&1
 info() { "$pofd" policy --learner "$learner" --tls "$work/ca" --json info 2>/dev/null || true; }
 # Plaintext is refused, and the port is on loopback only.
 if "$pofd" policy --learner "http://127.0.0.1:$port" info >/dev/null 2>&1; then

@@ -147,3 +147,16 @@ pub async fn delete_demo(client: &mut Client, id: &str) -> Result<bool, Error> {
         .into_inner()
         .deleted)
 }
+
+/// Deletes a run's checkpoint `version`, or every one of the run; returns how many went.
+pub async fn delete_checkpoints(
+    client: &mut Client,
+    run_id: &str,
+    version: Option<u64>,
+) -> Result<u32, Error> {
+    let req = pb::DeleteCheckpointsRequest {
+        run_id: run_id.into(),
+        version,
+    };
+    Ok(client.delete_checkpoints(req).await?.into_inner().deleted)
+}

@@ -9,14 +9,15 @@ use pofd_proto::v1::demo_store_server::DemoStoreServer;
 use tokio::net::TcpListener;
 
 use crate::Error;
-use crate::service::DemoStoreService;
+use crate::service::{DemoStoreService, UploadBudget};
 use crate::storage::Storage;
 pub use pofd_proto::auth::Guard;
 
 /// Largest gRPC message accepted or sent (payloads stream in 1 MiB pieces below it).
 pub const MAX_MESSAGE_BYTES: usize = 8 << 20;
 
-/// Serves the store in `data_dir` on `listener` until `shutdown` resolves.
+/// Serves the store in `data_dir` on `listener` until `shutdown` resolves (every checkpoint
+/// kept, the default upload budget).
 pub async fn serve(
     listener: TcpListener,
     data_dir: &Path,
@@ -24,7 +25,7 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let storage = open(data_dir).await?;
-    serve_storage(listener, storage, guard, shutdown).await
+    serve_storage(listener, storage, guard, UploadBudget::default(), shutdown).await
 }
 
 /// Opens the store's database under `data_dir` (off the async threads; a database library
@@ -41,6 +42,7 @@ pub async fn serve_storage(
     listener: TcpListener,
     storage: Storage,
     guard: Guard,
+    uploads: UploadBudget,
     shutdown: impl Future<Output = ()> + Send,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -51,7 +53,7 @@ pub async fn serve_storage(
         .register_encoded_file_descriptor_set(pofd_proto::v1::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| Error::Storage(format!("reflection: {e}")))?;
-    let store = DemoStoreServer::new(DemoStoreService::new(storage, guard.auth))
+    let store = DemoStoreServer::new(DemoStoreService::new(storage, guard.auth, uploads))
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     pofd_proto::tls::server(guard.tls.as_ref())

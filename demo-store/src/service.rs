@@ -1,11 +1,13 @@
 //! The DemoStore gRPC service over [`Storage`].
 //!
-//! Puts arrive as client streams of pieces, are assembled in memory up to a size limit,
-//! validated, and committed in one transaction when the stream ends; nothing is stored when
-//! the stream breaks or validation fails. Gets stream the info, then pieces of the payload.
+//! Puts arrive as client streams of pieces, are assembled in memory up to a size limit and
+//! within the store's upload budget (all puts' bytes at once), validated, and committed in
+//! one transaction when the stream ends; nothing is stored when the stream breaks or
+//! validation fails. Gets stream the info, then pieces of the payload.
 
 use std::pin::Pin;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use bytes::Bytes;
 use pofd_proto::v1 as pb;
@@ -31,7 +33,66 @@ type PieceStream<T> = Pin<Box<dyn Stream<Item = Result<T, Status>> + Send>>;
 pub struct DemoStoreService {
     storage: Storage,
     auth: Auth,
+    uploads: UploadBudget,
 }
+
+/// The bytes all puts may hold in memory at once. A put that finds no room waits a while
+/// (10 s by default) for other puts to finish, then is refused with RESOURCE_EXHAUSTED (the
+/// learner retries its checkpoints), so the store's memory stays bounded under any load and
+/// puts that hold part of the budget each can never wait on one another for good.
+#[derive(Clone)]
+pub struct UploadBudget {
+    room: Arc<tokio::sync::Semaphore>,
+    bytes: usize,
+    wait: Duration,
+}
+
+/// How long a put waits for room in the upload budget, unless told otherwise.
+pub const UPLOAD_WAIT: Duration = Duration::from_secs(10);
+
+impl UploadBudget {
+    /// A budget of `bytes`, a put waiting up to `wait` for room (a budget under
+    /// [`MAX_CHECKPOINT_BYTES`] refuses the largest checkpoints whatever the load).
+    pub fn new(bytes: usize, wait: Duration) -> UploadBudget {
+        UploadBudget {
+            room: Arc::new(tokio::sync::Semaphore::new(bytes)),
+            bytes,
+            wait,
+        }
+    }
+
+    /// Adds `n` bytes to what `held` reserves.
+    async fn reserve(
+        &self,
+        held: &mut Option<tokio::sync::OwnedSemaphorePermit>,
+        n: usize,
+    ) -> Result<(), Status> {
+        let n = u32::try_from(n).map_err(|_| Status::invalid_argument("data: piece too large"))?;
+        let permit = tokio::time::timeout(self.wait, self.room.clone().acquire_many_owned(n))
+            .await
+            .map_err(|_| {
+                Status::resource_exhausted(format!(
+                    "the store holds its upload budget of {} MiB in other puts; retry",
+                    self.bytes >> 20
+                ))
+            })?
+            .map_err(|_| Status::unavailable("the store is stopping"))?;
+        match held {
+            Some(h) => h.merge(permit),
+            None => *held = Some(permit),
+        }
+        Ok(())
+    }
+}
+
+impl Default for UploadBudget {
+    fn default() -> UploadBudget {
+        UploadBudget::new(DEFAULT_UPLOAD_BUDGET, UPLOAD_WAIT)
+    }
+}
+
+/// The upload budget unless told otherwise: two of the largest checkpoints.
+pub const DEFAULT_UPLOAD_BUDGET: usize = 2 * MAX_CHECKPOINT_BYTES;
 
 fn now_ms() -> i64 {
     SystemTime::now()
@@ -76,8 +137,12 @@ fn check_run_id(run_id: &str) -> Result<(), Status> {
 }
 
 impl DemoStoreService {
-    pub fn new(storage: Storage, auth: Auth) -> DemoStoreService {
-        DemoStoreService { storage, auth }
+    pub fn new(storage: Storage, auth: Auth, uploads: UploadBudget) -> DemoStoreService {
+        DemoStoreService {
+            storage,
+            auth,
+            uploads,
+        }
     }
 }
 
@@ -90,12 +155,16 @@ impl DemoStore for DemoStoreService {
         self.auth.check_write(request.metadata())?;
         let mut stream = request.into_inner();
         let mut payload = Vec::new();
+        let mut reserved = None;
         while let Some(piece) = stream.message().await? {
             if payload.len() + piece.data.len() > MAX_DEMO_BYTES {
                 return Err(Status::invalid_argument(format!(
                     "data: the demonstration is over the {MAX_DEMO_BYTES}-byte limit"
                 )));
             }
+            self.uploads
+                .reserve(&mut reserved, piece.data.len())
+                .await?;
             payload.extend_from_slice(&piece.data);
         }
         let demo = decode_demo(&payload)?;
@@ -199,6 +268,7 @@ impl DemoStore for DemoStoreService {
             )));
         }
         let mut payload = Vec::new();
+        let mut reserved = None;
         while let Some(piece) = stream.message().await? {
             match piece.part {
                 Some(Part::Data(d)) => {
@@ -207,6 +277,7 @@ impl DemoStore for DemoStoreService {
                             "data: the checkpoint is over the {MAX_CHECKPOINT_BYTES}-byte limit"
                         )));
                     }
+                    self.uploads.reserve(&mut reserved, d.len()).await?;
                     payload.extend_from_slice(&d);
                 }
                 _ => {
@@ -273,5 +344,19 @@ impl DemoStore for DemoStoreService {
         let storage = self.storage.clone();
         let checkpoints = blocking(move || storage.list_checkpoints(&run_id)).await?;
         Ok(Response::new(pb::ListCheckpointsResponse { checkpoints }))
+    }
+
+    async fn delete_checkpoints(
+        &self,
+        request: Request<pb::DeleteCheckpointsRequest>,
+    ) -> Result<Response<pb::DeleteCheckpointsResponse>, Status> {
+        self.auth.check_write(request.metadata())?;
+        let r = request.into_inner();
+        check_run_id(&r.run_id)?;
+        let storage = self.storage.clone();
+        let deleted = blocking(move || storage.delete_checkpoints(&r.run_id, r.version)).await?;
+        Ok(Response::new(pb::DeleteCheckpointsResponse {
+            deleted: deleted as u32,
+        }))
     }
 }

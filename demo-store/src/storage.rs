@@ -23,6 +23,14 @@ const CKPT_DATA: TableDefinition<(&str, u64), &[u8]> = TableDefinition::new("che
 #[derive(Clone)]
 pub struct Storage {
     db: Arc<Database>,
+    retention: Retention,
+}
+
+/// Which checkpoints of a run are kept as new ones arrive: the newest `keep_newest` (0: every
+/// one) and the best, the one with the highest mean recent return (the newest of equals).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Retention {
+    pub keep_newest: usize,
 }
 
 fn db_err(e: impl std::fmt::Display) -> Error {
@@ -64,13 +72,21 @@ impl Storage {
         txn.open_table(CKPT_INFO).map_err(db_err)?;
         txn.open_table(CKPT_DATA).map_err(db_err)?;
         txn.commit().map_err(db_err)?;
-        let storage = Storage { db: Arc::new(db) };
+        let storage = Storage {
+            db: Arc::new(db),
+            retention: Retention::default(),
+        };
         // Every info row read once: a damaged index fails now, with the file named.
         storage
             .list_demos()
             .and_then(|_| storage.list_checkpoints(""))
             .map_err(|e| Error::Storage(format!("{}: {e}", file.display())))?;
         Ok(storage)
+    }
+
+    /// Checkpoints are pruned by `retention` from the next put of each run on.
+    pub fn with_retention(self, retention: Retention) -> Storage {
+        Storage { retention, ..self }
     }
 
     /// A write transaction with quick repair: redb then saves its allocator state and commits
@@ -187,8 +203,57 @@ impl Storage {
             let mut blobs = txn.open_table(CKPT_DATA).map_err(db_err)?;
             blobs.insert(key, data).map_err(db_err)?;
         }
+        let doomed = self.pruned(&txn, &info.run_id)?;
+        remove_checkpoints(&txn, &info.run_id, &doomed)?;
         txn.commit().map_err(db_err)?;
         Ok((info.clone(), false))
+    }
+
+    /// The versions of `run` that retention no longer keeps.
+    fn pruned(&self, txn: &redb::WriteTransaction, run: &str) -> Result<Vec<u64>, Error> {
+        let keep = self.retention.keep_newest;
+        let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+        let mut scored = Vec::new();
+        for row in infos.range((run, 0)..=(run, u64::MAX)).map_err(db_err)? {
+            let (k, v) = row.map_err(db_err)?;
+            let info = CheckpointInfo::decode(v.value()).map_err(db_err)?;
+            let r = &info.recent_returns;
+            let mean = (!r.is_empty()).then(|| r.iter().sum::<f64>() / r.len() as f64);
+            scored.push((k.value().1, mean));
+        }
+        if keep == 0 || scored.len() <= keep {
+            return Ok(Vec::new());
+        }
+        let best = scored
+            .iter()
+            .filter_map(|&(v, m)| m.map(|m| (v, m)))
+            .max_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .map(|(v, _)| v);
+        let newest = scored.len() - keep;
+        Ok(scored[..newest]
+            .iter()
+            .map(|&(v, _)| v)
+            .filter(|&v| Some(v) != best)
+            .collect())
+    }
+
+    /// Deletes one checkpoint of `run`, or every one; returns how many went.
+    pub fn delete_checkpoints(&self, run: &str, version: Option<u64>) -> Result<usize, Error> {
+        let txn = self.write()?;
+        let versions: Vec<u64> = {
+            let infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+            let range = match version {
+                Some(v) => infos.range((run, v)..=(run, v)),
+                None => infos.range((run, 0)..=(run, u64::MAX)),
+            };
+            range
+                .map_err(db_err)?
+                .map(|row| row.map(|(k, _)| k.value().1).map_err(db_err))
+                .collect::<Result<_, _>>()?
+        };
+        remove_checkpoints(&txn, run, &versions)?;
+        txn.commit().map_err(db_err)?;
+        Ok(versions.len())
     }
 
     /// Checkpoint infos of one run (every run when `run_id` is empty), by run then version.
@@ -249,4 +314,18 @@ impl Storage {
         )?;
         Ok(Some((info, data)))
     }
+}
+
+fn remove_checkpoints(
+    txn: &redb::WriteTransaction,
+    run: &str,
+    versions: &[u64],
+) -> Result<(), Error> {
+    let mut infos = txn.open_table(CKPT_INFO).map_err(db_err)?;
+    let mut blobs = txn.open_table(CKPT_DATA).map_err(db_err)?;
+    for &v in versions {
+        infos.remove((run, v)).map_err(db_err)?;
+        blobs.remove((run, v)).map_err(db_err)?;
+    }
+    Ok(())
 }

@@ -4,6 +4,8 @@ use pofd_core::demo::Demonstration;
 use pofd_demo_store::auth::Auth;
 use pofd_demo_store::client::{self, Client};
 use pofd_demo_store::server::Guard;
+use pofd_demo_store::service::UploadBudget;
+use pofd_demo_store::storage::Retention;
 use pofd_proto::convert::encode_demo;
 use pofd_proto::remote::Remote;
 use pofd_proto::v1 as pb;
@@ -46,13 +48,27 @@ async fn start_in(dir: TempDir, token: Option<&str>) -> Server {
 
 /// A server guarded by `guard` (its token check, and TLS when it has any).
 async fn start_guarded(dir: TempDir, guard: Guard) -> Server {
+    start_with(dir, guard, Retention::default(), UploadBudget::default()).await
+}
+
+/// A server with its retention and upload budget.
+async fn start_with(
+    dir: TempDir,
+    guard: Guard,
+    retention: Retention,
+    uploads: UploadBudget,
+) -> Server {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let scheme = if guard.tls.is_some() { "https" } else { "http" };
     let url = format!("{scheme}://{}", listener.local_addr().unwrap());
     let (tx, rx) = tokio::sync::oneshot::channel::<()>();
     let data = dir.0.clone();
     let task = tokio::spawn(async move {
-        pofd_demo_store::server::serve(listener, &data, guard, async {
+        let storage = pofd_demo_store::server::open(&data)
+            .await
+            .unwrap()
+            .with_retention(retention);
+        pofd_demo_store::server::serve_storage(listener, storage, guard, uploads, async {
             rx.await.ok();
         })
         .await
@@ -640,4 +656,109 @@ async fn an_empty_database_file_is_refused_at_open() {
         std::fs::metadata(dir.0.join("store.redb")).unwrap().len(),
         0
     );
+}
+
+fn versions(list: &[pb::CheckpointInfo]) -> Vec<u64> {
+    list.iter().map(|c| c.version).collect()
+}
+
+async fn listed(c: &mut Client, run: &str) -> Vec<u64> {
+    let req = pb::ListCheckpointsRequest { run_id: run.into() };
+    versions(
+        &c.list_checkpoints(req)
+            .await
+            .unwrap()
+            .into_inner()
+            .checkpoints,
+    )
+}
+
+#[tokio::test]
+async fn retention_keeps_the_newest_and_the_best_and_rm_deletes_with_the_token() {
+    let retention = Retention { keep_newest: 3 };
+    let auth = Auth::new(Some("s3cret".into()));
+    let server = start_with(
+        temp_dir("keep"),
+        auth.into(),
+        retention,
+        UploadBudget::default(),
+    )
+    .await;
+    let mut c = server.client_with(Some("s3cret")).await;
+    for v in 1..=8u64 {
+        let mut info = ckpt_info("kept", v);
+        // Version 2 is the best; the others climb slowly below it.
+        info.recent_returns = vec![if v == 2 { 500.0 } else { 100.0 + v as f64 }];
+        client::put_checkpoint(&mut c, info, vec![v as u8; 64])
+            .await
+            .unwrap();
+    }
+    client::put_checkpoint(&mut c, ckpt_info("other", 1), vec![1])
+        .await
+        .unwrap();
+    assert_eq!(listed(&mut c, "kept").await, vec![2, 6, 7, 8]);
+    assert_eq!(
+        listed(&mut c, "other").await,
+        vec![1],
+        "another run is untouched"
+    );
+    // The newest is still served whole.
+    let (info, data) = client::get_checkpoint(&mut c, "kept", None).await.unwrap();
+    assert_eq!((info.version, data), (8, vec![8u8; 64]));
+
+    let mut anonymous = server.client().await;
+    let (refused, _) = code(client::delete_checkpoints(&mut anonymous, "kept", Some(7)).await);
+    assert_eq!(refused, Code::Unauthenticated);
+    assert_eq!(
+        client::delete_checkpoints(&mut c, "kept", Some(7))
+            .await
+            .unwrap(),
+        1
+    );
+    assert_eq!(
+        client::delete_checkpoints(&mut c, "kept", Some(7))
+            .await
+            .unwrap(),
+        0
+    );
+    assert_eq!(listed(&mut c, "kept").await, vec![2, 6, 8]);
+    assert_eq!(
+        client::delete_checkpoints(&mut c, "kept", None)
+            .await
+            .unwrap(),
+        3
+    );
+    assert!(listed(&mut c, "kept").await.is_empty());
+    assert_eq!(
+        code(client::get_checkpoint(&mut c, "kept", None).await).0,
+        Code::NotFound
+    );
+    assert_eq!(
+        code(client::delete_checkpoints(&mut c, "bad run/id", None).await).0,
+        Code::InvalidArgument
+    );
+    server.stop().await;
+}
+
+#[tokio::test]
+async fn a_put_beyond_the_upload_budget_is_refused_and_frees_what_it_held() {
+    let budget = UploadBudget::new(4 << 20, std::time::Duration::from_millis(200));
+    let server = start_with(
+        temp_dir("budget"),
+        Guard::default(),
+        Retention::default(),
+        budget,
+    )
+    .await;
+    let mut c = server.client().await;
+    let (exhausted, msg) =
+        code(client::put_checkpoint(&mut c, ckpt_info("big", 1), vec![7u8; 6 << 20]).await);
+    assert_eq!(exhausted, Code::ResourceExhausted, "{msg}");
+    assert!(msg.contains("upload budget of 4 MiB"), "{msg}");
+    // What the refused put held is free again: a put within the budget goes through.
+    client::put_checkpoint(&mut c, ckpt_info("big", 2), vec![7u8; 3 << 20])
+        .await
+        .unwrap();
+    assert_eq!(listed(&mut c, "big").await, vec![2]);
+    server.stop().await;
 }

@@ -13,8 +13,9 @@ use pofd_proto::remote::Remote;
 use pofd_proto::v1 as pb;
 use rand::{Rng, SeedableRng};
 
+/// A store that keeps every checkpoint: each acknowledged one must still be there.
 fn spawn_server(dir: &std::path::Path) -> (Child, String) {
-    pofd_e2e::spawn_store(dir, &[])
+    pofd_e2e::spawn_store(dir, &["--keep-checkpoints", "0"])
 }
 
 fn demo(n: u32, steps: usize) -> Demonstration {

@@ -185,6 +185,26 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
         text(&get.stderr)
     );
 
+    let rm = pofd(&[
+        "checkpoints",
+        "--store",
+        &store,
+        "--token-file",
+        t,
+        "rm",
+        "--run",
+        "nope",
+        "--all",
+    ]);
+    assert_eq!(rm.status.code(), Some(1));
+    assert!(
+        text(&rm.stderr).contains("has no checkpoint"),
+        "{}",
+        text(&rm.stderr)
+    );
+    let unsaid = pofd(&["checkpoints", "--store", &store, "rm", "--run", "nope"]);
+    assert_eq!(unsaid.status.code(), Some(2), "rm needs --version or --all");
+
     let down = pofd(&["demos", "--store", "http://127.0.0.1:1", "ls"]);
     assert_eq!(down.status.code(), Some(1));
     assert!(

@@ -7,6 +7,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use pofd_demo_store::auth::Auth;
 use pofd_demo_store::client;
+use pofd_demo_store::service::{UPLOAD_WAIT, UploadBudget};
+use pofd_demo_store::storage::Retention;
 use pofd_proto::v1 as pb;
 
 use crate::secure::{ServeTlsArgs, TlsArgs, token};
@@ -25,6 +27,14 @@ pub struct ServeArgs {
     /// Reads (listings, demonstrations, checkpoints) need the token too.
     #[arg(long, requires = "token_file")]
     guard_reads: bool,
+    /// Checkpoints kept per run as new ones arrive: the newest K, and the best (the highest
+    /// mean recent return); 0 keeps every one.
+    #[arg(long, default_value_t = 5)]
+    keep_checkpoints: usize,
+    /// MiB that all uploads may hold in memory at once (at least one largest checkpoint,
+    /// 1024); a put finding no room waits 10 s, then is refused with RESOURCE_EXHAUSTED.
+    #[arg(long, default_value_t = 2048, value_parser = clap::value_parser!(u64).range(1024..))]
+    upload_budget_mib: u64,
     #[command(flatten)]
     tls: ServeTlsArgs,
     /// Started by `pofd up`: stop when it is gone.
@@ -107,6 +117,18 @@ pub enum CheckpointsCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Delete a checkpoint, or every checkpoint of a run.
+    Rm {
+        /// The run whose checkpoints to delete.
+        #[arg(long)]
+        run: String,
+        /// The version to delete.
+        #[arg(long, required_unless_present = "all", conflicts_with = "all")]
+        version: Option<u64>,
+        /// Every checkpoint of the run.
+        #[arg(long)]
+        all: bool,
+    },
 }
 
 fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
@@ -125,7 +147,11 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot listen on {}", args.listen))?;
         let addr = listener.local_addr()?;
         // Said once the database is open: a store that cannot open it never says it listens.
-        let storage = pofd_demo_store::server::open(&args.data).await?;
+        let storage = pofd_demo_store::server::open(&args.data)
+            .await?
+            .with_retention(Retention {
+                keep_newest: args.keep_checkpoints,
+            });
         println!(
             "pofd demo-store listening on {}://{addr}, data in {}",
             args.tls.scheme(),
@@ -135,7 +161,14 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
             crate::signals::stopped(args.supervised).await;
             eprintln!("pofd demo-store: shutting down after in-flight requests");
         };
-        pofd_demo_store::server::serve_storage(listener, storage, guard, shutdown).await?;
+        pofd_demo_store::server::serve_storage(
+            listener,
+            storage,
+            guard,
+            UploadBudget::new((args.upload_budget_mib as usize) << 20, UPLOAD_WAIT),
+            shutdown,
+        )
+        .await?;
         Ok(())
     })
 }
@@ -304,6 +337,22 @@ pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result
                             k.env_id
                         );
                     }
+                }
+            }
+            CheckpointsCommand::Rm { run, version, .. } => {
+                let deleted = client::delete_checkpoints(&mut c, run, *version).await?;
+                anyhow::ensure!(
+                    deleted > 0,
+                    "run `{run}` has no checkpoint{}",
+                    version.map_or(String::new(), |v| format!(" version {v}"))
+                );
+                if args.json {
+                    println!("{}", serde_json::json!({ "deleted": deleted }));
+                } else {
+                    println!(
+                        "deleted {deleted} checkpoint{} of {run}",
+                        if deleted == 1 { "" } else { "s" }
+                    );
                 }
             }
             CheckpointsCommand::Get { run, version, out } => {
