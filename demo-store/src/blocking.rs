@@ -62,19 +62,31 @@ impl BlockingClient {
         Ok(r.info.unwrap_or_default().id)
     }
 
-    /// The run's newest checkpoint (its info and payload), if it has one.
-    pub fn newest_checkpoint(
+    /// The run's checkpoint `version`, or its newest (its info and payload), if it has one.
+    pub fn checkpoint(
         &mut self,
         run: &str,
+        version: Option<u64>,
     ) -> Result<Option<(pb::CheckpointInfo, Vec<u8>)>, Error> {
         match self
             .runtime
-            .block_on(client::get_checkpoint(&mut self.client, run, None))
+            .block_on(client::get_checkpoint(&mut self.client, run, version))
         {
             Ok(found) => Ok(Some(found)),
             Err(Error::Status(s)) if s.code() == tonic::Code::NotFound => Ok(None),
             Err(e) => Err(e),
         }
+    }
+
+    /// The versions of the run's checkpoints, newest first.
+    pub fn checkpoint_versions(&mut self, run: &str) -> Result<Vec<u64>, Error> {
+        let req = pb::ListCheckpointsRequest { run_id: run.into() };
+        let listed = self
+            .runtime
+            .block_on(self.client.list_checkpoints(req))?
+            .into_inner()
+            .checkpoints;
+        Ok(listed.iter().rev().map(|c| c.version).collect())
     }
 
     /// Uploads a checkpoint. One already stored with that run and version and the same

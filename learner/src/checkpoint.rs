@@ -5,11 +5,13 @@
 //! the policy weights buffer, the actor-critic's Adam state ([`crate::adam::Adam`], in the
 //! weights' parameter order), the discriminator's network as a burn record and its
 //! optimizer state (both empty when the run has no discriminator; the record carries burn's
-//! parameter ids, which key that optimizer's state).
+//! parameter ids, which key that optimizer's state); then the SHA-256 of everything before
+//! it, so a damaged byte in any section is found before anything is read.
 //!
-//! Older files still load: format 2 (whose actor-critic optimizer state was burn's, followed
-//! by a burn record of the network) and format 1 (three sections), both with fresh moments
-//! for the actor-critic's Adam.
+//! Older files still load: format 3 (the same sections, no checksum: only the weights
+//! buffer checks itself), format 2 (whose actor-critic optimizer state was burn's, followed
+//! by a burn record of the network) and format 1 (three sections), the last two with fresh
+//! moments for the actor-critic's Adam.
 
 use std::path::Path;
 
@@ -23,7 +25,17 @@ use crate::Error;
 use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
-const FORMAT: u32 = 3;
+const FORMAT: u32 = 4;
+/// The first format whose file ends with its checksum.
+const CHECKSUMMED: u32 = 4;
+/// The first format whose actor-critic optimizer state is this crate's Adam.
+const OWN_ADAM: u32 = 3;
+const CHECKSUM_BYTES: usize = 32;
+
+fn checksum(bytes: &[u8]) -> [u8; CHECKSUM_BYTES] {
+    use sha2::Digest;
+    sha2::Sha256::digest(bytes).into()
+}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CheckpointMeta {
@@ -166,6 +178,8 @@ impl Checkpoint {
             b.extend_from_slice(&(section.len() as u64).to_le_bytes());
             b.extend_from_slice(section);
         }
+        let sum = checksum(&b);
+        b.extend_from_slice(&sum);
         b
     }
 
@@ -183,6 +197,20 @@ impl Checkpoint {
                 "checkpoint format {format}, this pofd reads formats 1 to {FORMAT}"
             )));
         }
+        let bytes = if format >= CHECKSUMMED {
+            let (body, sum) = bytes
+                .split_at_checked(bytes.len().saturating_sub(CHECKSUM_BYTES))
+                .filter(|(body, _)| body.len() >= 12)
+                .ok_or_else(|| bad("truncated: no checksum".into()))?;
+            if checksum(body) != sum {
+                return Err(bad(
+                    "its checksum does not match its bytes (the file is damaged)".into(),
+                ));
+            }
+            body
+        } else {
+            bytes
+        };
         let mut at = 12;
         let mut section = || -> Result<&[u8], Error> {
             let len = bytes
@@ -198,7 +226,7 @@ impl Checkpoint {
         let meta = section()?;
         let weights = section()?.to_vec();
         let mut optimizer = section()?.to_vec();
-        if format < FORMAT {
+        if format < OWN_ADAM {
             // burn's record of a state keyed by parameter ids that no longer exist.
             optimizer.clear();
         }
@@ -300,10 +328,47 @@ mod tests {
         let loaded = Checkpoint::from_bytes(&file(3, &[&older, b"w", b"", b"", b""]), "f").unwrap();
         assert!(loaded.meta.recent_episodes.is_empty());
         assert_eq!(loaded.meta.recent_returns, [1.0]);
-        let err = Checkpoint::from_bytes(&file(4, &[]), "f")
+        // Format 3: today's sections without the checksum.
+        let three = file(3, &[&json, b"weights", b"adam", b"d", b"d-adam"]);
+        assert_eq!(Checkpoint::from_bytes(&three, "f").unwrap(), ckpt);
+        let err = Checkpoint::from_bytes(&file(5, &[]), "f")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("formats 1 to 3"), "{err}");
+        assert!(err.contains("formats 1 to 4"), "{err}");
+    }
+
+    #[test]
+    fn a_flipped_byte_in_any_section_is_found() {
+        let ckpt = Checkpoint {
+            meta: meta(),
+            weights: b"weights".to_vec(),
+            optimizer: b"adam state".to_vec(),
+            discriminator: Some((b"d".to_vec(), b"d-adam".to_vec())),
+        };
+        let bytes = ckpt.to_bytes();
+        let at = |needle: &[u8]| {
+            bytes
+                .windows(needle.len())
+                .position(|w| w == needle)
+                .unwrap()
+        };
+        for (what, i) in [
+            ("metadata", 24),
+            ("the optimizer", at(b"adam state")),
+            ("the discriminator", at(b"d-adam")),
+            ("the checksum", bytes.len() - 1),
+        ] {
+            let mut damaged = bytes.clone();
+            damaged[i] ^= 0x20;
+            let err = Checkpoint::from_bytes(&damaged, "f")
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("checksum does not match"), "{what}: {err}");
+        }
+        let err = Checkpoint::from_bytes(&bytes[..bytes.len() - 40], "f")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("checksum"), "{err}");
     }
 
     #[test]

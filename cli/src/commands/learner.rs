@@ -64,6 +64,9 @@ pub struct LearnerArgs {
     supervised: bool,
 }
 
+/// How long a finished learner retries the last checkpoint a store that is out did not take.
+const STORE_PATIENCE: std::time::Duration = std::time::Duration::from_secs(30);
+
 pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config, args.quiet)?;
     pofd_transport::check_run_id(&args.run)?;
@@ -88,10 +91,9 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         None => None,
     };
     let demos = pofd_lab::demos::load(&config, store.as_mut())?;
-    let mut checkpoints = store.as_mut().map(|store| StoreCheckpoints {
-        store,
-        run: &args.run,
-    });
+    let mut checkpoints = store
+        .as_mut()
+        .map(|store| StoreCheckpoints::new(store, &args.run));
     let options = RunOptions {
         start: Start::Resume {
             from: None,
@@ -151,6 +153,9 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     drop(weights);
     drop(live);
     drop(endpoint);
+    if let Some(c) = checkpoints.as_mut() {
+        c.flush(STORE_PATIENCE)?;
+    }
     if !args.quiet {
         let i = &finished.intake;
         eprintln!(

@@ -254,12 +254,9 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
                     .tls
                     .remote(url, token(args.store_token_file.as_deref())?)?,
             )?;
-            let ckpt = StoreCheckpoints {
-                store: &mut store,
-                run,
-            }
-            .newest_checkpoint()?
-            .ok_or_else(|| anyhow::anyhow!("run `{run}` has no checkpoint in {url}"))?;
+            let ckpt = StoreCheckpoints::new(&mut store, run)
+                .checkpoint(None)?
+                .ok_or_else(|| anyhow::anyhow!("run `{run}` has no checkpoint in {url}"))?;
             (ckpt, run.clone())
         }
         _ => anyhow::bail!("pass --checkpoint FILE, or --store URL with --run ID"),

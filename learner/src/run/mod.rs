@@ -15,6 +15,7 @@ mod best;
 mod dir;
 pub mod events;
 mod progress;
+mod resume;
 
 use std::path::Path;
 
@@ -39,8 +40,10 @@ pub const DEFAULT_CHECKPOINT_EVERY: usize = 10;
 
 /// Where numbered checkpoints go besides the run directory (the demo store of `pofd up`).
 pub trait CheckpointStore {
-    /// The run's newest checkpoint there, if any.
-    fn newest(&mut self) -> Result<Option<Checkpoint>, Error>;
+    /// The versions of the run's checkpoints there, newest first.
+    fn versions(&mut self) -> Result<Vec<u64>, Error>;
+    /// The checkpoint of `version`, read and checked.
+    fn get(&mut self, version: u64) -> Result<Checkpoint, Error>;
     /// Keeps `ckpt` under its policy version.
     fn put(&mut self, ckpt: &Checkpoint) -> Result<(), Error>;
 }
@@ -141,10 +144,11 @@ impl Run {
                 from,
                 budget_may_change,
             } => {
-                let resumed = resumable(&dir, store)?;
-                if let Some(ckpt) = &resumed {
-                    refuse_another_run(ckpt, config, demos, budget_may_change, &dir, options)?;
-                } else if let (Some(file), false) = (held_run(&dir), options.quiet) {
+                let same_run = |ckpt: &Checkpoint| {
+                    refuse_another_run(ckpt, config, demos, budget_may_change, &dir, options)
+                };
+                let resumed = resume::newest_usable(&dir, store, &params, demos, &same_run)?;
+                if let (None, Some(file), false) = (&resumed, held_run(&dir), options.quiet) {
                     eprintln!(
                         "{} has no checkpoint to resume: a new run replaces its {file}",
                         dir.path().display()
@@ -190,9 +194,9 @@ impl Run {
                 );
             }
         };
-        let learner = match (&resumed, &branched) {
-            (Some(ckpt), _) => {
-                let l = Learner::resume(params, ckpt, demos)?;
+        let was_resumed = resumed.is_some();
+        let learner = match (resumed, &branched) {
+            (Some(l), _) => {
                 dir.truncate_metrics(l.iteration())?;
                 say(&format!("resumed {}", where_from(&dir, options)), &l);
                 l
@@ -219,12 +223,13 @@ impl Run {
             options.quiet,
             options.stop_at_return,
             learner.env_steps(),
-            resumed.is_some(),
-            EventFile::open(dir.path(), resumed.is_some().then(|| learner.env_steps()))?,
+            was_resumed,
+            EventFile::open(dir.path(), was_resumed.then(|| learner.env_steps()))?,
         )?;
-        let best = match resumed {
-            Some(_) => Best::open(dir.path()),
-            None => Best::fresh(dir.path())?,
+        let best = if was_resumed {
+            Best::open(dir.path())
+        } else {
+            Best::fresh(dir.path())?
         };
         Ok(Run {
             started_at: learner.iteration(),
@@ -335,21 +340,6 @@ fn keep<'s>(
         store.put(ckpt)?;
     }
     best.offer(ckpt)
-}
-
-/// The newest checkpoint of the run: the store's when it has one, else DIR/latest.ckpt.
-fn resumable(
-    dir: &RunDir,
-    store: Option<&mut dyn CheckpointStore>,
-) -> Result<Option<Checkpoint>, Error> {
-    if let Some(ckpt) = store.map(|s| s.newest()).transpose()?.flatten() {
-        return Ok(Some(ckpt));
-    }
-    let latest = dir.join("latest.ckpt");
-    if latest.exists() {
-        return Ok(Some(Checkpoint::load(&latest)?));
-    }
-    Ok(None)
 }
 
 /// The file that shows a run was trained in `dir`, if one does.
