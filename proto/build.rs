@@ -17,6 +17,8 @@ fn main() {
     .expect("write the descriptor set");
     tonic_prost_build::configure()
         .bytes(".pofd.v1")
+        // Undecodable requests are INVALID_ARGUMENT (src/codec.rs).
+        .codec_path("crate::codec::StrictCodec")
         .compile_fds(fds)
         .expect("code generation");
 }

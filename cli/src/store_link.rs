@@ -78,12 +78,13 @@ impl<'a> StoreCheckpoints<'a> {
         }
     }
 
-    /// Retries the checkpoint the store did not take, for up to `patience`; says so when it
-    /// still cannot (the run's directory has it).
-    pub fn flush(&mut self, patience: Duration) -> anyhow::Result<()> {
+    /// Retries the checkpoint the store did not take, for up to `patience` or until
+    /// `stopped()` (a learner told to stop, or whose parent is gone, does not linger); says
+    /// so when it still cannot (the run's directory has it).
+    pub fn flush(&mut self, patience: Duration, stopped: &dyn Fn() -> bool) -> anyhow::Result<()> {
         let deadline = Instant::now() + patience;
         while let Some(ckpt) = self.unsent.clone() {
-            if Instant::now() > deadline {
+            if Instant::now() > deadline || stopped() {
                 eprintln!(
                     "learner: warning: the store at {} never took checkpoint version {}; it is \
                      in the run directory (latest.ckpt, final.ckpt)",
@@ -118,7 +119,7 @@ impl CheckpointStore for StoreCheckpoints<'_> {
         self.checkpoint(Some(version))
             .map_err(pofd_learner::Error::hook)?
             .ok_or_else(|| {
-                pofd_learner::Error::Refused(format!("version {version} is gone from the store"))
+                pofd_learner::Error::hook(format!("version {version} is gone from the store"))
             })
     }
 

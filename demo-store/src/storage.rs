@@ -26,6 +26,15 @@ pub struct Storage {
     retention: Retention,
 }
 
+/// What [`Storage::check`] found.
+#[derive(Debug, Default)]
+pub struct Checked {
+    pub demos: usize,
+    pub checkpoints: usize,
+    /// One line per damaged item, naming it.
+    pub damaged: Vec<String>,
+}
+
 /// Which checkpoints of a run are kept as new ones arrive: the newest `keep_newest` (0: every
 /// one) and the best, the one with the highest mean recent return (the newest of equals).
 #[derive(Clone, Copy, Debug, Default)]
@@ -82,6 +91,31 @@ impl Storage {
             .and_then(|_| storage.list_checkpoints(""))
             .map_err(|e| Error::Storage(format!("{}: {e}", file.display())))?;
         Ok(storage)
+    }
+
+    /// Every stored demonstration and checkpoint read and checked against its content hash
+    /// (`pofd demo-store --check`): what was checked, and what is damaged, named.
+    pub fn check(&self) -> Result<Checked, Error> {
+        let mut checked = Checked::default();
+        let mut note = |item: Result<(), Error>| match item {
+            Ok(()) => Ok(()),
+            Err(Error::Corrupt(why)) => {
+                checked.damaged.push(why);
+                Ok(())
+            }
+            Err(e) => Err(e),
+        };
+        let demos = self.list_demos()?;
+        for d in &demos {
+            note(self.get_demo(&d.id).map(|_| ()))?;
+        }
+        let checkpoints = self.list_checkpoints("")?;
+        for c in &checkpoints {
+            note(self.get_checkpoint(&c.run_id, Some(c.version)).map(|_| ()))?;
+        }
+        checked.demos = demos.len();
+        checked.checkpoints = checkpoints.len();
+        Ok(checked)
     }
 
     /// Checkpoints are pruned by `retention` from the next put of each run on.

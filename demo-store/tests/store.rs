@@ -640,7 +640,28 @@ async fn a_flipped_byte_in_a_stored_item_is_reported_on_read_never_served() {
     assert_eq!(got, hopper_demo(500, 10, 600.0), "the intact one is served");
     let listed = c.list_demos(pb::ListDemosRequest::default()).await.unwrap();
     assert_eq!(listed.into_inner().demos.len(), 2);
-    server.stop().await;
+    let Server {
+        stop,
+        task,
+        _dir: dir,
+        ..
+    } = server;
+    stop.unwrap().send(()).ok();
+    task.await.unwrap();
+    // The offline check (`pofd demo-store --check`) names both damaged items.
+    let checked = pofd_demo_store::storage::Storage::open(&dir.0)
+        .unwrap()
+        .check()
+        .unwrap();
+    assert_eq!((checked.demos, checked.checkpoints), (2, 1));
+    assert_eq!(checked.damaged.len(), 2, "{:?}", checked.damaged);
+    assert!(checked.damaged.iter().any(|d| d.contains(&damaged.id)));
+    assert!(
+        checked
+            .damaged
+            .iter()
+            .any(|d| d.contains("run-x version 1"))
+    );
 }
 
 /// A 0-byte database file is an error naming it, not a new, empty store.

@@ -2,6 +2,7 @@
 //! `proto/pofd/v1/*.proto` by protox + tonic-prost-build (no `protoc` needed).
 //!
 //! - [`v1`]: the generated messages and services.
+//! - [`codec`]: prost's codec, with undecodable requests as INVALID_ARGUMENT.
 //! - [`convert`]: core types to and from messages, and content hashes.
 //! - [`auth`]: bearer tokens (files, checks on the server, headers on the client).
 //! - [`remote`]: a service as clients reach it (URL, TLS, token).
@@ -11,6 +12,7 @@
 #![forbid(unsafe_code)]
 
 pub mod auth;
+pub mod codec;
 pub mod convert;
 pub mod onnx;
 pub mod remote;

@@ -212,7 +212,35 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
         "{}",
         text(&down.stderr)
     );
+    let data = dir.join("data");
+    let d = data.to_str().unwrap();
+    let busy = pofd(&["demo-store", "--data", d, "--check"]);
+    assert_eq!(
+        busy.status.code(),
+        Some(1),
+        "a running store's file is not checked"
+    );
     server.kill().ok();
     server.wait().ok();
+    // Offline, the store's file checks intact (what it held after the removal above).
+    let check = pofd(&["demo-store", "--data", d, "--check"]);
+    assert!(check.status.success(), "{}", text(&check.stderr));
+    assert!(
+        text(&check.stdout).contains("all intact"),
+        "{}",
+        text(&check.stdout)
+    );
+    let nothing = pofd(&[
+        "demo-store",
+        "--data",
+        dir.join("none").to_str().unwrap(),
+        "--check",
+    ]);
+    assert_eq!(nothing.status.code(), Some(1));
+    assert!(
+        text(&nothing.stderr).contains("holds no store"),
+        "{}",
+        text(&nothing.stderr)
+    );
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -92,10 +92,60 @@ fn serve_answers_info_act_and_watch_and_refuses_bad_observations() {
         );
         assert!(err.contains(says), "{err}");
     }
+    // Bytes that are no ActRequest at all: the caller's error, not the server's.
+    let status = raw_act(&url, vec![0x0a, 0xff, 0xff, 0xff]);
+    assert_eq!(status.code(), tonic::Code::InvalidArgument, "{status:?}");
+    assert!(
+        status.message().contains("pofd.v1.ActRequest"),
+        "{status:?}"
+    );
     kill(serve.id(), "TERM");
     assert!(
         serve.wait().unwrap().success(),
         "SIGTERM stops serve cleanly"
     );
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Sends `bytes` as the body of a `pofd.v1.PolicyService/Act` call; returns its status.
+fn raw_act(url: &str, bytes: Vec<u8>) -> tonic::Status {
+    use tonic::codec::{Codec, EncodeBuf, Encoder};
+    struct Raw;
+    impl Encoder for Raw {
+        type Item = Vec<u8>;
+        type Error = tonic::Status;
+        fn encode(&mut self, item: Vec<u8>, buf: &mut EncodeBuf<'_>) -> Result<(), Self::Error> {
+            bytes::BufMut::put_slice(buf, &item);
+            Ok(())
+        }
+    }
+    struct RawCodec;
+    impl Codec for RawCodec {
+        type Encode = Vec<u8>;
+        type Decode = pofd_proto::v1::ActResponse;
+        type Encoder = Raw;
+        type Decoder = tonic_prost::ProstDecoder<pofd_proto::v1::ActResponse>;
+        fn encoder(&mut self) -> Raw {
+            Raw
+        }
+        fn decoder(&mut self) -> Self::Decoder {
+            tonic_prost::ProstDecoder::default()
+        }
+    }
+    let url = url.to_string();
+    tokio::runtime::Runtime::new()
+        .unwrap()
+        .block_on(async move {
+            let channel = tonic::transport::Endpoint::from_shared(url)
+                .unwrap()
+                .connect()
+                .await
+                .unwrap();
+            let mut grpc = tonic::client::Grpc::new(channel);
+            grpc.ready().await.unwrap();
+            let path = "/pofd.v1.PolicyService/Act".parse().unwrap();
+            grpc.unary(tonic::Request::new(bytes), path, RawCodec)
+                .await
+                .expect_err("garbage is refused")
+        })
 }

@@ -154,7 +154,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     drop(live);
     drop(endpoint);
     if let Some(c) = checkpoints.as_mut() {
-        c.flush(STORE_PATIENCE)?;
+        c.flush(STORE_PATIENCE, &|| stop.load(Ordering::Relaxed))?;
     }
     if !args.quiet {
         let i = &finished.intake;

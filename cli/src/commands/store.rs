@@ -37,6 +37,10 @@ pub struct ServeArgs {
     upload_budget_mib: u64,
     #[command(flatten)]
     tls: ServeTlsArgs,
+    /// Check every stored demonstration and checkpoint against its content hash, offline
+    /// (the store must not be running), then exit: 0 when all are intact.
+    #[arg(long)]
+    check: bool,
     /// Started by `pofd up`: stop when it is gone.
     #[arg(long, hide = true)]
     supervised: bool,
@@ -117,6 +121,18 @@ pub enum CheckpointsCommand {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Upload a checkpoint file (as `pofd train` writes one) under a run: a policy to
+    /// share, or a run to carry on elsewhere.
+    Put {
+        /// The checkpoint file.
+        file: PathBuf,
+        /// The run to file it under.
+        #[arg(long)]
+        run: String,
+        /// The version to file it under (default: its policy version).
+        #[arg(long)]
+        version: Option<u64>,
+    },
     /// Delete a checkpoint, or every checkpoint of a run.
     Rm {
         /// The run whose checkpoints to delete.
@@ -139,6 +155,9 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 }
 
 pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    if args.check {
+        return check(&args.data);
+    }
     let auth = Auth::new(token(args.token_file.as_deref())?).guarding_reads(args.guard_reads);
     let guard = args.tls.guard("--listen", args.listen, auth)?;
     runtime()?.block_on(async {
@@ -171,6 +190,35 @@ pub fn serve(args: &ServeArgs) -> anyhow::Result<()> {
         .await?;
         Ok(())
     })
+}
+
+/// `pofd demo-store --check`: every item read and checked, the damaged ones named.
+fn check(data: &std::path::Path) -> anyhow::Result<()> {
+    let file = data.join("store.redb");
+    anyhow::ensure!(
+        file.exists(),
+        "{} holds no store ({} is missing)",
+        data.display(),
+        file.display()
+    );
+    let storage = pofd_demo_store::storage::Storage::open(data)?;
+    let checked = storage.check()?;
+    for why in &checked.damaged {
+        println!("damaged: {why}");
+    }
+    let summary = format!(
+        "{} demonstrations and {} checkpoints checked in {}",
+        checked.demos,
+        checked.checkpoints,
+        file.display()
+    );
+    anyhow::ensure!(
+        checked.damaged.is_empty(),
+        "{summary}: {} damaged",
+        checked.damaged.len()
+    );
+    println!("{summary}: all intact");
+    Ok(())
 }
 
 /// The store as these flags reach it.
@@ -337,6 +385,36 @@ pub fn checkpoints(args: &StoreArgs, cmd: &CheckpointsCommand) -> anyhow::Result
                             k.env_id
                         );
                     }
+                }
+            }
+            CheckpointsCommand::Put { file, run, version } => {
+                let ckpt = pofd_learner::checkpoint::Checkpoint::load(file)?;
+                let m = &ckpt.meta;
+                let info = pb::CheckpointInfo {
+                    run_id: run.clone(),
+                    version: version.unwrap_or(m.policy_version),
+                    env_id: m.config.env.clone(),
+                    iteration: m.iteration as u64,
+                    env_steps: m.env_steps,
+                    recent_returns: m.recent_returns.clone(),
+                    ..Default::default()
+                };
+                let r = client::put_checkpoint(&mut c, info, ckpt.to_bytes()).await?;
+                let info = r.info.unwrap_or_default();
+                if args.json {
+                    println!("{}", checkpoint_json(&info));
+                } else {
+                    println!(
+                        "{} run {} version {} ({} bytes)",
+                        if r.existed {
+                            "already stored:"
+                        } else {
+                            "stored"
+                        },
+                        info.run_id,
+                        info.version,
+                        info.size_bytes
+                    );
                 }
             }
             CheckpointsCommand::Rm { run, version, .. } => {

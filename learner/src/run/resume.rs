@@ -1,8 +1,9 @@
 //! Which checkpoint a run carries on from: the newest that loads and fits, the store's
 //! (newest first) before `DIR/latest.ckpt`. A checkpoint that cannot be used (damaged bytes,
-//! another network shape, a version other than the one it is stored under) is skipped with a
-//! warning, so one bad checkpoint never stops a run; one of another run (other settings,
-//! another demonstration) is refused, since carrying on from an older one would hide it.
+//! another network shape, a version other than the one it is stored under, another run's
+//! settings or demonstration) is skipped with a warning, so one bad checkpoint never stops
+//! a run. When none can be used, the run is refused: for another run's settings with what
+//! differs (the user changed them), else with every checkpoint skipped and why.
 
 use pofd_core::demo::Demonstration;
 
@@ -11,7 +12,7 @@ use crate::checkpoint::Checkpoint;
 use crate::{Error, Learner, TrainParams};
 
 /// The learner resumed from the newest usable checkpoint; `None` when there is none at all.
-/// `same_run` refuses a checkpoint of another run.
+/// `same_run` says what makes a checkpoint another run's.
 pub fn newest_usable(
     dir: &RunDir,
     store: Option<&mut dyn CheckpointStore>,
@@ -20,20 +21,23 @@ pub fn newest_usable(
     same_run: &dyn Fn(&Checkpoint) -> Result<(), Error>,
 ) -> Result<Option<Learner>, Error> {
     let mut skipped = Vec::new();
+    let mut another_run = None;
     let mut attempt = |name: String, loaded: Result<Checkpoint, Error>| {
-        let unusable = match loaded {
-            Ok(ckpt) => {
-                same_run(&ckpt)?; // another run's: refused, not skipped
-                match Learner::resume(params.clone(), &ckpt, demos) {
-                    Ok(learner) => return Ok(Some(learner)),
-                    Err(e) => e,
-                }
+        let unusable = match loaded.and_then(|ckpt| same_run(&ckpt).map(|()| ckpt)) {
+            Ok(ckpt) => match Learner::resume(params.clone(), &ckpt, demos) {
+                Ok(learner) => return Some(learner),
+                Err(e) => e,
+            },
+            Err(e @ Error::Refused(_)) => {
+                let text = e.to_string();
+                another_run.get_or_insert(e);
+                Error::Refused(text)
             }
             Err(e) => e,
         };
         eprintln!("warning: skipping checkpoint {name}: {unusable}");
         skipped.push(name);
-        Ok::<_, Error>(None)
+        None
     };
     if let Some(store) = store {
         for version in store.versions()? {
@@ -42,25 +46,28 @@ pub fn newest_usable(
                 if own == version {
                     Ok(ckpt)
                 } else {
-                    Err(Error::Refused(format!(
+                    Err(Error::Hook(format!(
                         "it holds policy version {own}, not the version it is stored under"
                     )))
                 }
             });
-            if let Some(r) = attempt(format!("version {version} in the store"), loaded)? {
-                return Ok(Some(r));
+            if let Some(l) = attempt(format!("version {version} in the store"), loaded) {
+                return Ok(Some(l));
             }
         }
     }
     let latest = dir.join("latest.ckpt");
     if latest.exists() {
         let name = latest.display().to_string();
-        if let Some(r) = attempt(name, Checkpoint::load(&latest))? {
-            return Ok(Some(r));
+        if let Some(l) = attempt(name, Checkpoint::load(&latest)) {
+            return Ok(Some(l));
         }
     }
     if skipped.is_empty() {
         return Ok(None);
+    }
+    if let Some(refusal) = another_run {
+        return Err(refusal);
     }
     Err(Error::Refused(format!(
         "no checkpoint of this run can be resumed ({} skipped: {}); remove them to start \
