@@ -12,7 +12,7 @@ thread calls `pofd policy act` --act-rate times a second. Every 5 s it samples t
 every process of the run.
 
 At the end it checks and prints (JSON in OUT/soak.json, a table on stdout): the run finished
-its steps; the store's file verifies intact (`pofd demo-store --check`); the store's newest
+its steps (as many as the undisturbed run); the store's file verifies intact (`pofd demo-store --check`); the store's newest
 checkpoint of the run, the planted one aside, is the final policy's version (no acknowledged
 write lost); kills by kind and restarts seen by the supervisor; the final evaluation of both
 runs (same seed); RSS at start and end per role; the store's size. Exit 1 when a check fails.
@@ -209,6 +209,9 @@ def main():
     with open(os.path.join(args.out, "undisturbed.log"), "w") as log:
         calm_status = up(pofd, args, f"calm-{args.seed}", calm_dir, log).wait()
     calm_s = time.time() - calm_started
+    with open(os.path.join(calm_dir, "metrics.jsonl")) as f:
+        calm_rows = [json.loads(line) for line in f if line.strip()]
+    calm_steps = calm_rows[-1]["env_steps"] if calm_rows else 0
 
     result = {
         "preset": args.preset, "actors": args.actors, "steps": args.steps, "seed": args.seed,
@@ -225,15 +228,16 @@ def main():
             "final_eval_20": final_eval(pofd, os.path.join(run_dir, "final.ckpt")),
         },
         "undisturbed": {
-            "exit": calm_status, "wall_s": round(calm_s, 1),
+            "exit": calm_status, "wall_s": round(calm_s, 1), "env_steps": calm_steps,
             "final_eval_20": final_eval(pofd, os.path.join(calm_dir, "final.ckpt")),
         },
     }
     failures = []
     if status != 0:
         failures.append(f"the disturbed run exited {status}")
-    if steps < args.steps:
-        failures.append(f"the disturbed run stopped at {steps} of {args.steps} steps")
+    if steps != calm_steps:
+        failures.append(f"the disturbed run stopped at {steps} steps, the undisturbed one at "
+                        f"{calm_steps}")
     if check.returncode != 0:
         failures.append("the store's file is damaged")
     if newest_real != final_version:
