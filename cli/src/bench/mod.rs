@@ -17,6 +17,9 @@ pub enum BenchCommand {
     Store(StoreBenchArgs),
     /// `pofd up` with 1 and 2 actors against `pofd train`, the physics limit, the transports.
     Up(Box<up::UpBenchArgs>),
+    /// One chunk's round trip over each transport (shared memory, in-process, gRPC, gRPC
+    /// with mutual TLS), interleaved over rounds.
+    Transport(up::TransportBenchArgs),
 }
 
 #[derive(clap::Args)]
@@ -70,6 +73,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Backends(args) => train::backend_bench(args),
         BenchCommand::Store(args) => store_bench(args),
         BenchCommand::Up(args) => up::run(args),
+        BenchCommand::Transport(args) => up::transport_bench(args),
     }
 }
 

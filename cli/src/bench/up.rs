@@ -45,6 +45,18 @@ struct Transports {
     grpc_tls: (f64, f64),
 }
 
+impl Transports {
+    /// Each transport's name and (us per chunk, MB/s), in the tables' order.
+    fn rows(&self) -> [(&'static str, (f64, f64)); 4] {
+        [
+            ("shared memory", self.shm),
+            ("in-process", self.inproc),
+            ("gRPC loopback", self.grpc),
+            ("gRPC + TLS", self.grpc_tls),
+        ]
+    }
+}
+
 /// The bare `mj_step` loop of the env on one core (None for envs without MuJoCo).
 fn bare_rate(spec: &'static pofd_core::EnvSpec) -> anyhow::Result<Option<f64>> {
     let params = pofd_actor::bench::BenchParams {
@@ -182,12 +194,7 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
         "transport, send + receive of one {}-byte chunk in one thread, {} chunks:",
         t.chunk_bytes, args.chunks
     );
-    for (name, (us, mb)) in [
-        ("shared memory", t.shm),
-        ("in-process", t.inproc),
-        ("gRPC loopback", t.grpc),
-        ("gRPC + TLS", t.grpc_tls),
-    ] {
+    for (name, (us, mb)) in t.rows() {
         println!("  {name:<14} {us:>8.1} us/chunk {mb:>9.0} MB/s");
     }
     Ok(())
@@ -253,6 +260,49 @@ fn whole_runs(
     let timed = time_process(&exe, &up, Some((&actor, &grpc_dir)))?;
     rows.push((s("up, 1 gRPC actor"), timed));
     Ok(rows)
+}
+
+#[derive(clap::Args)]
+pub struct TransportBenchArgs {
+    /// Bytes of the chunk (default: a hopper-sparse chunk, 2,048 steps of one env).
+    #[arg(long)]
+    chunk_bytes: Option<usize>,
+    /// Chunks per measurement.
+    #[arg(long, default_value_t = 2000)]
+    chunks: usize,
+    /// Rounds: each measures every transport once, in turn; medians and ranges are over
+    /// rounds.
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
+}
+
+/// `pofd bench transport`: medians and ranges over interleaved rounds.
+pub fn transport_bench(args: &TransportBenchArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.rounds >= 1 && args.chunks >= 1,
+        "--rounds and --chunks: at least 1"
+    );
+    let chunk_bytes = args
+        .chunk_bytes
+        .unwrap_or_else(|| pofd_core::wire::encoded_len(2048, 1, 11, 3));
+    let rounds: Vec<Transports> = (0..args.rounds)
+        .map(|_| transports(chunk_bytes, args.chunks))
+        .collect::<anyhow::Result<_>>()?;
+    println!(
+        "transport, send + receive of one {chunk_bytes}-byte chunk in one thread, {} chunks, \
+         median [range] of {} rounds:",
+        args.chunks, args.rounds
+    );
+    for (i, (name, _)) in rounds[0].rows().into_iter().enumerate() {
+        let us: Vec<f64> = rounds.iter().map(|t| t.rows()[i].1.0).collect();
+        let mb: Vec<f64> = rounds.iter().map(|t| t.rows()[i].1.1).collect();
+        let (u, u_lo, u_hi) = pofd_core::stats::median_range(&us);
+        let (m, m_lo, m_hi) = pofd_core::stats::median_range(&mb);
+        println!(
+            "  {name:<14} {u:>8.1} us/chunk [{u_lo:.1}-{u_hi:.1}] {m:>7.0} MB/s [{m_lo:.0}-{m_hi:.0}]"
+        );
+    }
+    Ok(())
 }
 
 /// One chunk of `chunk_bytes` sent and received `n` times over each transport.
