@@ -244,6 +244,27 @@ pub fn spawn_store(data: &std::path::Path, extra: &[&str]) -> (std::process::Chi
     (child, url)
 }
 
+/// The lines a child writes to `stream` (a progress line's `\r` parts each a line),
+/// collected on a thread for the assertions after it has ended.
+pub fn collect_lines(
+    stream: impl std::io::Read + Send + 'static,
+) -> (
+    std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    std::thread::JoinHandle<()>,
+) {
+    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let sink = log.clone();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stream).split(b'\n').flatten() {
+            let text = String::from_utf8_lossy(&line).into_owned();
+            sink.lock()
+                .unwrap()
+                .extend(text.split('\r').map(String::from));
+        }
+    });
+    (log, reader)
+}
+
 /// Writes a bearer token file as a user should: readable by its owner only.
 pub fn write_token(path: &Path, token: &str) {
     use std::os::unix::fs::PermissionsExt;

@@ -3,31 +3,12 @@
 //! damaged checkpoint planted as the run's newest in the store, skipped with a warning by
 //! the learner that carries the run on from the newest good one.
 
-use std::io::{BufRead, BufReader};
 use std::process::Stdio;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use pofd_e2e::*;
 use pofd_proto::remote::Remote;
 use pofd_proto::v1 as pb;
-
-/// Collects a child's stderr lines on a thread.
-fn collect(
-    stderr: std::process::ChildStderr,
-) -> (Arc<Mutex<Vec<String>>>, std::thread::JoinHandle<()>) {
-    let log = Arc::new(Mutex::new(Vec::new()));
-    let sink = log.clone();
-    let reader = std::thread::spawn(move || {
-        for line in BufReader::new(stderr).split(b'\n').flatten() {
-            let text = String::from_utf8_lossy(&line).into_owned();
-            sink.lock()
-                .unwrap()
-                .extend(text.split('\r').map(String::from));
-        }
-    });
-    (log, reader)
-}
 
 #[test]
 fn a_store_crash_is_ridden_out_and_a_bad_newest_checkpoint_skipped() {
@@ -43,7 +24,7 @@ fn a_store_crash_is_ridden_out_and_a_bad_newest_checkpoint_skipped() {
             .unwrap(),
     );
     let up_pid = up.id();
-    let (log, reader) = collect(up.stderr.take().unwrap());
+    let (log, reader) = collect_lines(up.stderr.take().unwrap());
     let learner = wait_for(Duration::from_secs(60), "the learner", || {
         child_with(up_pid, &["learner"])
     });

@@ -1,7 +1,6 @@
 //! `pofd up` end to end: a demo store, a learner and two actors as real processes on this
 //! host, over real shared memory and real gRPC, through crashes.
 
-use std::io::{BufRead, BufReader};
 use std::process::Stdio;
 use std::time::Duration;
 
@@ -43,19 +42,7 @@ fn up_learns_sparse_cartpole_through_an_actor_and_a_learner_sigkill() {
     );
     let up_pid = up.id();
     // Keep its log (progress, restarts, the learner's resume line) for the assertions.
-    let stderr = up.stderr.take().unwrap();
-    let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
-    let reader = {
-        let log = log.clone();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).split(b'\n').flatten() {
-                let text = String::from_utf8_lossy(&line).into_owned();
-                for part in text.split('\r') {
-                    log.lock().unwrap().push(part.to_string());
-                }
-            }
-        })
-    };
+    let (log, reader) = collect_lines(up.stderr.take().unwrap());
     let endpoints: serde_json::Value = wait_for(Duration::from_secs(60), "endpoints.json", || {
         serde_json::from_str(&std::fs::read_to_string(dir.join("endpoints.json")).ok()?).ok()
     });
