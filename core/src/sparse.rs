@@ -32,6 +32,42 @@ pub enum SparseSpec {
 }
 
 impl SparseSpec {
+    /// The sparse reward of every step of a demonstration, where the demonstration alone
+    /// determines it: the goal (paid on the terminating step of an episode shorter than
+    /// the env's limit) and survival (paid by the step count). The others read the
+    /// simulator's state (position, fingertip) or the observation after the last step,
+    /// which a demonstration file does not hold.
+    pub fn demo_rewards(
+        &self,
+        episode_lengths: &[usize],
+        max_episode_steps: usize,
+    ) -> Result<Vec<f32>, Error> {
+        let mut rewards = Vec::new();
+        for &len in episode_lengths {
+            for t in 1..=len {
+                let paid = match *self {
+                    SparseSpec::Goal => t == len && len < max_episode_steps,
+                    SparseSpec::Survival { steps, every } => {
+                        if every {
+                            t >= steps
+                        } else {
+                            t == steps
+                        }
+                    }
+                    _ => {
+                        return Err(Error::Demo(format!(
+                            "the per-step rewards of sparse reward `{self}` cannot be computed \
+                             from a demonstration (they need the simulator's state); goal and \
+                             survival can"
+                        )));
+                    }
+                };
+                rewards.push(f32::from(u8::from(paid)));
+            }
+        }
+        Ok(rewards)
+    }
+
     /// The sparse type the paper uses for an env, as docs/METHOD.md settles it.
     pub fn paper_default(env_id: &str) -> Option<SparseSpec> {
         Some(match env_id {

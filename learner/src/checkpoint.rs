@@ -5,10 +5,12 @@
 //! the policy weights buffer, the actor-critic's Adam state ([`crate::adam::Adam`], in the
 //! weights' parameter order), the discriminator's network as a burn record and its
 //! optimizer state (both empty when the run has no discriminator; the record carries burn's
-//! parameter ids, which key that optimizer's state); then the SHA-256 of everything before
-//! it, so a damaged byte in any section is found before anything is read.
+//! parameter ids, which key that optimizer's state), the off-policy state
+//! ([`crate::off_policy::state`]: networks and replay memory; empty for on-policy runs);
+//! then the SHA-256 of everything before it, so a damaged byte in any section is found
+//! before anything is read.
 //!
-//! Older files still load: format 3 (the same sections, no checksum: only the weights
+//! Older files still load: format 4 (no off-policy section), format 3 (the same sections, no checksum: only the weights
 //! buffer checks itself), format 2 (whose actor-critic optimizer state was burn's, followed
 //! by a burn record of the network) and format 1 (three sections), the last two with fresh
 //! moments for the actor-critic's Adam.
@@ -25,7 +27,9 @@ use crate::Error;
 use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
-const FORMAT: u32 = 4;
+const FORMAT: u32 = 5;
+/// The first format with an off-policy section.
+const OFF_POLICY: u32 = 5;
 /// The first format whose file ends with its checksum.
 const CHECKSUMMED: u32 = 4;
 /// The first format whose actor-critic optimizer state is this crate's Adam.
@@ -160,6 +164,8 @@ pub struct Checkpoint {
     pub optimizer: Vec<u8>,
     /// The discriminator's (network, optimizer state), when the run trains one.
     pub discriminator: Option<(Vec<u8>, Vec<u8>)>,
+    /// The off-policy state (networks, replay memory), when the run learns off-policy.
+    pub off_policy: Option<Vec<u8>>,
 }
 
 impl Checkpoint {
@@ -170,7 +176,15 @@ impl Checkpoint {
             Some((m, o)) => (m, o),
             None => (&empty, &empty),
         };
-        let sections = [&meta, &self.weights, &self.optimizer, d_model, d_optimizer];
+        let off_policy = self.off_policy.as_ref().unwrap_or(&empty);
+        let sections = [
+            &meta,
+            &self.weights,
+            &self.optimizer,
+            d_model,
+            d_optimizer,
+            off_policy,
+        ];
         let mut b = Vec::with_capacity(52 + sections.iter().map(|s| s.len()).sum::<usize>());
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&FORMAT.to_le_bytes());
@@ -240,6 +254,11 @@ impl Checkpoint {
         } else {
             None
         };
+        let off_policy = if format >= OFF_POLICY {
+            Some(section()?.to_vec()).filter(|s| !s.is_empty())
+        } else {
+            None
+        };
         let meta: CheckpointMeta =
             serde_json::from_slice(meta).map_err(|e| bad(format!("metadata: {e}")))?;
         Ok(Checkpoint {
@@ -247,6 +266,7 @@ impl Checkpoint {
             weights,
             optimizer,
             discriminator,
+            off_policy,
         })
     }
 
@@ -305,6 +325,7 @@ mod tests {
             weights: b"weights".to_vec(),
             optimizer: b"adam".to_vec(),
             discriminator: Some((b"d".to_vec(), b"d-adam".to_vec())),
+            off_policy: None,
         };
         assert_eq!(Checkpoint::from_bytes(&ckpt.to_bytes(), "f").unwrap(), ckpt);
         let json = serde_json::to_vec(&meta()).unwrap();
@@ -328,13 +349,23 @@ mod tests {
         let loaded = Checkpoint::from_bytes(&file(3, &[&older, b"w", b"", b"", b""]), "f").unwrap();
         assert!(loaded.meta.recent_episodes.is_empty());
         assert_eq!(loaded.meta.recent_returns, [1.0]);
-        // Format 3: today's sections without the checksum.
+        // Format 3: format 4's sections without the checksum.
         let three = file(3, &[&json, b"weights", b"adam", b"d", b"d-adam"]);
         assert_eq!(Checkpoint::from_bytes(&three, "f").unwrap(), ckpt);
-        let err = Checkpoint::from_bytes(&file(5, &[]), "f")
+        // Format 4: no off-policy section.
+        let mut four = file(4, &[&json, b"weights", b"adam", b"d", b"d-adam"]);
+        let sum = checksum(&four);
+        four.extend_from_slice(&sum);
+        assert_eq!(Checkpoint::from_bytes(&four, "f").unwrap(), ckpt);
+        let off = Checkpoint {
+            off_policy: Some(b"replay".to_vec()),
+            ..ckpt.clone()
+        };
+        assert_eq!(Checkpoint::from_bytes(&off.to_bytes(), "f").unwrap(), off);
+        let err = Checkpoint::from_bytes(&file(6, &[]), "f")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("formats 1 to 4"), "{err}");
+        assert!(err.contains("formats 1 to 5"), "{err}");
     }
 
     #[test]
@@ -344,6 +375,7 @@ mod tests {
             weights: b"weights".to_vec(),
             optimizer: b"adam state".to_vec(),
             discriminator: Some((b"d".to_vec(), b"d-adam".to_vec())),
+            off_policy: None,
         };
         let bytes = ckpt.to_bytes();
         let at = |needle: &[u8]| {

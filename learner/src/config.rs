@@ -9,6 +9,7 @@ use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
+pub use crate::off_policy::config::{DqfdConfig, ReplayConfig};
 
 /// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -23,14 +24,24 @@ pub enum Algo {
     Pofd,
     /// GAIL: lambda1 * -log D(s, a) alone, the environment reward dropped.
     Gail,
+    /// DQfD (Hester et al. 2018), off-policy, discrete actions: the demonstration in a
+    /// prioritised replay and a large-margin loss on its actions (`[dqfd]`, `[replay]`);
+    /// without a demonstration, double dueling DQN. Its memory keeps observations and
+    /// rewards as they came, so `normalize` does not apply to it.
+    Dqfd,
 }
 
 impl Algo {
-    pub const NAMES: &str = "ppo, pofd, gail";
+    pub const NAMES: &str = "ppo, pofd, gail, dqfd";
 
     /// Whether the algorithm trains a discriminator on demonstrations.
     pub fn uses_discriminator(self) -> bool {
         matches!(self, Algo::Pofd | Algo::Gail)
+    }
+
+    /// Whether the algorithm learns off-policy, from a replay memory.
+    pub fn is_off_policy(self) -> bool {
+        self == Algo::Dqfd
     }
 }
 
@@ -41,6 +52,7 @@ impl std::str::FromStr for Algo {
             "ppo" => Ok(Algo::Ppo),
             "pofd" => Ok(Algo::Pofd),
             "gail" => Ok(Algo::Gail),
+            "dqfd" => Ok(Algo::Dqfd),
             other => Err(Error::Config(format!(
                 "unknown algo `{other}`; valid: {}",
                 Algo::NAMES
@@ -79,6 +91,7 @@ impl std::fmt::Display for Algo {
             Algo::Ppo => "ppo",
             Algo::Pofd => "pofd",
             Algo::Gail => "gail",
+            Algo::Dqfd => "dqfd",
         })
     }
 }
@@ -387,6 +400,9 @@ pub struct TrainConfig {
     pub pofd: PofdConfig,
     pub discriminator: DiscriminatorConfig,
     pub bc: BcConfig,
+    /// The off-policy methods' replay memory.
+    pub replay: ReplayConfig,
+    pub dqfd: DqfdConfig,
 }
 
 impl Default for TrainConfig {
@@ -412,6 +428,8 @@ impl Default for TrainConfig {
             pofd: PofdConfig::default(),
             discriminator: DiscriminatorConfig::default(),
             bc: BcConfig::default(),
+            replay: ReplayConfig::default(),
+            dqfd: DqfdConfig::default(),
         }
     }
 }
@@ -597,6 +615,22 @@ impl TrainConfig {
                 "bc.minibatch must be positive and bc.lr a positive number, got {} and {}",
                 self.bc.minibatch, self.bc.lr
             ));
+        }
+        if self.algo.is_off_policy() {
+            self.dqfd.check(&self.replay)?;
+            if !matches!(spec.action, pofd_core::env::ActionSpec::Discrete { .. }) {
+                return bad(format!(
+                    "algo dqfd needs discrete actions; {} has continuous ones",
+                    spec.id
+                ));
+            }
+            if self.bc.epochs > 0 {
+                return bad(format!(
+                    "algo dqfd pre-trains on the demonstration its own way (dqfd.pretrain_steps): \
+                     set bc.epochs = 0 (it is {})",
+                    self.bc.epochs
+                ));
+            }
         }
         if self.steps < batch as u64 {
             return bad(format!(

@@ -26,6 +26,8 @@ use crate::adam::Adam;
 use crate::bc::{self, BcReport};
 use crate::config::{Optimizer, TrainParams};
 use crate::gae::gae;
+use crate::off_policy::OffPolicy;
+use crate::off_policy::dqfd::DqfdStats;
 use crate::reward::{RewardScaler, Shaping, training_reward};
 use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
@@ -61,6 +63,9 @@ pub struct IterationMetrics {
     pub lambda2: f64,
     /// The discriminator's update (pofd, gail).
     pub discriminator: Option<DiscriminatorStats>,
+    /// The off-policy updates (dqfd): TD errors, Q-values, margin loss, priorities.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dqfd: Option<DqfdStats>,
 }
 
 /// The demonstrations as the discriminator and cloning read them.
@@ -91,8 +96,12 @@ pub struct Learner {
     demos: Option<Demos>,
     discriminator: Option<DiscriminatorTrainer>,
     pretraining: Option<BcReport>,
+    /// What DQfD's pre-training on the demonstration did, when it ran.
+    pretrained: Option<DqfdStats>,
     /// Kept in checkpoints: the demonstration a resumed run must be given again.
     demos_hash: Option<String>,
+    /// The off-policy method's state (dqfd); `net` is then the greedy policy it publishes.
+    off_policy: Option<OffPolicy>,
 }
 
 impl Learner {
@@ -100,6 +109,13 @@ impl Learner {
     /// (it must be of the config's env); cloning, when configured, runs here.
     pub fn new(params: TrainParams, demos: Option<&Demonstration>) -> Result<Learner, Error> {
         let mut learner = Learner::untrained(params, demos)?;
+        if let Some(off) = &mut learner.off_policy {
+            let stats = off.pretrain(&learner.params, &mut learner.rng)?;
+            if stats.updates > 0 {
+                learner.pretrained = Some(stats);
+            }
+            learner.net = off.acting_agent(&learner.params, 0);
+        }
         let bc_config = learner.params.config.bc.clone();
         if bc_config.epochs > 0
             && let Some(demos) = &learner.demos
@@ -173,6 +189,14 @@ impl Learner {
             )
         });
         let normalizer = ObsNormalizer::new(params.spec.obs_dim, cfg.normalize.obs_clip);
+        let off_policy = match cfg.algo.is_off_policy() {
+            true => Some(OffPolicy::new(&params, demos, &device)?),
+            false => None,
+        };
+        let net = match &off_policy {
+            Some(off) => off.acting_agent(&params, 0),
+            None => net,
+        };
         Ok(Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,
@@ -188,13 +212,20 @@ impl Learner {
             demos: demo_pairs,
             discriminator,
             pretraining: None,
+            pretrained: None,
             demos_hash: demos.map(pofd_proto::convert::episodes_hash),
+            off_policy,
         })
     }
 
     /// What behavioural cloning did, when it ran.
     pub fn pretraining(&self) -> Option<BcReport> {
         self.pretraining
+    }
+
+    /// What DQfD's pre-training on the demonstration did, when it ran.
+    pub fn pretrained(&self) -> Option<DqfdStats> {
+        self.pretrained
     }
 
     pub fn params(&self) -> &TrainParams {
@@ -269,6 +300,9 @@ impl Learner {
         // Rewards that are all zero drive gradients and Adam's moments into subnormals.
         let _flush = FlushSubnormals::new();
         let mut batch = self.gather(chunks)?;
+        if self.off_policy.is_some() {
+            return self.update_off_policy(chunks, batch.len(), start);
+        }
         let judgement = self.judge(&batch, chunks);
         let lambda1 = self.params.lambda1(self.env_steps);
         let rewards = self.training_rewards(chunks, judgement.as_ref(), lambda1);
@@ -290,6 +324,42 @@ impl Learner {
             lambda1,
             lambda2: shared.lambda2,
             discriminator: judgement.map(|j| j.stats),
+            ..IterationMetrics::default()
+        }))
+    }
+
+    /// An off-policy iteration: the chunks' steps, paid the environment's reward, into the
+    /// replay memory; the gradient steps they earn; the greedy policy at the new epsilon.
+    fn update_off_policy(
+        &mut self,
+        chunks: &[Chunk],
+        steps: usize,
+        start: Instant,
+    ) -> Result<IterationMetrics, Error> {
+        let rewards: Vec<Vec<f32>> = chunks
+            .iter()
+            .map(|c| self.env_rewards(c).to_vec())
+            .collect();
+        let episodes = self.note_episodes(chunks);
+        let env_steps = self.env_steps + steps as u64;
+        let off = self.off_policy.as_mut().expect("an off-policy learner");
+        let mut stats = off.iterate(&self.params, chunks, &rewards, env_steps, &mut self.rng)?;
+        stats.epsilon = off.dqfd.config.epsilon(env_steps, self.params.config.steps);
+        self.net = off.acting_agent(&self.params, env_steps);
+        let lr = off.dqfd.config.lr;
+        self.version += 1;
+        self.iteration += 1;
+        self.env_steps = env_steps;
+        Ok(self.metrics(IterationMetrics {
+            episodes,
+            update: UpdateStats {
+                value_loss: stats.loss,
+                minibatches: stats.updates,
+                ..UpdateStats::default()
+            },
+            lr,
+            update_s: start.elapsed().as_secs_f64(),
+            dqfd: Some(stats),
             ..IterationMetrics::default()
         }))
     }
@@ -527,6 +597,7 @@ impl Learner {
             weights: self.weights().to_bytes(),
             optimizer: self.optimizer.to_bytes(),
             discriminator,
+            off_policy: self.off_policy.as_ref().map(OffPolicy::to_bytes),
         })
     }
 
@@ -574,6 +645,15 @@ impl Learner {
                 weights.agent.reward_state_dim(),
                 learner.params.reward_state_dim
             )));
+        }
+        match (&mut learner.off_policy, &ckpt.off_policy) {
+            (Some(off), Some(bytes)) => off.restore(bytes)?,
+            (Some(_), None) => {
+                return Err(Error::Config(
+                    "the checkpoint holds no off-policy state, the config trains dqfd".into(),
+                ));
+            }
+            _ => {}
         }
         learner.net = weights.agent;
         // Files older than format 3 hold no Adam state this learner can read.
@@ -793,5 +873,77 @@ mod tests {
             err.contains("absorbing = false, the config's [100, 100] and true"),
             "{err}"
         );
+    }
+
+    fn dqfd_params(extra: &str) -> TrainParams {
+        TrainConfig::from_toml(&format!(
+            "algo = 'dqfd'\nsparse = 'survival:200'\nsteps = 640\n[rollout]\nsteps = 64\n\
+             [dqfd]\nminibatch = 16\nlearning_starts = 32\npretrain_steps = 5\n\
+             [replay]\ncapacity = 200\nn = 3\n{extra}"
+        ))
+        .unwrap()
+        .check()
+        .unwrap()
+    }
+
+    /// DQfD pre-trains on the demonstration, fills its memory from chunks, trains, and a
+    /// resumed learner carries on with the same networks and memory.
+    #[test]
+    fn a_resumed_dqfd_learner_carries_on_with_its_replay_memory() {
+        let demo = demo();
+        let mut learner = Learner::new(dqfd_params(""), Some(&demo)).unwrap();
+        assert_eq!(learner.pretrained().unwrap().updates, 5);
+        let off = |l: &Learner| l.off_policy.as_ref().unwrap().to_bytes();
+        let mut first = chunk(64, 1.0);
+        first.sequence = 0;
+        let m = learner.update(&[first]).unwrap();
+        let stats = m.dqfd.unwrap();
+        // 64 demo transitions (its one episode of 64 steps terminated), 61 of the chunk's 64
+        // steps complete (3 wait for their windows), 0.5 x 64 gradient steps.
+        assert_eq!((stats.replay, stats.updates), (64 + 61, 32), "{stats:?}");
+        assert!(stats.td_error.is_finite() && stats.demo_drawn > 0.0);
+        assert!(matches!(
+            learner.policy().acting,
+            pofd_core::policy::Acting::Greedy { epsilon } if epsilon < 1.0
+        ));
+        let ckpt = learner.checkpoint().unwrap();
+        let loaded = crate::checkpoint::Checkpoint::from_bytes(&ckpt.to_bytes(), "mem").unwrap();
+        let resumed = Learner::resume(dqfd_params(""), &loaded, Some(&demo)).unwrap();
+        assert_eq!(
+            off(&resumed),
+            off(&learner),
+            "networks, Adam and memory carry on"
+        );
+        assert_eq!(resumed.weights(), learner.weights());
+        // A smaller memory cannot take the memory back.
+        let mut small = dqfd_params("").config;
+        small.replay.capacity = 100;
+        let err = Learner::resume(small.check().unwrap(), &loaded, Some(&demo))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("rows 125 is more than the 100"), "{err}");
+        // A memory that the demonstration fills is refused.
+        let mut tiny = dqfd_params("").config;
+        tiny.replay.capacity = 64;
+        tiny.dqfd.minibatch = 16;
+        let err = Learner::new(tiny.check().unwrap(), Some(&demo))
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("must exceed the demonstration's 64 transitions"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn dqfd_needs_discrete_actions() {
+        let err = TrainConfig::from_toml("env = 'Hopper-v4'\nalgo = 'dqfd'\n")
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("needs discrete actions; Hopper-v4"), "{err}");
     }
 }

@@ -16,6 +16,8 @@
 //! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
 //!   distributed learner share it.
+//! - [`off_policy`]: DQfD over a prioritised replay memory, inside the same
+//!   [`Learner`](learner::Learner) (an iteration's chunks become replay transitions).
 //! - [`checkpoint`]: learner state to and from a file.
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
 //! - [`run`]: a run's lifecycle (its directory, resume, metrics, checkpoints), over the loop.
@@ -31,6 +33,7 @@ pub mod config;
 mod error;
 pub mod gae;
 pub mod learner;
+pub mod off_policy;
 pub mod policy_service;
 pub mod ppo;
 pub mod presets;

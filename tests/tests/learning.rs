@@ -13,6 +13,9 @@
 //!   state and its log-ratio reward (`discriminator.absorbing`) stays near the demonstration
 //!   on most seeds.
 //! - A run that names no preset trains with the env's tuned one.
+//! - DQfD without a demonstration on the dense reward (double dueling DQN, prioritised
+//!   n-step replay) reaches 475 on CartPole-v1 within 100k steps (seeds 0-2 measured 500 each;
+//!   the learning rate was chosen on seeds 10-15).
 
 fn pofd(args: &[&str]) -> std::process::Output {
     let out = pofd_e2e::pofd().args(args).output().expect("pofd runs");
@@ -56,6 +59,20 @@ fn train_and_evaluate(name: &str, args: &[&str]) -> Vec<f64> {
 fn ppo_solves_cartpole_within_100k_steps_for_three_seeds() {
     let returns = train_and_evaluate("cartpole", &["train", "--preset", "cartpole"]);
     println!("CartPole-v1 PPO, 100k steps, 100-episode eval, seeds 0-2: {returns:?}");
+    for (seed, ret) in returns.iter().enumerate() {
+        assert!(*ret >= 475.0, "seed {seed}: mean return {ret}");
+    }
+}
+
+#[test]
+fn dqn_solves_cartpole_within_100k_steps_for_three_seeds() {
+    let returns = train_and_evaluate(
+        "cartpole-dqn",
+        &["train", "--preset", "cartpole", "--algo", "dqfd"],
+    );
+    println!(
+        "CartPole-v1 DQN (dqfd, no demonstration), 100k steps, 100-episode eval, seeds 0-2: {returns:?}"
+    );
     for (seed, ret) in returns.iter().enumerate() {
         assert!(*ret >= 475.0, "seed {seed}: mean return {ret}");
     }

@@ -48,6 +48,19 @@ impl ActionKind {
     }
 }
 
+/// How the policy network's output becomes an action: the on-policy methods sample the
+/// distribution it parameterises; the off-policy ones read it as action values and explore
+/// around their greedy choice.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Acting {
+    /// Sample the categorical / Gaussian distribution (deterministic: its mode).
+    #[default]
+    Sample,
+    /// The outputs are Q-values: the greedy action, or with probability `epsilon` (when not
+    /// deterministic) one drawn uniformly (DQN's epsilon-greedy exploration).
+    Greedy { epsilon: f64 },
+}
+
 /// Network shapes.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -224,6 +237,7 @@ pub struct Agent {
     pub obs_dim: usize,
     /// Where each part of `params` is (kept, not rebuilt for every action).
     pub layout: Layout,
+    pub acting: Acting,
     /// Policy layers (weight `[in, out]` row-major, then bias), the log-std (Gaussian), then
     /// the value layers.
     pub params: Vec<f32>,
@@ -281,6 +295,7 @@ impl Agent {
             kind,
             obs_dim,
             layout: Layout::new(kind, obs_dim, reward_state_dim, hidden),
+            acting: Acting::Sample,
             params,
         }
     }
@@ -359,8 +374,25 @@ impl Agent {
         out.actions.resize(b * a, 0.0);
         out.env_actions.resize(b * a, 0.0);
         out.log_probs.resize(b, 0.0);
-        match self.kind {
-            ActionKind::Discrete { .. } => {
+        match (self.kind, self.acting) {
+            (ActionKind::Discrete { n }, Acting::Greedy { epsilon }) => {
+                let epsilon = if deterministic { 0.0 } else { epsilon };
+                for i in 0..b {
+                    let q = &policy_out[i * k..(i + 1) * k];
+                    let greedy = argmax(q);
+                    let index = if epsilon > 0.0 && rng.random::<f64>() < epsilon {
+                        rng.random_range(0..n)
+                    } else {
+                        greedy
+                    };
+                    // The behaviour policy's probability of what it did.
+                    let p = epsilon / n as f64 + if index == greedy { 1.0 - epsilon } else { 0.0 };
+                    out.actions[i] = index as f64;
+                    out.env_actions[i] = index as f64;
+                    out.log_probs[i] = p.ln();
+                }
+            }
+            (ActionKind::Discrete { .. }, Acting::Sample) => {
                 for i in 0..b {
                     let (index, lp) =
                         sample_categorical(&policy_out[i * k..(i + 1) * k], deterministic, rng);
@@ -369,7 +401,7 @@ impl Agent {
                     out.log_probs[i] = lp;
                 }
             }
-            ActionKind::Gaussian { low, high, .. } => {
+            (ActionKind::Gaussian { low, high, .. }, _) => {
                 for i in 0..b {
                     let row = i * a..(i + 1) * a;
                     out.log_probs[i] = sample_gaussian(
@@ -389,6 +421,16 @@ impl Agent {
             }
         }
     }
+}
+
+/// The index of the largest entry (the first of equals).
+pub fn argmax(xs: &[f32]) -> usize {
+    xs.iter()
+        .enumerate()
+        .fold((0, f32::NEG_INFINITY), |best, (i, &x)| {
+            if x > best.1 { (i, x) } else { best }
+        })
+        .0
 }
 
 #[cfg(test)]
@@ -475,6 +517,37 @@ mod tests {
                     "{id}: log-prob {a} vs {b}"
                 );
             }
+        }
+    }
+
+    /// Greedy acting takes the largest output, or with probability epsilon a uniform action,
+    /// and reports the behaviour policy's log-probability of what it took.
+    #[test]
+    fn greedy_acting_explores_with_probability_epsilon() {
+        let spec = crate::env::spec("CartPole-v1").unwrap();
+        let mut agent = Agent::new(spec, 0, &PolicyConfig::default(), &Device::flex());
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+        let obs: Vec<f32> = (0..4000 * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let mut d = Decision::default();
+        agent.acting = Acting::Greedy { epsilon: 0.0 };
+        agent.decide(&obs, false, &mut rng, &mut d);
+        let greedy = d.actions.clone();
+        assert!(d.log_probs.iter().all(|&lp| lp == 0.0));
+        agent.acting = Acting::Greedy { epsilon: 0.5 };
+        agent.decide(&obs, true, &mut rng, &mut d);
+        assert_eq!(d.actions, greedy, "deterministic is greedy");
+        agent.decide(&obs, false, &mut rng, &mut d);
+        let other = d
+            .actions
+            .iter()
+            .zip(&greedy)
+            .filter(|(a, g)| a != g)
+            .count();
+        // Half explore, and half of those pick the other of CartPole's two actions.
+        assert!((800..1200).contains(&other), "{other} of 4000 differ");
+        for (a, (g, lp)) in d.actions.iter().zip(greedy.iter().zip(&d.log_probs)) {
+            let p = if a == g { 0.75 } else { 0.25 };
+            assert!((lp - f64::ln(p)).abs() < 1e-12);
         }
     }
 }

@@ -17,4 +17,4 @@ pub mod distribution;
 pub mod mlp;
 pub mod weights;
 
-pub use agent::{ActionKind, ActorCritic, Agent, Decision, Layout, PolicyConfig};
+pub use agent::{Acting, ActionKind, ActorCritic, Agent, Decision, Layout, PolicyConfig};

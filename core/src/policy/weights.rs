@@ -1,22 +1,23 @@
 //! The agent and its observation normaliser as one flat, versioned byte buffer: what the
 //! learner ships to actors and what checkpoints hold.
 //!
-//! Layout (little endian), format 2:
+//! Layout (little endian), format 3:
 //! `b"POFDW"`, format u16, kind u8 (0 categorical, 1 Gaussian), out_dim u32, low f64, high f64,
-//! obs_dim u32, reward_state_dim u32 (what the critic reads past the observation), n_hidden
+//! acting u8 (0 sample, 1 greedy) and its parameter f64 (greedy: epsilon), obs_dim u32, reward_state_dim u32 (what the critic reads past the observation), n_hidden
 //! u32, hidden u32 x n_hidden, policy version u64, n_params u64,
 //! params f32 x n_params (policy layers weight then bias, log-std, value layers),
 //! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
-//! then an FNV-1a 64 checksum of everything before it. Format 1 (before the critic could
-//! read the reward state) is the same without reward_state_dim, and still read.
+//! then an FNV-1a 64 checksum of everything before it. Formats 2 (before the off-policy
+//! methods) and 1 (before the critic could read the reward state) are the same without the
+//! acting mode (they sample), format 1 also without reward_state_dim; both are still read.
 
-use super::agent::{ActionKind, Agent, Layout};
+use super::agent::{Acting, ActionKind, Agent, Layout};
 use crate::Error;
 use crate::env::EnvSpec;
 use crate::normalizer::ObsNormalizer;
 
 const MAGIC: &[u8; 5] = b"POFDW";
-pub const FORMAT: u16 = 2;
+pub const FORMAT: u16 = 3;
 
 /// An agent, its observation normaliser and the learner's policy version they are.
 #[derive(Debug, Clone, PartialEq)]
@@ -67,6 +68,12 @@ impl PolicyWeights {
         b.extend_from_slice(&(out as u32).to_le_bytes());
         b.extend_from_slice(&low.to_le_bytes());
         b.extend_from_slice(&high.to_le_bytes());
+        let (acting, parameter) = match agent.acting {
+            Acting::Sample => (0u8, 0.0),
+            Acting::Greedy { epsilon } => (1u8, epsilon),
+        };
+        b.push(acting);
+        b.extend_from_slice(&parameter.to_le_bytes());
         b.extend_from_slice(&(agent.obs_dim as u32).to_le_bytes());
         b.extend_from_slice(&(agent.reward_state_dim() as u32).to_le_bytes());
         b.extend_from_slice(&(agent.hidden().len() as u32).to_le_bytes());
@@ -95,9 +102,9 @@ impl PolicyWeights {
             return Err(bad("not a pofd weights buffer (bad magic)".into()));
         }
         let format = u16::from_le_bytes([bytes[5], bytes[6]]);
-        if format != FORMAT && format != 1 {
+        if !(1..=FORMAT).contains(&format) {
             return Err(bad(format!(
-                "weights format {format}, this pofd reads formats 1 and {FORMAT}"
+                "weights format {format}, this pofd reads formats 1 to {FORMAT}"
             )));
         }
         let (body, sum) = bytes.split_at(bytes.len() - 8);
@@ -118,6 +125,21 @@ impl PolicyWeights {
                 high,
             },
             t => return Err(bad(format!("unknown action kind {t}"))),
+        };
+        let acting = if format < 3 {
+            Acting::Sample
+        } else {
+            match (r.u8()?, r.f64()?, kind) {
+                (0, _, _) => Acting::Sample,
+                (1, epsilon, ActionKind::Discrete { .. }) if (0.0..=1.0).contains(&epsilon) => {
+                    Acting::Greedy { epsilon }
+                }
+                (tag, p, _) => {
+                    return Err(bad(format!(
+                        "acting mode {tag} (parameter {p}) does not fit actions {kind:?}"
+                    )));
+                }
+            }
         };
         let obs_dim = r.u32()? as usize;
         let reward_state_dim = if format == 1 { 0 } else { r.u32()? as usize };
@@ -155,9 +177,11 @@ impl PolicyWeights {
         {
             return Err(bad("non-finite parameter or normaliser statistic".into()));
         }
+        let mut agent = Agent::from_params(kind, obs_dim, reward_state_dim, &hidden, params);
+        agent.acting = acting;
         Ok(PolicyWeights {
             version,
-            agent: Agent::from_params(kind, obs_dim, reward_state_dim, &hidden, params),
+            agent,
             normalizer: ObsNormalizer {
                 moments: crate::normalizer::RunningMoments { count, mean, var },
                 clip,
@@ -236,14 +260,31 @@ mod tests {
     fn reads_format_1_as_a_critic_of_the_observation_alone() {
         let w = weights("Hopper-v4", 0);
         let bytes = w.to_bytes();
-        // Format 1: no reward_state_dim after obs_dim (magic 5, format 2, kind 1, out 4,
-        // low 8, high 8, obs_dim 4).
-        let at = 5 + 2 + 1 + 4 + 8 + 8 + 4;
-        let mut old = [&bytes[..at], &bytes[at + 4..bytes.len() - 8]].concat();
+        // Format 1: no acting mode after the bounds and no reward_state_dim after obs_dim
+        // (magic 5, format 2, kind 1, out 4, low 8, high 8, acting 1 + 8, obs_dim 4).
+        let bounds = 5 + 2 + 1 + 4 + 8 + 8;
+        let at = bounds + 9 + 4;
+        let mut old = [
+            &bytes[..bounds],
+            &bytes[bounds + 9..at],
+            &bytes[at + 4..bytes.len() - 8],
+        ]
+        .concat();
         old[5..7].copy_from_slice(&1u16.to_le_bytes());
         let sum = fnv1a(&old);
         old.extend_from_slice(&sum.to_le_bytes());
         assert_eq!(PolicyWeights::from_bytes(&old).unwrap(), w);
+    }
+
+    #[test]
+    fn carries_the_acting_mode_and_refuses_one_that_does_not_fit() {
+        let mut w = weights("CartPole-v1", 0);
+        w.agent.acting = Acting::Greedy { epsilon: 0.25 };
+        assert_eq!(PolicyWeights::from_bytes(&w.to_bytes()).unwrap(), w);
+        let mut gaussian = weights("Hopper-v4", 0);
+        gaussian.agent.acting = Acting::Greedy { epsilon: 0.25 };
+        let err = PolicyWeights::from_bytes(&gaussian.to_bytes()).unwrap_err();
+        assert!(err.to_string().contains("acting mode 1"), "{err}");
     }
 
     #[test]

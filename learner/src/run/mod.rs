@@ -217,6 +217,13 @@ impl Run {
                 r.epochs, r.first_nll, r.last_nll
             );
         }
+        if let (Some(p), false) = (learner.pretrained(), options.quiet) {
+            eprintln!(
+                "DQfD pre-training on the demonstration: {} gradient steps, loss {:.3}, \
+                 margin loss {:.3}, |TD| {:.3}",
+                p.updates, p.loss, p.margin_loss, p.td_error
+            );
+        }
         let progress = Progress::new(
             &dir.join(METRICS),
             config.steps,
