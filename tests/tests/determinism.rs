@@ -22,21 +22,14 @@ fn learning_curve(dir: &std::path::Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-#[test]
-fn one_actor_over_shared_memory_learns_the_same_curve_as_the_in_process_trainer() {
-    let dir = scratch("determinism");
+/// Trains `args` in process and through `pofd up` with one actor at lag 0; asserts the two
+/// metrics files are the same row for row.
+fn same_curve_in_process_and_over_shared_memory(name: &str, args: &[&str]) {
+    let dir = scratch(name);
     let (local, shm) = (dir.join("in-process"), dir.join("shm"));
-    let common = [
-        "--preset",
-        "cartpole-sparse",
-        "--steps",
-        "25600",
-        "--seed",
-        "7",
-        "--quiet",
-    ];
+    let common = [args, &["--steps", "25600", "--seed", "7", "--quiet"]].concat();
     pofd_ok(&[&["train"], &common[..], &["--out", local.to_str().unwrap()]].concat());
-    let run = format!("e2e-determinism-{}", std::process::id());
+    let run = format!("e2e-{name}-{}", std::process::id());
     pofd_ok(
         &[
             &["up", "--actors", "1", "--max-lag", "0", "--run", &run][..],
@@ -53,4 +46,19 @@ fn one_actor_over_shared_memory_learns_the_same_curve_as_the_in_process_trainer(
     }
     assert_eq!(a.len(), b.len());
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn one_actor_over_shared_memory_learns_the_same_curve_as_the_in_process_trainer() {
+    same_curve_in_process_and_over_shared_memory("determinism", &["--preset", "cartpole-sparse"]);
+}
+
+/// The same for DQfD: the replay memory fills with the same transitions in the same order
+/// and draws the same minibatches.
+#[test]
+fn dqfd_over_shared_memory_learns_the_same_curve_as_in_process() {
+    same_curve_in_process_and_over_shared_memory(
+        "determinism-dqfd",
+        &["--preset", "cartpole-sparse", "--algo", "dqfd"],
+    );
 }

@@ -91,7 +91,7 @@ impl NStep {
         for &len in &demo.episode_lengths {
             let mut w = Window::default();
             let terminated = len < max_episode_steps;
-            for t in at..at + len {
+            for (t, &reward) in rewards.iter().enumerate().skip(at).take(len) {
                 let obs = &demo.obs[t * d..(t + 1) * d];
                 let last = t + 1 == at + len;
                 if last && !terminated {
@@ -103,7 +103,7 @@ impl NStep {
                 let step = Step {
                     obs: obs.to_vec(),
                     action: demo.actions[t * a..(t + 1) * a].to_vec(),
-                    reward: rewards[t],
+                    reward,
                 };
                 // The observation after a termination is never read.
                 let end = last.then_some((obs, true));
@@ -137,7 +137,7 @@ impl Streams {
                 .retain(|(actor, _), _| *actor != chunk.actor_id);
         }
         let mut ended = 0;
-        for i in 0..chunk.len() {
+        for (i, &reward) in rewards.iter().enumerate().take(chunk.len()) {
             let w = self.windows.entry((chunk.actor_id, i % e)).or_default();
             let end = (chunk.terminated[i] || chunk.truncated[i]).then(|| {
                 let last = &chunk.final_obs[ended * d..(ended + 1) * d];
@@ -147,7 +147,7 @@ impl Streams {
             let step = Step {
                 obs: chunk.obs[i * d..(i + 1) * d].to_vec(),
                 action: chunk.actions[i * a..(i + 1) * a].to_vec(),
-                reward: rewards[i],
+                reward,
             };
             nstep.step(w, step, end, out);
         }
