@@ -9,7 +9,7 @@ use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-pub use crate::off_policy::config::{DqfdConfig, ReplayConfig};
+pub use crate::off_policy::config::{DdpgfdConfig, DqfdConfig, ReplayConfig};
 
 /// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -29,10 +29,15 @@ pub enum Algo {
     /// without a demonstration, double dueling DQN. Its memory keeps observations and
     /// rewards as they came, so `normalize` does not apply to it.
     Dqfd,
+    /// DDPGfD (Vecerik et al. 2017), off-policy, continuous actions: DDPG's actor and
+    /// critic on the same kind of memory, with n-step and L2 losses (`[ddpgfd]`,
+    /// `[replay]`); without a demonstration, DDPG (or TD3, by its options). `normalize`
+    /// does not apply to it either.
+    Ddpgfd,
 }
 
 impl Algo {
-    pub const NAMES: &str = "ppo, pofd, gail, dqfd";
+    pub const NAMES: &str = "ppo, pofd, gail, dqfd, ddpgfd";
 
     /// Whether the algorithm trains a discriminator on demonstrations.
     pub fn uses_discriminator(self) -> bool {
@@ -41,7 +46,7 @@ impl Algo {
 
     /// Whether the algorithm learns off-policy, from a replay memory.
     pub fn is_off_policy(self) -> bool {
-        self == Algo::Dqfd
+        matches!(self, Algo::Dqfd | Algo::Ddpgfd)
     }
 }
 
@@ -53,6 +58,7 @@ impl std::str::FromStr for Algo {
             "pofd" => Ok(Algo::Pofd),
             "gail" => Ok(Algo::Gail),
             "dqfd" => Ok(Algo::Dqfd),
+            "ddpgfd" => Ok(Algo::Ddpgfd),
             other => Err(Error::Config(format!(
                 "unknown algo `{other}`; valid: {}",
                 Algo::NAMES
@@ -92,6 +98,7 @@ impl std::fmt::Display for Algo {
             Algo::Pofd => "pofd",
             Algo::Gail => "gail",
             Algo::Dqfd => "dqfd",
+            Algo::Ddpgfd => "ddpgfd",
         })
     }
 }
@@ -403,6 +410,7 @@ pub struct TrainConfig {
     /// The off-policy methods' replay memory.
     pub replay: ReplayConfig,
     pub dqfd: DqfdConfig,
+    pub ddpgfd: DdpgfdConfig,
 }
 
 impl Default for TrainConfig {
@@ -430,6 +438,7 @@ impl Default for TrainConfig {
             bc: BcConfig::default(),
             replay: ReplayConfig::default(),
             dqfd: DqfdConfig::default(),
+            ddpgfd: DdpgfdConfig::default(),
         }
     }
 }
@@ -617,18 +626,32 @@ impl TrainConfig {
             ));
         }
         if self.algo.is_off_policy() {
-            self.dqfd.check(&self.replay)?;
-            if !matches!(spec.action, pofd_core::env::ActionSpec::Discrete { .. }) {
+            let discrete = matches!(spec.action, pofd_core::env::ActionSpec::Discrete { .. });
+            let (pretrain, fits) = match self.algo {
+                Algo::Dqfd => {
+                    self.dqfd.check(&self.replay)?;
+                    ("dqfd.pretrain_steps", discrete)
+                }
+                _ => {
+                    self.ddpgfd.check(&self.replay)?;
+                    ("ddpgfd.pretrain_steps", !discrete)
+                }
+            };
+            if !fits {
+                let (needs, has) = match discrete {
+                    true => ("continuous", "discrete"),
+                    false => ("discrete", "continuous"),
+                };
                 return bad(format!(
-                    "algo dqfd needs discrete actions; {} has continuous ones",
-                    spec.id
+                    "algo {} needs {needs} actions; {} has {has} ones",
+                    self.algo, spec.id
                 ));
             }
             if self.bc.epochs > 0 {
                 return bad(format!(
-                    "algo dqfd pre-trains on the demonstration its own way (dqfd.pretrain_steps): \
+                    "algo {} pre-trains on the demonstration its own way ({pretrain}): \
                      set bc.epochs = 0 (it is {})",
-                    self.bc.epochs
+                    self.algo, self.bc.epochs
                 ));
             }
         }

@@ -27,7 +27,7 @@ use crate::bc::{self, BcReport};
 use crate::config::{Optimizer, TrainParams};
 use crate::gae::gae;
 use crate::off_policy::OffPolicy;
-use crate::off_policy::dqfd::DqfdStats;
+use crate::off_policy::OffPolicyStats;
 use crate::reward::{RewardScaler, Shaping, training_reward};
 use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
@@ -63,9 +63,10 @@ pub struct IterationMetrics {
     pub lambda2: f64,
     /// The discriminator's update (pofd, gail).
     pub discriminator: Option<DiscriminatorStats>,
-    /// The off-policy updates (dqfd): TD errors, Q-values, margin loss, priorities.
+    /// The off-policy updates (dqfd, ddpgfd): TD errors, Q-values, margin and actor
+    /// losses, priorities.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub dqfd: Option<DqfdStats>,
+    pub off_policy: Option<OffPolicyStats>,
 }
 
 /// The demonstrations as the discriminator and cloning read them.
@@ -97,10 +98,11 @@ pub struct Learner {
     discriminator: Option<DiscriminatorTrainer>,
     pretraining: Option<BcReport>,
     /// What DQfD's pre-training on the demonstration did, when it ran.
-    pretrained: Option<DqfdStats>,
+    pretrained: Option<OffPolicyStats>,
     /// Kept in checkpoints: the demonstration a resumed run must be given again.
     demos_hash: Option<String>,
-    /// The off-policy method's state (dqfd); `net` is then the greedy policy it publishes.
+    /// The off-policy method's state (dqfd, ddpgfd); `net` is then the acting policy it
+    /// publishes.
     off_policy: Option<OffPolicy>,
 }
 
@@ -223,8 +225,8 @@ impl Learner {
         self.pretraining
     }
 
-    /// What DQfD's pre-training on the demonstration did, when it ran.
-    pub fn pretrained(&self) -> Option<DqfdStats> {
+    /// What the off-policy pre-training on the demonstration did, when it ran.
+    pub fn pretrained(&self) -> Option<OffPolicyStats> {
         self.pretrained
     }
 
@@ -329,7 +331,7 @@ impl Learner {
     }
 
     /// An off-policy iteration: the chunks' steps, paid the environment's reward, into the
-    /// replay memory; the gradient steps they earn; the greedy policy at the new epsilon.
+    /// replay memory; the gradient steps they earn; the acting policy at the new exploration.
     fn update_off_policy(
         &mut self,
         chunks: &[Chunk],
@@ -343,10 +345,9 @@ impl Learner {
         let episodes = self.note_episodes(chunks);
         let env_steps = self.env_steps + steps as u64;
         let off = self.off_policy.as_mut().expect("an off-policy learner");
-        let mut stats = off.iterate(&self.params, chunks, &rewards, env_steps, &mut self.rng)?;
-        stats.epsilon = off.dqfd.config.epsilon(env_steps, self.params.config.steps);
+        let stats = off.iterate(&self.params, chunks, &rewards, env_steps, &mut self.rng)?;
         self.net = off.acting_agent(&self.params, env_steps);
-        let lr = off.dqfd.config.lr;
+        let lr = off.method.cadence().lr;
         self.version += 1;
         self.iteration += 1;
         self.env_steps = env_steps;
@@ -359,7 +360,7 @@ impl Learner {
             },
             lr,
             update_s: start.elapsed().as_secs_f64(),
-            dqfd: Some(stats),
+            off_policy: Some(stats),
             ..IterationMetrics::default()
         }))
     }
@@ -650,7 +651,10 @@ impl Learner {
             (Some(off), Some(bytes)) => off.restore(bytes)?,
             (Some(_), None) => {
                 return Err(Error::Config(
-                    "the checkpoint holds no off-policy state, the config trains dqfd".into(),
+                    format!(
+                        "the checkpoint holds no off-policy state, the config trains {}",
+                        learner.params.config.algo
+                    ),
                 ));
             }
             _ => {}
@@ -897,7 +901,7 @@ mod tests {
         let mut first = chunk(64, 1.0);
         first.sequence = 0;
         let m = learner.update(&[first]).unwrap();
-        let stats = m.dqfd.unwrap();
+        let stats = m.off_policy.unwrap();
         // 64 demo transitions (its one episode of 64 steps terminated), 61 of the chunk's 64
         // steps complete (3 wait for their windows), 0.5 x 64 gradient steps.
         assert_eq!((stats.replay, stats.updates), (64 + 61, 32), "{stats:?}");

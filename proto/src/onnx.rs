@@ -6,10 +6,11 @@
 //! them); the observation normaliser folded in, in float64 as pofd computes it
 //! (`clip((obs - mean) / sqrt(var + 1e-8), -clip, clip)`), then cast to float32; the policy
 //! MLP (Gemm, Tanh between layers). Output `action`: for a Gaussian policy its mean clipped to
-//! the action bounds (the deterministic action, float32 `[batch, dim]`); for a categorical one
+//! the action bounds (the deterministic action, float32 `[batch, dim]`), for a deterministic
+//! one (DDPG) its output squashed into the bounds by tanh; for a categorical one
 //! the most likely index (int64 `[batch]`), with the `logits` (float32 `[batch, n]`) beside it.
 
-use pofd_core::policy::agent::ActionKind;
+use pofd_core::policy::agent::{Acting, ActionKind};
 use pofd_core::policy::weights::PolicyWeights;
 use prost::Message;
 
@@ -190,6 +191,18 @@ pub fn policy_model(weights: &PolicyWeights) -> Vec<u8> {
     };
     let mut outputs = Vec::new();
     match agent.kind {
+        ActionKind::Gaussian { dim, low, high }
+            if matches!(agent.acting, Acting::Deterministic { .. }) =>
+        {
+            // DDPG's squash: the centre plus half the range times tanh.
+            let half = 0.5 * (high - low);
+            g.f32s("action_half", &[], &[half as f32]);
+            g.f32s("action_centre", &[], &[(low + half) as f32]);
+            g.node("Tanh", &[&x], "squashed", vec![]);
+            g.node("Mul", &["squashed", "action_half"], "scaled_action", vec![]);
+            g.node("Add", &["scaled_action", "action_centre"], "action", vec![]);
+            outputs.push(value_info("action", FLOAT, vec![batch(), size(dim)]));
+        }
         ActionKind::Gaussian { dim, low, high } => {
             g.f32s("action_low", &[], &[low as f32]);
             g.f32s("action_high", &[], &[high as f32]);

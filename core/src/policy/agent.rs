@@ -6,6 +6,7 @@
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
+use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::dense::{MlpShape, Tape};
@@ -59,6 +60,16 @@ pub enum Acting {
     /// The outputs are Q-values: the greedy action, or with probability `epsilon` (when not
     /// deterministic) one drawn uniformly (DQN's epsilon-greedy exploration).
     Greedy { epsilon: f64 },
+    /// The outputs are a deterministic policy's pre-squash action: `tanh` maps it into the
+    /// bounds, and (when not deterministic) Gaussian noise of standard deviation `noise`
+    /// times half the bounds' range is added before clipping (DDPG's exploration).
+    Deterministic { noise: f64 },
+}
+
+/// DDPG's squashed action in the bounds: the centre plus half the range times `tanh(out)`.
+pub fn squash(out: f32, low: f64, high: f64) -> f64 {
+    let half = 0.5 * (high - low);
+    low + half + half * f64::from(out).tanh()
 }
 
 /// Network shapes.
@@ -265,18 +276,11 @@ impl Agent {
 
     /// The parameters of a burn actor-critic.
     pub fn of(net: &ActorCritic, kind: ActionKind) -> Agent {
-        let mut params = Vec::new();
-        let push_mlp = |mlp: &Mlp, params: &mut Vec<f32>| {
-            for layer in &mlp.layers {
-                params.extend(tensor_values(layer.weight.val()));
-                params.extend(tensor_values(layer.bias.as_ref().expect("bias").val()));
-            }
-        };
-        push_mlp(&net.policy, &mut params);
+        let mut params = net.policy.flat_params();
         if let Some(ls) = &net.log_std {
             params.extend(tensor_values(ls.val()));
         }
-        push_mlp(&net.value, &mut params);
+        params.extend(net.value.flat_params());
         let sizes = net.policy.sizes();
         let reward_state_dim = net.value.sizes()[0] - sizes[0];
         let hidden = &sizes[1..sizes.len() - 1];
@@ -320,15 +324,7 @@ impl Agent {
     pub fn to_net(&self, device: &Device) -> ActorCritic {
         let layout = &self.layout;
         let (policy, log_std, value) = layout.split(&self.params);
-        let mlp = |shape: &MlpShape, params: &[f32]| {
-            let mut at = 0;
-            let mut take = |n: usize| {
-                at += n;
-                params[at - n..at].to_vec()
-            };
-            let parts = shape.0.windows(2).map(|w| (take(w[0] * w[1]), take(w[1])));
-            Mlp::from_parts(parts.collect(), &shape.0, device)
-        };
+        let mlp = |shape: &MlpShape, params: &[f32]| Mlp::from_flat(params, &shape.0, device);
         ActorCritic {
             policy: mlp(&layout.policy, policy),
             log_std: (!log_std.is_empty()).then(|| {
@@ -392,7 +388,7 @@ impl Agent {
                     out.log_probs[i] = p.ln();
                 }
             }
-            (ActionKind::Discrete { .. }, Acting::Sample) => {
+            (ActionKind::Discrete { .. }, _) => {
                 for i in 0..b {
                     let (index, lp) =
                         sample_categorical(&policy_out[i * k..(i + 1) * k], deterministic, rng);
@@ -400,6 +396,17 @@ impl Agent {
                     out.env_actions[i] = index as f64;
                     out.log_probs[i] = lp;
                 }
+            }
+            (ActionKind::Gaussian { low, high, .. }, Acting::Deterministic { noise }) => {
+                let scale = if deterministic { 0.0 } else { noise * 0.5 * (high - low) };
+                for (i, &out_i) in policy_out.iter().enumerate().take(b * a) {
+                    let z: f64 = if scale > 0.0 { rng.sample(StandardNormal) } else { 0.0 };
+                    let x = (squash(out_i, low, high) + scale * z).clamp(low, high);
+                    out.actions[i] = x;
+                    out.env_actions[i] = x;
+                }
+                // A density nothing reads off-policy.
+                out.log_probs.fill(0.0);
             }
             (ActionKind::Gaussian { low, high, .. }, _) => {
                 for i in 0..b {
@@ -518,6 +525,45 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// Deterministic acting squashes the output into the bounds, and explores around that
+    /// action with noise of the stated scale, clipped to the bounds.
+    #[test]
+    fn deterministic_acting_squashes_and_adds_scaled_noise() {
+        let spec = crate::env::spec("Hopper-v4").unwrap();
+        let ActionKind::Gaussian { low, high, .. } = ActionKind::of(spec) else {
+            unreachable!()
+        };
+        let mut agent = Agent::new(spec, 0, &PolicyConfig::default(), &Device::flex());
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
+        let obs: Vec<f32> = (0..2000 * spec.obs_dim)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let mut d = Decision::default();
+        agent.acting = Acting::Deterministic { noise: 0.2 };
+        agent.decide(&obs, true, &mut rng, &mut d);
+        let (policy, _, _) = agent.layout.split(&agent.params);
+        let mut tape = Tape::default();
+        agent.layout.policy.forward(policy, &obs, 2000, &mut tape);
+        for (a, &out) in d.actions.iter().zip(tape.output()) {
+            assert!((a - squash(out, low, high)).abs() < 1e-12);
+        }
+        let mean = d.actions.clone();
+        agent.decide(&obs, false, &mut rng, &mut d);
+        assert_eq!(d.actions, d.env_actions);
+        assert!(d.actions.iter().all(|a| (low..=high).contains(a)));
+        // Noise of 0.2 x half the range, where the clip does not bite.
+        let inside: Vec<f64> = d
+            .actions
+            .iter()
+            .zip(&mean)
+            .filter(|&(_, m)| m.abs() < 0.3 * high)
+            .map(|(a, m)| a - m)
+            .collect();
+        let sd = (inside.iter().map(|x| x * x).sum::<f64>() / inside.len() as f64).sqrt();
+        let want = 0.2 * 0.5 * (high - low);
+        assert!((sd - want).abs() < 0.1 * want, "noise sd {sd}, want {want}");
     }
 
     /// Greedy acting takes the largest output, or with probability epsilon a uniform action,

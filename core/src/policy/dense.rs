@@ -176,6 +176,33 @@ impl MlpShape {
             self.param_count(),
             "gradients of another shape"
         );
+        self.backpropagate(params, tape, d_out, Some(grads), scratch, None);
+    }
+
+    /// The gradient of a loss with respect to the forward pass's input, `d_input [rows,
+    /// input]`, given its gradient `d_out` at the output (DDPG's actor step differentiates
+    /// the critic by its action input; the critic's own parameters do not move). `d_out` is
+    /// used as scratch.
+    pub fn input_gradient(
+        &self,
+        params: &[f32],
+        tape: &Tape,
+        d_out: &mut Vec<f32>,
+        scratch: &mut Vec<f32>,
+        d_input: &mut Vec<f32>,
+    ) {
+        self.backpropagate(params, tape, d_out, None, scratch, Some(d_input));
+    }
+
+    fn backpropagate(
+        &self,
+        params: &[f32],
+        tape: &Tape,
+        d_out: &mut Vec<f32>,
+        mut grads: Option<&mut [f32]>,
+        scratch: &mut Vec<f32>,
+        d_input: Option<&mut Vec<f32>>,
+    ) {
         let rows = tape.rows;
         assert_eq!(
             d_out.len(),
@@ -187,18 +214,20 @@ impl MlpShape {
         let (mut delta, mut below) = (d_out, scratch);
         for (l, &(i, o, w, b)) in layers.iter().enumerate().rev() {
             let input = &tape.acts[l];
-            gemm(
-                (i, rows, o),
-                input,
-                true,
-                delta,
-                false,
-                1.0,
-                &mut grads[w..b],
-            );
-            for row in delta.chunks_exact(o) {
-                for (g, d) in grads[b..b + o].iter_mut().zip(row) {
-                    *g += d;
+            if let Some(grads) = grads.as_deref_mut() {
+                gemm(
+                    (i, rows, o),
+                    input,
+                    true,
+                    delta,
+                    false,
+                    1.0,
+                    &mut grads[w..b],
+                );
+                for row in delta.chunks_exact(o) {
+                    for (g, d) in grads[b..b + o].iter_mut().zip(row) {
+                        *g += d;
+                    }
                 }
             }
             if l > 0 {
@@ -210,6 +239,11 @@ impl MlpShape {
                 }
                 std::mem::swap(&mut delta, &mut below);
             }
+        }
+        if let Some(d_input) = d_input {
+            let (i, o, w, b) = layers[0];
+            d_input.resize(rows * i, 0.0);
+            gemm((rows, o, i), delta, false, &params[w..b], true, 0.0, d_input);
         }
     }
 }
@@ -322,5 +356,31 @@ mod tests {
         let mut d_out: Vec<f32> = (0..rows * 3).map(|_| 0.0).collect();
         shape.backward(&params, &tape, &mut d_out, &mut twice, &mut Vec::new());
         assert_eq!(twice, ours, "a zero output gradient adds nothing");
+    }
+
+    #[test]
+    fn the_input_gradient_agrees_with_burn() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(6);
+        let shape = MlpShape::new(5, &[7, 6], 2);
+        let (params, mlp) = random_mlp(&shape, &mut rng);
+        let rows = 4;
+        let x: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let weights: Vec<f32> = (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let device = Device::flex().autodiff();
+        let input = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 5]), &device)
+            .require_grad();
+        let out = mlp.forward(input.clone());
+        let loss =
+            (out * Tensor::from_data(TensorData::new(weights.clone(), [rows, 2]), &device)).sum();
+        let grads = loss.backward();
+        let expected: Vec<f32> = input.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+        let mut tape = Tape::default();
+        shape.forward(&params, &x, rows, &mut tape);
+        let (mut d_out, mut ours) = (weights, Vec::new());
+        shape.input_gradient(&params, &tape, &mut d_out, &mut Vec::new(), &mut ours);
+        assert_eq!(ours.len(), expected.len());
+        for (a, b) in ours.iter().zip(&expected) {
+            assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+        }
     }
 }

@@ -68,6 +68,33 @@ impl Mlp {
         Mlp { layers }
     }
 
+    /// The MLP over flat parameters in [`Mlp::flat_params`]' order.
+    pub fn from_flat(params: &[f32], sizes: &[usize], device: &Device) -> Mlp {
+        let mut at = 0;
+        let mut take = |n: usize| {
+            at += n;
+            params[at - n..at].to_vec()
+        };
+        let parts = sizes
+            .windows(2)
+            .map(|w| (take(w[0] * w[1]), take(w[1])))
+            .collect();
+        Mlp::from_parts(parts, sizes, device)
+    }
+
+    /// The parameters flat: per layer the weight `[in, out]` row-major, then the bias (the
+    /// order of [`super::dense::MlpShape`]).
+    pub fn flat_params(&self) -> Vec<f32> {
+        let values = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().expect("f32 parameters");
+        let mut params = Vec::new();
+        for layer in &self.layers {
+            params.extend(values(layer.weight.val()));
+            let bias = layer.bias.as_ref().expect("a bias").val();
+            params.extend(bias.into_data().try_to_vec::<f32>().expect("f32 parameters"));
+        }
+        params
+    }
+
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         let last = self.layers.len() - 1;
         for (i, layer) in self.layers.iter().enumerate() {

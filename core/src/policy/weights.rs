@@ -3,8 +3,9 @@
 //!
 //! Layout (little endian), format 3:
 //! `b"POFDW"`, format u16, kind u8 (0 categorical, 1 Gaussian), out_dim u32, low f64, high f64,
-//! acting u8 (0 sample, 1 greedy) and its parameter f64 (greedy: epsilon), obs_dim u32, reward_state_dim u32 (what the critic reads past the observation), n_hidden
-//! u32, hidden u32 x n_hidden, policy version u64, n_params u64,
+//! acting u8 (0 sample, 1 greedy, 2 deterministic) and its parameter f64 (greedy: epsilon;
+//! deterministic: noise), obs_dim u32, reward_state_dim u32 (what the critic reads past the
+//! observation), n_hidden u32, hidden u32 x n_hidden, policy version u64, n_params u64,
 //! params f32 x n_params (policy layers weight then bias, log-std, value layers),
 //! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
 //! then an FNV-1a 64 checksum of everything before it. Formats 2 (before the off-policy
@@ -71,6 +72,7 @@ impl PolicyWeights {
         let (acting, parameter) = match agent.acting {
             Acting::Sample => (0u8, 0.0),
             Acting::Greedy { epsilon } => (1u8, epsilon),
+            Acting::Deterministic { noise } => (2u8, noise),
         };
         b.push(acting);
         b.extend_from_slice(&parameter.to_le_bytes());
@@ -133,6 +135,9 @@ impl PolicyWeights {
                 (0, _, _) => Acting::Sample,
                 (1, epsilon, ActionKind::Discrete { .. }) if (0.0..=1.0).contains(&epsilon) => {
                     Acting::Greedy { epsilon }
+                }
+                (2, noise, ActionKind::Gaussian { .. }) if noise.is_finite() && noise >= 0.0 => {
+                    Acting::Deterministic { noise }
                 }
                 (tag, p, _) => {
                     return Err(bad(format!(
@@ -285,6 +290,14 @@ mod tests {
         gaussian.agent.acting = Acting::Greedy { epsilon: 0.25 };
         let err = PolicyWeights::from_bytes(&gaussian.to_bytes()).unwrap_err();
         assert!(err.to_string().contains("acting mode 1"), "{err}");
+        gaussian.agent.acting = Acting::Deterministic { noise: 0.1 };
+        assert_eq!(
+            PolicyWeights::from_bytes(&gaussian.to_bytes()).unwrap(),
+            gaussian
+        );
+        w.agent.acting = Acting::Deterministic { noise: 0.1 };
+        let err = PolicyWeights::from_bytes(&w.to_bytes()).unwrap_err();
+        assert!(err.to_string().contains("acting mode 2"), "{err}");
     }
 
     #[test]

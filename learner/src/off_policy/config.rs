@@ -1,4 +1,5 @@
-//! The off-policy methods' settings: the replay memory (`[replay]`) and DQfD's (`[dqfd]`).
+//! The off-policy methods' settings: the replay memory (`[replay]`), DQfD's (`[dqfd]`) and
+//! DDPGfD's (`[ddpgfd]`).
 //! The discount is `gae.gamma`, shared with the on-policy methods; an iteration is one
 //! rollout (`envs` x `rollout.steps` env steps, SB3's `train_freq`), after which the learner
 //! takes `updates_per_step` gradient steps per env step collected.
@@ -104,70 +105,220 @@ impl Default for DqfdConfig {
     }
 }
 
+/// A linear schedule from `start` to `end` over the first `fraction` of a run of `steps`.
+fn linear(start: f64, end: f64, fraction: f64, env_steps: u64, steps: u64) -> f64 {
+    let span = fraction * steps as f64;
+    let done = if span > 0.0 {
+        (env_steps as f64 / span).min(1.0)
+    } else {
+        1.0
+    };
+    start + done * (end - start)
+}
+
+fn bad(msg: String) -> Result<(), Error> {
+    Err(Error::Config(msg))
+}
+
+fn positive(settings: &[(&str, f64)]) -> Result<(), Error> {
+    for &(name, v) in settings {
+        if !(v.is_finite() && v > 0.0) {
+            return bad(format!("{name} must be a positive number, got {v}"));
+        }
+    }
+    Ok(())
+}
+
+fn non_negative(settings: &[(&str, f64)]) -> Result<(), Error> {
+    for &(name, v) in settings {
+        if !(v.is_finite() && v >= 0.0) {
+            return bad(format!("{name} must be a non-negative number, got {v}"));
+        }
+    }
+    Ok(())
+}
+
+fn fraction(settings: &[(&str, f64)]) -> Result<(), Error> {
+    for &(name, v) in settings {
+        if !(0.0..=1.0).contains(&v) {
+            return bad(format!("{name} must be in [0, 1], got {v}"));
+        }
+    }
+    Ok(())
+}
+
+impl ReplayConfig {
+    /// The first bad setting of `[replay]`, named; `minibatch` is the method's draw.
+    pub fn check(&self, minibatch: (&str, usize)) -> Result<(), Error> {
+        non_negative(&[
+            ("replay.alpha", self.alpha),
+            ("replay.demo_bonus", self.demo_bonus),
+        ])?;
+        fraction(&[("replay.beta", self.beta)])?;
+        positive(&[("replay.epsilon", self.epsilon)])?;
+        if !(1..=100).contains(&self.n) {
+            return bad(format!("replay.n must be in 1..=100, got {}", self.n));
+        }
+        let (name, minibatch) = minibatch;
+        if self.capacity < minibatch || self.capacity > 100_000_000 {
+            return bad(format!(
+                "replay.capacity must be in {name} ({minibatch})..=100000000, got {}",
+                self.capacity
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl DqfdConfig {
     /// Exploration after `env_steps` of a run of `steps`.
     pub fn epsilon(&self, env_steps: u64, steps: u64) -> f64 {
-        let span = self.epsilon_fraction * steps as f64;
-        let done = if span > 0.0 {
-            (env_steps as f64 / span).min(1.0)
-        } else {
-            1.0
-        };
-        self.epsilon_start + done * (self.epsilon_end - self.epsilon_start)
+        linear(
+            self.epsilon_start,
+            self.epsilon_end,
+            self.epsilon_fraction,
+            env_steps,
+            steps,
+        )
     }
 
     /// The first bad setting of `[dqfd]` or `[replay]`, named.
     pub fn check(&self, replay: &ReplayConfig) -> Result<(), Error> {
-        let bad = |msg: String| Err(Error::Config(msg));
-        for (name, v) in [
+        positive(&[
             ("dqfd.lr", self.lr),
             ("dqfd.updates_per_step", self.updates_per_step),
             ("dqfd.max_grad_norm", self.max_grad_norm),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(format!("{name} must be a positive number, got {v}"));
-            }
-        }
-        for (name, v) in [
+        ])?;
+        non_negative(&[
             ("dqfd.lambda_n", self.lambda_n),
             ("dqfd.lambda_e", self.lambda_e),
             ("dqfd.margin", self.margin),
             ("dqfd.l2", self.l2),
-            ("replay.alpha", replay.alpha),
-            ("replay.demo_bonus", replay.demo_bonus),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(format!("{name} must be a non-negative number, got {v}"));
-            }
-        }
-        for (name, v) in [
+        ])?;
+        fraction(&[
             ("dqfd.epsilon_start", self.epsilon_start),
             ("dqfd.epsilon_end", self.epsilon_end),
             ("dqfd.epsilon_fraction", self.epsilon_fraction),
-            ("replay.beta", replay.beta),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return bad(format!("{name} must be in [0, 1], got {v}"));
-            }
-        }
-        if !(replay.epsilon.is_finite() && replay.epsilon > 0.0) {
-            return bad(format!(
-                "replay.epsilon must be a positive number, got {}",
-                replay.epsilon
-            ));
-        }
+        ])?;
         if self.minibatch == 0 || self.target_every == 0 {
             return bad("dqfd.minibatch and dqfd.target_every must be positive".into());
         }
-        if !(1..=100).contains(&replay.n) {
-            return bad(format!("replay.n must be in 1..=100, got {}", replay.n));
+        replay.check(("dqfd.minibatch", self.minibatch))
+    }
+}
+
+/// DDPGfD (Vecerik et al. 2017): DDPG's deterministic actor and critic with soft target
+/// updates, on 1-step and n-step critic losses with L2 on both networks, fed from the
+/// prioritised memory that keeps the demonstration. Without a demonstration and with
+/// `lambda_n = 0` it is plain DDPG; `twin`, `policy_delay = 2` and `target_noise = 0.2` make
+/// it TD3 (Fujimoto et al. 2018).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DdpgfdConfig {
+    /// Hidden widths of the actor and of the critic (tanh between layers).
+    pub hidden: Vec<usize>,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    /// Transitions per gradient step.
+    pub minibatch: usize,
+    /// Gradient steps per env step collected.
+    pub updates_per_step: f64,
+    /// No gradient step before the memory holds this many transitions.
+    pub learning_starts: usize,
+    /// Soft target updates: theta' <- tau theta + (1 - tau) theta'.
+    pub tau: f64,
+    /// Weight of the n-step critic loss (lambda_1 in Vecerik et al.).
+    pub lambda_n: f64,
+    /// Weight of the L2 penalty on the actor's and the critic's parameters.
+    pub l2: f64,
+    /// Exploration: Gaussian noise on the deterministic action, its standard deviation in
+    /// units of half the action range, from `noise_start` to `noise_end` linearly over the
+    /// first `noise_fraction` of the run.
+    pub noise_start: f64,
+    pub noise_end: f64,
+    pub noise_fraction: f64,
+    /// Two critics, the smaller target value bootstrapped (TD3's clipped double Q).
+    pub twin: bool,
+    /// The actor and the targets step every this many critic steps.
+    pub policy_delay: usize,
+    /// TD3's target smoothing: noise of this standard deviation (in [-1, 1] action units),
+    /// clipped to `target_noise_clip`, on the target actor's action; 0 is DDPG's none.
+    pub target_noise: f64,
+    pub target_noise_clip: f64,
+    /// Gradient steps on the demonstration alone before any interaction (DDPGfD has none).
+    pub pretrain_steps: usize,
+}
+
+impl Default for DdpgfdConfig {
+    /// DDPG as rl-baselines3-zoo runs it on MuJoCo (minibatch 256, one gradient step per
+    /// env step, 10k steps before learning, Gaussian noise 0.1, tau 0.005, Adam 1e-3), with
+    /// DDPGfD's n-step loss (lambda_n 1) and L2 (1e-5); 256x256 networks.
+    fn default() -> Self {
+        DdpgfdConfig {
+            hidden: vec![256, 256],
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            minibatch: 256,
+            updates_per_step: 1.0,
+            learning_starts: 10_000,
+            tau: 0.005,
+            lambda_n: 1.0,
+            l2: 1e-5,
+            noise_start: 0.1,
+            noise_end: 0.1,
+            noise_fraction: 1.0,
+            twin: false,
+            policy_delay: 1,
+            target_noise: 0.0,
+            target_noise_clip: 0.5,
+            pretrain_steps: 0,
         }
-        if replay.capacity < self.minibatch || replay.capacity > 100_000_000 {
+    }
+}
+
+impl DdpgfdConfig {
+    /// The exploration noise after `env_steps` of a run of `steps`.
+    pub fn noise(&self, env_steps: u64, steps: u64) -> f64 {
+        linear(
+            self.noise_start,
+            self.noise_end,
+            self.noise_fraction,
+            env_steps,
+            steps,
+        )
+    }
+
+    /// The first bad setting of `[ddpgfd]` or `[replay]`, named.
+    pub fn check(&self, replay: &ReplayConfig) -> Result<(), Error> {
+        positive(&[
+            ("ddpgfd.actor_lr", self.actor_lr),
+            ("ddpgfd.critic_lr", self.critic_lr),
+            ("ddpgfd.updates_per_step", self.updates_per_step),
+        ])?;
+        non_negative(&[
+            ("ddpgfd.lambda_n", self.lambda_n),
+            ("ddpgfd.l2", self.l2),
+            ("ddpgfd.noise_start", self.noise_start),
+            ("ddpgfd.noise_end", self.noise_end),
+            ("ddpgfd.target_noise", self.target_noise),
+            ("ddpgfd.target_noise_clip", self.target_noise_clip),
+        ])?;
+        fraction(&[
+            ("ddpgfd.tau", self.tau),
+            ("ddpgfd.noise_fraction", self.noise_fraction),
+        ])?;
+        if self.tau == 0.0 {
+            return bad("ddpgfd.tau must be above 0 (the targets would never move)".into());
+        }
+        if self.minibatch == 0 || self.policy_delay == 0 {
+            return bad("ddpgfd.minibatch and ddpgfd.policy_delay must be positive".into());
+        }
+        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h == 0 || h > 4096) {
             return bad(format!(
-                "replay.capacity must be in dqfd.minibatch ({})..=100000000, got {}",
-                self.minibatch, replay.capacity
+                "ddpgfd.hidden must be one or more widths in 1..=4096, got {:?}",
+                self.hidden
             ));
         }
-        Ok(())
+        replay.check(("ddpgfd.minibatch", self.minibatch))
     }
 }

@@ -16,32 +16,10 @@ use rand::Rng;
 
 use super::config::DqfdConfig;
 use super::replay::{Replay, Sample, Transitions};
+use super::{Cadence, Method, OffPolicyStats, Parts, PartsMut};
 use crate::Error;
 use crate::adam::Adam;
 use crate::update::clip_global_norm;
-
-/// What the updates of one iteration did (means over its gradient steps).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct DqfdStats {
-    pub updates: usize,
-    /// The whole objective.
-    pub loss: f64,
-    /// |y_1 - Q(s, a)|: what the priorities are made of.
-    pub td_error: f64,
-    pub n_step_td_error: f64,
-    /// Q(s, a) of the drawn transitions.
-    pub q: f64,
-    /// The large-margin loss J_E over the demonstration's transitions drawn.
-    pub margin_loss: f64,
-    /// The share of drawn transitions that were the demonstration's.
-    pub demo_drawn: f64,
-    /// The share of the total priority the demonstration holds (after the updates).
-    pub demo_priority: f64,
-    pub epsilon: f64,
-    pub beta: f64,
-    /// Transitions in the memory, the demonstration's included.
-    pub replay: usize,
-}
 
 /// The dueling head over an MLP's outputs `[V, A_1..A_n]`: Q_a = V + A_a - mean(A).
 fn dueling(out: &[f32], n: usize, q: &mut Vec<f32>) {
@@ -140,7 +118,7 @@ pub fn objective(
     o
 }
 
-/// The Q-network, its target, Adam, and the replay memory.
+/// The Q-network, its target and Adam.
 pub struct Dqfd {
     pub config: DqfdConfig,
     gamma: f64,
@@ -151,7 +129,6 @@ pub struct Dqfd {
     pub online: Vec<f32>,
     pub target: Vec<f32>,
     pub adam: Adam,
-    pub replay: Replay,
     /// Gradient steps taken.
     pub updates: u64,
     tape: Tape,
@@ -159,29 +136,17 @@ pub struct Dqfd {
 }
 
 impl Dqfd {
-    /// A fresh Q-network (orthogonal initialisation, as the policy's) over `replay`.
+    /// A fresh Q-network (orthogonal initialisation, as the policy's).
     pub fn new(
         obs_dim: usize,
         actions: usize,
         hidden: &[usize],
         gamma: f64,
         config: DqfdConfig,
-        replay: Replay,
         device: &Device,
     ) -> Dqfd {
         let shape = MlpShape::new(obs_dim, hidden, 1 + actions);
-        let mlp = Mlp::new(&shape.0, 1.0, device);
-        let mut online = Vec::with_capacity(shape.param_count());
-        for layer in &mlp.layers {
-            let values = |t: burn::tensor::Tensor<2>| t.into_data().try_to_vec::<f32>();
-            online.extend(values(layer.weight.val()).expect("f32 parameters"));
-            let bias = layer.bias.as_ref().expect("a bias").val();
-            online.extend(
-                bias.into_data()
-                    .try_to_vec::<f32>()
-                    .expect("f32 parameters"),
-            );
-        }
+        let online = Mlp::new(&shape.0, 1.0, device).flat_params();
         Dqfd {
             config,
             gamma,
@@ -191,7 +156,6 @@ impl Dqfd {
             target: online.clone(),
             online,
             adam: Adam::default(),
-            replay,
             updates: 0,
             tape: Tape::default(),
             next_tape: Tape::default(),
@@ -244,10 +208,14 @@ impl Dqfd {
         Targets { one, n: n_step }
     }
 
-    /// One gradient step on a draw of the memory; returns its statistics as a one-step
-    /// [`DqfdStats`] (to be averaged by the caller).
-    pub fn train_step(&mut self, beta: f64, rng: &mut impl Rng) -> Result<DqfdStats, Error> {
-        let sample = self.replay.sample(self.config.minibatch, beta, rng);
+    /// One gradient step on a draw of `replay`.
+    pub fn train_step(
+        &mut self,
+        replay: &mut Replay,
+        beta: f64,
+        rng: &mut impl Rng,
+    ) -> Result<OffPolicyStats, Error> {
+        let sample = replay.sample(self.config.minibatch, beta, rng);
         let targets = self.targets(&sample.transitions);
         let mut q = Vec::new();
         let mut tape = std::mem::take(&mut self.tape);
@@ -275,7 +243,7 @@ impl Dqfd {
         }
         clip_global_norm(&mut grads, self.config.max_grad_norm);
         self.adam.step(&mut self.online, &grads, self.config.lr);
-        self.replay.update_priorities(&sample.rows, &o.td);
+        replay.update_priorities(&sample.rows, &o.td);
         self.updates += 1;
         if self.updates.is_multiple_of(self.config.target_every as u64) {
             self.target.copy_from_slice(&self.online);
@@ -283,7 +251,7 @@ impl Dqfd {
         let b = sample.rows.len() as f64;
         let demos = sample.is_demo.iter().filter(|&&d| d).count();
         let mean_abs = |v: &[f32]| v.iter().map(|x| f64::from(x.abs())).sum::<f64>() / b;
-        Ok(DqfdStats {
+        Ok(OffPolicyStats {
             updates: 1,
             loss,
             td_error: mean_abs(&o.td),
@@ -296,7 +264,7 @@ impl Dqfd {
             },
             demo_drawn: demos as f64 / b,
             beta,
-            ..DqfdStats::default()
+            ..OffPolicyStats::default()
         })
     }
 
@@ -325,6 +293,54 @@ impl Dqfd {
         let mut agent = Agent::from_params(kind, obs_dim, 0, &self.hidden, params);
         agent.acting = Acting::Greedy { epsilon };
         agent
+    }
+}
+
+
+impl Method for Dqfd {
+    fn cadence(&self) -> Cadence {
+        let c = &self.config;
+        Cadence {
+            minibatch: c.minibatch,
+            learning_starts: c.learning_starts,
+            updates_per_step: c.updates_per_step,
+            pretrain_steps: c.pretrain_steps,
+            lr: c.lr,
+        }
+    }
+
+    fn train_step(
+        &mut self,
+        replay: &mut Replay,
+        beta: f64,
+        rng: &mut rand_pcg::Pcg64,
+    ) -> Result<OffPolicyStats, Error> {
+        Dqfd::train_step(self, replay, beta, rng)
+    }
+
+    fn exploration(&self, env_steps: u64, steps: u64) -> f64 {
+        self.config.epsilon(env_steps, steps)
+    }
+
+    fn acting_agent(&self, epsilon: f64) -> Agent {
+        Dqfd::acting_agent(self, epsilon)
+    }
+
+    fn parts(&self) -> Parts<'_> {
+        Parts {
+            networks: vec![&self.online, &self.target],
+            optimizers: vec![&self.adam],
+            updates: self.updates,
+        }
+    }
+
+    fn parts_mut(&mut self) -> PartsMut<'_> {
+        let n = self.online.len();
+        PartsMut {
+            networks: vec![&mut self.online, &mut self.target],
+            optimizers: vec![(&mut self.adam, n)],
+            updates: &mut self.updates,
+        }
     }
 }
 
@@ -371,8 +387,7 @@ mod tests {
             l2: 1e-2,
             ..DqfdConfig::default()
         };
-        let replay = Replay::new(Transitions::new(4, 1), 100, 0.4, 1e-3, 1.0).unwrap();
-        let dqfd = Dqfd::new(4, n, &[8, 6], 0.99, config.clone(), replay, &device);
+        let dqfd = Dqfd::new(4, n, &[8, 6], 0.99, config.clone(), &device);
         let s = sample(b, &mut rng);
         // Targets far and near, so both sides of the Huber loss are in the draw.
         let targets = Targets {
@@ -397,18 +412,7 @@ mod tests {
             .for_each(|(g, p)| *g += 2.0 * config.l2 as f32 * p);
 
         // burn: the same loss by tensors.
-        let mut at = 0;
-        let mut take = |k: usize| {
-            at += k;
-            params[at - k..at].to_vec()
-        };
-        let parts = dqfd
-            .shape
-            .0
-            .windows(2)
-            .map(|w| (take(w[0] * w[1]), take(w[1])))
-            .collect();
-        let mlp = Mlp::from_parts(parts, &dqfd.shape.0, &device);
+        let mlp = Mlp::from_flat(&params, &dqfd.shape.0, &device);
         let tensor = |v: Vec<f32>, shape: [usize; 2]| {
             Tensor::<2>::from_data(TensorData::new(v, shape), &device)
         };
@@ -482,8 +486,7 @@ mod tests {
     fn the_acting_agent_outputs_the_q_values() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
         let device = Device::flex();
-        let replay = Replay::new(Transitions::new(4, 1), 100, 0.4, 1e-3, 1.0).unwrap();
-        let mut dqfd = Dqfd::new(4, 3, &[8], 0.99, DqfdConfig::default(), replay, &device);
+        let mut dqfd = Dqfd::new(4, 3, &[8], 0.99, DqfdConfig::default(), &device);
         // Make the advantages' mean matter.
         dqfd.online
             .iter_mut()

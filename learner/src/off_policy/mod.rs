@@ -1,15 +1,18 @@
 //! The off-policy methods, beside the on-policy ones in the same [`Learner`](crate::Learner):
 //! actors are unchanged but for how they act (the weights they get say so:
-//! [`Acting::Greedy`](pofd_core::policy::Acting) with the current epsilon), and each
+//! [`Acting::Greedy`](pofd_core::policy::Acting) with the current epsilon, or
+//! `Acting::Deterministic` with the current noise), and each
 //! iteration's chunks become replay transitions instead of one on-policy batch.
 //!
-//! - [`config`]: `[replay]` and `[dqfd]`.
+//! - [`config`]: `[replay]`, `[dqfd]` and `[ddpgfd]`.
 //! - [`replay`]: the prioritised memory, the demonstration's transitions held for good.
 //! - [`nstep`]: chunks and demonstrations into transitions with n-step returns.
 //! - [`dqfd`]: DQfD's network, objective and gradient step.
+//! - [`ddpgfd`]: DDPGfD's actor and critic(s), objectives and gradient step.
 //! - [`state`]: the learner's off-policy state as checkpoint bytes.
 
 pub mod config;
+pub mod ddpgfd;
 pub mod dqfd;
 pub mod nstep;
 pub mod replay;
@@ -20,23 +23,131 @@ use pofd_core::chunk::Chunk;
 use pofd_core::demo::Demonstration;
 use pofd_core::policy::{ActionKind, Agent};
 
+use crate::adam::Adam;
+use crate::config::Algo;
 use crate::{Error, TrainParams};
-use dqfd::{Dqfd, DqfdStats};
+use ddpgfd::Ddpgfd;
+use dqfd::Dqfd;
 use nstep::{NStep, Streams};
 use replay::{Replay, Transitions};
 
-/// An off-policy learner's state: the method, the streams being cut into transitions, and
-/// the gradient steps owed (fractional `updates_per_step`).
+/// What the updates of one iteration did (means over its gradient steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct OffPolicyStats {
+    pub updates: usize,
+    /// The Q-function's whole objective (DQfD's J(Q), DDPGfD's critic loss).
+    pub loss: f64,
+    /// |y_1 - Q(s, a)|: what the priorities are made of.
+    pub td_error: f64,
+    pub n_step_td_error: f64,
+    /// Q(s, a) of the drawn transitions.
+    pub q: f64,
+    /// DQfD: the large-margin loss J_E over the demonstration's transitions drawn.
+    pub margin_loss: f64,
+    /// DDPGfD: the actor's loss, -Q(s, pi(s)) (plus its L2), over its steps.
+    pub actor_loss: f64,
+    /// The share of drawn transitions that were the demonstration's.
+    pub demo_drawn: f64,
+    /// The share of the total priority the demonstration holds (after the updates).
+    pub demo_priority: f64,
+    /// The actors' exploration: DQfD's epsilon, DDPGfD's noise scale.
+    pub exploration: f64,
+    pub beta: f64,
+    /// Transitions in the memory, the demonstration's included.
+    pub replay: usize,
+}
+
+impl std::ops::AddAssign for OffPolicyStats {
+    /// Sums the per-step parts (the means' numerators); the rest is the caller's.
+    fn add_assign(&mut self, s: OffPolicyStats) {
+        self.loss += s.loss;
+        self.td_error += s.td_error;
+        self.n_step_td_error += s.n_step_td_error;
+        self.q += s.q;
+        self.margin_loss += s.margin_loss;
+        self.actor_loss += s.actor_loss;
+        self.demo_drawn += s.demo_drawn;
+    }
+}
+
+impl OffPolicyStats {
+    fn mean(mut self, count: usize) -> OffPolicyStats {
+        let k = count.max(1) as f64;
+        for x in [
+            &mut self.loss,
+            &mut self.td_error,
+            &mut self.n_step_td_error,
+            &mut self.q,
+            &mut self.margin_loss,
+            &mut self.actor_loss,
+            &mut self.demo_drawn,
+        ] {
+            *x /= k;
+        }
+        self.updates = count;
+        self
+    }
+}
+
+/// When an off-policy method steps: the parts of its config the shared loop reads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cadence {
+    pub minibatch: usize,
+    pub learning_starts: usize,
+    /// Gradient steps per env step collected.
+    pub updates_per_step: f64,
+    /// Gradient steps on the demonstration alone before any interaction.
+    pub pretrain_steps: usize,
+    /// The learning rate reported in the metrics (DDPGfD's critic's).
+    pub lr: f64,
+}
+
+/// What a checkpoint keeps of a method, in a fixed order: its parameter vectors (networks
+/// and their targets), its optimisers, and the gradient steps taken.
+pub struct Parts<'a> {
+    pub networks: Vec<&'a [f32]>,
+    pub optimizers: Vec<&'a Adam>,
+    pub updates: u64,
+}
+
+/// [`Parts`] to restore into, each optimiser with the length of the vector it steps.
+pub struct PartsMut<'a> {
+    pub networks: Vec<&'a mut Vec<f32>>,
+    pub optimizers: Vec<(&'a mut Adam, usize)>,
+    pub updates: &'a mut u64,
+}
+
+/// One off-policy method over the shared replay memory.
+pub trait Method: Send {
+    fn cadence(&self) -> Cadence;
+    /// One gradient step on a draw of `replay` (its priorities updated); its statistics.
+    fn train_step(
+        &mut self,
+        replay: &mut Replay,
+        beta: f64,
+        rng: &mut rand_pcg::Pcg64,
+    ) -> Result<OffPolicyStats, Error>;
+    /// The actors' exploration after `env_steps` of a run of `steps`.
+    fn exploration(&self, env_steps: u64, steps: u64) -> f64;
+    /// The policy actors run, exploring by `exploration`.
+    fn acting_agent(&self, exploration: f64) -> Agent;
+    fn parts(&self) -> Parts<'_>;
+    fn parts_mut(&mut self) -> PartsMut<'_>;
+}
+
+/// An off-policy learner's state: the method, its memory, the streams being cut into
+/// transitions, and the gradient steps owed (fractional `updates_per_step`).
 pub struct OffPolicy {
-    pub dqfd: Dqfd,
+    pub method: Box<dyn Method>,
+    pub replay: Replay,
     nstep: NStep,
     streams: Streams,
     owed: f64,
 }
 
 impl OffPolicy {
-    /// DQfD for `params`, its memory holding the demonstration's transitions (paid the
-    /// reward the run trains on) when there is one.
+    /// The method `params` names, its memory holding the demonstration's transitions (paid
+    /// the reward the run trains on) when there is one.
     pub fn new(
         params: &TrainParams,
         demos: Option<&Demonstration>,
@@ -44,12 +155,7 @@ impl OffPolicy {
     ) -> Result<OffPolicy, Error> {
         let cfg = &params.config;
         let spec = params.spec;
-        let ActionKind::Discrete { n } = ActionKind::of(spec) else {
-            return Err(Error::Config(format!(
-                "algo dqfd needs discrete actions; {} has continuous ones",
-                spec.id
-            )));
-        };
+        let kind = ActionKind::of(spec);
         let nstep = NStep {
             n: cfg.replay.n,
             gamma: cfg.gae.gamma,
@@ -61,30 +167,51 @@ impl OffPolicy {
                         sparse.demo_rewards(&d.episode_lengths, spec.max_episode_steps)?
                     }
                     None => d.rewards.clone().ok_or_else(|| {
-                        Error::Config(
-                            "the demonstration has no per-step rewards (`rews`), which DQfD \
-                             replays on the dense reward"
-                                .into(),
-                        )
+                        Error::Config(format!(
+                            "the demonstration has no per-step rewards (`rews`), which {} \
+                             replays on the dense reward",
+                            cfg.algo
+                        ))
                     })?,
                 };
                 nstep.demo(d, &rewards, spec.max_episode_steps)
             }
-            None => Transitions::new(spec.obs_dim, 1),
+            None => Transitions::new(spec.obs_dim, kind.action_dim()),
         };
         let r = &cfg.replay;
         let replay = Replay::new(demo, r.capacity, r.alpha, r.epsilon, r.demo_bonus)?;
-        let dqfd = Dqfd::new(
-            spec.obs_dim,
-            n,
-            &cfg.policy.hidden,
-            cfg.gae.gamma,
-            cfg.dqfd.clone(),
-            replay,
-            device,
-        );
+        let gamma = cfg.gae.gamma;
+        let method: Box<dyn Method> = match (cfg.algo, kind) {
+            (Algo::Dqfd, ActionKind::Discrete { n }) => Box::new(Dqfd::new(
+                spec.obs_dim,
+                n,
+                &cfg.policy.hidden,
+                gamma,
+                cfg.dqfd.clone(),
+                device,
+            )),
+            (Algo::Ddpgfd, ActionKind::Gaussian { dim, low, high }) => Box::new(Ddpgfd::new(
+                spec.obs_dim,
+                (dim, low, high),
+                gamma,
+                cfg.ddpgfd.clone(),
+                device,
+            )),
+            (algo, _) => {
+                return Err(Error::Config(format!(
+                    "algo {algo} does not fit {}'s {} actions",
+                    spec.id,
+                    if matches!(kind, ActionKind::Discrete { .. }) {
+                        "discrete"
+                    } else {
+                        "continuous"
+                    }
+                )));
+            }
+        };
         Ok(OffPolicy {
-            dqfd,
+            method,
+            replay,
             nstep,
             streams: Streams::default(),
             owed: 0.0,
@@ -97,15 +224,15 @@ impl OffPolicy {
         b0 + (1.0 - b0) * (env_steps as f64 / params.config.steps as f64).min(1.0)
     }
 
-    /// DQfD's pre-training: gradient steps on the demonstration alone, before any
-    /// interaction. Returns the mean statistics.
+    /// Pre-training: gradient steps on the demonstration alone, before any interaction
+    /// (DQfD's; none without a demonstration). Returns the mean statistics.
     pub fn pretrain(
         &mut self,
         params: &TrainParams,
         rng: &mut rand_pcg::Pcg64,
-    ) -> Result<DqfdStats, Error> {
-        let steps = if self.dqfd.replay.demo_len() > 0 {
-            self.dqfd.config.pretrain_steps
+    ) -> Result<OffPolicyStats, Error> {
+        let steps = if self.replay.demo_len() > 0 {
+            self.method.cadence().pretrain_steps
         } else {
             0
         };
@@ -117,30 +244,16 @@ impl OffPolicy {
         count: usize,
         beta: f64,
         rng: &mut rand_pcg::Pcg64,
-    ) -> Result<DqfdStats, Error> {
-        let mut sum = DqfdStats::default();
+    ) -> Result<OffPolicyStats, Error> {
+        let mut sum = OffPolicyStats::default();
         for _ in 0..count {
-            let s = self.dqfd.train_step(beta, rng)?;
-            sum.loss += s.loss;
-            sum.td_error += s.td_error;
-            sum.n_step_td_error += s.n_step_td_error;
-            sum.q += s.q;
-            sum.margin_loss += s.margin_loss;
-            sum.demo_drawn += s.demo_drawn;
+            sum += self.method.train_step(&mut self.replay, beta, rng)?;
         }
-        let k = count.max(1) as f64;
-        Ok(DqfdStats {
-            updates: count,
-            loss: sum.loss / k,
-            td_error: sum.td_error / k,
-            n_step_td_error: sum.n_step_td_error / k,
-            q: sum.q / k,
-            margin_loss: sum.margin_loss / k,
-            demo_drawn: sum.demo_drawn / k,
-            demo_priority: self.dqfd.replay.demo_priority_share(),
+        Ok(OffPolicyStats {
+            demo_priority: self.replay.demo_priority_share(),
             beta,
-            replay: self.dqfd.replay.len(),
-            epsilon: 0.0,
+            replay: self.replay.len(),
+            ..sum.mean(count)
         })
     }
 
@@ -153,30 +266,33 @@ impl OffPolicy {
         rewards: &[Vec<f32>],
         env_steps: u64,
         rng: &mut rand_pcg::Pcg64,
-    ) -> Result<DqfdStats, Error> {
-        let mut new = Transitions::new(params.spec.obs_dim, 1);
+    ) -> Result<OffPolicyStats, Error> {
+        let memory = &self.replay.memory;
+        let mut new = Transitions::new(memory.obs_dim, memory.action_dim);
         let mut steps = 0;
         for (chunk, r) in chunks.iter().zip(rewards) {
             self.streams.extend(self.nstep, chunk, r, &mut new);
             steps += chunk.len();
         }
-        self.dqfd.replay.extend(&new);
-        let cfg = &self.dqfd.config;
-        let ready = self.dqfd.replay.len() >= cfg.learning_starts.max(cfg.minibatch);
+        self.replay.extend(&new);
+        let cadence = self.method.cadence();
+        let ready = self.replay.len() >= cadence.learning_starts.max(cadence.minibatch);
         let count = if ready {
-            self.owed += cfg.updates_per_step * steps as f64;
+            self.owed += cadence.updates_per_step * steps as f64;
             let whole = self.owed.floor();
             self.owed -= whole;
             whole as usize
         } else {
             0
         };
-        self.steps(count, Self::beta(params, env_steps), rng)
+        let mut stats = self.steps(count, Self::beta(params, env_steps), rng)?;
+        stats.exploration = self.method.exploration(env_steps, params.config.steps);
+        Ok(stats)
     }
 
-    /// The policy actors get after `env_steps`: greedy with the scheduled epsilon.
+    /// The policy actors get after `env_steps`: the method's, exploring as scheduled.
     pub fn acting_agent(&self, params: &TrainParams, env_steps: u64) -> Agent {
-        let epsilon = self.dqfd.config.epsilon(env_steps, params.config.steps);
-        self.dqfd.acting_agent(epsilon)
+        let exploration = self.method.exploration(env_steps, params.config.steps);
+        self.method.acting_agent(exploration)
     }
 }

@@ -1,13 +1,15 @@
-//! The off-policy state as bytes, the off-policy section of a checkpoint: the online and
-//! target networks, Adam, the gradient steps taken and owed, and the whole replay memory
-//! with its priorities, so that a resumed run draws from the memory it left. Not kept: the
-//! transitions still waiting for their n-step windows when the checkpoint was written (at
-//! most n - 1 steps per env), which the actors' restarted streams drop anyway.
+//! The off-policy state as bytes, the off-policy section of a checkpoint: the method's
+//! networks and their targets, its Adam states, the gradient steps taken and owed, and the
+//! whole replay memory with its priorities, so that a resumed run draws from the memory it
+//! left. Not kept: the transitions still waiting for their n-step windows when the
+//! checkpoint was written (at most n - 1 steps per env), which the actors' restarted streams
+//! drop anyway.
 //!
-//! Layout (little endian): `b"POFDOFFP"`, format u16, parameters u64 then online and target
-//! f32 each, Adam's bytes (length u64), updates u64, owed f64, then the memory: obs_dim u32,
-//! action_dim u32, rows u64, demo rows u64, next u64, max priority f64, then per column
-//! its values, then each row's priority f64.
+//! Layout (little endian), format 2: `b"POFDOFFP"`, format u16, networks u32 then each one's
+//! length u64 and f32 values, optimisers u32 then each one's Adam bytes (length u64),
+//! updates u64, owed f64, then the memory: obs_dim u32, action_dim u32, rows u64, demo rows
+//! u64, next u64, max priority f64, then per column its values, then each row's priority
+//! f64. Format 1 (DQfD only) held one length u64, the online and target networks, one Adam.
 
 use super::OffPolicy;
 use super::replay::Transitions;
@@ -15,7 +17,7 @@ use crate::Error;
 use crate::adam::Adam;
 
 const MAGIC: &[u8; 8] = b"POFDOFFP";
-const FORMAT: u16 = 1;
+const FORMAT: u16 = 2;
 
 fn put_f32s(b: &mut Vec<u8>, v: &[f32]) {
     v.iter().for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
@@ -43,6 +45,11 @@ impl Reader<'_> {
     fn f64(&mut self) -> Result<f64, Error> {
         Ok(f64::from_le_bytes(
             self.take(8)?.try_into().expect("8 bytes"),
+        ))
+    }
+    fn u32(&mut self) -> Result<u32, Error> {
+        Ok(u32::from_le_bytes(
+            self.take(4)?.try_into().expect("4 bytes"),
         ))
     }
     fn len(&mut self, limit: usize, what: &str) -> Result<usize, Error> {
@@ -76,19 +83,24 @@ fn bad(why: String) -> Error {
 
 impl OffPolicy {
     pub fn to_bytes(&self) -> Vec<u8> {
-        let d = &self.dqfd;
         let mut b = Vec::new();
         b.extend_from_slice(MAGIC);
         b.extend_from_slice(&FORMAT.to_le_bytes());
-        b.extend_from_slice(&(d.online.len() as u64).to_le_bytes());
-        put_f32s(&mut b, &d.online);
-        put_f32s(&mut b, &d.target);
-        let adam = d.adam.to_bytes();
-        b.extend_from_slice(&(adam.len() as u64).to_le_bytes());
-        b.extend_from_slice(&adam);
-        b.extend_from_slice(&d.updates.to_le_bytes());
+        let parts = self.method.parts();
+        b.extend_from_slice(&(parts.networks.len() as u32).to_le_bytes());
+        for net in &parts.networks {
+            b.extend_from_slice(&(net.len() as u64).to_le_bytes());
+            put_f32s(&mut b, net);
+        }
+        b.extend_from_slice(&(parts.optimizers.len() as u32).to_le_bytes());
+        for adam in &parts.optimizers {
+            let adam = adam.to_bytes();
+            b.extend_from_slice(&(adam.len() as u64).to_le_bytes());
+            b.extend_from_slice(&adam);
+        }
+        b.extend_from_slice(&parts.updates.to_le_bytes());
         b.extend_from_slice(&self.owed.to_le_bytes());
-        let r = &d.replay;
+        let r = &self.replay;
         let m = &r.memory;
         b.extend_from_slice(&(m.obs_dim as u32).to_le_bytes());
         b.extend_from_slice(&(m.action_dim as u32).to_le_bytes());
@@ -125,23 +137,50 @@ impl OffPolicy {
             return Err(bad("not an off-policy state (bad magic)".into()));
         }
         let format = u16::from_le_bytes([bytes[8], bytes[9]]);
-        if format != FORMAT {
-            return Err(bad(format!("format {format}, this pofd reads {FORMAT}")));
-        }
-        let mut r = Reader { b: bytes, at: 10 };
-        let d = &mut self.dqfd;
-        let params = d.param_count();
-        let n = r.len(params, "parameters")?;
-        if n != params {
+        if !(1..=FORMAT).contains(&format) {
             return Err(bad(format!(
-                "a Q-network of {n} parameters, the config's has {params} (policy.hidden must be as it was)"
+                "format {format}, this pofd reads formats 1 to {FORMAT}"
             )));
         }
-        let (online, target) = (r.f32s(n)?, r.f32s(n)?);
-        let adam_len = r.len(bytes.len(), "Adam's bytes")?;
-        let adam = Adam::from_bytes(r.take(adam_len)?, n)?;
+        let mut r = Reader { b: bytes, at: 10 };
+        let parts = self.method.parts_mut();
+        let want: Vec<usize> = parts.networks.iter().map(|n| n.len()).collect();
+        let count = |r: &mut Reader, what: &str, want: usize| -> Result<usize, Error> {
+            if format == 1 {
+                return Ok(want); // DQfD's two networks and one Adam
+            }
+            let n = r.u32()? as usize;
+            if n != want {
+                return Err(bad(format!(
+                    "{n} {what}, the config's method has {want} (the algo must be as it was)"
+                )));
+            }
+            Ok(n)
+        };
+        let n_nets = count(&mut r, "networks", want.len())?;
+        let first = if format == 1 { Some(r.len(want[0], "parameters")?) } else { None };
+        let mut networks = Vec::with_capacity(n_nets);
+        for &len in &want {
+            let n = match first {
+                Some(n) => n,
+                None => r.len(len, "parameters")?,
+            };
+            if n != len {
+                return Err(bad(format!(
+                    "a network of {n} parameters, the config's has {len} (its hidden widths \
+                     must be as they were)"
+                )));
+            }
+            networks.push(r.f32s(n)?);
+        }
+        let n_adams = count(&mut r, "optimisers", parts.optimizers.len())?;
+        let mut adams = Vec::with_capacity(n_adams);
+        for (_, len) in &parts.optimizers {
+            let adam_len = r.len(bytes.len(), "Adam's bytes")?;
+            adams.push(Adam::from_bytes(r.take(adam_len)?, *len)?);
+        }
         let (updates, owed) = (r.u64()?, r.f64()?);
-        let replay = &mut d.replay;
+        let replay = &mut self.replay;
         let dims = r.take(8)?;
         let obs_dim = u32::from_le_bytes(dims[..4].try_into().expect("4 bytes")) as usize;
         let action_dim = u32::from_le_bytes(dims[4..].try_into().expect("4 bytes")) as usize;
@@ -190,7 +229,13 @@ impl OffPolicy {
         for (row, p) in priorities.into_iter().enumerate() {
             replay.tree.set(row, p);
         }
-        (d.online, d.target, d.adam, d.updates) = (online, target, adam, updates);
+        for (net, values) in parts.networks.into_iter().zip(networks) {
+            *net = values;
+        }
+        for ((adam, _), restored) in parts.optimizers.into_iter().zip(adams) {
+            *adam = restored;
+        }
+        *parts.updates = updates;
         self.owed = owed;
         Ok(())
     }
