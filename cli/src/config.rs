@@ -22,7 +22,8 @@ pub struct ConfigArgs {
     /// Environment id.
     #[arg(long)]
     pub env: Option<String>,
-    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only).
+    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only), dqfd
+    /// (discrete actions) or ddpgfd (continuous), off-policy with a replay memory.
     #[arg(long, value_enum)]
     algo: Option<Algo>,
     /// The policy optimiser: ppo (clipped surrogate) or trpo (natural gradient in a KL trust

@@ -60,6 +60,11 @@ pub struct CheckpointMeta {
     /// before it was kept, and in runs without one).
     #[serde(default)]
     pub demos_hash: Option<String>,
+    /// The learner's random stream (minibatch draws, replay draws, target noise), so that a
+    /// resumed run draws what the uninterrupted one would (none in older files: those
+    /// resume with the seed's stream).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learner_rng: Option<rand_pcg::Pcg64>,
 }
 
 /// What makes a checkpoint's run another run than the one asked for.
@@ -305,6 +310,7 @@ mod tests {
             }],
             reward_moments: None,
             demos_hash: None,
+            learner_rng: None,
         }
     }
 

@@ -594,6 +594,7 @@ impl Learner {
                 recent_episodes: self.recent.iter().cloned().collect(),
                 reward_moments: self.reward_scaler.moments.clone(),
                 demos_hash: self.demos_hash.clone(),
+                learner_rng: Some(self.rng.clone()),
             },
             weights: self.weights().to_bytes(),
             optimizer: self.optimizer.to_bytes(),
@@ -650,12 +651,10 @@ impl Learner {
         match (&mut learner.off_policy, &ckpt.off_policy) {
             (Some(off), Some(bytes)) => off.restore(bytes)?,
             (Some(_), None) => {
-                return Err(Error::Config(
-                    format!(
-                        "the checkpoint holds no off-policy state, the config trains {}",
-                        learner.params.config.algo
-                    ),
-                ));
+                return Err(Error::Config(format!(
+                    "the checkpoint holds no off-policy state, the config trains {}",
+                    learner.params.config.algo
+                )));
             }
             _ => {}
         }
@@ -670,6 +669,9 @@ impl Learner {
         learner.env_steps = ckpt.meta.env_steps;
         learner.reward_scaler.moments = ckpt.meta.reward_moments.clone();
         learner.recent = ckpt.meta.recent_episodes.iter().cloned().collect();
+        if let Some(rng) = &ckpt.meta.learner_rng {
+            learner.rng = rng.clone();
+        }
         Ok(learner)
     }
 }
@@ -941,6 +943,92 @@ mod tests {
         );
     }
 
+    /// A Hopper-shaped chunk (obs 11, actions 3 in the bounds) of `steps` steps.
+    fn hopper_chunk(steps: usize, sequence: u64) -> Chunk {
+        let c = chunk(steps, 0.5);
+        let obs: Vec<f32> = (0..steps * 11).map(|i| 0.01 * (i % 13) as f32).collect();
+        let mut moments = RunningMoments::new(11);
+        moments.update(&obs.iter().map(|&x| f64::from(x)).collect::<Vec<_>>());
+        Chunk {
+            sequence,
+            obs_dim: 11,
+            action_dim: 3,
+            obs,
+            actions: (0..steps * 3).map(|i| 0.1 * (i % 5) as f32 - 0.2).collect(),
+            sparse_rewards: None,
+            obs_moments: moments,
+            ..c
+        }
+    }
+
+    /// DDPG fills its memory from chunks, trains its actor and critic, publishes a
+    /// deterministic policy with noise, and a resumed learner carries on with the same
+    /// networks, targets, Adam states and memory; a memory of another method is refused.
+    #[test]
+    fn a_resumed_ddpgfd_learner_carries_on_with_its_networks_and_memory() {
+        let config = |twin: bool| {
+            TrainConfig::from_toml(&format!(
+                "env = 'Hopper-v4'\nalgo = 'ddpgfd'\nsteps = 640\n[rollout]\nsteps = 64\n\
+                 [policy]\nhidden = [16, 16]\n\
+                 [ddpgfd]\nminibatch = 16\nlearning_starts = 32\n\
+                 twin = {twin}\n[replay]\ncapacity = 200\nn = 3\n"
+            ))
+            .unwrap()
+            .check()
+            .unwrap()
+        };
+        let mut learner = Learner::new(config(false), None).unwrap();
+        assert!(learner.pretrained().is_none() || learner.pretrained().unwrap().updates == 0);
+        let off = |l: &Learner| l.off_policy.as_ref().unwrap().to_bytes();
+        let before = learner.weights();
+        let m = learner.update(&[hopper_chunk(64, 0)]).unwrap();
+        let stats = m.off_policy.unwrap();
+        // 61 of 64 steps complete their 3-step windows; one gradient step per env step.
+        assert_eq!((stats.replay, stats.updates), (61, 64), "{stats:?}");
+        assert!(stats.loss.is_finite() && stats.actor_loss.is_finite());
+        assert_eq!(stats.exploration, 0.1);
+        assert!(matches!(
+            learner.policy().acting,
+            pofd_core::policy::Acting::Deterministic { noise } if noise == 0.1
+        ));
+        assert_ne!(
+            learner.weights().agent.params,
+            before.agent.params,
+            "the actor moved"
+        );
+        let ckpt = learner.checkpoint().unwrap();
+        let loaded = crate::checkpoint::Checkpoint::from_bytes(&ckpt.to_bytes(), "mem").unwrap();
+        let mut resumed = Learner::resume(config(false), &loaded, None).unwrap();
+        assert_eq!(
+            off(&resumed),
+            off(&learner),
+            "networks, Adam and memory carry on"
+        );
+        assert_eq!(resumed.weights(), learner.weights());
+        // Both take the same next step: the same draws from the same memory. (A chunk of
+        // another actor: the 3 steps of actor 0 still waiting for their windows are not in
+        // the checkpoint, and restarted actors start new streams anyway.)
+        let next = || Chunk {
+            actor_id: 1,
+            ..hopper_chunk(64, 0)
+        };
+        let (a, b) = (
+            learner.update(&[next()]).unwrap(),
+            resumed.update(&[next()]).unwrap(),
+        );
+        assert_eq!(a.off_policy, b.off_policy);
+        assert_eq!(off(&resumed), off(&learner));
+        // A twin-critic config cannot take a single critic's state.
+        let err = Learner::resume(config(true), &loaded, None)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(
+            err.contains("4 networks, the config's method has 6"),
+            "{err}"
+        );
+    }
+
     #[test]
     fn dqfd_needs_discrete_actions() {
         let err = TrainConfig::from_toml("env = 'Hopper-v4'\nalgo = 'dqfd'\n")
@@ -949,5 +1037,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("needs discrete actions; Hopper-v4"), "{err}");
+        let err = TrainConfig::from_toml("env = 'CartPole-v1'\nalgo = 'ddpgfd'\n")
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("algo ddpgfd needs continuous actions; CartPole-v1"),
+            "{err}"
+        );
     }
 }

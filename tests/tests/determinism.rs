@@ -23,7 +23,7 @@ fn learning_curve(dir: &std::path::Path) -> Vec<serde_json::Value> {
 }
 
 /// Trains `args` in process and through `pofd up` with one actor at lag 0; asserts the two
-/// metrics files are the same row for row.
+/// metrics files are the same row for row (100 of them: 256 env steps per iteration).
 fn same_curve_in_process_and_over_shared_memory(name: &str, args: &[&str]) {
     let dir = scratch(name);
     let (local, shm) = (dir.join("in-process"), dir.join("shm"));
@@ -61,4 +61,23 @@ fn dqfd_over_shared_memory_learns_the_same_curve_as_in_process() {
         "determinism-dqfd",
         &["--preset", "cartpole-sparse", "--algo", "dqfd"],
     );
+}
+
+/// The same for DDPG on Hopper: continuous actions acted deterministically with seeded
+/// noise, soft target updates, the same draws.
+#[test]
+fn ddpgfd_over_shared_memory_learns_the_same_curve_as_in_process() {
+    let dir = scratch("determinism-ddpgfd-config");
+    let config = dir.join("ddpg.toml");
+    std::fs::write(
+        &config,
+        "env = 'Hopper-v4'\nalgo = 'ddpgfd'\n[rollout]\nsteps = 256\n\
+         [policy]\nhidden = [32, 32]\n[ddpgfd]\nminibatch = 64\nlearning_starts = 1000\n",
+    )
+    .unwrap();
+    same_curve_in_process_and_over_shared_memory(
+        "determinism-ddpgfd",
+        &["--preset", "none", "--config", config.to_str().unwrap()],
+    );
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -398,9 +398,17 @@ impl Agent {
                 }
             }
             (ActionKind::Gaussian { low, high, .. }, Acting::Deterministic { noise }) => {
-                let scale = if deterministic { 0.0 } else { noise * 0.5 * (high - low) };
+                let scale = if deterministic {
+                    0.0
+                } else {
+                    noise * 0.5 * (high - low)
+                };
                 for (i, &out_i) in policy_out.iter().enumerate().take(b * a) {
-                    let z: f64 = if scale > 0.0 { rng.sample(StandardNormal) } else { 0.0 };
+                    let z: f64 = if scale > 0.0 {
+                        rng.sample(StandardNormal)
+                    } else {
+                        0.0
+                    };
                     let x = (squash(out_i, low, high) + scale * z).clamp(low, high);
                     out.actions[i] = x;
                     out.env_actions[i] = x;

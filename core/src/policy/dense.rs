@@ -243,7 +243,15 @@ impl MlpShape {
         if let Some(d_input) = d_input {
             let (i, o, w, b) = layers[0];
             d_input.resize(rows * i, 0.0);
-            gemm((rows, o, i), delta, false, &params[w..b], true, 0.0, d_input);
+            gemm(
+                (rows, o, i),
+                delta,
+                false,
+                &params[w..b],
+                true,
+                0.0,
+                d_input,
+            );
         }
     }
 }
@@ -367,13 +375,18 @@ mod tests {
         let x: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
         let weights: Vec<f32> = (0..rows * 2).map(|_| rng.random_range(-1.0..1.0)).collect();
         let device = Device::flex().autodiff();
-        let input = Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 5]), &device)
-            .require_grad();
+        let input =
+            Tensor::<2>::from_data(TensorData::new(x.clone(), [rows, 5]), &device).require_grad();
         let out = mlp.forward(input.clone());
         let loss =
             (out * Tensor::from_data(TensorData::new(weights.clone(), [rows, 2]), &device)).sum();
         let grads = loss.backward();
-        let expected: Vec<f32> = input.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+        let expected: Vec<f32> = input
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec()
+            .unwrap();
         let mut tape = Tape::default();
         shape.forward(&params, &x, rows, &mut tape);
         let (mut d_out, mut ours) = (weights, Vec::new());

@@ -90,7 +90,11 @@ impl Mlp {
         for layer in &self.layers {
             params.extend(values(layer.weight.val()));
             let bias = layer.bias.as_ref().expect("a bias").val();
-            params.extend(bias.into_data().try_to_vec::<f32>().expect("f32 parameters"));
+            params.extend(
+                bias.into_data()
+                    .try_to_vec::<f32>()
+                    .expect("f32 parameters"),
+            );
         }
         params
     }

@@ -215,8 +215,6 @@ impl DqfdConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DdpgfdConfig {
-    /// Hidden widths of the actor and of the critic (tanh between layers).
-    pub hidden: Vec<usize>,
     pub actor_lr: f64,
     pub critic_lr: f64,
     /// Transitions per gradient step.
@@ -252,10 +250,11 @@ pub struct DdpgfdConfig {
 impl Default for DdpgfdConfig {
     /// DDPG as rl-baselines3-zoo runs it on MuJoCo (minibatch 256, one gradient step per
     /// env step, 10k steps before learning, Gaussian noise 0.1, tau 0.005, Adam 1e-3), with
-    /// DDPGfD's n-step loss (lambda_n 1) and L2 (1e-5); 256x256 networks.
+    /// DDPGfD's n-step loss (lambda_n 1) and L2 (1e-5). The actor and the critic have
+    /// `policy.hidden`'s widths (64x64 by default, where SB3 runs 400x300: a gradient step
+    /// of 256 rows costs 0.8 ms at 64x64 against 7.5 ms at 256x256 on one core).
     fn default() -> Self {
         DdpgfdConfig {
-            hidden: vec![256, 256],
             actor_lr: 1e-3,
             critic_lr: 1e-3,
             minibatch: 256,
@@ -312,12 +311,6 @@ impl DdpgfdConfig {
         }
         if self.minibatch == 0 || self.policy_delay == 0 {
             return bad("ddpgfd.minibatch and ddpgfd.policy_delay must be positive".into());
-        }
-        if self.hidden.is_empty() || self.hidden.iter().any(|&h| h == 0 || h > 4096) {
-            return bad(format!(
-                "ddpgfd.hidden must be one or more widths in 1..=4096, got {:?}",
-                self.hidden
-            ));
         }
         replay.check(("ddpgfd.minibatch", self.minibatch))
     }

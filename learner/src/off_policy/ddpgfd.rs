@@ -129,6 +129,7 @@ pub struct Ddpgfd {
     /// The env's action bounds.
     low: f64,
     high: f64,
+    hidden: Vec<usize>,
     /// `[obs, hidden..., actions]`, tanh after the last layer.
     actor_shape: MlpShape,
     /// `[obs + actions, hidden..., 1]`.
@@ -150,12 +151,13 @@ impl Ddpgfd {
     pub fn new(
         obs_dim: usize,
         (act_dim, low, high): (usize, f64, f64),
+        hidden: &[usize],
         gamma: f64,
         config: DdpgfdConfig,
         device: &Device,
     ) -> Ddpgfd {
-        let actor_shape = MlpShape::new(obs_dim, &config.hidden, act_dim);
-        let critic_shape = MlpShape::new(obs_dim + act_dim, &config.hidden, 1);
+        let actor_shape = MlpShape::new(obs_dim, hidden, act_dim);
+        let critic_shape = MlpShape::new(obs_dim + act_dim, hidden, 1);
         let actor = Mlp::new(&actor_shape.0, 0.01, device).flat_params();
         let critics: Vec<Vec<f32>> = (0..if config.twin { 2 } else { 1 })
             .map(|_| Mlp::new(&critic_shape.0, 1.0, device).flat_params())
@@ -166,6 +168,7 @@ impl Ddpgfd {
             act_dim,
             low,
             high,
+            hidden: hidden.to_vec(),
             actor_shape,
             critic_shape,
             actor_target: actor.clone(),
@@ -185,7 +188,11 @@ impl Ddpgfd {
         let half = 0.5 * (self.high - self.low);
         let centre = self.low + half;
         out.clear();
-        out.extend(actions.iter().map(|&a| ((f64::from(a) - centre) / half) as f32));
+        out.extend(
+            actions
+                .iter()
+                .map(|&a| ((f64::from(a) - centre) / half) as f32),
+        );
     }
 
     /// pi(s) in [-1, 1] by `params` into `out`, the actor's forward pass on `tape`.
@@ -236,7 +243,11 @@ impl Ddpgfd {
         let g = self.gamma;
         let one = (0..b)
             .map(|i| {
-                let bootstrap = if t.terminal[i] { 0.0 } else { g * f64::from(value[i]) };
+                let bootstrap = if t.terminal[i] {
+                    0.0
+                } else {
+                    g * f64::from(value[i])
+                };
                 (f64::from(t.rewards[i]) + bootstrap) as f32
             })
             .collect();
@@ -319,8 +330,13 @@ impl Ddpgfd {
         }
         s.grads.clear();
         s.grads.resize(self.actor.len(), 0.0);
-        self.actor_shape
-            .backward(&self.actor, &s.tape, &mut s.d_out, &mut s.grads, &mut s.below);
+        self.actor_shape.backward(
+            &self.actor,
+            &s.tape,
+            &mut s.d_out,
+            &mut s.grads,
+            &mut s.below,
+        );
         let loss = loss + add_l2(&self.actor, &mut s.grads, self.config.l2);
         self.scratch = s;
         loss
@@ -376,13 +392,12 @@ impl Ddpgfd {
         let b = sample.rows.len() as f64;
         let demos = sample.is_demo.iter().filter(|&&d| d).count();
         let mean_abs = |v: &[f32]| v.iter().map(|x| f64::from(x.abs())).sum::<f64>() / b;
-        let q = o
-            .td
-            .iter()
-            .zip(&targets.one)
-            .map(|(td, y)| f64::from(y - td))
-            .sum::<f64>()
-            / b;
+        let q =
+            o.td.iter()
+                .zip(&targets.one)
+                .map(|(td, y)| f64::from(y - td))
+                .sum::<f64>()
+                / b;
         Ok(OffPolicyStats {
             updates: 1,
             loss,
@@ -406,7 +421,7 @@ impl Ddpgfd {
             low: self.low,
             high: self.high,
         };
-        let hidden = &self.config.hidden;
+        let hidden = &self.hidden;
         let mut params = self.actor.clone();
         params.extend(std::iter::repeat_n(0.0, self.act_dim));
         let value = MlpShape::new(self.obs_dim, hidden, 1).param_count();
@@ -543,14 +558,22 @@ mod tests {
         let device = Device::flex().autodiff();
         let (b, obs_dim, act_dim) = (12, 5, 3);
         let config = DdpgfdConfig {
-            hidden: vec![8, 6],
             l2: 1e-2,
             lambda_n: 0.7,
             ..DdpgfdConfig::default()
         };
-        let mut d = Ddpgfd::new(obs_dim, (act_dim, -0.4, 0.4), 0.99, config.clone(), &device);
+        let mut d = Ddpgfd::new(
+            obs_dim,
+            (act_dim, -0.4, 0.4),
+            &[8, 6],
+            0.99,
+            config.clone(),
+            &device,
+        );
         // Away from the small initial actor, so that the squash matters.
-        d.actor.iter_mut().for_each(|p| *p += rng.random_range(-0.5..0.5));
+        d.actor
+            .iter_mut()
+            .for_each(|p| *p += rng.random_range(-0.5..0.5));
         d.actor_target = d.actor.clone();
         let s = sample(b, obs_dim, act_dim, &mut rng);
         let targets = Targets {
@@ -590,8 +613,8 @@ mod tests {
         let q = mlp.forward(tensor(input.clone(), [b, obs_dim + act_dim]));
         let e1 = q.clone() - tensor(targets.one.clone(), [b, 1]);
         let en = q - tensor(targets.n.clone(), [b, 1]);
-        let per_row = (e1.powf_scalar(2.0) + en.powf_scalar(2.0).mul_scalar(config.lambda_n))
-            .mul_scalar(0.5);
+        let per_row =
+            (e1.powf_scalar(2.0) + en.powf_scalar(2.0).mul_scalar(config.lambda_n)).mul_scalar(0.5);
         let loss = (per_row * tensor(s.weights.clone(), [b, 1]))
             .sum()
             .div_scalar(b as f64)
@@ -610,8 +633,13 @@ mod tests {
         d.value(&critic, &input, &mut critic_tape);
         let (actor_loss, dq) = actor_objective(critic_tape.output());
         let (mut d_out, mut d_input) = (dq, Vec::new());
-        d.critic_shape
-            .input_gradient(&critic, &critic_tape, &mut d_out, &mut Vec::new(), &mut d_input);
+        d.critic_shape.input_gradient(
+            &critic,
+            &critic_tape,
+            &mut d_out,
+            &mut Vec::new(),
+            &mut d_input,
+        );
         let w = obs_dim + act_dim;
         let mut d_mu: Vec<f32> = (0..b)
             .flat_map(|i| {
@@ -636,7 +664,11 @@ mod tests {
         let loss = q.mean().neg() + l2_of(&actor_mlp);
         let burn_loss = f64::from(values(loss.clone().reshape([1, 1]))[0]);
         assert!((burn_loss - ours_loss).abs() < 1e-4 * (1.0 + ours_loss.abs()));
-        close(&ours, &grads_of(&actor_mlp, &loss.backward()), "actor gradient");
+        close(
+            &ours,
+            &grads_of(&actor_mlp, &loss.backward()),
+            "actor gradient",
+        );
 
         // A step moves the actor and the critic, and the targets softly behind them.
         let mut replay = Replay::new(s.transitions.clone(), 64, 0.4, 1e-3, 1.0).unwrap();
@@ -645,9 +677,10 @@ mod tests {
         assert_ne!(d.critics[0], critic_before);
         assert_ne!(d.actor, actor_before);
         let moved = |t: &[f32], o: &[f32], before: &[f32]| {
-            t.iter().zip(o).zip(before).all(|((t, o), b)| {
-                (t - (b + config.tau as f32 * (o - b))).abs() < 1e-6
-            })
+            t.iter()
+                .zip(o)
+                .zip(before)
+                .all(|((t, o), b)| (t - (b + config.tau as f32 * (o - b))).abs() < 1e-6)
         };
         assert!(moved(&d.critic_targets[0], &d.critics[0], &critic_before));
         assert!(moved(&d.actor_target, &d.actor, &actor_before));
@@ -658,8 +691,17 @@ mod tests {
     fn the_acting_agent_acts_as_the_actor() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         let device = Device::flex();
-        let mut d = Ddpgfd::new(4, (2, -2.0, 3.0), 0.99, DdpgfdConfig::default(), &device);
-        d.actor.iter_mut().for_each(|p| *p += rng.random_range(-0.3..0.3));
+        let mut d = Ddpgfd::new(
+            4,
+            (2, -2.0, 3.0),
+            &[64, 64],
+            0.99,
+            DdpgfdConfig::default(),
+            &device,
+        );
+        d.actor
+            .iter_mut()
+            .for_each(|p| *p += rng.random_range(-0.3..0.3));
         let obs: Vec<f32> = (0..20).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut acts = Vec::new();
         d.act(&d.actor.clone(), &obs, &mut Tape::default(), &mut acts);

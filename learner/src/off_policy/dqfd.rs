@@ -296,7 +296,6 @@ impl Dqfd {
     }
 }
 
-
 impl Method for Dqfd {
     fn cadence(&self) -> Cadence {
         let c = &self.config;

@@ -193,6 +193,7 @@ impl OffPolicy {
             (Algo::Ddpgfd, ActionKind::Gaussian { dim, low, high }) => Box::new(Ddpgfd::new(
                 spec.obs_dim,
                 (dim, low, high),
+                &cfg.policy.hidden,
                 gamma,
                 cfg.ddpgfd.clone(),
                 device,

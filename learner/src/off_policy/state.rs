@@ -158,7 +158,11 @@ impl OffPolicy {
             Ok(n)
         };
         let n_nets = count(&mut r, "networks", want.len())?;
-        let first = if format == 1 { Some(r.len(want[0], "parameters")?) } else { None };
+        let first = if format == 1 {
+            Some(r.len(want[0], "parameters")?)
+        } else {
+            None
+        };
         let mut networks = Vec::with_capacity(n_nets);
         for &len in &want {
             let n = match first {
