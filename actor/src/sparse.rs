@@ -452,4 +452,136 @@ mod tests {
         assert!(x >= 6.0, "paid at x = {x}");
         assert_eq!(total, (env.forward_position().unwrap() - 5.0).floor());
     }
+
+    /// What a demonstration's sparse rewards are computed to be ([`SparseSpec::demo_rewards`])
+    /// is what the env pays, for every sparse type: exactly for goal, survival and progress
+    /// (read back from the dense rewards, here with units small enough for random actions to
+    /// pass many), and for threshold and reach on every step but an episode's last (the
+    /// observation after it is not in a file).
+    #[test]
+    fn a_demonstration_s_sparse_rewards_are_the_env_s() {
+        use pofd_core::demo::Demonstration;
+        use rand::{Rng, SeedableRng};
+        let cases = [
+            ("Hopper-v4", SparseSpec::Progress { unit: 0.001 }),
+            ("Walker2d-v4", SparseSpec::Progress { unit: 0.0001 }),
+            ("HalfCheetah-v4", SparseSpec::Progress { unit: 0.05 }),
+            ("Humanoid-v4", SparseSpec::Progress { unit: 0.002 }),
+            (
+                "InvertedDoublePendulum-v4",
+                SparseSpec::Threshold {
+                    index: 3,
+                    value: 0.0,
+                },
+            ),
+            ("Reacher-v4", SparseSpec::Reach { eps: 0.1, hold: 2 }),
+            (
+                "CartPole-v1",
+                SparseSpec::Survival {
+                    steps: 12,
+                    every: true,
+                },
+            ),
+            ("MountainCar-v0", SparseSpec::Goal),
+        ];
+        for (id, sparse) in cases {
+            let mut env = Sparse::new(crate::envs::make(id).unwrap(), sparse.clone()).unwrap();
+            let spec = env.spec();
+            let mut rng = rand_pcg::Pcg64::seed_from_u64(17);
+            let mut demo = Demonstration {
+                env_id: id.into(),
+                source: "test".into(),
+                obs_dim: spec.obs_dim,
+                action_dim: spec.action_dim(),
+                discrete: spec.action_dim() == 1
+                    && matches!(spec.action, pofd_core::ActionSpec::Discrete { .. }),
+                obs: Vec::new(),
+                actions: Vec::new(),
+                rewards: Some(Vec::new()),
+                episode_lengths: Vec::new(),
+                episode_returns: None,
+                sparse_returns: None,
+            };
+            let mut paid = Vec::new();
+            let mut obs = vec![0.0; spec.obs_dim];
+            for episode in 0..20 {
+                env.reset(Some(100 + episode), &mut obs).unwrap();
+                let mut len = 0;
+                loop {
+                    let action: Vec<f32> = match spec.action {
+                        pofd_core::ActionSpec::Discrete { n } => {
+                            vec![rng.random_range(0..n) as f32]
+                        }
+                        pofd_core::ActionSpec::Box { dim, low, high } => (0..dim)
+                            .map(|_| rng.random_range(low..high) as f32)
+                            .collect(),
+                    };
+                    demo.obs.extend(obs.iter().map(|&x| x as f32));
+                    let a: Vec<f64> = action.iter().map(|&x| f64::from(x)).collect();
+                    let step = env.step(&a, &mut obs).unwrap();
+                    demo.actions.extend(&action);
+                    demo.rewards.as_mut().unwrap().push(step.reward as f32);
+                    paid.push(step.sparse_reward.unwrap() as f32);
+                    len += 1;
+                    if step.terminated || step.truncated || len == 300 {
+                        break;
+                    }
+                }
+                demo.episode_lengths.push(len);
+            }
+            let computed = sparse.demo_rewards(spec, &demo).unwrap();
+            assert_eq!(computed.len(), paid.len(), "{id}");
+            let exact = !matches!(
+                sparse,
+                SparseSpec::Threshold { .. } | SparseSpec::Reach { .. }
+            );
+            let mut last = 0;
+            let ends: Vec<usize> = demo
+                .episode_lengths
+                .iter()
+                .map(|l| {
+                    last += l;
+                    last - 1
+                })
+                .collect();
+            for (t, (c, p)) in computed.iter().zip(&paid).enumerate() {
+                if exact || !ends.contains(&t) {
+                    assert_eq!(c, p, "{id} {sparse}: step {t}");
+                }
+            }
+            let total: f32 = paid.iter().sum();
+            if id != "MountainCar-v0" {
+                assert!(
+                    total > 0.0,
+                    "{id}: some reward paid, to make the test mean something"
+                );
+            }
+        }
+        // Progress needs the dense rewards, and an env whose dense reward is its velocity.
+        let demo = Demonstration {
+            env_id: "Hopper-v4".into(),
+            source: "test".into(),
+            obs_dim: 11,
+            action_dim: 3,
+            discrete: false,
+            obs: vec![0.0; 11],
+            actions: vec![0.0; 3],
+            rewards: None,
+            episode_lengths: vec![1],
+            episode_returns: None,
+            sparse_returns: None,
+        };
+        let hopper = pofd_core::env::spec("Hopper-v4").unwrap();
+        let err = SparseSpec::Progress { unit: 1.0 }
+            .demo_rewards(hopper, &demo)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("no per-step dense rewards (`rews`)"), "{err}");
+        let ant = pofd_core::env::spec("Ant-v4").unwrap();
+        let err = SparseSpec::Progress { unit: 1.0 }
+            .demo_rewards(ant, &demo)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("not its forward velocity"), "{err}");
+    }
 }

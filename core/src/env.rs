@@ -56,7 +56,38 @@ pub struct EnvSpec {
     pub has_forward_position: bool,
     /// Whether the env reports a fingertip-to-target distance (Reacher's natural sparse reward).
     pub has_goal_distance: bool,
+    /// The dense reward as forward velocity, where it is one: what turns a demonstration's
+    /// dense rewards back into the distance it travelled (its progress rewards).
+    pub forward_reward: Option<ForwardReward>,
+    /// The observation entries `start..end` holding the vector from the target to the
+    /// fingertip, whose norm is the goal distance (Reacher's 8..11).
+    pub goal_vector: Option<(usize, usize)>,
 }
+
+/// A dense reward of the form `velocity_weight * dx / dt + healthy - ctrl_weight * |a|^2`
+/// (gymnasium's Hopper, Walker2d, HalfCheetah and Humanoid -v4, the healthy bonus paid on
+/// every step of an episode, the terminating one included).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ForwardReward {
+    pub velocity_weight: f64,
+    pub healthy: f64,
+    pub ctrl_weight: f64,
+}
+
+impl ForwardReward {
+    /// The forward distance of one step, from its dense reward and action.
+    pub fn distance(&self, reward: f64, action: &[f32], dt: f64) -> f64 {
+        let ctrl: f64 = action.iter().map(|&a| f64::from(a) * f64::from(a)).sum();
+        dt * (reward - self.healthy + self.ctrl_weight * ctrl) / self.velocity_weight
+    }
+}
+
+/// Hopper's and Walker2d's: forward velocity, a healthy bonus of 1, a control cost of 1e-3.
+const WALKER_REWARD: ForwardReward = ForwardReward {
+    velocity_weight: 1.0,
+    healthy: 1.0,
+    ctrl_weight: 1e-3,
+};
 
 impl EnvSpec {
     pub fn action_space(&self) -> Space {
@@ -135,6 +166,8 @@ const MUJOCO_DEFAULTS: EnvSpec = EnvSpec {
     reward_threshold: None,
     has_forward_position: true,
     has_goal_distance: false,
+    forward_reward: None,
+    goal_vector: None,
 };
 
 const fn unit_box(dim: usize) -> ActionSpec {
@@ -175,6 +208,8 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         reward_threshold: Some(475.0),
         has_forward_position: false,
         has_goal_distance: false,
+        forward_reward: None,
+        goal_vector: None,
     },
     EnvSpec {
         id: "MountainCar-v0",
@@ -190,6 +225,8 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         reward_threshold: Some(-110.0),
         has_forward_position: false,
         has_goal_distance: false,
+        forward_reward: None,
+        goal_vector: None,
     },
     EnvSpec {
         id: "Hopper-v4",
@@ -197,6 +234,7 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         action: unit_box(3),
         dt: Some(0.002 * 4.0),
         reward_threshold: Some(3800.0),
+        forward_reward: Some(WALKER_REWARD),
         ..MUJOCO_DEFAULTS
     },
     EnvSpec {
@@ -206,6 +244,11 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         dt: Some(0.01 * 5.0),
         termination: Termination::Never,
         reward_threshold: Some(4800.0),
+        forward_reward: Some(ForwardReward {
+            velocity_weight: 1.0,
+            healthy: 0.0,
+            ctrl_weight: 0.1,
+        }),
         ..MUJOCO_DEFAULTS
     },
     EnvSpec {
@@ -213,6 +256,7 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         obs_dim: 17,
         action: unit_box(6),
         dt: Some(0.002 * 4.0),
+        forward_reward: Some(WALKER_REWARD),
         ..MUJOCO_DEFAULTS
     },
     EnvSpec {
@@ -234,6 +278,7 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
         reward_threshold: Some(-3.75),
         has_forward_position: false,
         has_goal_distance: true,
+        goal_vector: Some((8, 11)),
         ..MUJOCO_DEFAULTS
     },
     EnvSpec {
@@ -245,6 +290,12 @@ pub static ENV_SPECS: [EnvSpec; 10] = [
             high: 0.4,
         },
         dt: Some(0.003 * 5.0),
+        // Of the mass centre's velocity, the progress rewards' forward position.
+        forward_reward: Some(ForwardReward {
+            velocity_weight: 1.25,
+            healthy: 5.0,
+            ctrl_weight: 0.1,
+        }),
         ..MUJOCO_DEFAULTS
     },
     EnvSpec {

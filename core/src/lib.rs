@@ -42,6 +42,8 @@ pub mod subnormal;
 pub mod wire;
 
 pub use backend::Backend;
-pub use env::{ActionSpec, Env, EnvSpec, Info, SimState, SimWarning, Step, Termination};
+pub use env::{
+    ActionSpec, Env, EnvSpec, ForwardReward, Info, SimState, SimWarning, Step, Termination,
+};
 pub use error::Error;
 pub use space::Space;

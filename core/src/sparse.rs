@@ -7,6 +7,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use crate::Error;
+use crate::demo::Demonstration;
 use crate::env::{EnvSpec, Termination};
 
 /// The valid spec forms, shown with every malformed spec.
@@ -32,38 +33,103 @@ pub enum SparseSpec {
 }
 
 impl SparseSpec {
-    /// The sparse reward of every step of a demonstration, where the demonstration alone
-    /// determines it: the goal (paid on the terminating step of an episode shorter than
-    /// the env's limit) and survival (paid by the step count). The others read the
-    /// simulator's state (position, fingertip) or the observation after the last step,
-    /// which a demonstration file does not hold.
-    pub fn demo_rewards(
-        &self,
-        episode_lengths: &[usize],
-        max_episode_steps: usize,
-    ) -> Result<Vec<f32>, Error> {
-        let mut rewards = Vec::new();
-        for &len in episode_lengths {
-            for t in 1..=len {
+    /// The sparse reward of every step of a demonstration of `env`, as the env would have
+    /// paid it: the goal (on the terminating step of an episode shorter than the env's
+    /// limit), survival (by the step count), progress (the distance travelled, from the dense
+    /// rewards where the env's dense reward is its forward velocity,
+    /// [`ForwardReward`](crate::env::ForwardReward)),
+    /// threshold and reach (from the observation after each step). A file holds no
+    /// observation after an episode's last step: there the last observation stands in for
+    /// it, so threshold and reach may differ from the env's on that one step per episode.
+    pub fn demo_rewards(&self, env: &EnvSpec, demo: &Demonstration) -> Result<Vec<f32>, Error> {
+        let refuse = |why: String| {
+            Err(Error::Demo(format!(
+                "the per-step rewards of sparse reward `{self}` on {}: {why}",
+                env.id
+            )))
+        };
+        let forward = match (self, env.forward_reward, env.dt, &demo.rewards) {
+            (SparseSpec::Progress { .. }, Some(f), Some(dt), Some(rewards)) => {
+                Some((f, dt, rewards))
+            }
+            (SparseSpec::Progress { .. }, None, _, _)
+            | (SparseSpec::Progress { .. }, _, None, _) => {
+                return refuse(
+                    "its dense reward is not its forward velocity, so the distance travelled \
+                     cannot be read from it"
+                        .into(),
+                );
+            }
+            (SparseSpec::Progress { .. }, _, _, None) => {
+                return refuse(
+                    "the demonstration has no per-step dense rewards (`rews`), from which the \
+                     distance travelled is read"
+                        .into(),
+                );
+            }
+            _ => None,
+        };
+        let goal_vector = match (self, env.goal_vector) {
+            (SparseSpec::Reach { .. }, None) => {
+                return refuse("it has no target to reach".into());
+            }
+            (_, g) => g,
+        };
+        let (d, a) = (demo.obs_dim, demo.action_dim);
+        let mut rewards = Vec::with_capacity(demo.actions.len() / a.max(1));
+        let mut start = 0;
+        for &len in &demo.episode_lengths {
+            let (mut x, mut units_paid, mut streak) = (0.0f64, 0u64, 0usize);
+            for t in 0..len {
+                let row = start + t;
+                // The observation after step t: the next row, or the last one at the end.
+                let after = &demo.obs[(start + (t + 1).min(len - 1)) * d..][..d];
                 let paid = match *self {
-                    SparseSpec::Goal => t == len && len < max_episode_steps,
+                    SparseSpec::Goal => {
+                        f64::from(u8::from(t + 1 == len && len < env.max_episode_steps))
+                    }
                     SparseSpec::Survival { steps, every } => {
-                        if every {
-                            t >= steps
+                        let elapsed = t + 1;
+                        f64::from(u8::from(if every {
+                            elapsed >= steps
                         } else {
-                            t == steps
+                            elapsed == steps
+                        }))
+                    }
+                    SparseSpec::Progress { unit } => {
+                        let (f, dt, dense) = forward.expect("checked above");
+                        x += f.distance(f64::from(dense[row]), &demo.actions[row * a..][..a], dt);
+                        let reached = (x / unit).floor();
+                        if reached > units_paid as f64 {
+                            let new = reached as u64 - units_paid;
+                            units_paid = reached as u64;
+                            new as f64
+                        } else {
+                            0.0
                         }
                     }
-                    _ => {
-                        return Err(Error::Demo(format!(
-                            "the per-step rewards of sparse reward `{self}` cannot be computed \
-                             from a demonstration (they need the simulator's state); goal and \
-                             survival can"
-                        )));
+                    SparseSpec::Threshold { index, value } => {
+                        f64::from(u8::from(f64::from(after[index]) > value))
+                    }
+                    SparseSpec::Reach { eps, hold } => {
+                        let (from, to) = goal_vector.expect("checked above");
+                        let dist = after[from..to]
+                            .iter()
+                            .map(|&v| f64::from(v) * f64::from(v))
+                            .sum::<f64>()
+                            .sqrt();
+                        streak = if dist < eps { streak + 1 } else { 0 };
+                        if streak == hold {
+                            streak = 0;
+                            1.0
+                        } else {
+                            0.0
+                        }
                     }
                 };
-                rewards.push(f32::from(u8::from(paid)));
+                rewards.push(paid as f32);
             }
+            start += len;
         }
         Ok(rewards)
     }

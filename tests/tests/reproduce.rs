@@ -155,7 +155,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         .find(|l| l.starts_with("| CartPole-v1 |"))
         .unwrap_or_else(|| panic!("no goal line: {table}"));
     let parts: Vec<&str> = goal.trim_matches(['|', ' ']).split(" | ").collect();
-    assert_eq!(parts.len(), 4, "{goal}");
+    assert_eq!(parts.len(), 5, "{goal}");
     assert!(
         parts[1].starts_with("met: ") || parts[1].starts_with("short: "),
         "{goal}"
@@ -169,6 +169,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         "{goal}"
     );
     assert_eq!(parts[3], "-", "{goal}");
+    assert_eq!(parts[4], "-", "DQfD was not run: {goal}");
 
     // Everything is done: a third sitting, from where DIR has moved again, retrains nothing.
     let stamp = |p: &std::path::Path| std::fs::metadata(p).unwrap().modified().unwrap();
@@ -302,9 +303,44 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         "{listed}"
     );
 
-    let bad = reproduce(out, "pofd,dqfd").output().unwrap();
+    let bad = reproduce(out, "pofd,dqn").output().unwrap();
     assert_eq!(bad.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("invalid value 'dqfd' for '--methods"));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("invalid value 'dqn' for '--methods"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The off-policy baselines are columns like the others: DQfD trains on CartPole from the
+/// same demonstration, DDPGfD (continuous actions only) is not for it.
+#[test]
+fn dqfd_has_its_column_and_ddpgfd_is_not_for_cartpole() {
+    let dir = std::env::temp_dir().join(format!("pofd-reproduce-dqfd-{}", std::process::id()));
+    let out = dir.to_str().unwrap();
+    let done = reproduce_with_budget(out, "dqfd,ddpgfd", "20000")
+        .output()
+        .unwrap();
+    assert!(
+        done.status.success(),
+        "{}",
+        String::from_utf8_lossy(&done.stderr)
+    );
+    let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    let row: Vec<&str> = table
+        .lines()
+        .find(|l| l.starts_with("| CartPole-v1"))
+        .unwrap()
+        .split(" | ")
+        .collect();
+    // env, demo, paper expert, paper POfD, expert, ppo-sparse, gail, pofd, dqfd, ddpgfd, ...
+    assert_eq!(&row[4..8], ["-", "-", "-", "-"], "{table}");
+    assert!(row[8].ends_with("(1)"), "{table}");
+    assert_eq!(row[9], "n/a", "{table}");
+    let run_line = table
+        .lines()
+        .find(|l| l.starts_with("| CartPole-v1 | dqfd | 0 |"))
+        .unwrap_or_else(|| panic!("no line for dqfd seed 0: {table}"));
+    assert!(run_line.contains("| 19968 |"), "{run_line}");
+    assert!(dir.join("cartpole/dqfd/seed0/final.ckpt").exists());
+    assert!(!dir.join("cartpole/ddpgfd").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
 

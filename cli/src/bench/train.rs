@@ -217,5 +217,32 @@ pub fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
             x[4]
         );
     }
+    if pofd_core::env::spec(&args.env)?
+        .action_space()
+        .is_discrete()
+    {
+        return Ok(());
+    }
+    // DDPGfD's step: the critic and the actor through it, 256 transitions (its default
+    // minibatch), at the width of the presets' networks and at SB3's 256x256.
+    let reps = (args.reps / 4).max(1);
+    println!(
+        "\n{} DDPGfD gradient step (critic + actor + targets, minibatch 256), 1 thread, \
+         median of {reps} steps after {reps} warm-up steps",
+        args.env
+    );
+    println!(
+        "{:<12} {:>12} {:>12} {:>12}",
+        "path", "64x64", "256x256", "vs hand"
+    );
+    let narrow = pofd_learner::bench::ddpg_steps(&args.env, &[64, 64], 256, reps)?;
+    let wide = pofd_learner::bench::ddpg_steps(&args.env, &[256, 256], 256, reps)?;
+    for ((name, n), (_, w)) in narrow.iter().zip(&wide) {
+        println!(
+            "{name:<12} {n:>10.1}us {w:>10.1}us {:>5.2}x {:>5.2}x",
+            n / narrow[0].1,
+            w / wide[0].1
+        );
+    }
     Ok(())
 }

@@ -11,7 +11,8 @@ pub struct ReproduceArgs {
     /// An env (cartpole, mountaincar, or its id) or `all`.
     #[arg(long, default_value = "all")]
     env: String,
-    /// Comma-separated.
+    /// Comma-separated. dqfd runs on the envs with discrete actions, ddpgfd on the others
+    /// (the paper's off-policy baselines); each is n/a in the table elsewhere.
     #[arg(
         long,
         value_enum,

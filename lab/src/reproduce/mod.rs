@@ -72,7 +72,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         std::fs::create_dir_all(&dir)?;
         let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
         let (mut results, mut left) = (Vec::new(), Vec::new());
-        for &method in methods {
+        for &method in methods.iter().filter(|m| m.fits(task)) {
             for seed in 0..args.seeds {
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
                 // still make the table, and the next sitting tries it again.
@@ -119,6 +119,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         });
         let run_dirs = methods
             .iter()
+            .filter(|m| m.fits(task))
             .flat_map(|m| (0..args.seeds).map(|seed| run_dir(&dir, *m, seed)))
             .filter(|d| d.join("metrics.jsonl").exists())
             .collect();
@@ -144,13 +145,14 @@ pub fn run(args: &Reproduction) -> Result<()> {
          / ours. Env steps: the longest run; wall: the training seconds of all runs of the \
          row.\n\n\
          | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
-         | pofd | env steps | wall s |\n\
-         |---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         | pofd | dqfd | ddpgfd | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         n/a: the method is not for the env's actions (DQfD: discrete, DDPGfD: continuous).\n\n\
          Against the goal (the issue's, by the means above): POfD at or above the paper's \
          POfD, or else at or above our own dense expert; PPO-sparse below POfD; GAIL at or \
-         below the demonstration.\n\n\
-         | env | POfD | PPO-sparse | GAIL |\n\
-         |---|---|---|---|\n{}\n\n\
+         below the demonstration; DQfD or DDPGfD below POfD.\n\n\
+         | env | POfD | PPO-sparse | GAIL | DQfD / DDPGfD |\n\
+         |---|---|---|---|---|\n{}\n\n\
          Every run: its final policy's dense return (mean +- std over the evaluation \
          episodes), sparse return and episode length, its env steps and training seconds.\n\n\
          | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\

@@ -177,11 +177,12 @@ pub(super) fn method_config(
             config.algo = Algo::Ppo;
             config.demos = None;
         }
-        Method::Gail | Method::Pofd => {
-            config.algo = if method == Method::Gail {
-                Algo::Gail
-            } else {
-                Algo::Pofd
+        Method::Gail | Method::Pofd | Method::Dqfd | Method::Ddpgfd => {
+            config.algo = match method {
+                Method::Gail => Algo::Gail,
+                Method::Dqfd => Algo::Dqfd,
+                Method::Ddpgfd => Algo::Ddpgfd,
+                _ => Algo::Pofd,
             };
             config.demos = Some(demo.display().to_string());
         }

@@ -34,12 +34,13 @@ pub(super) fn mean_score(task: &Task, results: &[RunResult], method: Method) -> 
 
 /// The goal for one env, part by part: POfD at or above the paper's POfD (or, where
 /// the scale differs, our own dense expert), PPO-sparse below POfD, GAIL at or below the
-/// demonstration. "-" where a part's methods have no results.
+/// demonstration, the off-policy baseline (DQfD or DDPGfD, whichever fits the env) below
+/// POfD. "-" where a part's methods have no results.
 pub(super) fn goal_parts(
     paper_pofd: f64,
     demo_return: f64,
     mean: impl Fn(Method) -> Option<f64>,
-) -> [String; 3] {
+) -> [String; 4] {
     let pofd = mean(Method::Pofd);
     let pofd_part = pofd.map_or("-".into(), |p| {
         let to_paper = p - paper_pofd;
@@ -58,11 +59,13 @@ pub(super) fn goal_parts(
             None => format!("short: {:.2} below the paper's (no expert run)", -to_paper),
         }
     });
-    let ppo_part = match (mean(Method::PpoSparse), pofd) {
+    let below_pofd = |baseline: Option<f64>| match (baseline, pofd) {
         (Some(s), Some(p)) if s < p => format!("met: {:.2} below POfD", p - s),
         (Some(s), Some(p)) => format!("short: {:.2} above POfD", s - p),
         _ => "-".into(),
     };
+    let ppo_part = below_pofd(mean(Method::PpoSparse));
+    let off_policy_part = below_pofd(mean(Method::Dqfd).or(mean(Method::Ddpgfd)));
     let gail_part = mean(Method::Gail).map_or("-".into(), |g| {
         if g <= demo_return {
             format!("met: {:.2} below the demonstration", demo_return - g)
@@ -70,7 +73,7 @@ pub(super) fn goal_parts(
             format!("short: {:.2} above the demonstration", g - demo_return)
         }
     });
-    [pofd_part, ppo_part, gail_part]
+    [pofd_part, ppo_part, gail_part, off_policy_part]
 }
 
 /// One env's line of the goal table.
@@ -104,6 +107,10 @@ pub(super) fn row(
     ];
     let (mut steps, mut wall) = (Vec::new(), 0.0);
     for m in Method::ALL {
+        if !m.fits(task) {
+            cells.push("n/a".into());
+            continue;
+        }
         if !methods.contains(&m) {
             cells.push("-".into());
             continue;
@@ -166,6 +173,7 @@ mod tests {
             Method::PpoSparse => ppo_sparse,
             Method::Gail => gail,
             Method::Pofd => pofd,
+            Method::Dqfd | Method::Ddpgfd => None,
         }
     }
 
@@ -183,6 +191,7 @@ mod tests {
                 "against our expert only: 14.39 above it, 0.27 below the paper's",
                 "met: 67.23 below POfD",
                 "met: 40.00 below the demonstration",
+                "-",
             ]
         );
     }
@@ -201,6 +210,7 @@ mod tests {
                 "short: 212.73 below the paper's, 100.28 below our expert",
                 "short: 60.50 above POfD",
                 "short: 454.00 above the demonstration",
+                "-",
             ]
         );
         // Level is met (at or above, at or below); without an expert run only the paper's
@@ -215,7 +225,39 @@ mod tests {
     #[test]
     fn a_part_without_its_methods_results_is_a_dash() {
         let parts = goal_parts(1.0, 0.0, means(Some(2.0), Some(0.5), None, None));
-        assert_eq!(parts, ["-", "-", "-"]);
+        assert_eq!(parts, ["-", "-", "-", "-"]);
+    }
+
+    /// docs/TRAINING.md's DQfD on sparse MountainCar (-124.40, -130.82, -123.47) against
+    /// POfD's -98.62; a DDPGfD above POfD falls short.
+    #[test]
+    fn the_off_policy_baseline_is_judged_against_pofd_whichever_fits_the_env() {
+        let dqfd = |m| match m {
+            Method::Pofd => Some(-98.62),
+            Method::Dqfd => Some(-126.23),
+            _ => None,
+        };
+        assert_eq!(goal_parts(-98.35, -160.0, dqfd)[3], "met: 27.61 below POfD");
+        let ddpgfd = |m| match m {
+            Method::Pofd => Some(3000.0),
+            Method::Ddpgfd => Some(3100.0),
+            _ => None,
+        };
+        assert_eq!(
+            goal_parts(3652.23, 848.0, ddpgfd)[3],
+            "short: 100.00 above POfD"
+        );
+        let discrete: Vec<&str> = TASKS
+            .iter()
+            .filter(|t| Method::Dqfd.fits(t))
+            .map(|t| t.key)
+            .collect();
+        assert_eq!(discrete, ["cartpole", "mountaincar"]);
+        assert!(
+            TASKS
+                .iter()
+                .all(|t| Method::Dqfd.fits(t) != Method::Ddpgfd.fits(t))
+        );
     }
 
     #[test]

@@ -172,14 +172,20 @@ pub enum Method {
     PpoSparse,
     Gail,
     Pofd,
+    /// The paper's off-policy baseline for discrete actions (its envs only).
+    Dqfd,
+    /// The paper's off-policy baseline for continuous actions (its envs only).
+    Ddpgfd,
 }
 
 impl Method {
-    pub const ALL: [Method; 4] = [
+    pub const ALL: [Method; 6] = [
         Method::Expert,
         Method::PpoSparse,
         Method::Gail,
         Method::Pofd,
+        Method::Dqfd,
+        Method::Ddpgfd,
     ];
 
     pub fn name(self) -> &'static str {
@@ -188,6 +194,20 @@ impl Method {
             Method::PpoSparse => "ppo-sparse",
             Method::Gail => "gail",
             Method::Pofd => "pofd",
+            Method::Dqfd => "dqfd",
+            Method::Ddpgfd => "ddpgfd",
+        }
+    }
+
+    /// Whether the method runs on `task`'s env: DQfD needs discrete actions, DDPGfD
+    /// continuous ones (as in the paper, each is the baseline of its kind of env).
+    pub(super) fn fits(self, task: &Task) -> bool {
+        let discrete = pofd_core::env::spec(task.env)
+            .is_ok_and(|s| matches!(s.action, pofd_core::ActionSpec::Discrete { .. }));
+        match self {
+            Method::Dqfd => discrete,
+            Method::Ddpgfd => !discrete,
+            _ => true,
         }
     }
 }

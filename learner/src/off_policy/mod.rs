@@ -163,9 +163,7 @@ impl OffPolicy {
         let demo = match demos {
             Some(d) => {
                 let rewards = match &params.sparse {
-                    Some(sparse) => {
-                        sparse.demo_rewards(&d.episode_lengths, spec.max_episode_steps)?
-                    }
+                    Some(sparse) => sparse.demo_rewards(spec, d)?,
                     None => d.rewards.clone().ok_or_else(|| {
                         Error::Config(format!(
                             "the demonstration has no per-step rewards (`rews`), which {} \
