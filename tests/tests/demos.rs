@@ -244,3 +244,47 @@ fn import_list_export_remove_and_checkpoints_through_the_cli() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// DDPGfD (as DQfD) refuses, before training, a demonstration whose spaces do not fit the
+/// env and a replay memory the demonstration would fill, each error naming what is wrong.
+#[test]
+fn an_off_policy_run_refuses_a_demonstration_that_does_not_fit_and_a_memory_it_fills() {
+    let dir = std::env::temp_dir().join(format!("pofd-offpolicy-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("run");
+    let cartpole = concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz");
+    let train = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--preset",
+            "hopper-sparse",
+            "--algo",
+            "ddpgfd",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        pofd(&args)
+    };
+    let wrong = train(&["--demos", cartpole]);
+    assert!(!wrong.status.success(), "{}", text(&wrong.stderr));
+    let err = text(&wrong.stderr);
+    assert!(
+        err.contains("observation size 4, but Hopper-v4 has 11"),
+        "{err}"
+    );
+    assert!(!out.join("metrics.jsonl").exists());
+
+    // The builtin Hopper demonstration is 272 steps; a memory of 260 leaves no room.
+    let config = dir.join("small.toml");
+    std::fs::write(&config, "[replay]\ncapacity = 260\n").unwrap();
+    let full = train(&["--config", config.to_str().unwrap()]);
+    assert!(!full.status.success(), "{}", text(&full.stderr));
+    let err = text(&full.stderr);
+    assert!(
+        err.contains("replay.capacity (260) must exceed the demonstration's 272 transitions"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -92,13 +92,30 @@ fn served_actions(ckpt: &Path, obs: &[Vec<f64>]) -> Vec<Vec<f64>> {
 #[test]
 fn an_exported_policy_acts_in_onnxruntime_as_the_policy_service_does() {
     let dir = scratch("onnx");
-    for (env, obs_dim) in [("Hopper-v4", 11), ("CartPole-v1", 4)] {
+    // DDPGfD's deterministic actor, squashed into Humanoid's bounds of +-0.4, trained for
+    // 5k gradient steps so that it has moved from its initialisation.
+    let ddpgfd = dir.join("ddpgfd.toml");
+    std::fs::write(
+        &ddpgfd,
+        "algo = 'ddpgfd'\n[rollout]\nsteps = 512\n[ddpgfd]\nminibatch = 32\nlearning_starts = 1000\n",
+    )
+    .unwrap();
+    let cases = [
+        ("Hopper-v4", 11, None),
+        ("CartPole-v1", 4, None),
+        ("Humanoid-v4", 376, Some(ddpgfd.to_str().unwrap())),
+    ];
+    for (env, obs_dim, config) in cases {
         let run = dir.join(env);
         let out = run.to_str().unwrap();
         // Three iterations: the normaliser has statistics, the policy has moved.
-        pofd_ok(&[
+        let mut train = vec![
             "train", "--env", env, "--steps", "6144", "--quiet", "--out", out,
-        ]);
+        ];
+        if let Some(c) = config {
+            train.extend(["--config", c]);
+        }
+        pofd_ok(&train);
         let ckpt = run.join("final.ckpt");
         let model = run.join("policy.onnx");
         pofd_ok(&[
