@@ -134,24 +134,27 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
 }
 
 /// The hand-written DDPGfD gradient step against the same step in burn (autodiff, burn's
-/// Adam), one row per path: microseconds per step of `minibatch` transitions drawn from a
-/// prioritised memory of random `env`-shaped transitions, actor and critic `hidden` wide,
-/// the default `[ddpgfd]` loss (1-step and n-step targets from the target networks, L2,
-/// importance weights, soft target updates, the priorities written back). Medians of
-/// `reps` steps after as many warm-up steps.
+/// Adam; flex and ndarray), one row per path with its median microseconds per step in each
+/// round: steps of `minibatch` transitions drawn from a prioritised memory of random
+/// `env`-shaped transitions, actor and critic `hidden` wide, the default `[ddpgfd]` loss
+/// (1-step and n-step targets from the target networks, L2, importance weights, soft target
+/// updates, the priorities written back). Every path takes `reps` warm-up steps, then each
+/// round times `reps` steps of every path in turn, so that a busy moment of the machine
+/// lands on all of a round's rows alike.
 pub fn ddpg_steps(
     env: &str,
     hidden: &[usize],
     minibatch: usize,
     reps: usize,
-) -> Result<Vec<(String, f64)>, Error> {
+    rounds: usize,
+) -> Result<Vec<(String, Vec<f64>)>, Error> {
     use crate::off_policy::config::DdpgfdConfig;
     use crate::off_policy::ddpgfd::Ddpgfd;
     use crate::off_policy::replay::{Replay, TransitionRef, Transitions};
 
-    if reps == 0 || minibatch == 0 {
+    if reps == 0 || minibatch == 0 || rounds == 0 {
         return Err(Error::Config(
-            "--reps and --minibatch must be at least 1".into(),
+            "--reps, --rounds and the minibatch must be at least 1".into(),
         ));
     }
     let spec = pofd_core::env::spec(env)?;
@@ -186,116 +189,127 @@ pub fn ddpg_steps(
     let gamma = 0.99;
     let mut replay = Replay::new(Transitions::new(o, a), 20_000, 0.4, 1e-3, 1.0)?;
     replay.extend(&memory);
-    let time_us = |f: &mut dyn FnMut()| -> f64 {
-        (0..reps).for_each(|_| f());
-        let times = (0..reps)
-            .map(|_| {
-                let t = Instant::now();
-                f();
-                t.elapsed().as_secs_f64() * 1e6
-            })
-            .collect();
-        median(times)
-    };
     let device = Backend::Flex.device();
-    let mut ddpg = Ddpgfd::new(o, (a, low, high), hidden, gamma, config.clone(), &device);
-    let mut rows = vec![(
-        "hand-written".to_string(),
-        time_us(&mut || {
-            ddpg.train_step(&mut replay, 0.6, &mut rng.clone())
-                .expect("a finite step");
-        }),
-    )];
+    let ddpg = Ddpgfd::new(o, (a, low, high), hidden, gamma, config.clone(), &device);
     let actor_sizes: Vec<usize> = [o].iter().chain(hidden).chain(&[a]).copied().collect();
     let critic_sizes: Vec<usize> = [o + a].iter().chain(hidden).chain(&[1]).copied().collect();
+    let mut paths: Vec<(String, Box<dyn FnMut()>)> = Vec::new();
     for backend in [Backend::Flex, Backend::Ndarray] {
         let ad = backend.autodiff_device();
+        let (mut replay, mut rng) = (replay.clone(), rng.clone());
         let mut actor = Some(Mlp::from_flat(&ddpg.actor, &actor_sizes, &ad));
         let mut critic = Some(Mlp::from_flat(&ddpg.critics[0], &critic_sizes, &ad));
         let mut actor_target = Mlp::from_flat(&ddpg.actor, &actor_sizes, &ad).no_grad();
         let mut critic_target = Mlp::from_flat(&ddpg.critics[0], &critic_sizes, &ad).no_grad();
         let mut actor_adam = AdamConfig::new().init();
         let mut critic_adam = AdamConfig::new().init();
-        let tensor = |v: Vec<f32>, cols: usize| {
-            let rows = v.len() / cols;
-            Tensor::<2>::from_data(TensorData::new(v, [rows, cols]), &ad)
-        };
-        let flags = |v: &[bool]| v.iter().map(|&t| f32::from(u8::from(!t))).collect();
+        let config = config.clone();
         let (centre, half) = (0.5 * (low + high), 0.5 * (high - low));
-        let l2 = |mlp: &Mlp| {
-            let mut sum = tensor(vec![0.0], 1).sum();
-            for layer in &mlp.layers {
-                sum = sum
-                    + layer.weight.val().powf_scalar(2.0).sum()
-                    + layer
-                        .bias
-                        .as_ref()
-                        .expect("a bias")
-                        .val()
-                        .powf_scalar(2.0)
-                        .sum();
-            }
-            sum.mul_scalar(config.l2)
-        };
-        let us = time_us(&mut || {
-            let draw = replay.sample(minibatch, 0.6, &mut rng);
-            let t = &draw.transitions;
-            let obs = tensor(t.obs.clone(), o);
-            let normalised = t
-                .actions
-                .iter()
-                .map(|&x| ((f64::from(x) - centre) / half) as f32);
-            let actions = tensor(normalised.collect(), a);
-            let bootstrap = |next: &[f32]| {
-                let next = tensor(next.to_vec(), o);
-                let pi = actor_target.forward(next.clone()).tanh();
-                critic_target.forward(Tensor::cat(vec![next, pi], 1))
-            };
-            let y1 = tensor(t.rewards.clone(), 1)
-                + bootstrap(&t.next_obs).mul_scalar(gamma) * tensor(flags(&t.terminal), 1);
-            let discount = t.n_steps.iter().map(|&m| gamma.powi(m as i32) as f32);
-            let yn = tensor(t.n_returns.clone(), 1)
-                + bootstrap(&t.n_obs)
-                    * tensor(discount.collect(), 1)
-                    * tensor(flags(&t.n_terminal), 1);
-            let (y1, yn) = (y1.detach(), yn.detach());
-            let c = critic.take().expect("critic");
-            let q = c.forward(Tensor::cat(vec![obs.clone(), actions], 1));
-            let td = y1 - q.clone();
-            let per_row = (td.clone().powf_scalar(2.0)
-                + (yn - q).powf_scalar(2.0).mul_scalar(config.lambda_n))
-            .mul_scalar(0.5);
-            let loss = (per_row * tensor(draw.weights.clone(), 1)).mean() + l2(&c);
-            let grads = GradientsParams::from_grads(loss.backward(), &c);
-            let c = critic_adam.step(config.critic_lr, c, grads);
-            let actor_now = actor.take().expect("actor");
-            let pi = actor_now.forward(obs.clone()).tanh();
-            let loss = c.forward(Tensor::cat(vec![obs, pi], 1)).mean().neg() + l2(&actor_now);
-            let grads = GradientsParams::from_grads(loss.backward(), &actor_now);
-            let actor_now = actor_adam.step(config.actor_lr, actor_now, grads);
-            actor_target = soft_update(&actor_target, &actor_now, config.tau);
-            critic_target = soft_update(&critic_target, &c, config.tau);
-            let td: Vec<f32> = td.into_data().try_to_vec().expect("f32");
-            replay.update_priorities(&draw.rows, &td);
-            (actor, critic) = (Some(actor_now), Some(c));
-        });
-        rows.push((format!("burn {backend}"), us));
+        paths.push((
+            format!("burn {backend}"),
+            Box::new(move || {
+                let tensor = |v: Vec<f32>, cols: usize| {
+                    let rows = v.len() / cols;
+                    Tensor::<2>::from_data(TensorData::new(v, [rows, cols]), &ad)
+                };
+                let flags = |v: &[bool]| v.iter().map(|&t| f32::from(u8::from(!t))).collect();
+                let l2 = |mlp: &Mlp| {
+                    let mut sum = tensor(vec![0.0], 1).sum();
+                    for layer in &mlp.layers {
+                        let bias = layer.bias.as_ref().expect("a bias").val();
+                        sum = sum
+                            + layer.weight.val().powf_scalar(2.0).sum()
+                            + bias.powf_scalar(2.0).sum();
+                    }
+                    sum.mul_scalar(config.l2)
+                };
+                let draw = replay.sample(minibatch, 0.6, &mut rng);
+                let t = &draw.transitions;
+                let obs = tensor(t.obs.clone(), o);
+                let normalised = t
+                    .actions
+                    .iter()
+                    .map(|&x| ((f64::from(x) - centre) / half) as f32);
+                let actions = tensor(normalised.collect(), a);
+                let bootstrap = |next: &[f32]| {
+                    let next = tensor(next.to_vec(), o);
+                    let pi = actor_target.forward(next.clone()).tanh();
+                    critic_target.forward(Tensor::cat(vec![next, pi], 1))
+                };
+                let y1 = tensor(t.rewards.clone(), 1)
+                    + bootstrap(&t.next_obs).mul_scalar(gamma) * tensor(flags(&t.terminal), 1);
+                let discount = t.n_steps.iter().map(|&m| gamma.powi(m as i32) as f32);
+                let yn = tensor(t.n_returns.clone(), 1)
+                    + bootstrap(&t.n_obs)
+                        * tensor(discount.collect(), 1)
+                        * tensor(flags(&t.n_terminal), 1);
+                let (y1, yn) = (y1.detach(), yn.detach());
+                let c = critic.take().expect("critic");
+                let q = c.forward(Tensor::cat(vec![obs.clone(), actions], 1));
+                let td = y1 - q.clone();
+                let per_row = (td.clone().powf_scalar(2.0)
+                    + (yn - q).powf_scalar(2.0).mul_scalar(config.lambda_n))
+                .mul_scalar(0.5);
+                let loss = (per_row * tensor(draw.weights.clone(), 1)).mean() + l2(&c);
+                let grads = GradientsParams::from_grads(loss.backward(), &c);
+                let c = critic_adam.step(config.critic_lr, c, grads);
+                let pi_net = actor.take().expect("actor");
+                let pi = pi_net.forward(obs.clone()).tanh();
+                let loss = c.forward(Tensor::cat(vec![obs, pi], 1)).mean().neg() + l2(&pi_net);
+                let grads = GradientsParams::from_grads(loss.backward(), &pi_net);
+                let pi_net = actor_adam.step(config.actor_lr, pi_net, grads);
+                actor_target = soft_update(&actor_target, &pi_net, config.tau);
+                critic_target = soft_update(&critic_target, &c, config.tau);
+                let td: Vec<f32> = td.into_data().try_to_vec().expect("f32");
+                replay.update_priorities(&draw.rows, &td);
+                (actor, critic) = (Some(pi_net), Some(c));
+            }),
+        ));
     }
-    Ok(rows)
+    let mut ddpg = ddpg;
+    paths.insert(
+        0,
+        (
+            "hand-written".into(),
+            Box::new(move || {
+                ddpg.train_step(&mut replay, 0.6, &mut rng)
+                    .expect("a finite step");
+            }),
+        ),
+    );
+    for (_, step) in &mut paths {
+        (0..reps).for_each(|_| step());
+    }
+    let mut times = vec![Vec::new(); paths.len()];
+    for _ in 0..rounds {
+        for ((_, step), round) in paths.iter_mut().zip(&mut times) {
+            let each = (0..reps)
+                .map(|_| {
+                    let t = Instant::now();
+                    step();
+                    t.elapsed().as_secs_f64() * 1e6
+                })
+                .collect();
+            round.push(median(each));
+        }
+    }
+    Ok(paths.into_iter().map(|(name, _)| name).zip(times).collect())
 }
 
 /// target <- (1 - tau) target + tau online, layer by layer, outside the autodiff graph.
 fn soft_update(target: &Mlp, online: &Mlp, tau: f64) -> Mlp {
-    let mix = |t: Tensor<2>, o: Tensor<2>| (t.mul_scalar(1.0 - tau) + o.mul_scalar(tau)).detach();
+    fn mix<const D: usize>(t: Tensor<D>, o: Tensor<D>, tau: f64) -> Param<Tensor<D>> {
+        Param::from_tensor((t.mul_scalar(1.0 - tau) + o.mul_scalar(tau)).detach())
+    }
     let layers = target
         .layers
         .iter()
         .zip(&online.layers)
         .map(|(t, o)| {
-            let bias = |l: &Linear| l.bias.as_ref().expect("a bias").val().unsqueeze::<2>();
+            let bias = |l: &Linear| l.bias.as_ref().expect("a bias").val();
             Linear {
-                weight: Param::from_tensor(mix(t.weight.val(), o.weight.val())),
-                bias: Some(Param::from_tensor(mix(bias(t), bias(o)).squeeze::<1>())),
+                weight: mix(t.weight.val(), o.weight.val(), tau),
+                bias: Some(mix(bias(t), bias(o), tau)),
             }
         })
         .collect();

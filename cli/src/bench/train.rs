@@ -64,6 +64,9 @@ pub struct BackendBenchArgs {
     /// Repetitions per measurement (median reported).
     #[arg(long, default_value_t = 200)]
     reps: usize,
+    /// Rounds of the DDPGfD step's paths, interleaved (continuous-action envs).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
 }
 
 pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
@@ -227,22 +230,30 @@ pub fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     // minibatch), at the width of the presets' networks and at SB3's 256x256.
     let reps = (args.reps / 4).max(1);
     println!(
-        "\n{} DDPGfD gradient step (critic + actor + targets, minibatch 256), 1 thread, \
-         median of {reps} steps after {reps} warm-up steps",
-        args.env
+        "\n{} DDPGfD gradient step (critic + actor + targets, minibatch 256), 1 thread; \
+         {} rounds of {reps} steps per path, interleaved; medians of the rounds' medians \
+         (lowest-highest)",
+        args.env, args.rounds
     );
     println!(
-        "{:<12} {:>12} {:>12} {:>12}",
-        "path", "64x64", "256x256", "vs hand"
+        "{:<12} {:>26} {:>26}",
+        "path", "64x64 us (x hand)", "256x256 us (x hand)"
     );
-    let narrow = pofd_learner::bench::ddpg_steps(&args.env, &[64, 64], 256, reps)?;
-    let wide = pofd_learner::bench::ddpg_steps(&args.env, &[256, 256], 256, reps)?;
-    for ((name, n), (_, w)) in narrow.iter().zip(&wide) {
-        println!(
-            "{name:<12} {n:>10.1}us {w:>10.1}us {:>5.2}x {:>5.2}x",
-            n / narrow[0].1,
-            w / wide[0].1
-        );
+    let narrow = pofd_learner::bench::ddpg_steps(&args.env, &[64, 64], 256, reps, args.rounds)?;
+    let wide = pofd_learner::bench::ddpg_steps(&args.env, &[256, 256], 256, reps, args.rounds)?;
+    let cell = |rows: &[(String, Vec<f64>)], i: usize| {
+        let (us, lo, hi) = median_range(&rows[i].1);
+        let ratios: Vec<f64> = rows[i]
+            .1
+            .iter()
+            .zip(&rows[0].1)
+            .map(|(t, h)| t / h)
+            .collect();
+        let (x, _, _) = median_range(&ratios);
+        format!("{us:.0} ({lo:.0}-{hi:.0}) x{x:.2}")
+    };
+    for (i, (name, _)) in narrow.iter().enumerate() {
+        println!("{name:<12} {:>26} {:>26}", cell(&narrow, i), cell(&wide, i));
     }
     Ok(())
 }
