@@ -26,6 +26,10 @@ pub struct ActorOptions {
     /// Chunks the learner trains on per policy version (its batch over this actor's chunk,
     /// rounded up).
     pub chunks_per_update: u64,
+    /// The transport never loses a chunk (in process): a learner that waits is updating, not
+    /// missing a chunk, so no chunk beyond the schedule is ever granted and a slow update
+    /// cannot change what is stepped.
+    pub lossless: bool,
 }
 
 /// Which chunks an actor may simulate. The learner trains on `k` chunks per policy version;
@@ -34,8 +38,9 @@ pub struct ActorOptions {
 /// the actors together keep at most `max_lag * k` chunks waiting: none grows old enough to
 /// be dropped, and the actors still step while the learner updates. Counting starts again
 /// at a version that is not newer than the last (the learner restarted from a
-/// checkpoint). A learner that waits longer than three of its recent update intervals (a
-/// chunk was lost) gets one more chunk, so a lost chunk never stalls the run.
+/// checkpoint). Over a transport that can lose a chunk, a learner that waits longer than
+/// three of its recent update intervals (a chunk was lost) gets one more chunk, so a lost
+/// chunk never stalls the run.
 pub struct Pacing {
     index: u64,
     actors: u64,
@@ -47,6 +52,7 @@ pub struct Pacing {
     sent: u64,
     /// Chunks granted beyond the schedule because the learner waited.
     extra: u64,
+    lossless: bool,
     since_newest: Instant,
     interval: Duration,
 }
@@ -63,6 +69,7 @@ impl Pacing {
             newest: 0,
             sent: 0,
             extra: 0,
+            lossless: opts.lossless,
             since_newest: Instant::now(),
             interval: Duration::ZERO,
         }
@@ -104,6 +111,9 @@ impl Pacing {
         }
         if self.sent < self.owed() + self.extra {
             return true;
+        }
+        if self.lossless {
+            return false;
         }
         let patience = (3 * self.interval).max(Duration::from_secs(1));
         if self.since_newest.elapsed() > patience * (self.extra as u32 + 1) {
@@ -193,15 +203,21 @@ mod tests {
     use super::*;
 
     fn options(index: u64, actors: u64, k: u64, max_lag: u64) -> ActorOptions {
+        options_over(index, actors, k, max_lag, false)
+    }
+
+    fn options_over(index: u64, actors: u64, k: u64, max_lag: u64, lossless: bool) -> ActorOptions {
         ActorOptions {
             header: ChunkHeader {
                 run_id: "r".into(),
                 env_id: "CartPole-v1".into(),
+                sparse: None,
             },
             rollout_steps: 8,
             max_lag,
             share: (index, actors),
             chunks_per_update: k,
+            lossless,
         }
     }
 
@@ -285,5 +301,22 @@ mod tests {
         assert!(p.may_send(), "a lost chunk must not stall the run");
         p.sent();
         assert!(!p.may_send(), "one more, not a flood");
+    }
+
+    /// In process no chunk is lost: a slow update (DDPGfD's first, 256 gradient steps) must
+    /// not make the actor step a chunk the learner then drops, which made a seeded run
+    /// depend on how long its updates took.
+    #[test]
+    fn a_lossless_transport_never_gets_a_chunk_beyond_the_schedule() {
+        let mut p = Pacing::new(&options_over(0, 1, 1, 0, true));
+        p.on_weights(0);
+        p.sent();
+        std::thread::sleep(Duration::from_millis(1100));
+        assert!(
+            !p.may_send(),
+            "the learner is updating, not missing a chunk"
+        );
+        p.on_weights(1);
+        assert!(p.may_send());
     }
 }

@@ -1,13 +1,16 @@
-//! Replays gymnasium 0.29.1 + MuJoCo 2.2.2 reference trajectories and demands agreement
-//! within 1e-12 (the printed table shows the largest difference per env; the physics itself
-//! replays exactly).
+//! Replays gymnasium 0.29.1 + MuJoCo 2.2.2 reference trajectories and demands that every
+//! value agree bit for bit: the files write each float64 so that it round-trips exactly
+//! (Python's repr, read back with serde_json's `float_roundtrip`), and our envs make the same
+//! MuJoCo calls and the same floating-point operations in the same order as gymnasium's, so
+//! no field needs an ulp of slack. The printed table shows the largest difference per env.
 //!
 //! Reads every `*.json.gz` (or `*.json`) in `$POFD_CONFORMANCE_DIR` (default
 //! `actor/tests/conformance`, recorded by `tools/record_conformance.py`; a relative path is
 //! taken from the repository root). For each case:
 //! reset to the recorded state (`qpos_set`/`qvel_set`, or the classic state), apply the
 //! recorded actions, and compare obs, reward, terminated, truncated, info terms, qpos, qvel,
-//! qacc_warmstart and time after every step. Prints the largest difference per env.
+//! qacc_warmstart and time after every step; the reset's obs, state and info too. Every env
+//! the registry knows must have a reference file.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -16,8 +19,6 @@ use pofd_actor::envs;
 use pofd_actor::mujoco::ObjKind;
 use pofd_core::{Env, SimState};
 use serde_json::Value;
-
-const TOLERANCE: f64 = 1e-12;
 
 fn conformance_dir() -> PathBuf {
     // The runner's CARGO_MANIFEST_DIR, not the compile-time one: CI reuses one target
@@ -99,8 +100,13 @@ impl Diffs {
         }
         self.compared += ours.len();
         for (i, (a, b)) in ours.iter().zip(theirs).enumerate() {
-            let d = if a == b || (a.is_nan() && b.is_nan()) {
+            // Bit for bit: -0.0 is not 0.0, and any NaN matches only a NaN.
+            let same = a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan());
+            let d = if same {
                 0.0
+            } else if a == b {
+                // 0.0 against -0.0: report the smallest positive difference.
+                f64::from_bits(1)
             } else {
                 (a - b).abs()
             };
@@ -111,7 +117,7 @@ impl Diffs {
             if d > entry.0 || d.is_nan() {
                 *entry = (d, format!("{at}[{i}]"));
             }
-            if d.is_nan() || d > TOLERANCE {
+            if !same {
                 self.failures.push(format!(
                     "{at}: {what}[{i}] = {a:e}, reference {b:e} (diff {d:e})"
                 ));
@@ -176,6 +182,15 @@ fn replay_file(path: &Path) -> (String, usize, Diffs) {
         env.reset_to(&state, &mut obs).unwrap();
         let at = format!("{id} seed {seed} reset");
         diffs.compare("obs", &at, &obs, &nums(&reset["obs"]));
+        // Our reset returns no info terms (the trait has none to return), which is right only
+        // while gymnasium's reset info is empty too.
+        let reset_info = reset["info"].as_object().expect("reset info is an object");
+        if !reset_info.is_empty() {
+            let keys: Vec<&String> = reset_info.keys().collect();
+            diffs.failures.push(format!(
+                "{at}: reference reset info {keys:?}, ours has none"
+            ));
+        }
         compare_state(&mut diffs, &at, env.as_ref(), reset);
         for record in case["steps"].as_array().unwrap() {
             let at = format!("{id} seed {seed} step {}", record["t"]);
@@ -244,8 +259,27 @@ fn replays_every_reference_trajectory_bit_for_bit() {
     }
     assert!(
         failures.is_empty(),
-        "differences above {TOLERANCE:e}:\n{}",
+        "values that differ from the reference:\n{}",
         failures.join("\n")
+    );
+}
+
+#[test]
+fn every_registered_env_has_a_reference_file() {
+    let recorded: Vec<String> = reference_files()
+        .iter()
+        .map(|p| load(p)["env_id"].as_str().unwrap().to_string())
+        .collect();
+    let missing: Vec<&str> = pofd_core::env::ENV_SPECS
+        .iter()
+        .map(|s| s.id)
+        .filter(|id| !recorded.iter().any(|r| r == id))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "registered envs without a reference trajectory in {}: {missing:?} \
+         (record them with tools/record_conformance.py)",
+        conformance_dir().display()
     );
 }
 

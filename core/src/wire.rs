@@ -1,6 +1,6 @@
 //! The chunk's wire format: the bytes that cross shared memory (and later gRPC) from an actor
-//! to the learner. A fixed header (magic, format, run id, env id, actor, sequence, policy
-//! version, sizes) then the columns, little-endian. Decoding never trusts the sender: every
+//! to the learner. A fixed header (magic, format, run id, env id, the sparse reward that paid
+//! it, actor, sequence, policy version, sizes) then the columns, little-endian. Decoding never trusts the sender: every
 //! length is bounds-checked against the header and the buffer, the header's sizes against
 //! [`MAX_CHUNK_BYTES`], and the result goes through [`Chunk::validate`].
 
@@ -9,7 +9,7 @@ use crate::chunk::{Chunk, EpisodeStats};
 use crate::normalizer::RunningMoments;
 
 const MAGIC: &[u8; 8] = b"POFDCHNK";
-const FORMAT: u16 = 2;
+const FORMAT: u16 = 3;
 /// Most entries of the sparse reward's state per step.
 pub const MAX_REWARD_STATE_DIM: usize = 1;
 /// Largest chunk accepted (64 MiB).
@@ -17,11 +17,15 @@ pub const MAX_CHUNK_BYTES: usize = 64 << 20;
 /// Longest run id.
 pub const MAX_RUN_ID: usize = 64;
 
-/// Who sent a chunk, for whom: the learner refuses chunks of another run or env.
+/// Who sent a chunk, for whom, paid by what: the learner refuses chunks of another run or
+/// env, and chunks whose sparse column another reward paid.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChunkHeader {
     pub run_id: String,
     pub env_id: String,
+    /// The sparse reward of the chunk's sparse column, as `SparseSpec` prints it; None for a
+    /// chunk without one (a dense run's).
+    pub sparse: Option<String>,
 }
 
 /// Encoded size of a chunk, to size shared-memory segments.
@@ -85,6 +89,7 @@ pub fn encode(header: &ChunkHeader, c: &Chunk) -> Vec<u8> {
     w.0.extend_from_slice(&FORMAT.to_le_bytes());
     w.str(&header.run_id);
     w.str(&header.env_id);
+    w.str(header.sparse.as_deref().unwrap_or(""));
     w.u32(c.actor_id as usize);
     w.u64(c.sequence);
     w.u64(c.policy_version);
@@ -211,6 +216,7 @@ pub fn decode(bytes: &[u8]) -> Result<(ChunkHeader, Chunk), Error> {
     let header = ChunkHeader {
         run_id: r.str("run id")?,
         env_id: r.str("env id")?,
+        sparse: Some(r.str("sparse reward")?).filter(|s| !s.is_empty()),
     };
     let actor_id = r.u32("actor id")? as u32;
     let sequence = r.u64("sequence")?;
@@ -241,6 +247,14 @@ pub fn decode(bytes: &[u8]) -> Result<(ChunkHeader, Chunk), Error> {
         1 => true,
         x => return Err(bad(format!("sparse flag is {x}, not 0 or 1"))),
     };
+    if sparse != header.sparse.is_some() {
+        return Err(bad(match &header.sparse {
+            Some(spec) => {
+                format!("the header names the sparse reward {spec} but no column follows")
+            }
+            None => "a sparse column that names no sparse reward".into(),
+        }));
+    }
     let reward_state_dim = usize::from(r.u8("reward state size")?);
     if reward_state_dim > MAX_REWARD_STATE_DIM {
         return Err(bad(format!(
@@ -375,6 +389,7 @@ mod tests {
         ChunkHeader {
             run_id: "run-1".into(),
             env_id: "CartPole-v1".into(),
+            sparse: Some("survival:200".into()),
         }
     }
 
@@ -415,9 +430,9 @@ mod tests {
         let err = decode(&encode(&header(), &nan)).unwrap_err().to_string();
         assert!(err.contains("values"), "{err}");
         let mut huge = bytes.clone();
-        // steps field: after magic 8 + format 2 + run id 4+5 + env id 4+11 + actor 4 + seq 8 +
-        // version 8.
-        let at = 8 + 2 + 9 + 15 + 4 + 8 + 8;
+        // steps field: after magic 8 + format 2 + run id 4+5 + env id 4+11 + sparse 4+12 +
+        // actor 4 + seq 8 + version 8.
+        let at = 8 + 2 + 9 + 15 + 16 + 4 + 8 + 8;
         huge[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
         assert!(
             decode(&huge)
@@ -425,5 +440,23 @@ mod tests {
                 .to_string()
                 .contains("not a chunk")
         );
+    }
+
+    #[test]
+    fn a_sparse_column_and_the_reward_that_paid_it_come_together() {
+        let unnamed = ChunkHeader {
+            sparse: None,
+            ..header()
+        };
+        let err = decode(&encode(&unnamed, &sample_chunk())).unwrap_err();
+        assert!(err.to_string().contains("names no sparse reward"), "{err}");
+        let dense = Chunk {
+            sparse_rewards: None,
+            ..sample_chunk()
+        };
+        let err = decode(&encode(&header(), &dense)).unwrap_err();
+        assert!(err.to_string().contains("survival:200"), "{err}");
+        let (h, back) = decode(&encode(&unnamed, &dense)).unwrap();
+        assert_eq!((h.sparse, back), (None, dense));
     }
 }

@@ -103,4 +103,62 @@ mod tests {
         );
         assert_eq!(actions, [1.0, 0.5, 0.0, 0.0]);
     }
+
+    /// Algorithm 1's order, pinned: step 4 reads D after step 3's update of this iteration,
+    /// not the D the rollout was collected under.
+    #[test]
+    fn the_rollout_is_judged_by_d_after_this_iterations_update() {
+        use burn::tensor::Device;
+        use pofd_core::policy::ActionKind;
+        use rand::SeedableRng;
+
+        use crate::model::DiscriminatorConfig;
+
+        let kind = ActionKind::Gaussian {
+            dim: 1,
+            low: -1.0,
+            high: 1.0,
+        };
+        let (obs_p, obs_e): (Vec<f32>, Vec<f32>) = (0..200)
+            .map(|i| (1.0 + 0.001 * i as f32, -1.0 - 0.001 * i as f32))
+            .unzip();
+        let actions = vec![0.0_f32; 100];
+        let (policy, expert) = (
+            Pairs {
+                obs: &obs_p,
+                actions: &actions,
+            },
+            Pairs {
+                obs: &obs_e,
+                actions: &actions,
+            },
+        );
+        for absorbing in [false, true] {
+            let config = DiscriminatorConfig {
+                steps: 20,
+                absorbing,
+                ..DiscriminatorConfig::default()
+            };
+            let width = 2 + usize::from(absorbing);
+            let fresh = || {
+                DiscriminatorTrainer::new(width, kind, config.clone(), Device::flex().autodiff())
+            };
+            let mut d = fresh();
+            let (model, optimizer) = d.to_bytes().unwrap();
+            let mut before = fresh();
+            before.restore(&model, &optimizer).unwrap();
+            let judgement = d.judge(policy, 1, expert, 1, &mut rand_pcg::Pcg64::seed_from_u64(0));
+            let rows = with_absorbing(policy, 2, 1, 0);
+            let judged_by = |t: &DiscriminatorTrainer| match absorbing {
+                true => t.logits(pairs(&rows)),
+                false => t.logits(policy),
+            };
+            assert_eq!(judgement.logits, judged_by(&d), "absorbing {absorbing}");
+            assert_ne!(
+                judgement.logits,
+                judged_by(&before),
+                "absorbing {absorbing}"
+            );
+        }
+    }
 }

@@ -43,11 +43,11 @@ pub fn train(
     let (chunk_tx, mut chunk_rx) = inproc::chunk_channel(16);
     let (mut weights_tx, hub) = inproc::weights_channel();
     let stop = Arc::new(AtomicBool::new(false));
+    let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, sparse.as_ref(), 0);
     let actor = {
         let (config, stop, weights_rx) = (config.clone(), stop.clone(), hub.subscribe());
         std::thread::spawn(move || act(&config, sparse, chunk_tx, weights_rx, &stop))
     };
-    let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, 0);
     let finished = run.train(
         &mut gatherer,
         &mut chunk_rx,
@@ -80,11 +80,13 @@ fn act(
         header: ChunkHeader {
             run_id: IN_PROCESS_RUN.into(),
             env_id: spec.id.into(),
+            sparse: sparse.as_ref().map(SparseSpec::to_string),
         },
         rollout_steps: config.rollout.steps,
         max_lag: 0,
         share: (0, 1),
         chunks_per_update: 1,
+        lossless: true,
     };
     runner::run(
         &mut rollout,

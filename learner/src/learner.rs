@@ -288,12 +288,13 @@ impl Learner {
         }
     }
 
-    /// The environment reward column the run trains on: sparse when configured, else dense.
+    /// The environment reward column the run trains on: the sparse one in a sparse run
+    /// (`gather` refused chunks without one), else the dense one.
     fn env_rewards<'c>(&self, chunk: &'c Chunk) -> &'c [f32] {
-        match (&self.params.config.sparse, &chunk.sparse_rewards) {
-            (Some(_), Some(sparse)) => sparse,
-            _ => &chunk.dense_rewards,
-        }
+        chunk
+            .sparse_rewards
+            .as_deref()
+            .unwrap_or(&chunk.dense_rewards)
     }
 
     /// One iteration of Algorithm 1 on the chunks, then a new policy version.
@@ -388,6 +389,17 @@ impl Learner {
                     batch.obs_dim,
                     batch.action_dim,
                     batch.reward_state_dim
+                ))
+                .into());
+            }
+            // What the actors were paid must be what this run trains on (the gatherer refuses
+            // such chunks first; this guards every other caller).
+            let sparse_run = self.params.config.sparse.is_some();
+            if chunk.sparse_rewards.is_some() != sparse_run {
+                return Err(pofd_core::Error::Chunk(format!(
+                    "a chunk {} a sparse column in a run on the {} reward",
+                    if sparse_run { "without" } else { "with" },
+                    if sparse_run { "sparse" } else { "dense" },
                 ))
                 .into());
             }

@@ -203,7 +203,6 @@ pub fn update(
 
 #[cfg(test)]
 pub(crate) mod tests {
-    use burn::module::Param;
     use burn::tensor::Device;
     use pofd_core::policy::PolicyConfig;
     use rand::{Rng, SeedableRng};
@@ -271,7 +270,11 @@ pub(crate) mod tests {
         b
     }
 
-    /// Also with a critic that reads the reward state past the observation.
+    /// Also with a critic that reads the reward state past the observation. Each parameter
+    /// block (a layer's weight, its bias, the log-std) is compared relative to its own
+    /// largest gradient, on a policy whose output layer is scaled up as a trained one is:
+    /// the init's gain of 0.01 would shrink the hidden layers' gradients a hundredfold, and
+    /// a tolerance relative to the whole gradient would then let a 1% error there pass.
     #[test]
     fn the_hand_written_gradient_is_burns() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
@@ -279,7 +282,14 @@ pub(crate) mod tests {
         let lambda2 = 0.05;
         let cases = kinds().into_iter().flat_map(|kind| [(kind, 0), (kind, 1)]);
         for (kind, k) in cases {
-            let agent = agent(kind, 4, k);
+            let mut agent = agent(kind, 4, k);
+            let sizes = agent.layout.policy.0.clone();
+            let layers: Vec<&[usize]> = sizes.windows(2).collect();
+            let (hidden_layers, last) = layers.split_at(layers.len() - 1);
+            let start: usize = hidden_layers.iter().map(|w| w[0] * w[1] + w[1]).sum();
+            agent.params[start..start + last[0][0] * last[0][1]]
+                .iter_mut()
+                .for_each(|w| *w *= 50.0);
             let b = batch(&agent, 32, &mut rng);
             let idx: Vec<usize> = (0..32).collect();
             let mut ws = Workspace::default();
@@ -299,35 +309,45 @@ pub(crate) mod tests {
             let expected_loss = scalar(loss.clone());
             let total = pl + cfg.vf_coef * vl - lambda2 * ent;
             assert!(
-                (total - expected_loss).abs() < 1e-4,
+                (total - expected_loss).abs() < 1e-4 * expected_loss.abs().max(1.0),
                 "{kind:?}: loss {total} vs {expected_loss}"
             );
             let grads = loss.backward();
-            let g2 = |p: &Param<Tensor<2>>| -> Vec<f32> {
-                p.grad(&grads).unwrap().into_data().try_to_vec().unwrap()
-            };
-            let g1 = |p: &Param<Tensor<1>>| -> Vec<f32> {
-                p.grad(&grads).unwrap().into_data().try_to_vec().unwrap()
-            };
-            let mut expected = Vec::new();
-            let push = |mlp: &pofd_core::policy::mlp::Mlp, expected: &mut Vec<f32>| {
-                for layer in &mlp.layers {
-                    expected.extend(g2(&layer.weight));
-                    expected.extend(g1(layer.bias.as_ref().unwrap()));
+            // burn's gradient of each block, named, in the agent's parameter order.
+            let mut blocks: Vec<(String, Vec<f32>)> = Vec::new();
+            let mut push = |name: String, p: Vec<f32>| blocks.push((name, p));
+            for (net_name, mlp) in [("policy", &net.policy), ("value", &net.value)] {
+                for (l, layer) in mlp.layers.iter().enumerate() {
+                    let w = layer.weight.grad(&grads).unwrap().into_data();
+                    push(
+                        format!("{net_name} layer {l} weight"),
+                        w.try_to_vec().unwrap(),
+                    );
+                    let b = layer.bias.as_ref().unwrap().grad(&grads).unwrap();
+                    push(
+                        format!("{net_name} layer {l} bias"),
+                        b.into_data().try_to_vec().unwrap(),
+                    );
                 }
-            };
-            push(&net.policy, &mut expected);
-            if let Some(ls) = &net.log_std {
-                expected.extend(g1(ls));
+                if let (Some(ls), "policy") = (&net.log_std, net_name) {
+                    let g = ls.grad(&grads).unwrap().into_data();
+                    push("log_std".to_string(), g.try_to_vec().unwrap());
+                }
             }
-            push(&net.value, &mut expected);
-            assert_eq!(expected.len(), ws.grads.len());
-            let scale = expected.iter().fold(0f32, |m, g| m.max(g.abs()));
-            for (i, (a, e)) in ws.grads.iter().zip(&expected).enumerate() {
-                assert!(
-                    (a - e).abs() < 1e-4 * scale,
-                    "{kind:?}: gradient {i}: {a} vs {e}"
-                );
+            let total_len: usize = blocks.iter().map(|(_, g)| g.len()).sum();
+            assert_eq!(total_len, ws.grads.len());
+            let mut ours = ws.grads.as_slice();
+            for (name, expected) in &blocks {
+                let (block, rest) = ours.split_at(expected.len());
+                ours = rest;
+                let scale = expected.iter().fold(0f32, |m, g| m.max(g.abs()));
+                assert!(scale > 0.0, "{kind:?}, {name}: burn's gradient is zero");
+                for (i, (a, e)) in block.iter().zip(expected).enumerate() {
+                    assert!(
+                        (a - e).abs() <= 1e-4 * scale,
+                        "{kind:?}, {name}[{i}]: {a} vs {e} (block's largest {scale})"
+                    );
+                }
             }
         }
     }

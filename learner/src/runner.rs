@@ -8,6 +8,7 @@ use std::time::Duration;
 use pofd_core::chunk::Chunk;
 use pofd_core::link::{ChunkRx, WeightsTx};
 use pofd_core::policy::weights::PolicyWeights;
+use pofd_core::sparse::SparseSpec;
 use pofd_core::wire;
 use serde::{Deserialize, Serialize};
 
@@ -23,6 +24,10 @@ pub struct Intake {
     pub invalid: u64,
     /// Of another run or env.
     pub foreign: u64,
+    /// Paid by another reward than the run's: another sparse reward, or none in a sparse run
+    /// (or one in a dense run). Never trained on: it would leak that reward into the run.
+    #[serde(default)]
+    pub other_reward: u64,
     /// Missing from an actor's sequence (overwritten in a full buffer).
     pub lost: u64,
 }
@@ -39,6 +44,8 @@ impl Intake {
 pub struct Gatherer {
     run_id: String,
     env_id: String,
+    /// The run's sparse reward as chunk headers name it.
+    sparse: Option<String>,
     max_lag: u64,
     next_sequence: HashMap<u32, u64>,
     pending: Vec<Chunk>,
@@ -48,10 +55,11 @@ pub struct Gatherer {
 }
 
 impl Gatherer {
-    pub fn new(run_id: &str, env_id: &str, max_lag: u64) -> Gatherer {
+    pub fn new(run_id: &str, env_id: &str, sparse: Option<&SparseSpec>, max_lag: u64) -> Gatherer {
         Gatherer {
             run_id: run_id.into(),
             env_id: env_id.into(),
+            sparse: sparse.map(SparseSpec::to_string),
             max_lag,
             next_sequence: HashMap::new(),
             pending: Vec::new(),
@@ -78,6 +86,18 @@ impl Gatherer {
             return self.refuse(format!(
                 "chunk of run `{}` / {} refused by run `{}` / {}",
                 header.run_id, header.env_id, self.run_id, self.env_id
+            ));
+        }
+        if header.sparse != self.sparse {
+            self.intake.other_reward += 1;
+            let paid = |s: &Option<String>| match s {
+                Some(spec) => format!("the sparse reward {spec}"),
+                None => "the dense reward alone".into(),
+            };
+            return self.refuse(format!(
+                "chunk paid by {} refused by a run on {}",
+                paid(&header.sparse),
+                paid(&self.sparse)
             ));
         }
         let expected = self.next_sequence.entry(chunk.actor_id).or_insert(0);
@@ -143,8 +163,8 @@ pub fn run(
             continue;
         };
         let mut m = learner.update(&batch_chunks)?;
-        m.dropped_chunks =
-            (gatherer.intake.stale + gatherer.intake.invalid + gatherer.intake.foreign) as usize;
+        let i = &gatherer.intake;
+        m.dropped_chunks = (i.stale + i.invalid + i.foreign + i.other_reward) as usize;
         let published = learner.weights();
         weights.publish(&published.to_bytes())?;
         (hooks.on_iteration)(learner, &m, &published)?;

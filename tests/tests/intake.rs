@@ -1,6 +1,6 @@
 //! What the learner loop does with chunks it cannot trust, over real iceoryx2 shared memory:
-//! wrong headers, wrong sizes, non-finite values, another run or env, too old. Each is
-//! dropped and counted; only the good chunks are trained on.
+//! wrong headers, wrong sizes, non-finite values, another run or env, too old, paid by another
+//! reward. Each is dropped and counted; only the good chunks are trained on.
 
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 use pofd_actor::VecEnv;
 use pofd_actor::rollout::Rollout;
 use pofd_core::chunk::Chunk;
+use pofd_core::sparse::SparseSpec;
 use pofd_core::wire::{self, ChunkHeader};
 use pofd_learner::runner::{Gatherer, Hooks, Intake};
 use pofd_learner::{Learner, TrainConfig};
@@ -18,6 +19,7 @@ fn header(run: &str, env: &str) -> ChunkHeader {
     ChunkHeader {
         run_id: run.into(),
         env_id: env.into(),
+        sparse: None,
     }
 }
 
@@ -77,7 +79,7 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     let weights_len = learner.weights().to_bytes().len();
     let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
     let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
-    let mut gatherer = Gatherer::new(&run, env, 0);
+    let mut gatherer = Gatherer::new(&run, env, None, 0);
 
     let good = collect(&mut rollout, &learner, 0);
     let bytes = wire::encode(&header(&run, env), &good);
@@ -111,4 +113,53 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     assert_eq!(learner.iteration(), 2);
     assert_eq!((intake.stale, intake.accepted), (1, 2));
     assert!((intake.stale_fraction() - 1.0 / 3.0).abs() < 1e-12);
+}
+
+#[test]
+fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
+    let run = format!("intake-sparse-{}", std::process::id());
+    let toml = "sparse = \"survival:200\"\n[ppo]\nrollout_steps = 32\nminibatch = 64\n";
+    let config = TrainConfig {
+        envs: 2,
+        ..TrainConfig::from_toml(toml).unwrap()
+    };
+    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let env = "CartPole-v1";
+    let ours: SparseSpec = "survival:200".parse().unwrap();
+    let other: SparseSpec = "survival:20".parse().unwrap();
+    let w = learner.weights();
+    let collect = |spec: Option<&SparseSpec>| -> Chunk {
+        let mut rollout = Rollout::new(VecEnv::new(env, spec, 2).unwrap(), 0, 0).unwrap();
+        rollout.collect(&w.agent, &w.normalizer, 0, 32).unwrap()
+    };
+    let (good, elsewhere, dense) = (collect(Some(&ours)), collect(Some(&other)), collect(None));
+    let paid = |spec: Option<&SparseSpec>| ChunkHeader {
+        sparse: spec.map(ToString::to_string),
+        ..header(&run, env)
+    };
+
+    // The learner itself refuses a sparse run's chunk without its sparse column.
+    let err = learner.update(std::slice::from_ref(&dense)).unwrap_err();
+    assert!(err.to_string().contains("without a sparse column"), "{err}");
+    assert_eq!(learner.iteration(), 0);
+
+    let mut rx = ShmChunkRx::open(&run).unwrap();
+    let weights_len = learner.weights().to_bytes().len();
+    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
+    let mut gatherer = Gatherer::new(&run, env, Some(&ours), 0);
+    send(&mut tx, &wire::encode(&paid(Some(&other)), &elsewhere));
+    send(&mut tx, &wire::encode(&paid(None), &dense));
+    send(&mut tx, &wire::encode(&paid(Some(&ours)), &good));
+    let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    assert_eq!(learner.iteration(), 1, "the good chunk trained: {intake:?}");
+    assert_eq!(
+        (intake.other_reward, intake.foreign, intake.accepted),
+        (2, 0, 1)
+    );
+    let refusal = gatherer.last_refusal.as_deref().unwrap();
+    assert!(
+        refusal.contains("dense reward alone") && refusal.contains("survival:200"),
+        "{refusal}"
+    );
 }

@@ -148,7 +148,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         assert!(wall > 0.0, "{run_line}");
     }
 
-    // Then each part of the goal, judged on the means: GAIL was not run.
+    // Then each part of the goal: GAIL was not run.
     let goal = table
         .lines()
         .skip_while(|l| !l.starts_with("| env | POfD | PPO-sparse | GAIL |"))
@@ -156,14 +156,15 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
         .unwrap_or_else(|| panic!("no goal line: {table}"));
     let parts: Vec<&str> = goal.trim_matches(['|', ' ']).split(" | ").collect();
     assert_eq!(parts.len(), 5, "{goal}");
+    // POfD by the rule, on its one seed of the five declared, with no expert to stand beside.
     assert!(
-        parts[1].starts_with("met: ") || parts[1].starts_with("short: "),
+        ["met: ", "level: ", "short: "]
+            .iter()
+            .any(|v| parts[1].starts_with(v)),
         "{goal}"
     );
-    assert!(
-        parts[1].ends_with("(no expert run)") || parts[1].starts_with("met: "),
-        "{goal}"
-    );
+    assert!(parts[1].contains("95% CI ["), "{goal}");
+    assert!(parts[1].ends_with("; 1 of 5 seeds"), "{goal}");
     assert!(
         parts[2].starts_with("met: ") || parts[2].starts_with("short: "),
         "{goal}"

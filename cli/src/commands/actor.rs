@@ -112,11 +112,14 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
         header: ChunkHeader {
             run_id: args.run.clone(),
             env_id: spec.id.into(),
+            sparse: sparse.as_ref().map(ToString::to_string),
         },
         rollout_steps: config.rollout.steps,
         max_lag: args.max_lag,
         share: (u64::from(actor_id) % args.actor_count, args.actor_count),
         chunks_per_update: config.envs.div_ceil(envs) as u64,
+        // Shared memory and gRPC lose a chunk when a learner restarts.
+        lossless: false,
     };
     let stats = runner::run(
         &mut rollout,

@@ -140,7 +140,8 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         Box::new(shm::ShmWeightsTx::open(&args.run, weights_len)?),
         Box::new(grpc_weights),
     ]);
-    let mut gatherer = Gatherer::new(&args.run, spec.id, args.max_lag);
+    let sparse = config.sparse_spec()?;
+    let mut gatherer = Gatherer::new(&args.run, spec.id, sparse.as_ref(), args.max_lag);
     let finished = run.train(
         &mut gatherer,
         &mut chunks,
@@ -160,12 +161,13 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         let i = &finished.intake;
         eprintln!(
             "learner: chunks accepted {}, stale {} ({:.1}% of the steps simulated, dropped), \
-             invalid {}, foreign {}, lost {}{}",
+             invalid {}, foreign {}, paid by another reward {}, lost {}{}",
             i.accepted,
             i.stale,
             100.0 * i.stale_fraction(),
             i.invalid,
             i.foreign,
+            i.other_reward,
             i.lost,
             finished
                 .last_refusal

@@ -3,7 +3,8 @@
 
 use std::path::PathBuf;
 
-use pofd_lab::reproduce::{Method, Reproduction, run as reproduce};
+use anyhow::Context;
+use pofd_lab::reproduce::{Method, Reproduction, at_a_glance, run as reproduce};
 use pofd_learner::config::Optimizer;
 
 #[derive(clap::Args)]
@@ -20,8 +21,9 @@ pub struct ReproduceArgs {
         default_value = "expert,ppo-sparse,gail,pofd"
     )]
     methods: Vec<Method>,
-    /// Seeds per method (0..N).
-    #[arg(long, default_value_t = 3)]
+    /// Seeds per method (0..N): the paper's five unless told otherwise; the table says
+    /// where a cell has fewer. Tune on other seeds than these.
+    #[arg(long, default_value_t = pofd_lab::reproduce::DECLARED_SEEDS as u64)]
     seeds: u64,
     /// Env steps per run (default: each preset's).
     #[arg(long)]
@@ -34,14 +36,28 @@ pub struct ReproduceArgs {
     optimizer: Option<Optimizer>,
     /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
     /// existing one is carried on from.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "glance")]
+    out: Option<PathBuf>,
+    /// Train nothing: print docs/RESULTS.md's at-a-glance table rebuilt from its per-run data
+    /// (docs/results/at-a-glance.jsonl), judged by the rule `pofd reproduce` judges by.
+    #[arg(long, value_name = "JSONL", conflicts_with_all = ["env", "methods", "seeds", "budget"])]
+    glance: Option<PathBuf>,
     /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
 }
 
 pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
+    if let Some(data) = &args.glance {
+        let text = std::fs::read_to_string(data)
+            .with_context(|| format!("cannot read {}", data.display()))?;
+        print!("{}", at_a_glance(&text)?);
+        return Ok(());
+    }
+    let out = args
+        .out
+        .clone()
+        .expect("clap requires --out without --glance");
     Ok(reproduce(&Reproduction {
         env: args.env.clone(),
         methods: args.methods.clone(),
@@ -49,7 +65,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         budget: args.budget,
         episodes: args.episodes,
         optimizer: args.optimizer,
-        out: args.out.clone(),
+        out,
         quiet: args.quiet,
     })?)
 }

@@ -13,6 +13,7 @@
 //! once), so several `pofd reproduce` over the same envs share the runs out between them and
 //! each writes the whole table.
 
+mod glance;
 mod runs;
 mod table;
 mod tasks;
@@ -24,7 +25,9 @@ use pofd_learner::config::Optimizer;
 use crate::error::{Result, Within, ensure};
 use crate::plot;
 
+pub use glance::at_a_glance;
 use runs::{demonstration_once_free, once_free, run_dir, run_one};
+pub use table::DECLARED_SEEDS;
 use table::{goal_line, row, run_lines};
 pub use tasks::Method;
 use tasks::select_tasks;
@@ -148,9 +151,11 @@ pub fn run(args: &Reproduction) -> Result<()> {
          | pofd | dqfd | ddpgfd | env steps | wall s |\n\
          |---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
          n/a: the method is not for the env's actions (DQfD: discrete, DDPGfD: continuous).\n\n\
-         Against the goal (the issue's, by the means above): POfD at or above the paper's \
-         POfD, or else at or above our own dense expert; PPO-sparse below POfD; GAIL at or \
-         below the demonstration; DQfD or DDPGfD below POfD.\n\n\
+         Against the goal: POfD's mean over seeds is met at or above the paper's POfD, \
+         level where the paper's number lies inside the 95% percentile-bootstrap interval \
+         of that mean (seeds resampled), short otherwise (our own dense expert beside it, \
+         never in its place; fewer seeds than the {} declared are said); PPO-sparse below \
+         POfD; GAIL at or below the demonstration; DQfD or DDPGfD below POfD.\n\n\
          | env | POfD | PPO-sparse | GAIL | DQfD / DDPGfD |\n\
          |---|---|---|---|---|\n{}\n\n\
          Every run: its final policy's dense return (mean +- std over the evaluation \
@@ -160,6 +165,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         command_line(args),
         args.episodes,
         rows.join("\n"),
+        DECLARED_SEEDS,
         goals.join("\n"),
         runs.join("\n")
     );

@@ -1,7 +1,7 @@
 //! table.md: our means beside the paper's, each env judged against the goal part by part,
 //! and every run on its own line.
 
-use pofd_core::stats::mean_std;
+use pofd_core::stats::{bootstrap_mean_ci, mean_std};
 
 use super::runs::RunResult;
 use super::tasks::{Method, Task};
@@ -23,42 +23,61 @@ pub(super) fn runs_of(results: &[RunResult], method: Method) -> Vec<&RunResult> 
         .collect()
 }
 
-/// One method's mean score over the seeds it has results for.
-pub(super) fn mean_score(task: &Task, results: &[RunResult], method: Method) -> Option<f64> {
-    let scores: Vec<f64> = runs_of(results, method)
+/// One method's scores, one per seed it has results for.
+pub(super) fn scores_of(task: &Task, results: &[RunResult], method: Method) -> Vec<f64> {
+    runs_of(results, method)
         .into_iter()
         .map(|r| score(task, r))
-        .collect();
-    (!scores.is_empty()).then(|| mean_std(&scores).0)
+        .collect()
 }
 
-/// The issue's goal for one env, part by part: POfD at or above the paper's POfD (or, where
-/// the scale differs, our own dense expert), PPO-sparse below POfD, GAIL at or below the
-/// demonstration, the off-policy baseline (DQfD or DDPGfD, whichever fits the env) below
-/// POfD. "-" where a part's methods have no results.
+/// Seeds declared for every method and env before any run is made: the paper's count. A
+/// judgement on fewer says so.
+pub const DECLARED_SEEDS: usize = 5;
+
+/// The rule a result is judged by against the paper's number, written once: **met** when the
+/// mean over seeds is at or above the paper's, **level** when the paper's number lies inside
+/// the 95% bootstrap interval of that mean ([`bootstrap_mean_ci`]), **short** otherwise; with
+/// the distance, the interval, and the seed count where it is under [`DECLARED_SEEDS`].
+pub(super) fn against_paper(scores: &[f64], paper: f64) -> String {
+    let (mean, _) = mean_std(scores);
+    let (lo, hi) = bootstrap_mean_ci(scores, 0.95);
+    let distance = mean - paper;
+    let verdict = if distance >= 0.0 {
+        format!("met: {distance:.2} above the paper's;")
+    } else if lo <= paper && paper <= hi {
+        format!("level: {:.2} below the paper's, inside the", -distance)
+    } else {
+        format!("short: {:.2} below the paper's, outside the", -distance)
+    };
+    let seeds = match scores.len() {
+        n if n < DECLARED_SEEDS => format!("; {n} of {DECLARED_SEEDS} seeds"),
+        _ => String::new(),
+    };
+    format!("{verdict} 95% CI [{lo:.2}, {hi:.2}]{seeds}")
+}
+
+/// The issue's goal for one env, part by part: POfD against the paper's POfD by
+/// [`against_paper`] (our own dense expert beside it, never in its place), PPO-sparse below
+/// POfD, GAIL at or below the demonstration, the off-policy baseline (DQfD or DDPGfD,
+/// whichever fits the env) below POfD. "-" where a part's methods have no results.
 pub(super) fn goal_parts(
     paper_pofd: f64,
     demo_return: f64,
-    mean: impl Fn(Method) -> Option<f64>,
+    scores: impl Fn(Method) -> Vec<f64>,
 ) -> [String; 4] {
+    let mean = |m| {
+        let s = scores(m);
+        (!s.is_empty()).then(|| mean_std(&s).0)
+    };
     let pofd = mean(Method::Pofd);
-    let pofd_part = pofd.map_or("-".into(), |p| {
-        let to_paper = p - paper_pofd;
-        match mean(Method::Expert) {
-            _ if to_paper >= 0.0 => format!("met: {to_paper:.2} above the paper's"),
-            Some(e) if p >= e => format!(
-                "against our expert only: {:.2} above it, {:.2} below the paper's",
-                p - e,
-                -to_paper
-            ),
-            Some(e) => format!(
-                "short: {:.2} below the paper's, {:.2} below our expert",
-                -to_paper,
-                e - p
-            ),
-            None => format!("short: {:.2} below the paper's (no expert run)", -to_paper),
-        }
-    });
+    let pofd_scores = scores(Method::Pofd);
+    let pofd_part = if pofd_scores.is_empty() {
+        "-".into()
+    } else {
+        let expert = mean(Method::Expert).map_or(String::new(), |e| format!("; our expert {e:.2}"));
+        format!("{}{expert}", against_paper(&pofd_scores, paper_pofd))
+    };
     let below_pofd = |baseline: Option<f64>| match (baseline, pofd) {
         (Some(s), Some(p)) if s < p => format!("met: {:.2} below POfD", p - s),
         (Some(s), Some(p)) => format!("short: {:.2} above POfD", s - p),
@@ -79,7 +98,7 @@ pub(super) fn goal_parts(
 /// One env's line of the goal table.
 pub(super) fn goal_line(task: &Task, demo_return: f64, results: &[RunResult]) -> String {
     let paper_pofd = leading_number(task.paper[2]);
-    let parts = goal_parts(paper_pofd, demo_return, |m| mean_score(task, results, m));
+    let parts = goal_parts(paper_pofd, demo_return, |m| scores_of(task, results, m));
     format!("| {} | {} |", task.env, parts.join(" | "))
 }
 
@@ -162,69 +181,84 @@ mod tests {
     use super::*;
     use crate::reproduce::tasks::TASKS;
 
-    fn means(
-        expert: Option<f64>,
-        ppo_sparse: Option<f64>,
-        gail: Option<f64>,
-        pofd: Option<f64>,
-    ) -> impl Fn(Method) -> Option<f64> {
+    fn scores(
+        expert: &[f64],
+        ppo_sparse: &[f64],
+        gail: &[f64],
+        pofd: &[f64],
+    ) -> impl Fn(Method) -> Vec<f64> {
+        let [e, p, g, o] = [expert, ppo_sparse, gail, pofd].map(<[f64]>::to_vec);
         move |m| match m {
-            Method::Expert => expert,
-            Method::PpoSparse => ppo_sparse,
-            Method::Gail => gail,
-            Method::Pofd => pofd,
-            Method::Dqfd | Method::Ddpgfd => None,
+            Method::Expert => e.clone(),
+            Method::PpoSparse => p.clone(),
+            Method::Gail => g.clone(),
+            Method::Pofd => o.clone(),
+            Method::Dqfd | Method::Ddpgfd => Vec::new(),
         }
     }
 
-    /// docs/RESULTS.md's MountainCar row: POfD 0.27 under the paper's but above our expert.
+    /// docs/RESULTS.md's MountainCar row (POfD's seeds -99.90, -97.67, -98.29 against the
+    /// paper's -98.35): level, never "met against our expert".
     #[test]
-    fn pofd_below_the_papers_number_meets_the_goal_only_against_our_expert() {
+    fn pofd_below_the_papers_number_is_level_or_short_and_the_expert_stays_beside() {
         let parts = goal_parts(
             -98.35,
             -160.0,
-            means(Some(-113.01), Some(-165.85), Some(-200.0), Some(-98.62)),
+            scores(&[-113.01], &[-165.85], &[-200.0], &[-99.90, -97.67, -98.29]),
         );
         assert_eq!(
             parts,
             [
-                "against our expert only: 14.39 above it, 0.27 below the paper's",
+                "level: 0.27 below the paper's, inside the 95% CI [-99.90, -97.67]; 3 of 5 \
+                 seeds; our expert -113.01",
                 "met: 67.23 below POfD",
                 "met: 40.00 below the demonstration",
                 "-",
             ]
         );
+        // Walker2d's six seeds at 3M, far under the paper's 7687.47: short, with the distance.
+        let walker = [3360.68, 5458.22, 5672.04, 5028.75, 5090.88, 5512.16];
+        let part = &goal_parts(7687.47, 1656.75, scores(&[4885.97], &[], &[], &walker))[0];
+        assert!(
+            part.starts_with("short: 2667.02 below the paper's, outside the 95% CI ["),
+            "{part}"
+        );
+        assert!(
+            !part.contains("seeds;"),
+            "six seeds are more than declared: {part}"
+        );
     }
 
     #[test]
     fn each_part_says_how_far_short_it_falls() {
-        // Hopper's 1M row: POfD under the paper's and our expert; CartPole's GAIL survives.
+        // CartPole's GAIL survives; PPO-sparse above POfD.
         let parts = goal_parts(
             3652.23,
             46.0,
-            means(Some(3539.78), Some(3500.0), Some(500.0), Some(3439.5)),
+            scores(&[], &[3500.0], &[500.0], &[3439.5; 5]),
         );
         assert_eq!(
             parts,
             [
-                "short: 212.73 below the paper's, 100.28 below our expert",
+                "short: 212.73 below the paper's, outside the 95% CI [3439.50, 3439.50]",
                 "short: 60.50 above POfD",
                 "short: 454.00 above the demonstration",
                 "-",
             ]
         );
-        // Level is met (at or above, at or below); without an expert run only the paper's
-        // number can be met.
-        let level = goal_parts(500.0, 500.0, means(None, None, Some(500.0), Some(500.0)));
-        assert_eq!(level[0], "met: 0.00 above the paper's");
+        // At the paper's number is met; at the demonstration is met.
+        let level = goal_parts(500.0, 500.0, scores(&[], &[], &[500.0], &[500.0; 5]));
+        assert!(
+            level[0].starts_with("met: 0.00 above the paper's; 95% CI"),
+            "{}",
+            level[0]
+        );
         assert_eq!(level[2], "met: 0.00 below the demonstration");
-        let alone = goal_parts(10.0, 0.0, means(None, None, None, Some(9.0)));
-        assert_eq!(alone[0], "short: 1.00 below the paper's (no expert run)");
     }
 
     #[test]
     fn a_part_without_its_methods_results_is_a_dash() {
-        let parts = goal_parts(1.0, 0.0, means(Some(2.0), Some(0.5), None, None));
+        let parts = goal_parts(1.0, 0.0, scores(&[2.0], &[0.5], &[], &[]));
         assert_eq!(parts, ["-", "-", "-", "-"]);
     }
 
@@ -233,15 +267,15 @@ mod tests {
     #[test]
     fn the_off_policy_baseline_is_judged_against_pofd_whichever_fits_the_env() {
         let dqfd = |m| match m {
-            Method::Pofd => Some(-98.62),
-            Method::Dqfd => Some(-126.23),
-            _ => None,
+            Method::Pofd => vec![-98.62],
+            Method::Dqfd => vec![-126.23],
+            _ => Vec::new(),
         };
         assert_eq!(goal_parts(-98.35, -160.0, dqfd)[3], "met: 27.61 below POfD");
         let ddpgfd = |m| match m {
-            Method::Pofd => Some(3000.0),
-            Method::Ddpgfd => Some(3100.0),
-            _ => None,
+            Method::Pofd => vec![3000.0],
+            Method::Ddpgfd => vec![3100.0],
+            _ => Vec::new(),
         };
         assert_eq!(
             goal_parts(3652.23, 848.0, ddpgfd)[3],

@@ -402,7 +402,11 @@ impl Ddpgfd {
             updates: 1,
             loss,
             td_error: mean_abs(&o.td),
-            n_step_td_error: mean_abs(&o.n_td),
+            n_step_td_error: if self.config.lambda_n > 0.0 {
+                mean_abs(&o.n_td)
+            } else {
+                0.0
+            },
             q,
             // The mean over all steps: the actor's share of them is 1 / policy_delay.
             actor_loss: actor_loss * self.config.policy_delay as f64,

@@ -39,6 +39,7 @@ pub struct OffPolicyStats {
     pub loss: f64,
     /// |y_1 - Q(s, a)|: what the priorities are made of.
     pub td_error: f64,
+    /// |y_n - Q(s, a)|; 0 where the n-step loss is off (`lambda_n` 0: no target is made).
     pub n_step_td_error: f64,
     /// Q(s, a) of the drawn transitions.
     pub q: f64,
