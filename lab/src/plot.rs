@@ -61,10 +61,19 @@ fn load(dir: &Path, sparse: bool) -> Result<Run> {
     Ok(Run { config, points })
 }
 
-/// A curve: x, mean, low, high.
-struct Curve {
-    label: String,
-    points: Vec<(f64, f64, f64, f64)>,
+/// A curve: x, mean, low, high (a band is drawn where low and high differ).
+pub(crate) struct Curve {
+    pub(crate) label: String,
+    pub(crate) points: Vec<(f64, f64, f64, f64)>,
+}
+
+/// A chart's title and axis names.
+pub(crate) struct Axes<'a> {
+    pub(crate) title: &'a str,
+    pub(crate) x: &'a str,
+    pub(crate) y: &'a str,
+    /// Where the legend goes: out of the curves' way.
+    pub(crate) legend: SeriesLabelPosition,
 }
 
 fn group(runs: Vec<(PathBuf, Run)>) -> Vec<Curve> {
@@ -159,10 +168,7 @@ pub fn curve(dir: &Path, png: &Path, title: &str) -> Result<()> {
 
 /// Draws the runs' curves into `args.png`.
 pub fn draw(args: &Plot) -> Result<()> {
-    chart(args).map_err(|e| match e {
-        DrawError::Lab(e) => e,
-        DrawError::Draw(e) => Error::Plot(e),
-    })
+    chart(args).map_err(DrawError::into_lab)
 }
 
 /// Plotters' errors are generic over the backend: they become text here.
@@ -174,6 +180,15 @@ enum DrawError {
 impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawError {
     fn from(e: DrawingAreaErrorKind<E>) -> DrawError {
         DrawError::Draw(e.to_string())
+    }
+}
+
+impl DrawError {
+    fn into_lab(self) -> Error {
+        match self {
+            DrawError::Lab(e) => e,
+            DrawError::Draw(e) => Error::Plot(e),
+        }
     }
 }
 
@@ -190,19 +205,6 @@ fn chart(args: &Plot) -> Result<(), DrawError> {
         .map(|d| load(d, args.sparse).map(|r| (d.clone(), r)))
         .collect::<Result<Vec<_>>>()?;
     let curves = group(runs);
-    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| DrawError::Draw("cannot load the embedded font".into()))?;
-    let (mut x_max, mut y_min, mut y_max) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
-    for c in &curves {
-        for &(x, _, lo, hi) in &c.points {
-            x_max = x_max.max(x);
-            y_min = y_min.min(lo);
-            y_max = y_max.max(hi);
-        }
-    }
-    let pad = ((y_max - y_min) * 0.05).max(1e-3);
-    let root = BitMapBackend::new(&args.png, (1000, 640)).into_drawing_area();
-    root.fill(&WHITE)?;
     let title = args.title.clone().unwrap_or_else(|| {
         if args.sparse {
             "sparse return"
@@ -211,20 +213,48 @@ fn chart(args: &Plot) -> Result<(), DrawError> {
         }
         .to_string()
     });
+    let axes = Axes {
+        title: &title,
+        x: "env steps",
+        y: if args.sparse {
+            "mean sparse return"
+        } else {
+            "mean return"
+        },
+        legend: SeriesLabelPosition::LowerRight,
+    };
+    curves_chart(&args.png, &axes, &curves)
+}
+
+/// Draws `curves` into `png`.
+pub(crate) fn draw_curves(png: &Path, axes: &Axes, curves: &[Curve]) -> Result<()> {
+    curves_chart(png, axes, curves).map_err(DrawError::into_lab)
+}
+
+fn curves_chart(png: &Path, axes: &Axes, curves: &[Curve]) -> Result<(), DrawError> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular())
+        .map_err(|_| DrawError::Draw("cannot load the embedded font".into()))?;
+    let (mut x_max, mut y_min, mut y_max) = (1.0f64, f64::INFINITY, f64::NEG_INFINITY);
+    for c in curves {
+        for &(x, _, lo, hi) in &c.points {
+            x_max = x_max.max(x);
+            y_min = y_min.min(lo);
+            y_max = y_max.max(hi);
+        }
+    }
+    let pad = ((y_max - y_min) * 0.05).max(1e-3);
+    let root = BitMapBackend::new(png, (1000, 640)).into_drawing_area();
+    root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 24))
+        .caption(axes.title, ("sans-serif", 24))
         .margin(16)
         .x_label_area_size(40)
         .y_label_area_size(70)
         .build_cartesian_2d(0.0..x_max, (y_min - pad)..(y_max + pad))?;
     chart
         .configure_mesh()
-        .x_desc("env steps")
-        .y_desc(if args.sparse {
-            "mean sparse return"
-        } else {
-            "mean return"
-        })
+        .x_desc(axes.x)
+        .y_desc(axes.y)
         .label_style(("sans-serif", 14))
         .draw()?;
     for (i, c) in curves.iter().enumerate() {
@@ -253,10 +283,10 @@ fn chart(args: &Plot) -> Result<(), DrawError> {
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
-        .position(SeriesLabelPosition::LowerRight)
+        .position(axes.legend.clone())
         .draw()?;
     root.present()
-        .map_err(|e| DrawError::Draw(format!("cannot write {}: {e}", args.png.display())))?;
+        .map_err(|e| DrawError::Draw(format!("cannot write {}: {e}", png.display())))?;
     Ok(())
 }
 

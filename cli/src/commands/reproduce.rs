@@ -42,6 +42,9 @@ pub struct ReproduceArgs {
     /// (docs/results/at-a-glance.jsonl), judged by the rule `pofd reproduce` judges by.
     #[arg(long, value_name = "JSONL", conflicts_with_all = ["env", "methods", "seeds", "budget"])]
     glance: Option<PathBuf>,
+    /// With --glance: draw the aggregate performance profiles into this PNG.
+    #[arg(long, value_name = "PNG", requires = "glance")]
+    profiles: Option<PathBuf>,
     /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
@@ -51,7 +54,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     if let Some(data) = &args.glance {
         let text = std::fs::read_to_string(data)
             .with_context(|| format!("cannot read {}", data.display()))?;
-        print!("{}", at_a_glance(&text)?);
+        print!("{}", at_a_glance(&text, args.profiles.as_deref())?);
         return Ok(());
     }
     let out = args

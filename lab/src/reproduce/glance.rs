@@ -1,20 +1,26 @@
 //! docs/RESULTS.md's at-a-glance table, rebuilt from the per-run results committed beside it
 //! (`docs/results/at-a-glance.jsonl`) and judged by [`goal_parts`]: the rule that
-//! `pofd reproduce` judges its own tables by. A test compares the committed table with the
-//! rebuilt one, so the table cannot say more than its data.
+//! `pofd reproduce` judges its own tables by; then the aggregates across envs
+//! ([`aggregate`]) and their performance profiles as a PNG. A test compares the committed
+//! tables with the rebuilt ones, so the tables cannot say more than their data.
 //!
 //! Each line of the data is a `row` (an env at its budget: the demonstration's return, how its
 //! configuration departs from the paper's, and the section of RESULTS.md its runs come from) or a `run` (one method and seed: its final
 //! policy's 500-episode mean returns, env steps, and whether its seed was declared before
 //! the row's runs were made, or added after).
 
+use std::path::Path;
+
+use plotters::prelude::SeriesLabelPosition;
 use serde::Deserialize;
 
 use pofd_core::stats::mean_std;
 
+use super::aggregate::{EnvScores, aggregate};
 use super::table::{goal_parts, leading_number};
 use super::tasks::{Method, TASKS, Task};
 use crate::error::{Error, Result};
+use crate::plot::{Axes, draw_curves};
 
 #[derive(Debug, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
@@ -64,8 +70,17 @@ fn mean_cell(scores: &[f64]) -> String {
     }
 }
 
-/// The at-a-glance table (its header and rows) from the data's text.
-pub fn at_a_glance(jsonl: &str) -> Result<String> {
+/// The methods of the at-a-glance table, in its order.
+const GLANCE_METHODS: [Method; 4] = [
+    Method::Expert,
+    Method::PpoSparse,
+    Method::Gail,
+    Method::Pofd,
+];
+
+/// The at-a-glance table and the aggregate table (markdown) from the data's text, with the
+/// performance profiles drawn into `profile_png` when one is given.
+pub fn at_a_glance(jsonl: &str, profile_png: Option<&Path>) -> Result<String> {
     let mut lines = Vec::new();
     for (i, text) in jsonl
         .lines()
@@ -101,6 +116,7 @@ pub fn at_a_glance(jsonl: &str) -> Result<String> {
             }
         }
     }
+    let mut envs = Vec::new();
     let mut table = String::from(
         "| env | budget | demo (ours) | paper POfD | expert | pofd | ppo-sparse | gail | POfD part \
          | PPO-sparse part | GAIL part | beyond the paper's setting | section |\n\
@@ -159,6 +175,14 @@ pub fn at_a_glance(jsonl: &str) -> Result<String> {
         if all.len() > scores(Method::Pofd, true).len() {
             pofd_cell += &format!("; {} with seeds added after", mean_cell(&all));
         }
+        envs.push(EnvScores {
+            demo_return: *demo_return,
+            paper_expert: leading_number(task.paper[1]),
+            runs: GLANCE_METHODS
+                .iter()
+                .map(|&m| (m, scores(m, true)))
+                .collect(),
+        });
         let paper = task.paper[2].split_whitespace().next().unwrap_or("-");
         let sparse = if task.report_sparse { " (sparse)" } else { "" };
         table += &format!(
@@ -170,7 +194,17 @@ pub fn at_a_glance(jsonl: &str) -> Result<String> {
             mean_cell(&scores(Method::Gail, true)),
         );
     }
-    Ok(table)
+    let (aggregates, profiles) = aggregate(&envs, &GLANCE_METHODS);
+    if let Some(png) = profile_png {
+        let axes = Axes {
+            title: "performance profiles: runs above tau of the paper's expert",
+            x: "tau (0: the demonstration, 1: the paper's expert)",
+            y: "share of runs above tau",
+            legend: SeriesLabelPosition::UpperRight,
+        };
+        draw_curves(png, &axes, &profiles)?;
+    }
+    Ok(format!("{table}\n{aggregates}"))
 }
 
 #[cfg(test)]
@@ -192,30 +226,46 @@ mod tests {
     /// table is printed: paste it into docs/RESULTS.md).
     #[test]
     fn the_at_a_glance_table_is_rebuilt_from_its_committed_data() {
-        let rebuilt = at_a_glance(&repository_file("docs/results/at-a-glance.jsonl")).unwrap();
-        let results = repository_file("docs/RESULTS.md");
+        let png = std::env::temp_dir().join(format!("pofd-profiles-{}.png", std::process::id()));
+        let data = repository_file("docs/results/at-a-glance.jsonl");
+        let rebuilt = at_a_glance(&data, Some(&png)).unwrap();
         assert!(
-            results.contains(&rebuilt),
-            "docs/RESULTS.md's at-a-glance table is not the one its data makes:\n{rebuilt}"
+            std::fs::metadata(&png).unwrap().len() > 10_000,
+            "a drawn PNG"
         );
-        assert_eq!(rebuilt.lines().count(), 2 + 8, "a row per env:\n{rebuilt}");
+        std::fs::remove_file(&png).ok();
+        let results = repository_file("docs/RESULTS.md");
+        for table in rebuilt.split("\n\n") {
+            assert!(
+                results.contains(table),
+                "docs/RESULTS.md lacks this table, as its data makes it:\n{table}"
+            );
+        }
+        let rows = rebuilt
+            .lines()
+            .filter(|l| l.starts_with("| ") && !l.starts_with("| env"));
+        assert_eq!(
+            rows.count(),
+            8 + 1 + 4,
+            "a row per env, a header, a row per method:\n{rebuilt}"
+        );
     }
 
     #[test]
     fn bad_data_is_refused_naming_the_line() {
-        let err = at_a_glance("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n").unwrap_err();
+        let err = at_a_glance("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n", None).unwrap_err();
         assert!(err.to_string().contains("line 1"), "{err}");
         let unknown = "{\"kind\": \"row\", \"env\": \"Pong-v5\", \"budget\": 1, \
                        \"demo_return\": 0, \"beyond_the_paper\": \"-\", \"section\": \"-\"}";
-        let err = at_a_glance(unknown).unwrap_err();
+        let err = at_a_glance(unknown, None).unwrap_err();
         assert!(err.to_string().contains("unknown env Pong-v5"), "{err}");
         let run = "{\"kind\": \"run\", \"env\": \"CartPole-v1\", \"budget\": 100, \
                    \"method\": \"pofd\", \"seed\": 0, \"dense_return\": 9, \
                    \"sparse_return\": null, \"env_steps\": 100, \"declared\": true}";
-        let err = at_a_glance(&format!("{run}\n{run}\n")).unwrap_err();
+        let err = at_a_glance(&format!("{run}\n{run}\n"), None).unwrap_err();
         assert!(err.to_string().contains("seed 0 at 100 twice"), "{err}");
         let long = run.replace("\"env_steps\": 100", "\"env_steps\": 101");
-        let err = at_a_glance(&long).unwrap_err();
+        let err = at_a_glance(&long, None).unwrap_err();
         assert!(
             err.to_string().contains("past its row's budget 100"),
             "{err}"

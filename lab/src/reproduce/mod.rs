@@ -13,6 +13,7 @@
 //! once), so several `pofd reproduce` over the same envs share the runs out between them and
 //! each writes the whole table.
 
+mod aggregate;
 mod glance;
 mod runs;
 mod table;
