@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use pofd_lab::reproduce::{Method, Reproduction, at_a_glance, run as reproduce};
+use pofd_lab::reproduce::{Method, Reproduction, Setting, at_a_glance, run as reproduce};
 use pofd_learner::config::Optimizer;
 
 #[derive(clap::Args)]
@@ -31,9 +31,14 @@ pub struct ReproduceArgs {
     /// Evaluation episodes per final policy (the paper's 500).
     #[arg(long, default_value_t = 500)]
     episodes: usize,
-    /// The policy optimiser of every run (default: the presets', ppo).
+    /// The policy optimiser of every run (default: the setting's).
     #[arg(long, value_enum)]
     optimizer: Option<Optimizer>,
+    /// pofd: today's presets; paper: the paper's setting over them (TRPO, a constant lambda1,
+    /// a critic reading the observation alone, no entropy bonus; the expert the same on the
+    /// dense reward). Give each setting its own --out.
+    #[arg(long, value_enum, default_value = "pofd")]
+    setting: Setting,
     /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
     /// existing one is carried on from.
     #[arg(long, required_unless_present = "glance")]
@@ -68,6 +73,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         budget: args.budget,
         episodes: args.episodes,
         optimizer: args.optimizer,
+        setting: args.setting,
         out,
         quiet: args.quiet,
     })?)

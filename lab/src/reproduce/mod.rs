@@ -30,8 +30,8 @@ pub use glance::at_a_glance;
 use runs::{demonstration_once_free, once_free, run_dir, run_one};
 pub use table::DECLARED_SEEDS;
 use table::{goal_line, row, run_lines};
-pub use tasks::Method;
 use tasks::select_tasks;
+pub use tasks::{Method, Setting};
 
 /// What to reproduce, and where.
 #[derive(Debug, Clone)]
@@ -45,8 +45,10 @@ pub struct Reproduction {
     pub budget: Option<u64>,
     /// Evaluation episodes per final policy (the paper's 500).
     pub episodes: usize,
-    /// The policy optimiser of every run (default: the presets').
+    /// The policy optimiser of every run (default: the setting's).
     pub optimizer: Option<Optimizer>,
+    /// Today's presets or the paper's setting over them.
+    pub setting: Setting,
     /// The directory of the runs and the table; an existing one is carried on from.
     pub out: PathBuf,
     /// No progress lines: only errors.
@@ -208,6 +210,9 @@ fn command_line(args: &Reproduction) -> String {
     parts.push(format!("--episodes {}", args.episodes));
     if let Some(o) = &args.optimizer {
         parts.push(format!("--optimizer {o}"));
+    }
+    if args.setting == Setting::Paper {
+        parts.push("--setting paper".into());
     }
     parts.push(format!("--out {}", args.out.display()));
     parts.join(" ")

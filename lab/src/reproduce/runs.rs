@@ -8,7 +8,7 @@ use pofd_actor::record::RecordOptions;
 use pofd_core::demo::Demonstration;
 use pofd_core::file::write_atomically;
 use pofd_learner::checkpoint::Checkpoint;
-use pofd_learner::config::Algo;
+use pofd_learner::config::{Algo, Optimizer, Schedule};
 use pofd_learner::presets::preset_config;
 use pofd_learner::run::{Ended, RunDir, Start, fmt_return};
 use pofd_learner::{IterationMetrics, TrainConfig};
@@ -19,7 +19,7 @@ use crate::local;
 use crate::policy::{evaluate_checkpoint, record_checkpoint};
 
 use super::Reproduction;
-use super::tasks::{Method, Task};
+use super::tasks::{Method, Setting, Task};
 
 /// What one finished run contributes to the table.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -168,10 +168,19 @@ pub(super) fn method_config(
     demo: &Path,
     args: &Reproduction,
 ) -> Result<TrainConfig> {
-    let mut config = match method {
-        Method::Expert => preset_config(task.dense_preset)?,
+    let mut config = match (method, args.setting) {
+        (Method::Expert, Setting::Pofd) => preset_config(task.dense_preset)?,
+        (Method::Expert, Setting::Paper) => {
+            // The fair expert: the sparse preset's network, gamma and budget, dense reward.
+            let mut c = preset_config(task.sparse_preset)?;
+            c.sparse = None;
+            c
+        }
         _ => preset_config(task.sparse_preset)?,
     };
+    if args.setting == Setting::Paper {
+        paper_setting(&mut config);
+    }
     match method {
         Method::Expert | Method::PpoSparse => {
             config.algo = Algo::Ppo;
@@ -195,6 +204,16 @@ pub(super) fn method_config(
         config.optimizer = o;
     }
     Ok(config)
+}
+
+/// The paper's setting (docs/METHOD.md) over a preset: TRPO, lambda1 held constant, a
+/// critic that reads the observation alone, no entropy bonus.
+fn paper_setting(config: &mut TrainConfig) {
+    config.optimizer = Optimizer::Trpo;
+    config.pofd.schedule = Schedule::Constant;
+    config.policy.critic_reward_state = false;
+    config.entropy.lambda2 = 0.0;
+    config.entropy.schedule = Schedule::Constant;
 }
 
 pub(super) fn training_seconds(dir: &Path) -> Result<(u64, f64)> {
@@ -303,4 +322,66 @@ pub(super) fn run_one(
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomically(path, bytes).within(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::reproduce::tasks::TASKS;
+
+    fn reproduction(setting: Setting) -> Reproduction {
+        Reproduction {
+            env: "all".into(),
+            methods: Method::ALL.to_vec(),
+            seeds: 5,
+            budget: None,
+            episodes: 500,
+            optimizer: None,
+            setting,
+            out: PathBuf::from("unused"),
+            quiet: true,
+        }
+    }
+
+    /// Every run of the paper's setting takes TRPO, a constant lambda1, an observation-only
+    /// critic and no entropy bonus, and its expert is the sparse preset's own network and
+    /// budget on the dense reward; the pofd setting keeps the presets as they are.
+    #[test]
+    fn the_papers_setting_takes_its_optimiser_schedule_critic_and_a_fair_expert() {
+        let demo = Path::new("demo.npz");
+        let hopper = TASKS.iter().find(|t| t.key == "hopper").unwrap();
+        let sparse = preset_config(hopper.sparse_preset).unwrap();
+        assert!(sparse.policy.critic_reward_state && sparse.pofd.schedule == Schedule::Linear);
+        for method in [
+            Method::Expert,
+            Method::PpoSparse,
+            Method::Gail,
+            Method::Pofd,
+        ] {
+            let paper = method_config(hopper, method, 3, demo, &reproduction(Setting::Paper));
+            let c = paper.unwrap();
+            assert_eq!(c.optimizer, Optimizer::Trpo, "{method:?}");
+            assert_eq!(c.pofd.schedule, Schedule::Constant, "{method:?}");
+            assert!(!c.policy.critic_reward_state, "{method:?}");
+            assert_eq!(c.entropy.lambda2, 0.0, "{method:?}");
+            assert_eq!((c.seed, c.steps), (3, sparse.steps), "{method:?}");
+            assert_eq!(c.policy.hidden, sparse.policy.hidden, "{method:?}");
+            assert_eq!(c.gae.gamma, sparse.gae.gamma, "{method:?}");
+            assert_eq!(c.sparse.is_none(), method == Method::Expert, "{method:?}");
+        }
+        let ours = method_config(hopper, Method::Pofd, 0, demo, &reproduction(Setting::Pofd));
+        let ours = ours.unwrap();
+        assert!(ours.policy.critic_reward_state && ours.pofd.schedule == Schedule::Linear);
+        let expert = method_config(
+            hopper,
+            Method::Expert,
+            0,
+            demo,
+            &reproduction(Setting::Pofd),
+        );
+        assert_eq!(
+            expert.unwrap().steps,
+            preset_config("hopper").unwrap().steps
+        );
+    }
 }

@@ -5,6 +5,20 @@ use pofd_actor::record::ReturnBand;
 
 use crate::error::{Error, Result};
 
+/// Which configuration every run of a reproduction takes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+pub enum Setting {
+    /// Today's presets, with what they add to the paper.
+    #[default]
+    Pofd,
+    /// The paper's setting as docs/METHOD.md describes it, on each sparse preset's network,
+    /// gamma and budget: TRPO, a constant lambda1, a critic reading the observation alone, no
+    /// entropy bonus; its expert is the same on the dense reward (a fair expert, where the
+    /// pofd setting's is the tuned dense preset).
+    Paper,
+}
+
 /// One row of the paper's Table 1 and how this project reproduces it.
 pub(super) struct Task {
     /// The directory name and the `--env` spelling.
