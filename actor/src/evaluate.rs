@@ -1,5 +1,6 @@
 //! A policy on fresh episodes: mean and std of the dense return, and of the sparse one when
-//! the envs pay one (`pofd eval`, and `pofd reproduce`'s 500-episode protocol).
+//! the envs pay one, with every episode's own (`pofd eval`, and `pofd reproduce`'s 500-episode
+//! protocol, whose raw data they are).
 
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
@@ -18,6 +19,16 @@ pub struct Evaluation {
     pub mean_sparse_return: Option<f64>,
     pub std_sparse_return: Option<f64>,
     pub mean_length: f64,
+    /// Every episode's dense return, in the order the episodes ended (a result written before
+    /// they were kept has none).
+    #[serde(default)]
+    pub returns: Vec<f64>,
+    /// Every episode's sparse return, when the envs pay one.
+    #[serde(default)]
+    pub sparse_returns: Vec<f64>,
+    /// Every episode's length.
+    #[serde(default)]
+    pub lengths: Vec<u32>,
 }
 
 /// How a policy is evaluated.
@@ -82,7 +93,7 @@ pub fn evaluate(
             if done[ep.env_index] < quota[ep.env_index] {
                 done[ep.env_index] += 1;
                 dense.push(ep.dense_return);
-                lengths.push(ep.length as f64);
+                lengths.push(ep.length as u32);
                 if let Some(s) = ep.sparse_return {
                     sparse_returns.push(s);
                 }
@@ -98,6 +109,9 @@ pub fn evaluate(
         std_return,
         mean_sparse_return: sparse_stats.map(|s| s.0),
         std_sparse_return: sparse_stats.map(|s| s.1),
-        mean_length: mean_std(&lengths).0,
+        mean_length: mean_std(&lengths.iter().map(|&l| f64::from(l)).collect::<Vec<_>>()).0,
+        returns: dense,
+        sparse_returns,
+        lengths,
     })
 }

@@ -119,6 +119,27 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     );
 
     let table = std::fs::read_to_string(dir.join("table.md")).unwrap();
+    // The raw data beside it rebuilds it alone, from anywhere, the run directories aside.
+    let data = std::env::temp_dir().join(format!("pofd-data-{}.jsonl.gz", std::process::id()));
+    std::fs::copy(dir.join("data.jsonl.gz"), &data).unwrap();
+    let rebuilt = pofd_e2e::pofd()
+        .args(["reproduce", "--table-only", data.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(
+        rebuilt.status.success(),
+        "{}",
+        String::from_utf8_lossy(&rebuilt.stderr)
+    );
+    assert_eq!(String::from_utf8(rebuilt.stdout).unwrap(), table);
+    std::fs::write(&data, b"not gzip").unwrap();
+    let bad = pofd_e2e::pofd()
+        .args(["reproduce", "--table-only", data.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && said.contains("line 1"), "{said}");
+    std::fs::remove_file(&data).ok();
     let line = table
         .lines()
         .find(|l| l.starts_with("| CartPole-v1"))

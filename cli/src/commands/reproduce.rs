@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use pofd_lab::reproduce::{Method, Reproduction, Setting, at_a_glance, run as reproduce};
+use pofd_lab::reproduce::{
+    Method, Reproduction, Setting, at_a_glance, run as reproduce, table_from_data,
+};
 use pofd_learner::config::Optimizer;
 
 #[derive(clap::Args)]
@@ -41,8 +43,12 @@ pub struct ReproduceArgs {
     setting: Setting,
     /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an
     /// existing one is carried on from.
-    #[arg(long, required_unless_present = "glance")]
+    #[arg(long, required_unless_present_any = ["glance", "table_only"])]
     out: Option<PathBuf>,
+    /// Train nothing: print table.md rebuilt from a reproduction's raw data alone
+    /// (DIR/data.jsonl.gz, written beside every table.md).
+    #[arg(long, value_name = "DATA", conflicts_with_all = ["env", "methods", "seeds", "budget", "glance"])]
+    table_only: Option<PathBuf>,
     /// Train nothing: print docs/RESULTS.md's at-a-glance table rebuilt from its per-run data
     /// (docs/results/at-a-glance.jsonl), judged by the rule `pofd reproduce` judges by.
     #[arg(long, value_name = "JSONL", conflicts_with_all = ["env", "methods", "seeds", "budget"])]
@@ -62,10 +68,13 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         print!("{}", at_a_glance(&text, args.profiles.as_deref())?);
         return Ok(());
     }
-    let out = args
-        .out
-        .clone()
-        .expect("clap requires --out without --glance");
+    if let Some(data) = &args.table_only {
+        print!("{}", table_from_data(data)?);
+        return Ok(());
+    }
+    let Some(out) = args.out.clone() else {
+        anyhow::bail!("--out DIR is needed to reproduce (or --glance, or --table-only)");
+    };
     Ok(reproduce(&Reproduction {
         env: args.env.clone(),
         methods: args.methods.clone(),

@@ -14,6 +14,7 @@
 //! each writes the whole table.
 
 mod aggregate;
+mod data;
 mod glance;
 mod runs;
 mod table;
@@ -26,6 +27,7 @@ use pofd_learner::config::Optimizer;
 use crate::error::{Result, Within, ensure};
 use crate::plot;
 
+pub use data::DATA_FILE;
 pub use glance::at_a_glance;
 use runs::{demonstration_once_free, once_free, run_dir, run_one};
 pub use table::DECLARED_SEEDS;
@@ -99,6 +101,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         envs.push((task, dir, demo, demo_return, results, left));
     }
     let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut kept = Vec::new();
     for (task, dir, demo, demo_return, mut results, left) in envs {
         for (method, seed) in left {
             match once_free(
@@ -142,8 +145,41 @@ pub fn run(args: &Reproduction) -> Result<()> {
         rows.push(row(task, demo_return, methods, &results));
         goals.push(goal_line(task, demo_return, &results));
         runs.extend(run_lines(task, &results));
+        kept.push((task, demo_return, dir, results));
     }
-    let table = format!(
+    data::write(
+        &args.out.join(DATA_FILE),
+        &command_line(args),
+        args.episodes,
+        methods,
+        &kept,
+    )?;
+    let table = tables(&command_line(args), args.episodes, &rows, &goals, &runs);
+    let table = table
+        + &listed(
+            "Runs that failed (left out of the means; the next sitting retries them)",
+            &failures,
+        );
+    std::fs::write(args.out.join("table.md"), &table)?;
+    println!("{table}");
+    ensure(failures.is_empty(), || {
+        format!(
+            "{} run(s) failed; see {}",
+            failures.len(),
+            args.out.join("table.md").display()
+        )
+    })
+}
+
+/// table.md's text: the rows beside the paper's, the goal's parts, every run.
+fn tables(
+    command: &str,
+    episodes: usize,
+    rows: &[String],
+    goals: &[String],
+    runs: &[String],
+) -> String {
+    format!(
         "# pofd reproduce: the paper's Table 1, ours beside it\n\n\
          Command: `pofd reproduce {}`\n\n\
          Each of ours: mean +- std over seeds (seed count in brackets) of each final policy's \
@@ -165,27 +201,26 @@ pub fn run(args: &Reproduction) -> Result<()> {
          episodes), sparse return and episode length, its env steps and training seconds.\n\n\
          | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\
          |---|---|---|---|---|---|---|---|\n{}\n",
-        command_line(args),
-        args.episodes,
+        command,
+        episodes,
         rows.join("\n"),
         DECLARED_SEEDS,
         goals.join("\n"),
         runs.join("\n")
-    );
-    let table = table
-        + &listed(
-            "Runs that failed (left out of the means; the next sitting retries them)",
-            &failures,
-        );
-    std::fs::write(args.out.join("table.md"), &table)?;
-    println!("{table}");
-    ensure(failures.is_empty(), || {
-        format!(
-            "{} run(s) failed; see {}",
-            failures.len(),
-            args.out.join("table.md").display()
-        )
-    })
+    )
+}
+
+/// Rebuilds table.md's tables from a reproduction's data file ([`DATA_FILE`]) alone,
+/// training nothing and reading no run directory.
+pub fn table_from_data(path: &std::path::Path) -> Result<String> {
+    let data = data::read(path)?;
+    let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+    for env in &data.envs {
+        rows.push(row(env.task, env.demo_return, &data.methods, &env.results));
+        goals.push(goal_line(env.task, env.demo_return, &env.results));
+        runs.extend(run_lines(env.task, &env.results));
+    }
+    Ok(tables(&data.command, data.episodes, &rows, &goals, &runs))
 }
 
 /// A titled bullet list under the tables, or nothing.
