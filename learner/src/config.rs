@@ -682,8 +682,14 @@ impl TrainConfig {
             }
             // GAIL's reward is D's alone, a function of what the critic already sees: the
             // state would only be noise to its value network, so the key (a sparse preset's,
-            // run with `--algo gail`) does not reach it.
-            if self.algo == Algo::Gail { 0 } else { dim }
+            // run with `--algo gail`) does not reach it. The off-policy methods' critics read
+            // the observation and action alone (their memory keeps no reward state), so it
+            // does not reach them either.
+            if self.algo == Algo::Gail || self.algo.is_off_policy() {
+                0
+            } else {
+                dim
+            }
         } else {
             0
         };
@@ -1088,6 +1094,12 @@ mod tests {
         .unwrap();
         gail.algo = Algo::Gail;
         gail.demos = Some("builtin:hopper-v4".into());
-        assert_eq!(gail.check().unwrap().reward_state_dim, 0);
+        assert_eq!(gail.clone().check().unwrap().reward_state_dim, 0);
+        // hopper-sparse's key run with --algo ddpgfd: its critic reads no reward state.
+        let ddpgfd = TrainConfig {
+            algo: Algo::Ddpgfd,
+            ..gail
+        };
+        assert_eq!(ddpgfd.check().unwrap().reward_state_dim, 0);
     }
 }
