@@ -15,7 +15,7 @@ use pofd_learner::{IterationMetrics, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use super::runs::{RunResult, run_dir};
-use super::tasks::{Method, TASKS, Task};
+use super::tasks::{Method, Task};
 use crate::error::{Error, Result, Within};
 
 /// The data file's name in a reproduction's directory.
@@ -102,9 +102,7 @@ pub(super) fn write(
             demo_return: *demo_return,
         });
         for result in results {
-            let method = Method::ALL
-                .into_iter()
-                .find(|m| m.name() == result.method)
+            let method = Method::named(&result.method)
                 .ok_or_else(|| Error::Invalid(format!("unknown method {}", result.method)))?;
             let run = run_dir(dir, method, result.seed);
             let ckpt = Checkpoint::load(&run.join("final.ckpt"))?;
@@ -135,10 +133,7 @@ pub(super) fn read(path: &Path) -> Result<Data> {
     let mut envs: Vec<EnvData> = Vec::new();
     let at = |i: usize| format!("{}, line {}", path.display(), i + 1);
     let task_of = |env: &str, i: usize| {
-        TASKS
-            .iter()
-            .find(|t| t.env == env)
-            .ok_or_else(|| Error::Invalid(format!("{}: unknown env {env}", at(i))))
+        Task::named(env).ok_or_else(|| Error::Invalid(format!("{}: unknown env {env}", at(i))))
     };
     for (i, line) in reader.lines().enumerate() {
         let line = line.within(|| at(i))?;
@@ -151,9 +146,7 @@ pub(super) fn read(path: &Path) -> Result<Data> {
                 let methods = methods
                     .iter()
                     .map(|n| {
-                        Method::ALL
-                            .into_iter()
-                            .find(|m| m.name() == n)
+                        Method::named(n)
                             .ok_or_else(|| Error::Invalid(format!("{}: unknown method {n}", at(i))))
                     })
                     .collect::<Result<Vec<_>>>()?;

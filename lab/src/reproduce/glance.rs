@@ -18,7 +18,7 @@ use pofd_core::stats::mean_std;
 
 use super::aggregate::{EnvScores, aggregate};
 use super::table::{goal_parts, leading_number};
-use super::tasks::{Method, TASKS, Task};
+use super::tasks::{Method, Task};
 use crate::error::{Error, Result};
 use crate::plot::{Axes, draw_curves};
 
@@ -133,9 +133,7 @@ pub fn at_a_glance(jsonl: &str, profile_png: Option<&Path>) -> Result<String> {
         else {
             continue;
         };
-        let task: &Task = TASKS
-            .iter()
-            .find(|t| t.env == env)
+        let task = Task::named(env)
             .ok_or_else(|| Error::Invalid(format!("at-a-glance data: unknown env {env}")))?;
         let runs: Vec<Scored> = lines
             .iter()

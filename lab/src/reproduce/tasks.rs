@@ -202,6 +202,11 @@ impl Method {
         Method::Ddpgfd,
     ];
 
+    /// The method [`Method::name`] spells so.
+    pub(super) fn named(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Method::Expert => "expert",
@@ -226,22 +231,26 @@ impl Method {
     }
 }
 
+impl Task {
+    /// The task of a key (`hopper`) or an env id (`Hopper-v4`).
+    pub(super) fn named(name: &str) -> Option<&'static Task> {
+        TASKS.iter().find(|t| t.key == name || t.env == name)
+    }
+}
+
 pub(super) fn select_tasks(spec: &str) -> Result<Vec<&'static Task>> {
     if spec == "all" {
         return Ok(TASKS.iter().collect());
     }
     spec.split(',')
         .map(|name| {
-            TASKS
-                .iter()
-                .find(|t| t.key == name || t.env == name)
-                .ok_or_else(|| {
-                    let known: Vec<&str> = TASKS.iter().map(|t| t.key).collect();
-                    Error::Invalid(format!(
-                        "--env `{name}`: no reproduction task for it yet; available: {}, all",
-                        known.join(", ")
-                    ))
-                })
+            Task::named(name).ok_or_else(|| {
+                let known: Vec<&str> = TASKS.iter().map(|t| t.key).collect();
+                Error::Invalid(format!(
+                    "--env `{name}`: no reproduction task for it yet; available: {}, all",
+                    known.join(", ")
+                ))
+            })
         })
         .collect()
 }
