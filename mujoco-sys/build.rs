@@ -1,7 +1,8 @@
 //! Generates bindings to the system's MuJoCo 2.2 (Debian's `libmujoco-dev`) at build time.
 //!
-//! Only the simulation API (`mj*` functions, types and constants) is bound; rendering and UI
-//! (`mjr_*`, `mjui_*`) are blocked because the project never renders and they drag in OpenGL.
+//! The simulation API (`mj*` functions, types and constants) and MuJoCo's own renderer
+//! (`mjv_*`, `mjr_*`, used by `pofd-render` in an offscreen context) are bound; the UI
+//! (`mjui_*`) is blocked: the project opens no window.
 
 use std::env;
 use std::path::{Path, PathBuf};
@@ -30,8 +31,8 @@ fn main() {
         .allowlist_function("mj.*")
         .allowlist_type("mj.*")
         .allowlist_var("mj.*")
-        .blocklist_function("mjr_.*|mjui_.*")
-        .blocklist_type("mjr.*|mjui.*|mjUI.*")
+        .blocklist_function("mjui_.*")
+        .blocklist_type("mjui.*|mjUI.*")
         .derive_default(true)
         .layout_tests(false)
         .generate()

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Installs what pofd needs on a fresh Debian 12 machine with a Rust toolchain, skipping what
-# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev) and libclang (bindgen),
-# cargo-nextest for the tests, and the Python packages the tests check pofd's files with.
+# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev), libclang (bindgen), Mesa's
+# offscreen OpenGL (libosmesa6, for `pofd render`), cargo-nextest for the tests, and the
+# Python packages the tests check pofd's files with.
 # Safe to run again.
 set -euo pipefail
 
-packages=(libmujoco-dev libclang-dev pkg-config)
+packages=(libmujoco-dev libclang-dev pkg-config libosmesa6)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -29,12 +30,13 @@ if ! cargo nextest --version >/dev/null 2>&1; then
 fi
 
 # Python packages the tests read pofd's outputs with, as users would: TensorBoard's event
-# reader (the run's event files) and onnxruntime (an exported policy).
-python_packages=(tensorboard==2.22.0 onnxruntime==1.32.0 numpy==2.4.6)
+# reader (the run's event files), onnxruntime (an exported policy), Pillow (a rendered GIF).
+# Each as `module:requirement`.
+python_packages=(tensorboard:tensorboard==2.22.0 onnxruntime:onnxruntime==1.32.0
+    numpy:numpy==2.4.6 PIL:pillow==13.0.0)
 python_missing=()
 for p in "${python_packages[@]}"; do
-    name=${p%%==*}
-    python3 -c "import $name" 2>/dev/null || python_missing+=("$p")
+    python3 -c "import ${p%%:*}" 2>/dev/null || python_missing+=("${p#*:}")
 done
 if [ ${#python_missing[@]} -gt 0 ]; then
     echo "setup: installing ${python_missing[*]} from PyPI"

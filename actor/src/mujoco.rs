@@ -1,4 +1,6 @@
-//! The one safe wrapper over MuJoCo 2.2.2: every `unsafe` block of this crate is here.
+//! The one safe wrapper over MuJoCo 2.2.2's simulation: every `unsafe` block of this crate is
+//! here. ([`Model::as_raw`] and [`Data::as_raw`] hand the raw pointers to `pofd-render`,
+//! which draws a state through MuJoCo's renderer.)
 //!
 //! A [`Model`] is loaded from MJCF (a file, or a string through MuJoCo's virtual file
 //! system) with MuJoCo's own error text surfaced; a [`Data`] owns one simulation state of a
@@ -214,6 +216,12 @@ impl Model {
         unsafe { std::slice::from_raw_parts(ptr, n) }
     }
 
+    /// The raw model, for MuJoCo's renderer (its C API takes `*mut` where it only reads).
+    /// Writing through it is the caller's `unsafe` to justify: the model is shared.
+    pub fn as_raw(&self) -> *mut sys::mjModel {
+        self.ptr.as_ptr()
+    }
+
     pub fn nq(&self) -> usize {
         self.raw().nq as usize
     }
@@ -365,6 +373,11 @@ impl Data {
 
     pub fn model(&self) -> &Arc<Model> {
         &self.model
+    }
+
+    /// The raw data, for MuJoCo's renderer (`mjv_updateScene` reads the state through it).
+    pub fn as_raw(&mut self) -> *mut sys::mjData {
+        self.ptr.as_ptr()
     }
 
     fn raw(&self) -> &sys::mjData {

@@ -21,8 +21,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use commands::{
-    actor, certs, envs, eval, export, learner, plot, policy, presets, record, reproduce, store,
-    train, up,
+    actor, certs, envs, eval, export, learner, plot, policy, presets, record, render, reproduce,
+    store, train, up,
 };
 
 #[derive(Parser)]
@@ -68,6 +68,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// A checkpoint's policy as an ONNX model (onnxruntime and others run it without pofd).
     Export(export::ExportArgs),
+    /// A video (GIF, or MP4 with ffmpeg) of a checkpoint's policy acting, or of a
+    /// demonstration replayed; rendered offscreen, no display needed.
+    Render(render::RenderArgs),
     /// Learning curves from training directories, as a PNG.
     Plot(plot::PlotArgs),
     /// The paper's Table 1 on this project's envs: demonstrator, demonstration, every method
@@ -115,6 +118,7 @@ fn main() -> ExitCode {
         Command::Actor(args) => actor::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Export(args) => export::run(&args),
+        Command::Render(args) => render::run(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::DemoStore(args) => store::serve(&args),

@@ -1,8 +1,8 @@
 //! Raw bindings to MuJoCo 2.2.2 as Debian packages it (`libmujoco-dev`), generated at build
-//! time by bindgen over `mujoco/mujoco.h`. Simulation API only: no rendering, no UI.
+//! time by bindgen over `mujoco/mujoco.h`: the simulation API and the renderer, no UI.
 //!
-//! Everything here is `unsafe` and unchecked; `pofd_actor::mujoco` is the one safe wrapper
-//! the project uses.
+//! Everything here is `unsafe` and unchecked; `pofd_actor::mujoco` is the safe wrapper of
+//! the simulation, `pofd_render` the one of the renderer.
 
 #![allow(
     non_upper_case_globals,

@@ -11,6 +11,7 @@ pub mod plot;
 pub mod policy;
 pub mod presets;
 pub mod record;
+pub mod render;
 pub mod reproduce;
 pub mod store;
 pub mod train;

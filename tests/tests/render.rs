@@ -1,0 +1,136 @@
+//! `pofd render`: videos of a policy and of a demonstration, read back by a standard decoder
+//! (Pillow, from PyPI; scripts/setup.sh installs it).
+
+use std::path::Path;
+
+use pofd_e2e::{pofd, pofd_ok, scratch};
+
+/// (frames, width, height) of a GIF as Pillow reads it.
+fn pillow_reads(gif: &Path) -> (usize, u32, u32) {
+    let out = std::process::Command::new("python3")
+        .args([
+            "-c",
+            "import sys; from PIL import Image; im = Image.open(sys.argv[1]); \
+             print(im.format, im.n_frames, im.size[0], im.size[1])",
+        ])
+        .arg(gif)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "Pillow cannot read {} (scripts/setup.sh installs it): {}",
+        gif.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let fields: Vec<&str> = text.split_whitespace().collect();
+    assert_eq!(fields[0], "GIF", "{text}");
+    (
+        fields[1].parse().unwrap(),
+        fields[2].parse().unwrap(),
+        fields[3].parse().unwrap(),
+    )
+}
+
+/// The frame count `pofd render` reports on stderr.
+fn reported_frames(stderr: &[u8]) -> usize {
+    let text = String::from_utf8_lossy(stderr);
+    let after = text
+        .split(": ")
+        .nth(1)
+        .expect("a `wrote FILE: N frames` line");
+    after.split(' ').next().unwrap().parse().unwrap()
+}
+
+#[test]
+fn a_policy_and_a_demonstration_render_to_gifs_that_pillow_reads() {
+    let dir = scratch("render");
+    let run = dir.join("cartpole");
+    pofd_ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        "2048",
+        "--quiet",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let policy_gif = dir.join("policy.gif");
+    let out = pofd_ok(&[
+        "render",
+        "--checkpoint",
+        run.join("final.ckpt").to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--width",
+        "120",
+        "--height",
+        "80",
+        "--out",
+        policy_gif.to_str().unwrap(),
+    ]);
+    let (frames, w, h) = pillow_reads(&policy_gif);
+    assert_eq!((w, h), (120, 80));
+    assert_eq!(frames, reported_frames(&out.stderr));
+    assert!(frames > 2, "two episodes make more than two frames");
+
+    let demo_gif = dir.join("demo.gif");
+    let out = pofd_ok(&[
+        "render",
+        "--demo",
+        "builtin:hopper-v4",
+        "--env",
+        "Hopper-v4",
+        "--width",
+        "64",
+        "--height",
+        "48",
+        "--out",
+        demo_gif.to_str().unwrap(),
+    ]);
+    let (frames, w, h) = pillow_reads(&demo_gif);
+    assert_eq!((w, h), (64, 48));
+    assert_eq!(frames, reported_frames(&out.stderr));
+    // The builtin demonstration is one episode of 272 steps at 125 a second, drawn every
+    // third step (91 frames), and its last step.
+    assert_eq!(frames, 92);
+}
+
+#[test]
+fn a_video_of_an_unknown_kind_or_a_missing_source_is_refused_by_name() {
+    let dir = scratch("render-bad");
+    let avi = dir.join("x.avi");
+    let out = pofd()
+        .args([
+            "render",
+            "--demo",
+            "builtin:hopper-v4",
+            "--env",
+            "Hopper-v4",
+            "--out",
+        ])
+        .arg(&avi)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(".gif or .mp4"), "{err}");
+    assert!(!avi.exists());
+    let out = pofd()
+        .args([
+            "render",
+            "--demo",
+            "builtin:hopper-v4",
+            "--env",
+            "Walker2d-v4",
+            "--out",
+        ])
+        .arg(dir.join("w.gif"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("Hopper-v4") || err.contains("obs"), "{err}");
+    assert!(!dir.join("w.gif").exists());
+}
