@@ -13,6 +13,8 @@ pub enum Error {
     #[error(transparent)]
     Store(#[from] pofd_demo_store::Error),
     #[error(transparent)]
+    Render(#[from] pofd_render::Error),
+    #[error(transparent)]
     Io(#[from] std::io::Error),
     #[error(transparent)]
     Json(#[from] serde_json::Error),

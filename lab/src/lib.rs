@@ -4,6 +4,7 @@
 //!
 //! - [`local`]: a run in one process: the actor on its own thread, the learner's
 //!   [`Run`](pofd_learner::run::Run) over in-process channels (`pofd train`, `pofd expert`).
+//! - [`video`]: `--video-every K`, clips of the policy drawn beside training.
 //! - [`demos`]: the demonstrations embedded in the binary (`builtin:NAME`), and a run's
 //!   demonstrations read from whichever source its config names.
 //! - [`policy`]: a checkpoint's policy evaluated, or recorded as a demonstration.
@@ -24,5 +25,6 @@ pub mod plot;
 pub mod policy;
 pub mod reproduce;
 pub mod supervise;
+pub mod video;
 
 pub use error::{Error, Result, Within};

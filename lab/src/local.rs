@@ -17,29 +17,38 @@ use pofd_learner::runner::Gatherer;
 use pofd_transport::inproc;
 
 use crate::error::{Error, Result};
+use crate::video::Videographer;
 
 /// Where the run name of in-process chunks comes from: there is only one run.
 const IN_PROCESS_RUN: &str = "in-process";
 
-/// Trains `config` into `out` in this process; with `stop_at_return`, stops as soon as the
-/// mean return of the last [`STOP_WINDOW`] episodes reaches it (the paper's insufficiently
-/// trained expert).
-pub fn train(
-    config: &TrainConfig,
-    out: &Path,
-    quiet: bool,
-    stop_at_return: Option<f64>,
-    start: Start,
-) -> Result<Ended> {
+/// How a one-process run is watched, and when it stops short of its budget.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LocalOptions {
+    /// No progress line.
+    pub quiet: bool,
+    /// Stop as soon as the mean return of the last [`STOP_WINDOW`] episodes reaches it (the
+    /// paper's insufficiently trained expert).
+    pub stop_at_return: Option<f64>,
+    /// A clip of the policy every K iterations, in DIR/videos ([`crate::video`]).
+    pub video_every: Option<usize>,
+}
+
+/// Trains `config` into `out` in this process.
+pub fn train(config: &TrainConfig, out: &Path, local: LocalOptions, start: Start) -> Result<Ended> {
     let sparse = config.sparse_spec()?;
     let demos = crate::demos::load(config, None)?;
     let options = RunOptions {
         start,
         run_id: None,
-        stop_at_return,
-        quiet,
+        stop_at_return: local.stop_at_return,
+        quiet: local.quiet,
     };
     let run = Run::open(config, demos.as_ref(), out, &options, None)?;
+    let mut videographer = local
+        .video_every
+        .map(|every| Videographer::start(&config.env, out, every))
+        .transpose()?;
     let (chunk_tx, mut chunk_rx) = inproc::chunk_channel(16);
     let (mut weights_tx, hub) = inproc::weights_channel();
     let stop = Arc::new(AtomicBool::new(false));
@@ -52,7 +61,11 @@ pub fn train(
         &mut gatherer,
         &mut chunk_rx,
         &mut weights_tx,
-        &mut |_, _| {},
+        &mut |learner, published| {
+            if let Some(v) = videographer.as_mut() {
+                v.offer(learner.iteration(), published);
+            }
+        },
         None,
         &|| false,
     );
@@ -62,6 +75,17 @@ pub fn train(
         .map_err(|_| Error::Invalid("the actor thread panicked".into()))?;
     let finished = finished?;
     acted?;
+    if let Some(v) = videographer {
+        let filmed = v.finish()?;
+        if !local.quiet {
+            eprintln!(
+                "videos: {} clips in {} ({} skipped: the clip before was still being drawn)",
+                filmed.written,
+                out.join("videos").display(),
+                filmed.skipped
+            );
+        }
+    }
     Ok(finished.ended)
 }
 

@@ -9,10 +9,14 @@
 //! A renderer holds a GL context current on its thread, so it is not `Send`: make one where
 //! it is used.
 
+#![deny(unsafe_code)]
+
 pub mod classic;
 pub mod clip;
 mod error;
+#[allow(unsafe_code)]
 pub mod mujoco;
+#[allow(unsafe_code)]
 pub mod osmesa;
 pub mod video;
 

@@ -33,6 +33,10 @@ pub struct RenderArgs {
     /// has one.
     #[arg(long)]
     camera: Option<String>,
+    /// The video's highest frame rate: steps are skipped evenly above it (GIF players show
+    /// at most 50 a second).
+    #[arg(long, default_value_t = 50.0)]
+    fps: f64,
     /// Seed of the first episode's reset.
     #[arg(long, default_value_t = 1_000_000)]
     seed: u64,
@@ -48,6 +52,9 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     pofd_render::VideoFormat::of(&args.out)?;
     if args.episodes == 0 {
         anyhow::bail!("--episodes must be at least 1");
+    }
+    if !(args.fps > 0.0 && args.fps <= 100.0) {
+        anyhow::bail!("--fps must be above 0 and at most 100");
     }
     let env = match (&args.checkpoint, &args.env) {
         (Some(path), _) => Checkpoint::load(path)?.meta.config.env,
@@ -66,7 +73,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
             Some(name) => Camera::Named(name.to_string()),
         },
         seed: args.seed,
-        max_fps: 50.0,
+        max_fps: args.fps,
     };
     let clip = match (&args.checkpoint, &args.demo) {
         (Some(path), _) => {

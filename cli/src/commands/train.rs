@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use pofd_lab::local::train;
+use pofd_lab::local::{LocalOptions, train};
 use pofd_learner::config::Algo;
 use pofd_learner::presets;
 use pofd_learner::run::{Ended, STOP_WINDOW, Start, fmt_return};
@@ -32,12 +32,21 @@ pub struct TrainArgs {
     /// directory is refused).
     #[arg(long, conflicts_with = "resume")]
     pub overwrite: bool,
+    /// Write a short clip (GIF) of the current policy into DIR/videos every K iterations,
+    /// drawn on a thread beside training (off by default).
+    #[arg(long, value_name = "K")]
+    pub video_every: Option<usize>,
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&args.config, args.quiet)?;
     let start = start_of(args);
-    train(&config, &args.out, args.quiet, None, start)?;
+    let options = LocalOptions {
+        quiet: args.quiet,
+        stop_at_return: None,
+        video_every: args.video_every,
+    };
+    train(&config, &args.out, options, start)?;
     Ok(())
 }
 
@@ -87,13 +96,12 @@ pub fn expert(args: &ExpertArgs) -> anyhow::Result<()> {
          preset)"
     );
     let out = &args.train.out;
-    let ended = train(
-        &config,
-        out,
-        args.train.quiet,
-        Some(args.stop_at_return),
-        start_of(&args.train),
-    )?;
+    let options = LocalOptions {
+        quiet: args.train.quiet,
+        stop_at_return: Some(args.stop_at_return),
+        video_every: args.train.video_every,
+    };
+    let ended = train(&config, out, options, start_of(&args.train))?;
     if let Ended::Budget {
         env_steps,
         last_return,

@@ -15,7 +15,7 @@ use pofd_learner::{IterationMetrics, TrainConfig};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result, Within};
-use crate::local;
+use crate::local::{self, LocalOptions};
 use crate::policy::{evaluate_checkpoint, record_checkpoint};
 
 use super::Reproduction;
@@ -54,14 +54,13 @@ pub(super) fn demonstration(task: &Task, dir: &Path, quiet: bool) -> Result<(Pat
         let finished =
             Checkpoint::load(&done).is_ok_and(|c| c.meta.differs_from(&config, None).is_none());
         if !finished {
-            let ended = local::train(
-                &config,
-                &demonstrator,
+            let options = LocalOptions {
                 quiet,
-                Some(task.demonstrator_stop),
-                RESUME,
-            )
-            .within(|| format!("{}: the demonstrator", task.env))?;
+                stop_at_return: Some(task.demonstrator_stop),
+                video_every: None,
+            };
+            let ended = local::train(&config, &demonstrator, options, RESUME)
+                .within(|| format!("{}: the demonstrator", task.env))?;
             // Short of the stop return, the band still decides whether its episodes will do.
             if let (Ended::Budget { last_return, .. }, false) = (ended, quiet) {
                 eprintln!(
@@ -287,7 +286,11 @@ pub(super) fn run_one(
     // final.ckpt is written once training is over: then only the evaluation is left.
     if !Checkpoint::load(&final_path).is_ok_and(|c| c.meta.differs_from(&config, demos).is_none()) {
         _held = None; // train takes the lock itself
-        local::train(&config, dir, args.quiet, None, RESUME)
+        let options = LocalOptions {
+            quiet: args.quiet,
+            ..LocalOptions::default()
+        };
+        local::train(&config, dir, options, RESUME)
             .within(|| format!("{} {} seed {seed}", task.env, method.name()))?;
         _held = Some(RunDir::lock(dir)?);
         if let Some(done) = finished(dir, &config, demos)? {
