@@ -134,3 +134,49 @@ fn a_video_of_an_unknown_kind_or_a_missing_source_is_refused_by_name() {
     assert!(err.contains("Hopper-v4") || err.contains("obs"), "{err}");
     assert!(!dir.join("w.gif").exists());
 }
+
+#[test]
+fn training_with_video_every_writes_clips_into_the_run_directory() {
+    let dir = scratch("video-every");
+    let run = dir.join("run");
+    let out = pofd_ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--preset",
+        "none",
+        "--steps",
+        "8192",
+        "--video-every",
+        "1",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("videos: "))
+        .unwrap_or_else(|| panic!("no videos line: {stderr}"));
+    let written: usize = line["videos: ".len()..]
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    let mut clips: Vec<_> = std::fs::read_dir(run.join("videos"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    clips.sort();
+    assert!(written >= 1 && clips.len() == written, "{line}: {clips:?}");
+    for clip in &clips {
+        let name = clip.file_name().unwrap().to_str().unwrap();
+        assert!(
+            name.starts_with("iter-") && name.ends_with(".gif"),
+            "{name}"
+        );
+        let (frames, w, h) = pillow_reads(clip);
+        assert_eq!((w, h), (300, 200), "half gymnasium's 600 x 400");
+        assert!(frames >= 2, "{name}: {frames} frames");
+    }
+}
