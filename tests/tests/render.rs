@@ -180,3 +180,52 @@ fn training_with_video_every_writes_clips_into_the_run_directory() {
         assert!(frames >= 2, "{name}: {frames} frames");
     }
 }
+
+/// With ffmpeg on PATH, an .mp4 that ffprobe reads (H.264, sides padded to even); without
+/// it, a refusal that says what to install, and no file.
+#[test]
+fn an_mp4_goes_through_ffmpeg_or_is_refused_naming_it() {
+    let dir = scratch("render-mp4");
+    let mp4 = dir.join("cartpole.mp4");
+    let out = pofd()
+        .args([
+            "render",
+            "--demo",
+            "builtin:cartpole-v1",
+            "--env",
+            "CartPole-v1",
+        ])
+        .args(["--width", "121", "--height", "81", "--out"])
+        .arg(&mp4)
+        .output()
+        .unwrap();
+    let has_ffmpeg = std::process::Command::new("ffmpeg")
+        .arg("-version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has_ffmpeg {
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("MP4 needs ffmpeg"), "{err}");
+        assert!(!mp4.exists());
+        return;
+    }
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let probe = std::process::Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-show_entries"])
+        .args([
+            "stream=codec_name,width,height,nb_read_frames",
+            "-of",
+            "csv=p=0",
+        ])
+        .arg(&mp4)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&probe.stdout);
+    // The builtin demonstration: 48 steps, every one drawn at CartPole's 50 a second.
+    assert_eq!(text.trim(), "h264,122,82,48", "{text}");
+}
