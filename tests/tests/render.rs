@@ -42,6 +42,27 @@ fn reported_frames(stderr: &[u8]) -> usize {
     after.split(' ').next().unwrap().parse().unwrap()
 }
 
+/// `pofd render` of `source` into a `width` x `height` GIF, read back by Pillow: its size, and
+/// the frame count the command reported; returns that count.
+fn render_gif(source: &[&str], (width, height): (u32, u32), gif: &Path) -> usize {
+    let (w, h) = (width.to_string(), height.to_string());
+    let mut args = vec!["render"];
+    args.extend(source);
+    args.extend([
+        "--width",
+        &w,
+        "--height",
+        &h,
+        "--out",
+        gif.to_str().unwrap(),
+    ]);
+    let out = pofd_ok(&args);
+    let (frames, read_w, read_h) = pillow_reads(gif);
+    assert_eq!((read_w, read_h), (width, height));
+    assert_eq!(frames, reported_frames(&out.stderr));
+    frames
+}
+
 #[test]
 fn a_policy_and_a_demonstration_render_to_gifs_that_pillow_reads() {
     let dir = scratch("render");
@@ -56,42 +77,18 @@ fn a_policy_and_a_demonstration_render_to_gifs_that_pillow_reads() {
         "--out",
         run.to_str().unwrap(),
     ]);
-    let policy_gif = dir.join("policy.gif");
-    let out = pofd_ok(&[
-        "render",
+    let checkpoint = run.join("final.ckpt");
+    let source = [
         "--checkpoint",
-        run.join("final.ckpt").to_str().unwrap(),
+        checkpoint.to_str().unwrap(),
         "--episodes",
         "2",
-        "--width",
-        "120",
-        "--height",
-        "80",
-        "--out",
-        policy_gif.to_str().unwrap(),
-    ]);
-    let (frames, w, h) = pillow_reads(&policy_gif);
-    assert_eq!((w, h), (120, 80));
-    assert_eq!(frames, reported_frames(&out.stderr));
+    ];
+    let frames = render_gif(&source, (120, 80), &dir.join("policy.gif"));
     assert!(frames > 2, "two episodes make more than two frames");
 
-    let demo_gif = dir.join("demo.gif");
-    let out = pofd_ok(&[
-        "render",
-        "--demo",
-        "builtin:hopper-v4",
-        "--env",
-        "Hopper-v4",
-        "--width",
-        "64",
-        "--height",
-        "48",
-        "--out",
-        demo_gif.to_str().unwrap(),
-    ]);
-    let (frames, w, h) = pillow_reads(&demo_gif);
-    assert_eq!((w, h), (64, 48));
-    assert_eq!(frames, reported_frames(&out.stderr));
+    let source = ["--demo", "builtin:hopper-v4", "--env", "Hopper-v4"];
+    let frames = render_gif(&source, (64, 48), &dir.join("demo.gif"));
     // The builtin demonstration is one episode of 272 steps at 125 a second, drawn every
     // third step (91 frames), and its last step.
     assert_eq!(frames, 92);
