@@ -9,7 +9,9 @@ use pofd_discriminator::DiscriminatorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-pub use crate::off_policy::config::{DdpgfdConfig, DqfdConfig, ReplayConfig};
+pub use crate::off_policy::config::{
+    DdpgfdConfig, DqfdConfig, ReplayConfig, RlpdConfig, SacConfig,
+};
 
 /// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -34,10 +36,18 @@ pub enum Algo {
     /// `[replay]`); without a demonstration, DDPG (or TD3, by its options). `normalize`
     /// does not apply to it either.
     Ddpgfd,
+    /// SAC (Haarnoja et al. 2018), off-policy, continuous actions: a squashed-Gaussian
+    /// policy, twin critics and a learnt entropy temperature (`[sac]`), drawing uniformly
+    /// from its memory; not normalised either.
+    Sac,
+    /// RLPD (Ball et al. 2023): SAC with half of every minibatch from the demonstration,
+    /// LayerNorm in an ensemble of critics and several critic steps per env step
+    /// (`[rlpd]`); it needs a demonstration.
+    Rlpd,
 }
 
 impl Algo {
-    pub const NAMES: &str = "ppo, pofd, gail, dqfd, ddpgfd";
+    pub const NAMES: &str = "ppo, pofd, gail, dqfd, ddpgfd, sac, rlpd";
 
     /// Whether the algorithm trains a discriminator on demonstrations.
     pub fn uses_discriminator(self) -> bool {
@@ -46,7 +56,7 @@ impl Algo {
 
     /// Whether the algorithm learns off-policy, from a replay memory.
     pub fn is_off_policy(self) -> bool {
-        matches!(self, Algo::Dqfd | Algo::Ddpgfd)
+        matches!(self, Algo::Dqfd | Algo::Ddpgfd | Algo::Sac | Algo::Rlpd)
     }
 }
 
@@ -59,6 +69,8 @@ impl std::str::FromStr for Algo {
             "gail" => Ok(Algo::Gail),
             "dqfd" => Ok(Algo::Dqfd),
             "ddpgfd" => Ok(Algo::Ddpgfd),
+            "sac" => Ok(Algo::Sac),
+            "rlpd" => Ok(Algo::Rlpd),
             other => Err(Error::Config(format!(
                 "unknown algo `{other}`; valid: {}",
                 Algo::NAMES
@@ -99,6 +111,8 @@ impl std::fmt::Display for Algo {
             Algo::Gail => "gail",
             Algo::Dqfd => "dqfd",
             Algo::Ddpgfd => "ddpgfd",
+            Algo::Sac => "sac",
+            Algo::Rlpd => "rlpd",
         })
     }
 }
@@ -411,6 +425,8 @@ pub struct TrainConfig {
     pub replay: ReplayConfig,
     pub dqfd: DqfdConfig,
     pub ddpgfd: DdpgfdConfig,
+    pub sac: SacConfig,
+    pub rlpd: RlpdConfig,
 }
 
 impl Default for TrainConfig {
@@ -439,6 +455,8 @@ impl Default for TrainConfig {
             replay: ReplayConfig::default(),
             dqfd: DqfdConfig::default(),
             ddpgfd: DdpgfdConfig::default(),
+            sac: SacConfig::default(),
+            rlpd: RlpdConfig::default(),
         }
     }
 }
@@ -630,11 +648,22 @@ impl TrainConfig {
             let (pretrain, fits) = match self.algo {
                 Algo::Dqfd => {
                     self.dqfd.check(&self.replay)?;
-                    ("dqfd.pretrain_steps", discrete)
+                    (
+                        "it pre-trains on the demonstration its own way (dqfd.pretrain_steps)",
+                        discrete,
+                    )
+                }
+                Algo::Sac | Algo::Rlpd => {
+                    let rlpd = (self.algo == Algo::Rlpd).then_some(&self.rlpd);
+                    self.sac.check(rlpd, &self.replay)?;
+                    ("its actor has no behavioural cloning", !discrete)
                 }
                 _ => {
                     self.ddpgfd.check(&self.replay)?;
-                    ("ddpgfd.pretrain_steps", !discrete)
+                    (
+                        "it pre-trains on the demonstration its own way (ddpgfd.pretrain_steps)",
+                        !discrete,
+                    )
                 }
             };
             if !fits {
@@ -649,8 +678,7 @@ impl TrainConfig {
             }
             if self.bc.epochs > 0 {
                 return bad(format!(
-                    "algo {} pre-trains on the demonstration its own way ({pretrain}): \
-                     set bc.epochs = 0 (it is {})",
+                    "algo {}: {pretrain}; set bc.epochs = 0 (it is {})",
                     self.algo, self.bc.epochs
                 ));
             }
@@ -663,6 +691,13 @@ impl TrainConfig {
         }
         let sparse = self.sparse_spec()?;
         let demos = self.demo_source()?;
+        if self.algo == Algo::Rlpd && demos.is_none() {
+            return bad(
+                "algo rlpd draws half of every minibatch from a demonstration: give one \
+                 (`demos`, or --demos)"
+                    .into(),
+            );
+        }
         let reward_state_dim = if self.policy.critic_reward_state {
             let dim = sparse
                 .as_ref()

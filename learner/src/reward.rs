@@ -40,8 +40,8 @@ impl Shaping {
 
 /// The reward one step is trained on, before scaling (docs/METHOD.md, baselines): `ppo`
 /// reads the environment reward alone, `pofd` the shaped reward, `gail` the shaped reward
-/// with the environment reward dropped, `dqfd` and `ddpgfd` the environment reward as their replay keeps
-/// it. `logit` is D's on the step (none without D).
+/// with the environment reward dropped, the off-policy methods the environment reward as
+/// their replay keeps it. `logit` is D's on the step (none without D).
 pub fn training_reward(
     algo: Algo,
     shaping: Shaping,
@@ -51,11 +51,11 @@ pub fn training_reward(
 ) -> f64 {
     let env = match algo {
         Algo::Gail => 0.0,
-        Algo::Ppo | Algo::Pofd | Algo::Dqfd | Algo::Ddpgfd => env_reward,
+        _ => env_reward,
     };
     match (algo, logit) {
-        (Algo::Ppo | Algo::Dqfd | Algo::Ddpgfd, _) | (_, None) => env,
-        (_, Some(z)) => shaping.reward(env, z, lambda1),
+        (Algo::Pofd | Algo::Gail, Some(z)) => shaping.reward(env, z, lambda1),
+        _ => env,
     }
 }
 
@@ -67,7 +67,7 @@ impl TrainParams {
         let c = &self.config;
         let d = &c.pofd;
         match c.algo {
-            Algo::Ppo | Algo::Dqfd | Algo::Ddpgfd => 0.0,
+            Algo::Ppo | Algo::Dqfd | Algo::Ddpgfd | Algo::Sac | Algo::Rlpd => 0.0,
             Algo::Gail => d.lambda1,
             Algo::Pofd => d.schedule.at(
                 d.lambda1,

@@ -7,7 +7,8 @@
 //! (`clip((obs - mean) / sqrt(var + 1e-8), -clip, clip)`), then cast to float32; the policy
 //! MLP (Gemm, Tanh between layers). Output `action`: for a Gaussian policy its mean clipped to
 //! the action bounds (the deterministic action, float32 `[batch, dim]`), for a deterministic
-//! one (DDPG) its output squashed into the bounds by tanh; for a categorical one
+//! one (DDPG) its output squashed into the bounds by tanh, for a squashed Gaussian (SAC) its
+//! means (the first half of the outputs) squashed the same way; for a categorical one
 //! the most likely index (int64 `[batch]`), with the `logits` (float32 `[batch, n]`) beside it.
 
 use pofd_core::policy::agent::{Acting, ActionKind};
@@ -203,6 +204,25 @@ pub fn policy_model(weights: &PolicyWeights) -> Vec<u8> {
             g.node("Add", &["scaled_action", "action_centre"], "action", vec![]);
             outputs.push(value_info("action", FLOAT, vec![batch(), size(dim)]));
         }
+        ActionKind::Gaussian { dim, low, high } if agent.acting == Acting::Squashed => {
+            // SAC's: the means are the first half of the outputs; tanh squashes them.
+            let half = 0.5 * (high - low);
+            g.i64s("mean_starts", &[1], &[0]);
+            g.i64s("mean_ends", &[1], &[dim as i64]);
+            g.i64s("mean_axes", &[1], &[1]);
+            g.f32s("action_half", &[], &[half as f32]);
+            g.f32s("action_centre", &[], &[(low + half) as f32]);
+            g.node(
+                "Slice",
+                &[&x, "mean_starts", "mean_ends", "mean_axes"],
+                "mean",
+                vec![],
+            );
+            g.node("Tanh", &["mean"], "squashed", vec![]);
+            g.node("Mul", &["squashed", "action_half"], "scaled_action", vec![]);
+            g.node("Add", &["scaled_action", "action_centre"], "action", vec![]);
+            outputs.push(value_info("action", FLOAT, vec![batch(), size(dim)]));
+        }
         ActionKind::Gaussian { dim, low, high } => {
             g.f32s("action_low", &[], &[low as f32]);
             g.f32s("action_high", &[], &[high as f32]);
@@ -266,6 +286,11 @@ impl Graph {
     fn f64s(&mut self, name: &str, dims: &[i64], values: &[f64]) {
         let raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect();
         self.tensor(name, dims, DOUBLE, raw_data);
+    }
+
+    fn i64s(&mut self, name: &str, dims: &[i64], values: &[i64]) {
+        let raw_data = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        self.tensor(name, dims, INT64, raw_data);
     }
 
     fn tensor(&mut self, name: &str, dims: &[i64], data_type: i32, raw_data: Vec<u8>) {

@@ -10,7 +10,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use super::dense::{MlpShape, Tape};
-use super::distribution::{sample_categorical, sample_gaussian};
+use super::distribution::{sample_categorical, sample_gaussian, squashed_draw};
 use super::mlp::Mlp;
 use crate::env::{ActionSpec, EnvSpec};
 
@@ -64,6 +64,14 @@ pub enum Acting {
     /// bounds, and (when not deterministic) Gaussian noise of standard deviation `noise`
     /// times half the bounds' range is added before clipping (DDPG's exploration).
     Deterministic { noise: f64 },
+    /// The outputs are a tanh-squashed Gaussian's means then raw log-stds (SAC's policy,
+    /// `2 x dim` wide, no separate log-std): the action is the bounds' centre plus half the
+    /// range times tanh(mean + std z) (deterministic: tanh(mean)).
+    Squashed,
+    /// Continuous actions drawn uniformly in the bounds whatever the network says
+    /// (deterministic: the bounds' centre): how SAC and RLPD fill their memory before
+    /// learning starts.
+    Uniform,
 }
 
 /// DDPG's squashed action in the bounds: the centre plus half the range times `tanh(out)`.
@@ -209,13 +217,27 @@ impl Layout {
         reward_state_dim: usize,
         hidden: &[usize],
     ) -> Layout {
+        Layout::acting(kind, Acting::Sample, obs_dim, reward_state_dim, hidden)
+    }
+
+    /// The layout of a policy that acts by `acting`: a squashed Gaussian's network outputs
+    /// its log-stds beside its means, so it has twice the outputs and no log-std vector.
+    pub fn acting(
+        kind: ActionKind,
+        acting: Acting,
+        obs_dim: usize,
+        reward_state_dim: usize,
+        hidden: &[usize],
+    ) -> Layout {
+        let (out, log_std) = match (kind, acting) {
+            (ActionKind::Gaussian { dim, .. }, Acting::Squashed) => (2 * dim, 0),
+            (ActionKind::Gaussian { dim, .. }, _) => (dim, dim),
+            (ActionKind::Discrete { n }, _) => (n, 0),
+        };
         Layout {
-            policy: MlpShape::new(obs_dim, hidden, kind.out_dim()),
+            policy: MlpShape::new(obs_dim, hidden, out),
             value: MlpShape::new(obs_dim + reward_state_dim, hidden, 1),
-            log_std: match kind {
-                ActionKind::Gaussian { dim, .. } => dim,
-                ActionKind::Discrete { .. } => 0,
-            },
+            log_std,
         }
     }
 
@@ -300,6 +322,17 @@ impl Agent {
             obs_dim,
             layout: Layout::new(kind, obs_dim, reward_state_dim, hidden),
             acting: Acting::Sample,
+            params,
+        }
+    }
+
+    /// A squashed-Gaussian agent (SAC's) over `params` in [`Layout::acting`]'s order.
+    pub fn squashed(kind: ActionKind, obs_dim: usize, hidden: &[usize], params: Vec<f32>) -> Agent {
+        Agent {
+            kind,
+            obs_dim,
+            layout: Layout::acting(kind, Acting::Squashed, obs_dim, 0, hidden),
+            acting: Acting::Squashed,
             params,
         }
     }
@@ -415,6 +448,38 @@ impl Agent {
                 }
                 // A density nothing reads off-policy.
                 out.log_probs.fill(0.0);
+            }
+            (ActionKind::Gaussian { low, high, dim }, Acting::Uniform) => {
+                for i in 0..b * a {
+                    let x = if deterministic {
+                        0.5 * (low + high)
+                    } else {
+                        rng.random_range(low..=high)
+                    };
+                    out.actions[i] = x;
+                    out.env_actions[i] = x;
+                }
+                out.log_probs.fill(-(dim as f64) * (high - low).ln());
+            }
+            (ActionKind::Gaussian { low, high, .. }, Acting::Squashed) => {
+                let half = 0.5 * (high - low);
+                for i in 0..b {
+                    let row = &policy_out[i * 2 * a..(i + 1) * 2 * a];
+                    let (means, raw_log_stds) = row.split_at(a);
+                    out.log_probs[i] = 0.0;
+                    for j in 0..a {
+                        let z: f32 = if deterministic {
+                            0.0
+                        } else {
+                            rng.sample(StandardNormal)
+                        };
+                        let draw = squashed_draw(means[j], raw_log_stds[j], z);
+                        let x = (low + half + half * f64::from(draw.action)).clamp(low, high);
+                        out.actions[i * a + j] = x;
+                        out.env_actions[i * a + j] = x;
+                        out.log_probs[i] += f64::from(draw.log_prob);
+                    }
+                }
             }
             (ActionKind::Gaussian { low, high, .. }, _) => {
                 for i in 0..b {

@@ -17,7 +17,7 @@ const SMALL_M: usize = 4;
 /// `c = beta * c + a * b` for row-major `c [m, n]`; `a` is `[m, k]` (or, transposed, stored
 /// as `[k, m]`), `b` is `[k, n]` (or stored as `[n, k]`).
 #[allow(clippy::too_many_arguments)]
-fn gemm(
+pub(crate) fn gemm(
     (m, k, n): (usize, usize, usize),
     a: &[f32],
     a_transposed: bool,
@@ -87,7 +87,7 @@ fn tanh(x: f32) -> f32 {
 
 /// tanh of every entry: 8 lanes at a time where the CPU has AVX2 (detected at run time; the
 /// same IEEE operations, so the same bits as the portable loop).
-fn tanh_in_place(xs: &mut [f32]) {
+pub(crate) fn tanh_in_place(xs: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: AVX2 is present on this CPU, checked just above.

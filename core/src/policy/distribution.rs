@@ -1,6 +1,7 @@
-//! Action distributions: categorical over logits, and diagonal Gaussian with a
-//! state-independent log-std. The burn versions feed the PPO loss; the plain-Rust versions
-//! sample during rollouts. Both compute the same log-probabilities (tested).
+//! Action distributions: categorical over logits, diagonal Gaussian with a
+//! state-independent log-std, and SAC's tanh-squashed Gaussian whose log-std the network
+//! outputs. The burn versions feed the PPO loss; the plain-Rust versions sample during
+//! rollouts. Both compute the same log-probabilities (tested).
 
 use burn::tensor::Tensor;
 use burn::tensor::activation::log_softmax;
@@ -66,6 +67,42 @@ pub fn sample_gaussian(
         log_prob -= 0.5 * z * z + ls;
     }
     log_prob
+}
+
+/// The log-std range of a squashed Gaussian: the network's raw output r becomes
+/// `min + (max - min) (tanh r + 1) / 2`, a smooth bound (CleanRL's) whose gradient never
+/// stops, where a clamp's would.
+pub const SQUASHED_LOG_STD: (f32, f32) = (-5.0, 2.0);
+
+/// One entry of a squashed-Gaussian draw a = tanh(mean + std z): what acting needs and what
+/// SAC's hand-written gradient reads.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SquashedDraw {
+    /// tanh(u) in [-1, 1].
+    pub action: f32,
+    /// log N(u; mean, std) - log(1 - a^2 + 1e-6): this entry's share of log pi(a | s).
+    pub log_prob: f32,
+    pub std: f32,
+    /// d log_std / d raw, through the smooth bound.
+    pub d_log_std: f32,
+}
+
+/// The squashed draw of one entry from its mean, its raw log-std output and the noise `z`
+/// (0 for the deterministic action, tanh(mean)).
+pub fn squashed_draw(mean: f32, raw_log_std: f32, z: f32) -> SquashedDraw {
+    let (lo, hi) = SQUASHED_LOG_STD;
+    let t = raw_log_std.tanh();
+    let log_std = lo + 0.5 * (hi - lo) * (t + 1.0);
+    let std = log_std.exp();
+    let action = (mean + std * z).tanh();
+    let log_prob =
+        -0.5 * z * z - log_std - 0.5 * LN_2PI as f32 - (1.0 - action * action + 1e-6).ln();
+    SquashedDraw {
+        action,
+        log_prob,
+        std,
+        d_log_std: 0.5 * (hi - lo) * (1.0 - t * t),
+    }
 }
 
 /// Samples (or takes the most likely) index of a categorical row; returns it with its

@@ -8,6 +8,7 @@
 //!   [`Agent`](agent::Agent), the same parameters flat with the action space, which acts.
 //! - [`dense`]: the MLPs' forward and backward passes by hand over flat parameters, for
 //!   acting and PPO's minibatch steps.
+//! - [`normed`]: the same with a LayerNorm on every hidden layer (RLPD's critic).
 //! - [`weights`]: agent + observation normaliser to and from a flat, versioned byte buffer.
 
 pub mod agent;
@@ -15,6 +16,7 @@ pub mod agent;
 pub mod dense;
 pub mod distribution;
 pub mod mlp;
+pub mod normed;
 pub mod weights;
 
 pub use agent::{Acting, ActionKind, ActorCritic, Agent, Decision, Layout, PolicyConfig};

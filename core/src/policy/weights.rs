@@ -3,8 +3,8 @@
 //!
 //! Layout (little endian), format 3:
 //! `b"POFDW"`, format u16, kind u8 (0 categorical, 1 Gaussian), out_dim u32, low f64, high f64,
-//! acting u8 (0 sample, 1 greedy, 2 deterministic) and its parameter f64 (greedy: epsilon;
-//! deterministic: noise), obs_dim u32, reward_state_dim u32 (what the critic reads past the
+//! acting u8 (0 sample, 1 greedy, 2 deterministic, 3 squashed, 4 uniform) and its parameter f64
+//! (greedy: epsilon; deterministic: noise; else 0), obs_dim u32, reward_state_dim u32 (what the critic reads past the
 //! observation), n_hidden u32, hidden u32 x n_hidden, policy version u64, n_params u64,
 //! params f32 x n_params (policy layers weight then bias, log-std, value layers),
 //! normaliser count f64, clip f64, mean f64 x obs_dim, var f64 x obs_dim,
@@ -73,6 +73,8 @@ impl PolicyWeights {
             Acting::Sample => (0u8, 0.0),
             Acting::Greedy { epsilon } => (1u8, epsilon),
             Acting::Deterministic { noise } => (2u8, noise),
+            Acting::Squashed => (3u8, 0.0),
+            Acting::Uniform => (4u8, 0.0),
         };
         b.push(acting);
         b.extend_from_slice(&parameter.to_le_bytes());
@@ -139,6 +141,8 @@ impl PolicyWeights {
                 (2, noise, ActionKind::Gaussian { .. }) if noise.is_finite() && noise >= 0.0 => {
                     Acting::Deterministic { noise }
                 }
+                (3, _, ActionKind::Gaussian { .. }) => Acting::Squashed,
+                (4, _, ActionKind::Gaussian { .. }) => Acting::Uniform,
                 (tag, p, _) => {
                     return Err(bad(format!(
                         "acting mode {tag} (parameter {p}) does not fit actions {kind:?}"
@@ -160,7 +164,8 @@ impl PolicyWeights {
             .collect::<Result<Vec<_>, _>>()?;
         let version = r.u64()?;
         let n = r.u64()? as usize;
-        let expected = Layout::new(kind, obs_dim, reward_state_dim, &hidden).param_count();
+        let layout = Layout::acting(kind, acting, obs_dim, reward_state_dim, &hidden);
+        let expected = layout.param_count();
         if n != expected {
             return Err(bad(format!(
                 "{n} parameters for a network that has {expected} (obs {obs_dim}, hidden {hidden:?})"
@@ -182,8 +187,13 @@ impl PolicyWeights {
         {
             return Err(bad("non-finite parameter or normaliser statistic".into()));
         }
-        let mut agent = Agent::from_params(kind, obs_dim, reward_state_dim, &hidden, params);
-        agent.acting = acting;
+        let agent = Agent {
+            kind,
+            obs_dim,
+            layout,
+            acting,
+            params,
+        };
         Ok(PolicyWeights {
             version,
             agent,
@@ -298,6 +308,23 @@ mod tests {
         w.agent.acting = Acting::Deterministic { noise: 0.1 };
         let err = PolicyWeights::from_bytes(&w.to_bytes()).unwrap_err();
         assert!(err.to_string().contains("acting mode 2"), "{err}");
+        // A squashed Gaussian (SAC's) outputs its log-stds: twice the policy outputs.
+        let (spec, hidden) = (crate::env::spec("Hopper-v4").unwrap(), [8, 5]);
+        let kind = ActionKind::of(spec);
+        let layout = Layout::acting(kind, Acting::Squashed, spec.obs_dim, 0, &hidden);
+        assert_eq!((layout.policy.output(), layout.log_std), (6, 0));
+        let params = (0..layout.param_count()).map(|i| i as f32 * 1e-3).collect();
+        let squashed = PolicyWeights {
+            agent: Agent::squashed(kind, spec.obs_dim, &hidden, params),
+            ..gaussian
+        };
+        assert_eq!(
+            PolicyWeights::from_bytes(&squashed.to_bytes()).unwrap(),
+            squashed
+        );
+        w.agent.acting = Acting::Squashed;
+        let err = PolicyWeights::from_bytes(&w.to_bytes()).unwrap_err();
+        assert!(err.to_string().contains("acting mode 3"), "{err}");
     }
 
     #[test]

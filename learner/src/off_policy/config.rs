@@ -1,5 +1,5 @@
-//! The off-policy methods' settings: the replay memory (`[replay]`), DQfD's (`[dqfd]`) and
-//! DDPGfD's (`[ddpgfd]`).
+//! The off-policy methods' settings: the replay memory (`[replay]`), DQfD's (`[dqfd]`),
+//! DDPGfD's (`[ddpgfd]`), SAC's (`[sac]`) and RLPD's changes to it (`[rlpd]`).
 //! The discount is `gae.gamma`, shared with the on-policy methods; an iteration is one
 //! rollout (`envs` x `rollout.steps` env steps, SB3's `train_freq`), after which the learner
 //! takes `updates_per_step` gradient steps per env step collected.
@@ -117,7 +117,11 @@ fn linear(start: f64, end: f64, fraction: f64, env_steps: u64, steps: u64) -> f6
 }
 
 fn bad(msg: String) -> Result<(), Error> {
-    Err(Error::Config(msg))
+    Err(fail(msg))
+}
+
+fn fail(msg: String) -> Error {
+    Error::Config(msg)
 }
 
 fn positive(settings: &[(&str, f64)]) -> Result<(), Error> {
@@ -313,5 +317,185 @@ impl DdpgfdConfig {
             return bad("ddpgfd.minibatch and ddpgfd.policy_delay must be positive".into());
         }
         replay.check(("ddpgfd.minibatch", self.minibatch))
+    }
+}
+
+/// SAC (Haarnoja et al. 2018, "Soft Actor-Critic Algorithms and Applications", the version
+/// that tunes its entropy temperature): a tanh-squashed Gaussian policy, `critics` critics
+/// (two: clipped double Q) with soft-updated targets, and the temperature alpha stepped
+/// towards a target entropy. It draws uniformly from the memory: `[replay]`'s capacity
+/// applies, its priorities do not. Without a demonstration this is plain SAC; with one, the
+/// demonstration's transitions sit in the memory and are drawn like the agent's own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SacConfig {
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub temperature_lr: f64,
+    /// Transitions per gradient step.
+    pub minibatch: usize,
+    /// Critic steps per env step collected.
+    pub updates_per_step: f64,
+    /// No gradient step before the memory holds this many transitions.
+    pub learning_starts: usize,
+    /// Soft target updates after every critic step: theta' <- tau theta + (1 - tau) theta'.
+    pub tau: f64,
+    /// alpha before the first step.
+    pub init_temperature: f64,
+    /// The entropy alpha is tuned towards, per action dimension (so -1 is SB3's -dim).
+    pub target_entropy: f64,
+    /// Whether the critics' target includes the next action's entropy bonus,
+    /// -gamma alpha log pi(a' | s').
+    pub backup_entropy: bool,
+    /// Critics, each with its target; the target and the actor take their minimum.
+    pub critics: usize,
+}
+
+impl Default for SacConfig {
+    /// SB3's and CleanRL's SAC for MuJoCo (Adam 3e-4 throughout, minibatch 256, one
+    /// gradient step per env step, tau 0.005, alpha from 1 towards -dim, twin critics), with
+    /// rl-baselines3-zoo's 10k steps before learning. The networks have `policy.hidden`'s
+    /// widths with tanh between layers (SB3 runs 256x256 with ReLU).
+    fn default() -> Self {
+        SacConfig {
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            temperature_lr: 3e-4,
+            minibatch: 256,
+            updates_per_step: 1.0,
+            learning_starts: 10_000,
+            tau: 0.005,
+            init_temperature: 1.0,
+            target_entropy: -1.0,
+            backup_entropy: true,
+            critics: 2,
+        }
+    }
+}
+
+/// RLPD (Ball, Smith, Kostrikov and Levine 2023): SAC with symmetric sampling (a share of
+/// every minibatch from the demonstration, the rest from the agent's own transitions), a
+/// LayerNorm in the critics, an ensemble of critics whose target is the minimum of a random
+/// subset, and `updates_per_step` (G, the update-to-data ratio) critic steps per env step,
+/// the actor and alpha stepping once per env step. The SAC parts are `[sac]`'s but for
+/// these, which replace theirs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RlpdConfig {
+    /// Critics in the ensemble (RLPD's published setting: 10).
+    pub critics: usize,
+    /// The target is the minimum over a random subset of this many target critics (2).
+    pub target_subset: usize,
+    pub layer_norm: bool,
+    /// The share of every minibatch drawn from the demonstration (symmetric: 0.5).
+    pub demo_share: f64,
+    /// G: critic steps per env step (published: 20).
+    pub updates_per_step: f64,
+    /// Per action dimension (RLPD's code: -dim / 2).
+    pub target_entropy: f64,
+}
+
+impl Default for RlpdConfig {
+    /// RLPD's choices but for the ensemble and G, cut to fit a 2-core machine (the
+    /// published 10 critics and G = 20 cost 100x a SAC step per env step; docs/RESULTS.md
+    /// has the measurement): 4 critics, a subset of 2, G = 2.
+    fn default() -> Self {
+        RlpdConfig {
+            critics: 4,
+            target_subset: 2,
+            layer_norm: true,
+            demo_share: 0.5,
+            updates_per_step: 2.0,
+            target_entropy: -0.5,
+        }
+    }
+}
+
+/// What the SAC method runs by: `[sac]`, with `[rlpd]`'s changes for RLPD, checked.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SacSettings {
+    pub sac: SacConfig,
+    /// The subset of target critics whose minimum is the target (all of them for SAC).
+    pub target_subset: usize,
+    pub layer_norm: bool,
+    /// 0: draw uniformly from the whole memory.
+    pub demo_share: f64,
+    /// Critic steps per actor and alpha step: 1 for SAC, G for RLPD (once per env step).
+    pub policy_delay: usize,
+    /// The actor maximises the ensemble's mean (RLPD) rather than its minimum (SAC).
+    pub actor_mean_q: bool,
+}
+
+impl SacConfig {
+    /// The first bad setting of `[sac]` (and `[rlpd]` for RLPD), named; the checked settings.
+    pub fn check(
+        &self,
+        rlpd: Option<&RlpdConfig>,
+        replay: &ReplayConfig,
+    ) -> Result<SacSettings, Error> {
+        positive(&[
+            ("sac.actor_lr", self.actor_lr),
+            ("sac.critic_lr", self.critic_lr),
+            ("sac.temperature_lr", self.temperature_lr),
+            ("sac.updates_per_step", self.updates_per_step),
+            ("sac.init_temperature", self.init_temperature),
+        ])?;
+        fraction(&[("sac.tau", self.tau)])?;
+        if self.tau == 0.0 {
+            return Err(fail(
+                "sac.tau must be above 0 (the targets would never move)".into(),
+            ));
+        }
+        if !self.target_entropy.is_finite() {
+            return Err(fail(format!(
+                "sac.target_entropy must be finite, got {}",
+                self.target_entropy
+            )));
+        }
+        if self.minibatch == 0 || !(1..=64).contains(&self.critics) {
+            return Err(fail(format!(
+                "sac.minibatch must be positive and sac.critics in 1..=64, got {} and {}",
+                self.minibatch, self.critics
+            )));
+        }
+        replay.check(("sac.minibatch", self.minibatch))?;
+        let Some(r) = rlpd else {
+            return Ok(SacSettings {
+                target_subset: self.critics,
+                layer_norm: false,
+                demo_share: 0.0,
+                policy_delay: 1,
+                actor_mean_q: false,
+                sac: self.clone(),
+            });
+        };
+        positive(&[("rlpd.updates_per_step", r.updates_per_step)])?;
+        fraction(&[("rlpd.demo_share", r.demo_share)])?;
+        if !r.target_entropy.is_finite() {
+            return Err(fail(format!(
+                "rlpd.target_entropy must be finite, got {}",
+                r.target_entropy
+            )));
+        }
+        if !(1..=64).contains(&r.critics) || !(1..=r.critics).contains(&r.target_subset) {
+            return Err(fail(format!(
+                "rlpd.critics must be in 1..=64 and rlpd.target_subset in 1..=critics, got {} \
+                 and {}",
+                r.critics, r.target_subset
+            )));
+        }
+        Ok(SacSettings {
+            sac: SacConfig {
+                critics: r.critics,
+                updates_per_step: r.updates_per_step,
+                target_entropy: r.target_entropy,
+                ..self.clone()
+            },
+            target_subset: r.target_subset,
+            layer_norm: r.layer_norm,
+            demo_share: r.demo_share,
+            policy_delay: (r.updates_per_step.round() as usize).max(1),
+            actor_mean_q: true,
+        })
     }
 }

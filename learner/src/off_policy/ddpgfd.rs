@@ -45,6 +45,7 @@ pub struct CriticObjective {
 
 /// DDPGfD's critic loss on a draw, without its L2 term (added over the parameters by the
 /// caller): mean_i w_i [(y_1 - q_i)^2 + lambda_n (y_n - q_i)^2] / 2, with `q` = Q(s, a).
+/// With `lambda_n` 0 (SAC's 1-step loss) `targets.n` is not read and may be empty.
 pub fn critic_objective(
     q: &[f32],
     weights: &[f32],
@@ -61,7 +62,12 @@ pub fn critic_objective(
     };
     for i in 0..b {
         let w = weights[i] / b as f32;
-        let (e1, en) = (q[i] - targets.one[i], q[i] - targets.n[i]);
+        let e1 = q[i] - targets.one[i];
+        let en = if lambda_n > 0.0 {
+            q[i] - targets.n[i]
+        } else {
+            0.0
+        };
         o.td[i] = -e1;
         o.n_td[i] = -en;
         o.loss += f64::from(w * 0.5 * (e1 * e1 + lambda_n * en * en));
@@ -79,7 +85,7 @@ pub fn actor_objective(q: &[f32]) -> (f64, Vec<f32>) {
 }
 
 /// Adds the L2 penalty's gradient to `grads`; returns the penalty.
-fn add_l2(params: &[f32], grads: &mut [f32], l2: f64) -> f64 {
+pub(super) fn add_l2(params: &[f32], grads: &mut [f32], l2: f64) -> f64 {
     let l2_f = l2 as f32;
     let mut sum = 0.0f64;
     for (g, &p) in grads.iter_mut().zip(params) {
@@ -90,15 +96,33 @@ fn add_l2(params: &[f32], grads: &mut [f32], l2: f64) -> f64 {
 }
 
 /// theta' <- tau theta + (1 - tau) theta'.
-fn soft_update(target: &mut [f32], online: &[f32], tau: f64) {
+pub(super) fn soft_update(target: &mut [f32], online: &[f32], tau: f64) {
     let tau = tau as f32;
     for (t, &o) in target.iter_mut().zip(online) {
         *t += tau * (o - *t);
     }
 }
 
+/// Env actions in [low, high] into the networks' [-1, 1].
+pub(super) fn normalise(actions: &[f32], low: f64, high: f64, out: &mut Vec<f32>) {
+    let half = 0.5 * (high - low);
+    let centre = low + half;
+    out.clear();
+    out.extend(
+        actions
+            .iter()
+            .map(|&a| ((f64::from(a) - centre) / half) as f32),
+    );
+}
+
 /// Rows `[obs, action]`, the critic's input.
-fn join(obs: &[f32], obs_dim: usize, actions: &[f32], act_dim: usize, out: &mut Vec<f32>) {
+pub(super) fn join(
+    obs: &[f32],
+    obs_dim: usize,
+    actions: &[f32],
+    act_dim: usize,
+    out: &mut Vec<f32>,
+) {
     out.clear();
     for (o, a) in obs.chunks_exact(obs_dim).zip(actions.chunks_exact(act_dim)) {
         out.extend_from_slice(o);
@@ -185,14 +209,7 @@ impl Ddpgfd {
 
     /// Env actions into the networks' [-1, 1].
     fn normalise(&self, actions: &[f32], out: &mut Vec<f32>) {
-        let half = 0.5 * (self.high - self.low);
-        let centre = self.low + half;
-        out.clear();
-        out.extend(
-            actions
-                .iter()
-                .map(|&a| ((f64::from(a) - centre) / half) as f32),
-        );
+        normalise(actions, self.low, self.high, out);
     }
 
     /// pi(s) in [-1, 1] by `params` into `out`, the actor's forward pass on `tape`.

@@ -1,7 +1,7 @@
 //! The off-policy methods, beside the on-policy ones in the same [`Learner`](crate::Learner):
 //! actors are unchanged but for how they act (the weights they get say so:
 //! [`Acting::Greedy`](pofd_core::policy::Acting) with the current epsilon, or
-//! `Acting::Deterministic` with the current noise), and each
+//! `Acting::Deterministic` with the current noise, or `Acting::Squashed`), and each
 //! iteration's chunks become replay transitions instead of one on-policy batch.
 //!
 //! - [`config`]: `[replay]`, `[dqfd]` and `[ddpgfd]`.
@@ -9,6 +9,7 @@
 //! - [`nstep`]: chunks and demonstrations into transitions with n-step returns.
 //! - [`dqfd`]: DQfD's network, objective and gradient step.
 //! - [`ddpgfd`]: DDPGfD's actor and critic(s), objectives and gradient step.
+//! - [`sac`]: SAC's and RLPD's squashed-Gaussian actor, critic ensemble and temperature.
 //! - [`state`]: the learner's off-policy state as checkpoint bytes.
 
 pub mod config;
@@ -16,6 +17,7 @@ pub mod ddpgfd;
 pub mod dqfd;
 pub mod nstep;
 pub mod replay;
+pub mod sac;
 pub mod state;
 
 use burn::tensor::Device;
@@ -30,6 +32,7 @@ use ddpgfd::Ddpgfd;
 use dqfd::Dqfd;
 use nstep::{NStep, Streams};
 use replay::{Replay, Transitions};
+use sac::Sac;
 
 /// What the updates of one iteration did (means over its gradient steps).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -45,13 +48,16 @@ pub struct OffPolicyStats {
     pub q: f64,
     /// DQfD: the large-margin loss J_E over the demonstration's transitions drawn.
     pub margin_loss: f64,
-    /// DDPGfD: the actor's loss, -Q(s, pi(s)) (plus its L2), over its steps.
+    /// DDPGfD: the actor's loss, -Q(s, pi(s)) (plus its L2), over its steps; SAC's
+    /// alpha log pi - Q.
     pub actor_loss: f64,
+    /// SAC: the policy's entropy estimate, -log pi of its draws.
+    pub entropy: f64,
     /// The share of drawn transitions that were the demonstration's.
     pub demo_drawn: f64,
     /// The share of the total priority the demonstration holds (after the updates).
     pub demo_priority: f64,
-    /// The actors' exploration: DQfD's epsilon, DDPGfD's noise scale.
+    /// The actors' exploration: DQfD's epsilon, DDPGfD's noise scale, SAC's temperature.
     pub exploration: f64,
     pub beta: f64,
     /// Transitions in the memory, the demonstration's included.
@@ -67,6 +73,7 @@ impl std::ops::AddAssign for OffPolicyStats {
         self.q += s.q;
         self.margin_loss += s.margin_loss;
         self.actor_loss += s.actor_loss;
+        self.entropy += s.entropy;
         self.demo_drawn += s.demo_drawn;
     }
 }
@@ -81,6 +88,7 @@ impl OffPolicyStats {
             &mut self.q,
             &mut self.margin_loss,
             &mut self.actor_loss,
+            &mut self.entropy,
             &mut self.demo_drawn,
         ] {
             *x /= k;
@@ -132,6 +140,11 @@ pub trait Method: Send {
     fn exploration(&self, env_steps: u64, steps: u64) -> f64;
     /// The policy actors run, exploring by `exploration`.
     fn acting_agent(&self, exploration: f64) -> Agent;
+    /// What actors run instead until the agent's own transitions reach `learning_starts`
+    /// (SAC's uniformly random actions); `None`: the acting agent from the start.
+    fn warmup_agent(&self) -> Option<Agent> {
+        None
+    }
     fn parts(&self) -> Parts<'_>;
     fn parts_mut(&mut self) -> PartsMut<'_>;
 }
@@ -197,6 +210,18 @@ impl OffPolicy {
                 cfg.ddpgfd.clone(),
                 device,
             )),
+            (Algo::Sac | Algo::Rlpd, ActionKind::Gaussian { dim, low, high }) => {
+                let rlpd = (cfg.algo == Algo::Rlpd).then_some(&cfg.rlpd);
+                let settings = cfg.sac.check(rlpd, &cfg.replay)?;
+                Box::new(Sac::new(
+                    spec.obs_dim,
+                    (dim, low, high),
+                    &cfg.policy.hidden,
+                    gamma,
+                    settings,
+                    device,
+                ))
+            }
             (algo, _) => {
                 return Err(Error::Config(format!(
                     "algo {algo} does not fit {}'s {} actions",
@@ -292,6 +317,12 @@ impl OffPolicy {
 
     /// The policy actors get after `env_steps`: the method's, exploring as scheduled.
     pub fn acting_agent(&self, params: &TrainParams, env_steps: u64) -> Agent {
+        let own = self.replay.len() - self.replay.demo_len();
+        if own < self.method.cadence().learning_starts
+            && let Some(agent) = self.method.warmup_agent()
+        {
+            return agent;
+        }
         let exploration = self.method.exploration(env_steps, params.config.steps);
         self.method.acting_agent(exploration)
     }

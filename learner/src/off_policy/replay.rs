@@ -291,9 +291,35 @@ impl Replay {
             .map(|&r| (n * self.tree.get(r) / total).powf(-beta))
             .collect();
         let top = raw.iter().fold(0.0f64, |m, &w| m.max(w));
+        let weights = raw.iter().map(|w| (w / top) as f32).collect();
+        self.draw(rows, weights)
+    }
+
+    /// `count` transitions drawn uniformly, all weighted 1: `demo_share` of them (rounded)
+    /// from the demonstration and the rest from the agent's own (RLPD's symmetric
+    /// sampling), or, with a share of 0, from the whole memory alike (SAC's).
+    pub fn sample_uniform(&self, count: usize, demo_share: f64, rng: &mut impl Rng) -> Sample {
+        let (demo, own) = (self.demo_len, self.len() - self.demo_len);
+        let split = demo_share > 0.0 && demo > 0 && own > 0;
+        let from_demo = if split {
+            (count as f64 * demo_share).round() as usize
+        } else {
+            0
+        };
+        let rows = (0..count)
+            .map(|k| match (split, k < from_demo) {
+                (true, true) => rng.random_range(0..demo),
+                (true, false) => demo + rng.random_range(0..own),
+                (false, _) => rng.random_range(0..self.len()),
+            })
+            .collect();
+        self.draw(rows, vec![1.0; count])
+    }
+
+    fn draw(&self, rows: Vec<usize>, weights: Vec<f32>) -> Sample {
         Sample {
             transitions: self.memory.rows(&rows),
-            weights: raw.iter().map(|w| (w / top) as f32).collect(),
+            weights,
             is_demo: rows.iter().map(|&r| r < self.demo_len).collect(),
             rows,
         }
