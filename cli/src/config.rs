@@ -22,8 +22,9 @@ pub struct ConfigArgs {
     /// Environment id.
     #[arg(long)]
     pub env: Option<String>,
-    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only), dqfd
-    /// (discrete actions) or ddpgfd (continuous), off-policy with a replay memory.
+    /// ppo (environment reward only), pofd (plus lambda1 * -log D), gail (-log D only); and,
+    /// off-policy with a replay memory, dqfd (discrete actions), ddpgfd, sac or rlpd
+    /// (continuous).
     #[arg(long, value_enum)]
     algo: Option<Algo>,
     /// The policy optimiser: ppo (clipped surrogate) or trpo (natural gradient in a KL trust

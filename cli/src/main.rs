@@ -40,8 +40,8 @@ struct Cli {
 enum Command {
     /// List the environments, their spaces and the paper's sparse reward for each.
     Envs(envs::EnvsArgs),
-    /// Train a policy in one process (ppo, pofd, gail, dqfd or ddpgfd; rollouts and learner in
-    /// memory).
+    /// Train a policy in one process (ppo, pofd, gail, dqfd, ddpgfd, sac or rlpd; rollouts and
+    /// learner in memory).
     Train(train::TrainArgs),
     /// Train a dense-reward PPO agent only until its mean return reaches a target: the
     /// insufficient expert whose episodes become demonstrations.

@@ -548,9 +548,9 @@ impl TrainConfig {
         self.demos.as_deref().map(str::parse).transpose()
     }
 
-    /// Whether training reads demonstrations (a discriminator or behavioural cloning).
+    /// Whether training reads demonstrations (a discriminator, behavioural cloning, RLPD).
     pub fn needs_demos(&self) -> bool {
-        self.algo.uses_discriminator() || self.bc.epochs > 0
+        self.algo.uses_discriminator() || self.bc.epochs > 0 || self.algo == Algo::Rlpd
     }
 
     pub fn check(self) -> Result<TrainParams, Error> {

@@ -1041,6 +1041,99 @@ mod tests {
         );
     }
 
+    /// SAC acts uniformly until its memory reaches `learning_starts`, then by its
+    /// squashed-Gaussian actor; RLPD draws half of every minibatch from the demonstration
+    /// and needs one; both resume with the same networks, temperature, Adam states and
+    /// memory.
+    #[test]
+    fn sac_and_rlpd_learners_warm_up_uniformly_train_and_resume() {
+        use pofd_core::policy::Acting;
+        for algo in ["sac", "rlpd"] {
+            let toml = format!(
+                "env = 'Hopper-v4'\nalgo = '{algo}'\nsteps = 640\ndemos = 'builtin:hopper-v4'\n\
+                 [rollout]\nsteps = 64\n[policy]\nhidden = [16, 16]\n\
+                 [sac]\nminibatch = 16\nlearning_starts = 150\n[replay]\ncapacity = 400\n\
+                 [rlpd]\ncritics = 3\n"
+            );
+            let config = || TrainConfig::from_toml(&toml).unwrap().check().unwrap();
+            let c = hopper_chunk(64, 0);
+            let demo = Demonstration {
+                env_id: "Hopper-v4".into(),
+                source: "test".into(),
+                obs_dim: 11,
+                action_dim: 3,
+                discrete: false,
+                obs: c.obs.clone(),
+                actions: c.actions.clone(),
+                rewards: Some(vec![1.0; 64]),
+                episode_lengths: vec![64],
+                episode_returns: None,
+                sparse_returns: None,
+            };
+            let mut learner = Learner::new(config(), Some(&demo)).unwrap();
+            let off = |l: &Learner| l.off_policy.as_ref().unwrap().to_bytes();
+            assert_eq!(learner.policy().acting, Acting::Uniform, "{algo}");
+            let m = learner.update(&[hopper_chunk(64, 0)]).unwrap();
+            assert_eq!(
+                m.off_policy.unwrap().updates,
+                0,
+                "{algo}: learning has not started"
+            );
+            assert_eq!(learner.policy().acting, Acting::Uniform, "{algo}");
+            let m = learner.update(&[hopper_chunk(64, 1)]).unwrap();
+            let stats = m.off_policy.unwrap();
+            let per_step = if algo == "rlpd" { 2 } else { 1 };
+            assert_eq!(stats.updates, 64 * per_step, "{algo}: {stats:?}");
+            assert!(stats.loss.is_finite() && stats.actor_loss.is_finite() && stats.entropy != 0.0);
+            assert!(stats.exploration > 0.0, "{algo}: the temperature");
+            let share = if algo == "rlpd" {
+                0.5
+            } else {
+                stats.demo_drawn
+            };
+            assert_eq!(stats.demo_drawn, share, "{algo}");
+            assert_eq!(learner.policy().acting, Acting::Squashed, "{algo}");
+            let ckpt = learner.checkpoint().unwrap();
+            let loaded =
+                crate::checkpoint::Checkpoint::from_bytes(&ckpt.to_bytes(), "mem").unwrap();
+            let mut resumed = Learner::resume(config(), &loaded, Some(&demo)).unwrap();
+            assert_eq!(off(&resumed), off(&learner), "{algo}");
+            assert_eq!(resumed.weights(), learner.weights(), "{algo}");
+            let next = || Chunk {
+                actor_id: 1,
+                ..hopper_chunk(64, 0)
+            };
+            let (a, b) = (
+                learner.update(&[next()]).unwrap(),
+                resumed.update(&[next()]).unwrap(),
+            );
+            assert_eq!(a.off_policy, b.off_policy, "{algo}");
+        }
+        let err = TrainConfig::from_toml("env = 'Hopper-v4'\nalgo = 'rlpd'\n")
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("algo rlpd draws half of every minibatch from a demonstration"),
+            "{err}"
+        );
+        for (bad, named) in [
+            ("[rlpd]\ntarget_subset = 5", "rlpd.target_subset"),
+            ("[sac]\ntau = 0", "sac.tau"),
+            ("[rlpd]\ndemo_share = 1.5", "rlpd.demo_share"),
+        ] {
+            let err = TrainConfig::from_toml(&format!(
+                "env = 'Hopper-v4'\nalgo = 'rlpd'\ndemos = 'builtin:hopper-v4'\n{bad}\n"
+            ))
+            .unwrap()
+            .check()
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(named), "{bad}: {err}");
+        }
+    }
+
     #[test]
     fn dqfd_needs_discrete_actions() {
         let err = TrainConfig::from_toml("env = 'Hopper-v4'\nalgo = 'dqfd'\n")

@@ -16,8 +16,10 @@ pub struct TrainBenchArgs {
     /// The env (overrides the preset's).
     #[arg(long)]
     env: Option<String>,
-    /// Which trainers to time, in one run: ppo, pofd, gail, and gail-imitation (GAIL with
-    /// imitation's discriminator settings: 32x32, 4 steps of 1024 + 1024 pairs).
+    /// Which trainers to time, in one run: ppo, pofd, gail, gail-imitation (GAIL with
+    /// imitation's discriminator settings: 32x32, 4 steps of 1024 + 1024 pairs), sac (no
+    /// demonstration), rlpd (at its defaults) and rlpd-published (RLPD's published 10
+    /// critics and G = 20). The off-policy rows learn from their first iteration on.
     #[arg(long, value_enum, default_value = "ppo", value_delimiter = ',')]
     algos: Vec<Trainer>,
     /// Iterations each row times per round (after one untimed warm-up iteration).
@@ -42,6 +44,10 @@ enum Trainer {
     Gail,
     /// GAIL with imitation's discriminator settings.
     GailImitation,
+    Sac,
+    Rlpd,
+    /// RLPD with its paper's ensemble of 10 critics and G = 20.
+    RlpdPublished,
 }
 
 impl Trainer {
@@ -51,6 +57,9 @@ impl Trainer {
             Trainer::Pofd => "pofd",
             Trainer::Gail => "gail",
             Trainer::GailImitation => "gail-imitation",
+            Trainer::Sac => "sac",
+            Trainer::Rlpd => "rlpd",
+            Trainer::RlpdPublished => "rlpd-published",
         }
     }
 }
@@ -92,7 +101,20 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
             Trainer::Ppo => Algo::Ppo,
             Trainer::Pofd => Algo::Pofd,
             Trainer::Gail | Trainer::GailImitation => Algo::Gail,
+            Trainer::Sac => Algo::Sac,
+            Trainer::Rlpd | Trainer::RlpdPublished => Algo::Rlpd,
         };
+        // Off-policy rows time their updates from the first iteration on.
+        config.sac.learning_starts = config.sac.minibatch;
+        match trainer {
+            Trainer::Sac => config.demos = None,
+            Trainer::RlpdPublished => {
+                config.rlpd.critics = 10;
+                config.rlpd.target_subset = 2;
+                config.rlpd.updates_per_step = 20.0;
+            }
+            _ => {}
+        }
         if let Trainer::GailImitation = trainer {
             config.discriminator.hidden = vec![32, 32];
             config.discriminator.steps = 4;

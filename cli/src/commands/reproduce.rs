@@ -15,7 +15,9 @@ pub struct ReproduceArgs {
     #[arg(long, default_value = "all")]
     env: String,
     /// Comma-separated. dqfd runs on the envs with discrete actions, ddpgfd on the others
-    /// (the paper's off-policy baselines); each is n/a in the table elsewhere.
+    /// (the paper's off-policy baselines), and so do sac (the sparse reward, no
+    /// demonstration) and rlpd (with it), beyond the paper; each is n/a in the table
+    /// elsewhere.
     #[arg(
         long,
         value_enum,

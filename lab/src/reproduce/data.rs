@@ -46,11 +46,13 @@ enum Line {
     },
 }
 
-/// One env of a data file: its demonstration's return and its runs' results.
+/// One env of a data file: its demonstration's return, its runs' results and their
+/// training curves (`curves[i]` is `results[i]`'s).
 pub(super) struct EnvData {
     pub(super) task: &'static Task,
     pub(super) demo_return: f64,
     pub(super) results: Vec<RunResult>,
+    pub(super) curves: Vec<Vec<(u64, f64)>>,
 }
 
 /// A data file read back.
@@ -62,7 +64,7 @@ pub(super) struct Data {
 }
 
 /// A run's curve from its metrics.jsonl, thinned to [`CURVE_POINTS`] evenly spaced rows.
-fn curve(dir: &Path) -> Result<Vec<(u64, f64)>> {
+pub(super) fn curve(dir: &Path) -> Result<Vec<(u64, f64)>> {
     let path = dir.join("metrics.jsonl");
     let text =
         std::fs::read_to_string(&path).within(|| format!("cannot read {}", path.display()))?;
@@ -156,14 +158,18 @@ pub(super) fn read(path: &Path) -> Result<Data> {
                 task: task_of(&env, i)?,
                 demo_return,
                 results: Vec::new(),
+                curves: Vec::new(),
             }),
-            Line::Run { env, result, .. } => {
+            Line::Run {
+                env, result, curve, ..
+            } => {
                 let task = task_of(&env, i)?;
                 let owner = envs.iter_mut().rfind(|e| e.task.env == task.env);
                 let owner = owner.ok_or_else(|| {
                     Error::Invalid(format!("{}: a run of {env} before its env line", at(i)))
                 })?;
                 owner.results.push(*result);
+                owner.curves.push(curve);
             }
         }
     }

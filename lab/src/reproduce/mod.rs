@@ -31,7 +31,7 @@ pub use data::DATA_FILE;
 pub use glance::at_a_glance;
 use runs::{demonstration_once_free, once_free, run_dir, run_one};
 pub use table::DECLARED_SEEDS;
-use table::{goal_line, row, run_lines};
+use table::{efficiency_lines, goal_line, row, run_lines};
 use tasks::select_tasks;
 pub use tasks::{Method, Setting};
 
@@ -101,7 +101,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         envs.push((task, dir, demo, demo_return, results, left));
     }
     let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
-    let mut kept = Vec::new();
+    let (mut efficiency, mut kept) = (Vec::new(), Vec::new());
     for (task, dir, demo, demo_return, mut results, left) in envs {
         for (method, seed) in left {
             match once_free(
@@ -145,6 +145,14 @@ pub fn run(args: &Reproduction) -> Result<()> {
         rows.push(row(task, demo_return, methods, &results));
         goals.push(goal_line(task, demo_return, &results));
         runs.extend(run_lines(task, &results));
+        let curves: Vec<Vec<(u64, f64)>> = results
+            .iter()
+            .map(|r| {
+                let method = Method::named(&r.method).expect("a result names its method");
+                data::curve(&run_dir(&dir, method, r.seed)).unwrap_or_default()
+            })
+            .collect();
+        efficiency.extend(efficiency_lines(task, &results, &curves));
         kept.push((task, demo_return, dir, results));
     }
     data::write(
@@ -154,7 +162,14 @@ pub fn run(args: &Reproduction) -> Result<()> {
         methods,
         &kept,
     )?;
-    let table = tables(&command_line(args), args.episodes, &rows, &goals, &runs);
+    let table = tables(
+        &command_line(args),
+        args.episodes,
+        &rows,
+        &goals,
+        &efficiency,
+        &runs,
+    );
     let table = table
         + &listed(
             "Runs that failed (left out of the means; the next sitting retries them)",
@@ -177,6 +192,7 @@ fn tables(
     episodes: usize,
     rows: &[String],
     goals: &[String],
+    efficiency: &[String],
     runs: &[String],
 ) -> String {
     format!(
@@ -187,9 +203,11 @@ fn tables(
          / ours. Env steps: the longest run; wall: the training seconds of all runs of the \
          row.\n\n\
          | env | demo (paper / ours) | paper expert | paper POfD | expert | ppo-sparse | gail \
-         | pofd | dqfd | ddpgfd | env steps | wall s |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
-         n/a: the method is not for the env's actions (DQfD: discrete, DDPGfD: continuous).\n\n\
+         | pofd | dqfd | ddpgfd | sac | rlpd | env steps | wall s |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n\n\
+         n/a: the method is not for the env's actions (DQfD: discrete; DDPGfD, SAC, RLPD: \
+         continuous). SAC (no demonstration) and RLPD (the demonstration) are beyond the \
+         paper.\n\n\
          Against the goal: POfD's mean over seeds is met at or above the paper's POfD, \
          level where the paper's number lies inside the 95% percentile-bootstrap interval \
          of that mean (seeds resampled), short otherwise (our own dense expert beside it, \
@@ -197,6 +215,12 @@ fn tables(
          POfD; GAIL at or below the demonstration; DQfD or DDPGfD below POfD.\n\n\
          | env | POfD | PPO-sparse | GAIL | DQfD / DDPGfD |\n\
          |---|---|---|---|---|\n{}\n\n\
+         Sample efficiency and cost, per method: its runs, their mean training seconds, and \
+         the mean over them of the training return (the recent episodes' mean, stochastic \
+         policies, as the curves plot it) at each fraction of the budget (the env's longest \
+         run); a count in brackets where fewer runs reached it.\n\n\
+         | env | method | runs | wall s per run | 25% | 50% | 75% | 100% |\n\
+         |---|---|---|---|---|---|---|---|\n{}\n\n\
          Every run: its final policy's dense return (mean +- std over the evaluation \
          episodes), sparse return and episode length, its env steps and training seconds.\n\n\
          | env | method | seed | dense return | sparse return | length | env steps | wall s |\n\
@@ -206,6 +230,7 @@ fn tables(
         rows.join("\n"),
         DECLARED_SEEDS,
         goals.join("\n"),
+        efficiency.join("\n"),
         runs.join("\n")
     )
 }
@@ -215,12 +240,21 @@ fn tables(
 pub fn table_from_data(path: &std::path::Path) -> Result<String> {
     let data = data::read(path)?;
     let (mut rows, mut goals, mut runs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut efficiency = Vec::new();
     for env in &data.envs {
         rows.push(row(env.task, env.demo_return, &data.methods, &env.results));
         goals.push(goal_line(env.task, env.demo_return, &env.results));
+        efficiency.extend(efficiency_lines(env.task, &env.results, &env.curves));
         runs.extend(run_lines(env.task, &env.results));
     }
-    Ok(tables(&data.command, data.episodes, &rows, &goals, &runs))
+    Ok(tables(
+        &data.command,
+        data.episodes,
+        &rows,
+        &goals,
+        &efficiency,
+        &runs,
+    ))
 }
 
 /// A titled bullet list under the tables, or nothing.

@@ -181,15 +181,19 @@ pub(super) fn method_config(
         paper_setting(&mut config);
     }
     match method {
-        Method::Expert | Method::PpoSparse => {
-            config.algo = Algo::Ppo;
+        Method::Expert | Method::PpoSparse | Method::Sac => {
+            config.algo = match method {
+                Method::Sac => Algo::Sac,
+                _ => Algo::Ppo,
+            };
             config.demos = None;
         }
-        Method::Gail | Method::Pofd | Method::Dqfd | Method::Ddpgfd => {
+        Method::Gail | Method::Pofd | Method::Dqfd | Method::Ddpgfd | Method::Rlpd => {
             config.algo = match method {
                 Method::Gail => Algo::Gail,
                 Method::Dqfd => Algo::Dqfd,
                 Method::Ddpgfd => Algo::Ddpgfd,
+                Method::Rlpd => Algo::Rlpd,
                 _ => Algo::Pofd,
             };
             config.demos = Some(demo.display().to_string());

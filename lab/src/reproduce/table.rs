@@ -152,6 +152,64 @@ pub(super) fn row(
     format!("| {} |", cells.join(" | "))
 }
 
+/// The fractions of the budget at which [`efficiency_lines`] reads each run's curve.
+pub(super) const BUDGET_FRACTIONS: [f64; 4] = [0.25, 0.5, 0.75, 1.0];
+
+/// A training curve's mean return at `fraction` of `budget` env steps: its first point at or
+/// past it, or none when the run stopped before.
+fn at_fraction(curve: &[(u64, f64)], budget: u64, fraction: f64) -> Option<f64> {
+    let at = (fraction * budget as f64).round() as u64;
+    curve
+        .iter()
+        .find(|(steps, _)| *steps >= at)
+        .map(|&(_, r)| r)
+}
+
+/// One line per method of one env: its runs, their mean training seconds, and the mean
+/// over them of the training return (the recent episodes' mean, as the curves plot it) at
+/// each of [`BUDGET_FRACTIONS`] of the env's budget (its longest run): sample efficiency,
+/// beside the final evaluation's one number. `curves[i]` is `results[i]`'s.
+pub(super) fn efficiency_lines(
+    task: &Task,
+    results: &[RunResult],
+    curves: &[Vec<(u64, f64)>],
+) -> Vec<String> {
+    let budget = results.iter().map(|r| r.env_steps).max().unwrap_or(0);
+    Method::ALL
+        .into_iter()
+        .filter_map(|m| {
+            let runs: Vec<usize> = (0..results.len())
+                .filter(|&i| results[i].method == m.name())
+                .collect();
+            if runs.is_empty() {
+                return None;
+            }
+            let wall = runs.iter().map(|&i| results[i].wall_s).sum::<f64>() / runs.len() as f64;
+            let cells: Vec<String> = BUDGET_FRACTIONS
+                .iter()
+                .map(|&f| {
+                    let at: Vec<f64> = runs
+                        .iter()
+                        .filter_map(|&i| at_fraction(&curves[i], budget, f))
+                        .collect();
+                    match at.len() {
+                        0 => "-".into(),
+                        n if n == runs.len() => format!("{:.2}", mean_std(&at).0),
+                        n => format!("{:.2} ({n})", mean_std(&at).0),
+                    }
+                })
+                .collect();
+            Some(format!(
+                "| {} | {} | {} | {wall:.0} | {} |",
+                task.env,
+                m.name(),
+                runs.len(),
+                cells.join(" | ")
+            ))
+        })
+        .collect()
+}
+
 /// One line per run of one env: its own evaluation and cost, behind the row's means.
 pub(super) fn run_lines(task: &Task, results: &[RunResult]) -> Vec<String> {
     results
@@ -193,7 +251,7 @@ mod tests {
             Method::PpoSparse => p.clone(),
             Method::Gail => g.clone(),
             Method::Pofd => o.clone(),
-            Method::Dqfd | Method::Ddpgfd => Vec::new(),
+            Method::Dqfd | Method::Ddpgfd | Method::Sac | Method::Rlpd => Vec::new(),
         }
     }
 

@@ -190,16 +190,22 @@ pub enum Method {
     Dqfd,
     /// The paper's off-policy baseline for continuous actions (its envs only).
     Ddpgfd,
+    /// Beyond the paper: SAC (Haarnoja et al. 2018) on the sparse reward, no demonstration.
+    Sac,
+    /// Beyond the paper: RLPD (Ball et al. 2023), SAC with the demonstration.
+    Rlpd,
 }
 
 impl Method {
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 8] = [
         Method::Expert,
         Method::PpoSparse,
         Method::Gail,
         Method::Pofd,
         Method::Dqfd,
         Method::Ddpgfd,
+        Method::Sac,
+        Method::Rlpd,
     ];
 
     /// The method [`Method::name`] spells so.
@@ -215,17 +221,20 @@ impl Method {
             Method::Pofd => "pofd",
             Method::Dqfd => "dqfd",
             Method::Ddpgfd => "ddpgfd",
+            Method::Sac => "sac",
+            Method::Rlpd => "rlpd",
         }
     }
 
     /// Whether the method runs on `task`'s env: DQfD needs discrete actions, DDPGfD
-    /// continuous ones (as in the paper, each is the baseline of its kind of env).
+    /// continuous ones (as in the paper, each is the baseline of its kind of env), and so
+    /// do SAC and RLPD.
     pub(super) fn fits(self, task: &Task) -> bool {
         let discrete = pofd_core::env::spec(task.env)
             .is_ok_and(|s| matches!(s.action, pofd_core::ActionSpec::Discrete { .. }));
         match self {
             Method::Dqfd => discrete,
-            Method::Ddpgfd => !discrete,
+            Method::Ddpgfd | Method::Sac | Method::Rlpd => !discrete,
             _ => true,
         }
     }

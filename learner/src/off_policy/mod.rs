@@ -140,8 +140,8 @@ pub trait Method: Send {
     fn exploration(&self, env_steps: u64, steps: u64) -> f64;
     /// The policy actors run, exploring by `exploration`.
     fn acting_agent(&self, exploration: f64) -> Agent;
-    /// What actors run instead until the agent's own transitions reach `learning_starts`
-    /// (SAC's uniformly random actions); `None`: the acting agent from the start.
+    /// What actors run instead until the memory reaches `learning_starts` and learning
+    /// starts (SAC's uniformly random actions); `None`: the acting agent from the start.
     fn warmup_agent(&self) -> Option<Agent> {
         None
     }
@@ -317,8 +317,7 @@ impl OffPolicy {
 
     /// The policy actors get after `env_steps`: the method's, exploring as scheduled.
     pub fn acting_agent(&self, params: &TrainParams, env_steps: u64) -> Agent {
-        let own = self.replay.len() - self.replay.demo_len();
-        if own < self.method.cadence().learning_starts
+        if self.replay.len() < self.method.cadence().learning_starts
             && let Some(agent) = self.method.warmup_agent()
         {
             return agent;
