@@ -184,7 +184,7 @@ fn bad_training_input_names_what_is_wrong() {
     let out = dir.to_str().unwrap();
     // Exit 1: the run refuses it. Exit 2: closed sets, refused by the command line itself,
     // naming the flag, the value and what it could be.
-    let cases: [(&[&str], &str, i32); 11] = [
+    let cases: [(&[&str], &str, i32); 12] = [
         (&["--algo", "pofd"], "needs demonstrations", 1),
         (
             &["--algo", "gail", "--demos", "/nonexistent.npz"],
@@ -201,7 +201,8 @@ fn bad_training_input_names_what_is_wrong() {
         (&["--env", "Hopper-v4", "--sparse", "goal"], "goal", 1),
         (&["--sparse", "progress:"], "progress:UNIT", 1),
         (&["--env", "Hoper-v4"], "Hopper-v4", 1),
-        (&["--algo", "sac"], "'sac' for '--algo <ALGO>'", 2),
+        (&["--algo", "rlpd"], "algo rlpd needs continuous actions", 1),
+        (&["--algo", "td3"], "'td3' for '--algo <ALGO>'", 2),
         (&["--optimizer", "sgd"], "[possible values: ppo, trpo]", 2),
         (
             &["--backend", "cuda"],

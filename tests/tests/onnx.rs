@@ -100,10 +100,19 @@ fn an_exported_policy_acts_in_onnxruntime_as_the_policy_service_does() {
         "algo = 'ddpgfd'\n[rollout]\nsteps = 512\n[ddpgfd]\nminibatch = 32\nlearning_starts = 1000\n",
     )
     .unwrap();
+    // SAC's squashed Gaussian: the served and the exported action are tanh of its means
+    // (the first half of the network's outputs), in HalfCheetah's bounds of +-1.
+    let sac = dir.join("sac.toml");
+    std::fs::write(
+        &sac,
+        "algo = 'sac'\n[rollout]\nsteps = 512\n[sac]\nminibatch = 32\nlearning_starts = 1000\n",
+    )
+    .unwrap();
     let cases = [
         ("Hopper-v4", 11, None),
         ("CartPole-v1", 4, None),
         ("Humanoid-v4", 376, Some(ddpgfd.to_str().unwrap())),
+        ("HalfCheetah-v4", 17, Some(sac.to_str().unwrap())),
     ];
     for (env, obs_dim, config) in cases {
         let run = dir.join(env);
