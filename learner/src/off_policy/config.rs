@@ -397,8 +397,8 @@ pub struct RlpdConfig {
 
 impl Default for RlpdConfig {
     /// RLPD's choices but for the ensemble and G, cut to fit a 2-core machine (the
-    /// published 10 critics and G = 20 cost 100x a SAC step per env step; docs/RESULTS.md
-    /// has the measurement): 4 critics, a subset of 2, G = 2.
+    /// published 10 critics and G = 20 take 200 critic steps per env step, against SAC's 2):
+    /// 4 critics, a subset of 2, G = 2.
     fn default() -> Self {
         RlpdConfig {
             critics: 4,
