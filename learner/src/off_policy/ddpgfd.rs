@@ -483,34 +483,24 @@ impl Method for Ddpgfd {
     }
 
     fn parts(&self) -> Parts<'_> {
-        let mut networks: Vec<&[f32]> = vec![&self.actor, &self.actor_target];
-        for (c, t) in self.critics.iter().zip(&self.critic_targets) {
-            networks.push(c);
-            networks.push(t);
-        }
-        let mut optimizers = vec![&self.actor_adam];
-        optimizers.extend(&self.critic_adams);
-        Parts {
-            networks,
-            optimizers,
-            updates: self.updates,
-        }
+        Parts::with_critics(
+            vec![&self.actor, &self.actor_target],
+            (&self.critics, &self.critic_targets),
+            vec![&self.actor_adam],
+            &self.critic_adams,
+            self.updates,
+        )
     }
 
     fn parts_mut(&mut self) -> PartsMut<'_> {
-        let (actor_len, critic_len) = (self.actor.len(), self.critics[0].len());
-        let mut networks = vec![&mut self.actor, &mut self.actor_target];
-        for (c, t) in self.critics.iter_mut().zip(&mut self.critic_targets) {
-            networks.push(c);
-            networks.push(t);
-        }
-        let mut optimizers = vec![(&mut self.actor_adam, actor_len)];
-        optimizers.extend(self.critic_adams.iter_mut().map(|a| (a, critic_len)));
-        PartsMut {
-            networks,
-            optimizers,
-            updates: &mut self.updates,
-        }
+        let actor_len = self.actor.len();
+        PartsMut::with_critics(
+            vec![&mut self.actor, &mut self.actor_target],
+            (&mut self.critics, &mut self.critic_targets),
+            vec![(&mut self.actor_adam, actor_len)],
+            &mut self.critic_adams,
+            &mut self.updates,
+        )
     }
 }
 

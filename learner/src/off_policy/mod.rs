@@ -126,6 +126,51 @@ pub struct PartsMut<'a> {
     pub updates: &'a mut u64,
 }
 
+impl<'a> Parts<'a> {
+    /// `networks`, then each critic beside its target; `optimizers`, then the critics'.
+    pub fn with_critics(
+        mut networks: Vec<&'a [f32]>,
+        (critics, targets): (&'a [Vec<f32>], &'a [Vec<f32>]),
+        mut optimizers: Vec<&'a Adam>,
+        critic_adams: &'a [Adam],
+        updates: u64,
+    ) -> Parts<'a> {
+        for (c, t) in critics.iter().zip(targets) {
+            networks.push(c);
+            networks.push(t);
+        }
+        optimizers.extend(critic_adams);
+        Parts {
+            networks,
+            optimizers,
+            updates,
+        }
+    }
+}
+
+impl<'a> PartsMut<'a> {
+    /// [`Parts::with_critics`]'s order, to restore into.
+    pub fn with_critics(
+        mut networks: Vec<&'a mut Vec<f32>>,
+        (critics, targets): (&'a mut [Vec<f32>], &'a mut [Vec<f32>]),
+        mut optimizers: Vec<(&'a mut Adam, usize)>,
+        critic_adams: &'a mut [Adam],
+        updates: &'a mut u64,
+    ) -> PartsMut<'a> {
+        let critic_len = critics[0].len();
+        for (c, t) in critics.iter_mut().zip(targets) {
+            networks.push(c);
+            networks.push(t);
+        }
+        optimizers.extend(critic_adams.iter_mut().map(|a| (a, critic_len)));
+        PartsMut {
+            networks,
+            optimizers,
+            updates,
+        }
+    }
+}
+
 /// One off-policy method over the shared replay memory.
 pub trait Method: Send {
     fn cadence(&self) -> Cadence;

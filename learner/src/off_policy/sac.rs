@@ -350,8 +350,8 @@ impl Sac {
 
     /// The actor's gradient (into `scratch.grads`) by the reparameterisation a~ = tanh(mu +
     /// sigma z): through the critics' action input and through log pi itself. Returns the
-    /// actor's loss and the draws' mean log pi.
-    fn actor_gradient(&mut self, obs: &[f32], rng: &mut impl Rng) -> (f64, Vec<f32>) {
+    /// actor's loss; the draws' log pi stay in `scratch.draws`.
+    fn actor_gradient(&mut self, obs: &[f32], rng: &mut impl Rng) -> f64 {
         let mut s = std::mem::take(&mut self.scratch);
         let (rows, a) = (obs.len() / self.obs_dim, self.act_dim);
         self.draw(obs, rng, &mut s.actor_tape, &mut s.draws);
@@ -413,20 +413,18 @@ impl Sac {
         s.d_out.clear();
         for i in 0..rows {
             let row = i * a..(i + 1) * a;
-            let d_u: Vec<f32> = row
-                .clone()
-                .map(|j| {
-                    let d = s.draws.entries[j];
-                    let slope = 1.0 - d.action * d.action;
-                    let squash = 2.0 * d.action * slope / (slope + 1e-6);
-                    d_log_prob * squash + s.d_actions[j] * slope
-                })
-                .collect();
-            s.d_out.extend_from_slice(&d_u);
-            s.d_out.extend(row.zip(&d_u).map(|(j, &d_u)| {
+            let means = s.d_out.len();
+            s.d_out.extend(row.clone().map(|j| {
                 let d = s.draws.entries[j];
-                (-d_log_prob + d_u * d.std * s.draws.z[j]) * d.d_log_std
+                let slope = 1.0 - d.action * d.action;
+                let squash = 2.0 * d.action * slope / (slope + 1e-6);
+                d_log_prob * squash + s.d_actions[j] * slope
             }));
+            for (k, j) in row.enumerate() {
+                let (d, d_u) = (s.draws.entries[j], s.d_out[means + k]);
+                s.d_out
+                    .push((-d_log_prob + d_u * d.std * s.draws.z[j]) * d.d_log_std);
+            }
         }
         s.grads.clear();
         s.grads.resize(self.actor.len(), 0.0);
@@ -437,9 +435,8 @@ impl Sac {
             &mut s.grads,
             &mut s.below,
         );
-        let log_probs = s.draws.log_probs.clone();
         self.scratch = s;
-        (loss, log_probs)
+        loss
     }
 
     fn diverged(&self, what: &str, loss: f64) -> Error {
@@ -464,7 +461,7 @@ impl Sac {
         let delay = self.settings.policy_delay;
         let (mut actor_loss, mut entropy) = (0.0, 0.0);
         if (self.updates + 1).is_multiple_of(delay as u64) {
-            let (l, log_probs) = self.actor_gradient(&sample.transitions.obs, rng);
+            let l = self.actor_gradient(&sample.transitions.obs, rng);
             if !l.is_finite() {
                 return Err(self.diverged("actor", l));
             }
@@ -473,8 +470,9 @@ impl Sac {
                 &self.scratch.grads,
                 self.settings.sac.actor_lr,
             );
+            let log_probs = &self.scratch.draws.log_probs;
             let (_, d_log_alpha) =
-                temperature_objective(&log_probs, self.temperature(), self.target_entropy());
+                temperature_objective(log_probs, self.temperature(), self.target_entropy());
             self.temperature_adam.step(
                 &mut self.log_temperature,
                 &[d_log_alpha],
@@ -564,37 +562,27 @@ impl Method for Sac {
     }
 
     fn parts(&self) -> Parts<'_> {
-        let mut networks: Vec<&[f32]> = vec![&self.actor, &self.log_temperature];
-        for (c, t) in self.critics.iter().zip(&self.critic_targets) {
-            networks.push(c);
-            networks.push(t);
-        }
-        let mut optimizers = vec![&self.actor_adam, &self.temperature_adam];
-        optimizers.extend(&self.critic_adams);
-        Parts {
-            networks,
-            optimizers,
-            updates: self.updates,
-        }
+        Parts::with_critics(
+            vec![&self.actor, &self.log_temperature],
+            (&self.critics, &self.critic_targets),
+            vec![&self.actor_adam, &self.temperature_adam],
+            &self.critic_adams,
+            self.updates,
+        )
     }
 
     fn parts_mut(&mut self) -> PartsMut<'_> {
-        let (actor_len, critic_len) = (self.actor.len(), self.critics[0].len());
-        let mut networks = vec![&mut self.actor, &mut self.log_temperature];
-        for (c, t) in self.critics.iter_mut().zip(&mut self.critic_targets) {
-            networks.push(c);
-            networks.push(t);
-        }
-        let mut optimizers = vec![
-            (&mut self.actor_adam, actor_len),
-            (&mut self.temperature_adam, 1),
-        ];
-        optimizers.extend(self.critic_adams.iter_mut().map(|a| (a, critic_len)));
-        PartsMut {
-            networks,
-            optimizers,
-            updates: &mut self.updates,
-        }
+        let actor_len = self.actor.len();
+        PartsMut::with_critics(
+            vec![&mut self.actor, &mut self.log_temperature],
+            (&mut self.critics, &mut self.critic_targets),
+            vec![
+                (&mut self.actor_adam, actor_len),
+                (&mut self.temperature_adam, 1),
+            ],
+            &mut self.critic_adams,
+            &mut self.updates,
+        )
     }
 }
 
@@ -675,7 +663,7 @@ mod tests {
             let obs: Vec<f32> = (0..b * obs_dim)
                 .map(|_| rng.random_range(-1.0..1.0))
                 .collect();
-            let (ours_loss, _) = d.actor_gradient(&obs, &mut rng);
+            let ours_loss = d.actor_gradient(&obs, &mut rng);
             let ours = d.scratch.grads.clone();
             let z = d.scratch.draws.z.clone();
 
