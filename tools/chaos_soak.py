@@ -1,24 +1,31 @@
 #!/usr/bin/env python3
 """Chaos soak of `pofd up`: a run trained while a driver SIGKILLs its processes, plants a bad
-checkpoint in its store and floods its PolicyService, then the same run undisturbed for
-comparison. Bounded in time and in kills; it kills only children of the `pofd up` it started,
-by PID.
+checkpoint in its store and floods its PolicyService, beside undisturbed runs of the same
+preset (the disturbed run's seed and others: the seed spread it is judged against), all
+started together so that they share the machine alike. Bounded in time and in kills; it kills
+only children of the `pofd up` it started, by PID.
 
-During the disturbed run, every 20-60 s (seeded) the driver SIGKILLs one of: an actor, the
-learner, the demo store (at most --kills in all). After the first checkpoint it files a
+During the disturbed run's first --minutes, every 20-60 s (seeded) the driver SIGKILLs one
+of: an actor, the learner, the demo store (at most --kills in all); then the run finishes
+its steps undisturbed. After the first checkpoint it files a
 copy of the run's latest.ckpt in the store under version 10^12 (`pofd checkpoints put`), a
 checkpoint stored under a version not its own, which every restarted learner must skip. A
 thread calls `pofd policy act` --act-rate times a second. Every 5 s it samples the RSS of
 every process of the run.
 
 At the end it checks and prints (JSON in OUT/soak.json, a table on stdout): the run finished
-its steps (as many as the undisturbed run); the store's file verifies intact (`pofd demo-store --check`); the store's newest
-checkpoint of the run, the planted one aside, is the final policy's version (no acknowledged
-write lost); kills by kind and restarts seen by the supervisor; the final evaluation of both
-runs (same seed); RSS at start and end per role; the store's size. Exit 1 when a check fails.
+its steps (as many as the undisturbed runs); the store's file verifies intact (`pofd
+demo-store --check`); the store's newest checkpoint of the run, the planted one aside, is the
+final policy's version (no acknowledged write lost); the disturbed run's final evaluation is
+not below the lowest of the undisturbed runs', and its training curve (mean return of the
+recent episodes, at CURVE_POINTS evenly spaced env steps) lies within the undisturbed runs'
+range at most points (how many is printed); every role's RSS at its last sample is at most
+RSS_GROWTH x its first plus RSS_SLACK_MIB (flat). Also printed: kills by kind, restarts seen
+by the supervisor, Act calls answered, the store's size. Exit 1 when a check fails.
 
-Usage: chaos_soak.py POFD OUT [--preset P] [--actors N] [--steps S] [--seed K] [--kills K]
-                     [--act-rate R] [--minutes M]
+Usage: chaos_soak.py POFD OUT [--preset P] [--actors N] [--steps S] [--seed K]
+                     [--calm-seeds K,K,...] [--kills K] [--act-rate R] [--minutes M]
+                     [--episodes E]
 """
 
 import argparse
@@ -32,6 +39,11 @@ import threading
 import time
 
 PLANTED = 10**12
+CURVE_POINTS = 20
+# A process whose RSS ends within this of its start is flat (allocator pools, the replay of a
+# run's first chunks and the learner's buffers settle in the first minutes).
+RSS_GROWTH = 1.5
+RSS_SLACK_MIB = 8
 
 
 def children(pid):
@@ -72,15 +84,34 @@ def rss_kib(pid):
     return None
 
 
-def final_eval(pofd, ckpt, episodes=20):
+def final_eval(pofd, ckpt, episodes):
     out = subprocess.run([pofd, "eval", "--checkpoint", ckpt, "--episodes", str(episodes),
-                          "--json"], capture_output=True, text=True)
+                          "--json", "--quiet"], capture_output=True, text=True)
     return json.loads(out.stdout)["mean_return"] if out.returncode == 0 else None
 
 
-def up(pofd, args, run, out, log):
+def metrics(run_dir):
+    try:
+        with open(os.path.join(run_dir, "metrics.jsonl")) as f:
+            return [json.loads(line) for line in f if line.strip()]
+    except OSError:
+        return []
+
+
+def curve(rows, steps):
+    """The mean recent return at CURVE_POINTS evenly spaced env steps (the last row at or
+    before each; a resumed learner's rows repeat steps, the later row wins)."""
+    points = []
+    for k in range(1, CURVE_POINTS + 1):
+        at = steps * k // CURVE_POINTS
+        before = [r for r in rows if r["env_steps"] <= at and r.get("mean_return") is not None]
+        points.append(before[-1]["mean_return"] if before else None)
+    return points
+
+
+def up(pofd, args, run, out, log, seed):
     cmd = [pofd, "up", "--preset", args.preset, "--actors", str(args.actors),
-           "--steps", str(args.steps), "--seed", str(args.seed), "--run", run, "--out", out,
+           "--steps", str(args.steps), "--seed", str(seed), "--run", run, "--out", out,
            "--store-listen", "127.0.0.1:0", "--policy-listen", "127.0.0.1:0", "--quiet"]
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
 
@@ -100,7 +131,7 @@ def disturbed(pofd, args, out):
     run = f"soak-{args.seed}"
     run_dir = os.path.join(out, "disturbed")
     log = open(os.path.join(out, "disturbed.log"), "w")
-    proc = up(pofd, args, run, run_dir, log)
+    proc = up(pofd, args, run, run_dir, log, seed=args.seed)
     ends = wait_for(os.path.join(run_dir, "endpoints.json"), 60)
     rng = random.Random(args.seed)
     kills, rss, acts = [], {}, {"ok": 0, "failed": 0}
@@ -129,7 +160,7 @@ def disturbed(pofd, args, out):
         t.start()
     planted = False
     next_kill = time.time() + rng.uniform(20, 60)
-    while proc.poll() is None and time.time() < deadline:
+    while proc.poll() is None:
         latest = os.path.join(run_dir, "latest.ckpt")
         if not planted and os.path.exists(latest):
             r = subprocess.run([pofd, "checkpoints", "--store", ends["store"], "--token-file",
@@ -138,7 +169,7 @@ def disturbed(pofd, args, out):
             planted = r.returncode == 0
             if not planted:
                 print(f"soak: planting failed: {r.stderr.strip()}", flush=True)
-        if time.time() >= next_kill and len(kills) < args.kills:
+        if time.time() >= next_kill and time.time() < deadline and len(kills) < args.kills:
             victims = [(pid, role(argv)) for pid, argv in children(proc.pid)]
             kinds = sorted({"actor" if r.startswith("actor") else r for _, r in victims})
             if kinds:
@@ -152,8 +183,6 @@ def disturbed(pofd, args, out):
                 print(f"soak: SIGKILL {name} (pid {pid})", flush=True)
             next_kill = time.time() + rng.uniform(20, 60)
         time.sleep(0.5)
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
     status = proc.wait()
     stop.set()
     for t in threads:
@@ -168,21 +197,35 @@ def main():
     p.add_argument("out")
     p.add_argument("--preset", default="hopper-sparse")
     p.add_argument("--actors", type=int, default=2)
-    p.add_argument("--steps", type=int, default=2_000_000)
-    p.add_argument("--seed", type=int, default=100)
-    p.add_argument("--kills", type=int, default=12)
+    p.add_argument("--steps", type=int, default=4_000_000)
+    p.add_argument("--seed", type=int, default=100, help="the disturbed run's seed")
+    p.add_argument("--calm-seeds", default="100,101,102",
+                   help="seeds of the undisturbed runs, started beside the disturbed one")
+    p.add_argument("--kills", type=int, default=40)
     p.add_argument("--act-rate", type=float, default=4.0)
     p.add_argument("--obs-dim", type=int, default=11, help="the env's observation size")
-    p.add_argument("--minutes", type=float, default=30.0, help="bound on the disturbed run")
+    p.add_argument("--minutes", type=float, default=30.0,
+                   help="how long the driver disturbs the run")
+    p.add_argument("--episodes", type=int, default=100, help="episodes of each final evaluation")
     args = p.parse_args()
     pofd = os.path.abspath(args.pofd)
     os.makedirs(args.out, exist_ok=True)
+    calm_seeds = [int(x) for x in args.calm_seeds.split(",")]
     started = time.time()
+    calm = []
+    for seed in calm_seeds:
+        run_dir = os.path.join(args.out, f"undisturbed-{seed}")
+        log = open(os.path.join(args.out, f"undisturbed-{seed}.log"), "w")
+        calm.append((seed, run_dir, log, up(pofd, args, f"calm-{seed}", run_dir, log,
+                                             seed=seed)))
     run, run_dir, status, kills, rss, acts, planted = disturbed(pofd, args, args.out)
     disturbed_s = time.time() - started
+    calm_status = {seed: proc.wait() for seed, _, _, proc in calm}
+    calm_s = time.time() - started
+    for _, _, log, _ in calm:
+        log.close()
 
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        rows = [json.loads(line) for line in f if line.strip()]
+    rows = metrics(run_dir)
     steps = rows[-1]["env_steps"] if rows else 0
     final_version = rows[-1]["policy_version"] if rows else None
     with open(os.path.join(args.out, "disturbed.log")) as f:
@@ -204,17 +247,27 @@ def main():
     newest_real = max((v for v in versions if v != PLANTED), default=None)
     store_bytes = os.path.getsize(os.path.join(run_dir, "store", "store.redb"))
 
-    calm_dir = os.path.join(args.out, "undisturbed")
-    calm_started = time.time()
-    with open(os.path.join(args.out, "undisturbed.log"), "w") as log:
-        calm_status = up(pofd, args, f"calm-{args.seed}", calm_dir, log).wait()
-    calm_s = time.time() - calm_started
-    with open(os.path.join(calm_dir, "metrics.jsonl")) as f:
-        calm_rows = [json.loads(line) for line in f if line.strip()]
-    calm_steps = calm_rows[-1]["env_steps"] if calm_rows else 0
-
+    undisturbed = {}
+    for seed, calm_dir, _, _ in calm:
+        calm_rows = metrics(calm_dir)
+        with open(os.path.join(args.out, f"undisturbed-{seed}.log")) as f:
+            calm_said = f.read().splitlines()
+        undisturbed[seed] = {
+            "exit": calm_status[seed],
+            "env_steps": calm_rows[-1]["env_steps"] if calm_rows else 0,
+            "restarts_seen": sum(1 for line in calm_said if "exited" in line and "restart" in line),
+            "final_eval": final_eval(pofd, os.path.join(calm_dir, "final.ckpt"), args.episodes),
+            "curve": curve(calm_rows, args.steps),
+        }
+    own_curve = curve(rows, args.steps)
+    inside = 0
+    for k, value in enumerate(own_curve):
+        others = [u["curve"][k] for u in undisturbed.values() if u["curve"][k] is not None]
+        if value is not None and others and min(others) <= value <= max(others):
+            inside += 1
     result = {
         "preset": args.preset, "actors": args.actors, "steps": args.steps, "seed": args.seed,
+        "minutes_disturbed": args.minutes, "curve_points": CURVE_POINTS,
         "disturbed": {
             "exit": status, "wall_s": round(disturbed_s, 1), "env_steps": steps,
             "kills": kills, "kills_by_kind": {k: sum(1 for x in kills if x["kind"] == k)
@@ -225,32 +278,48 @@ def main():
             "store_versions": versions, "final_policy_version": final_version,
             "store_bytes": store_bytes,
             "rss_kib_first_last_peak": rss,
-            "final_eval_20": final_eval(pofd, os.path.join(run_dir, "final.ckpt")),
+            "final_eval": final_eval(pofd, os.path.join(run_dir, "final.ckpt"), args.episodes),
+            "curve": own_curve, "curve_points_inside_spread": inside,
         },
-        "undisturbed": {
-            "exit": calm_status, "wall_s": round(calm_s, 1), "env_steps": calm_steps,
-            "final_eval_20": final_eval(pofd, os.path.join(calm_dir, "final.ckpt")),
-        },
+        "undisturbed": undisturbed, "undisturbed_wall_s": round(calm_s, 1),
+        "final_eval_episodes": args.episodes,
     }
+    d = result["disturbed"]
     failures = []
     if status != 0:
         failures.append(f"the disturbed run exited {status}")
-    if steps != calm_steps:
-        failures.append(f"the disturbed run stopped at {steps} steps, the undisturbed one at "
-                        f"{calm_steps}")
+    for seed, u in undisturbed.items():
+        if u["exit"] != 0:
+            failures.append(f"the undisturbed run of seed {seed} exited {u['exit']}")
+        if steps != u["env_steps"]:
+            failures.append(f"the disturbed run stopped at {steps} steps, the undisturbed one "
+                            f"of seed {seed} at {u['env_steps']}")
     if check.returncode != 0:
         failures.append("the store's file is damaged")
     if newest_real != final_version:
         failures.append(f"the store's newest checkpoint is {newest_real}, the final policy "
                         f"{final_version}")
+    finals = [u["final_eval"] for u in undisturbed.values() if u["final_eval"] is not None]
+    if d["final_eval"] is None or not finals or d["final_eval"] < min(finals):
+        failures.append(f"the disturbed run's final evaluation {d['final_eval']} is below the "
+                        f"undisturbed runs' {finals}")
+    if 2 * inside < CURVE_POINTS:
+        failures.append(f"the disturbed curve is inside the undisturbed runs' range at only "
+                        f"{inside} of {CURVE_POINTS} points")
+    for r, (first, last, _) in sorted(rss.items()):
+        if last > RSS_GROWTH * first + RSS_SLACK_MIB * 1024:
+            failures.append(f"RSS of {r} grew from {first / 1024:.1f} to {last / 1024:.1f} MiB")
     result["failures"] = failures
     with open(os.path.join(args.out, "soak.json"), "w") as f:
         json.dump(result, f, indent=2)
-    d, u = result["disturbed"], result["undisturbed"]
-    print(f"soak: {args.preset}, {args.actors} actors, {args.steps} steps, seed {args.seed}")
+    print(f"soak: {args.preset}, {args.actors} actors, {args.steps} steps, disturbed seed "
+          f"{args.seed} for {args.minutes} min, undisturbed seeds {calm_seeds}")
     print(f"  disturbed:   exit {d['exit']}, {d['wall_s']} s, {d['env_steps']} steps, "
-          f"final eval {d['final_eval_20']}")
-    print(f"  undisturbed: exit {u['exit']}, {u['wall_s']} s, final eval {u['final_eval_20']}")
+          f"final eval {d['final_eval']} ({args.episodes} episodes)")
+    for seed, u in undisturbed.items():
+        print(f"  undisturbed {seed}: exit {u['exit']}, {u['env_steps']} steps, restarts "
+              f"{u['restarts_seen']}, final eval {u['final_eval']}")
+    print(f"  curve inside the undisturbed range at {inside} of {CURVE_POINTS} points")
     print(f"  kills {d['kills_by_kind']}, restarts seen {d['restarts_seen']}, planted "
           f"{d['planted_checkpoint']} (skipped {d['planted_skipped_by_learners']} times), "
           f"Act {d['act_calls']}")

@@ -4,6 +4,7 @@
 
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
+use pofd_core::progress::Ticker;
 use pofd_core::stats::mean_std;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
@@ -42,6 +43,8 @@ pub struct EvalOptions {
     pub seed: u64,
     /// Sample actions instead of taking the most likely one.
     pub stochastic: bool,
+    /// A progress line with an ETA on stderr.
+    pub progress: bool,
 }
 
 impl Default for EvalOptions {
@@ -53,6 +56,7 @@ impl Default for EvalOptions {
             envs: 8,
             seed: 1_000_000,
             stochastic: false,
+            progress: false,
         }
     }
 }
@@ -85,6 +89,12 @@ pub fn evaluate(
     let mut rng = rand_pcg::Pcg64::seed_from_u64(args.seed);
     let mut normalized = Vec::new();
     let mut decision = Decision::default();
+    let mut ticker = Ticker::new(
+        format!("eval {env}"),
+        "episodes",
+        args.episodes as u64,
+        !args.progress,
+    );
     while done.iter().zip(&quota).any(|(d, q)| d < q) {
         weights.normalizer.normalize(venv.obs(), &mut normalized);
         agent.decide(&normalized, !args.stochastic, &mut rng, &mut decision);
@@ -97,6 +107,7 @@ pub fn evaluate(
                 if let Some(s) = ep.sparse_return {
                     sparse_returns.push(s);
                 }
+                ticker.advance(1);
             }
         }
     }

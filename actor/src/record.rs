@@ -4,6 +4,7 @@
 use pofd_core::demo::Demonstration;
 use pofd_core::policy::agent::Decision;
 use pofd_core::policy::weights::PolicyWeights;
+use pofd_core::progress::Ticker;
 use rand::SeedableRng;
 
 use crate::{Error, SparseSpec, VecEnv};
@@ -50,6 +51,8 @@ pub struct RecordOptions {
     pub seed: u64,
     /// Take the most likely action instead of sampling.
     pub deterministic: bool,
+    /// A progress line with an ETA on stderr.
+    pub progress: bool,
 }
 
 /// Records `weights`' policy on `env`; the run's sparse reward, or else the paper's for the
@@ -68,6 +71,7 @@ pub fn record(
         max_tries,
         seed,
         deterministic,
+        progress,
     } = options.clone();
     let spec = pofd_core::env::spec(env)?;
     weights.check_env(spec)?;
@@ -92,6 +96,12 @@ pub fn record(
     };
     let (mut obs, mut actions, mut rewards) = (Vec::new(), Vec::new(), Vec::new());
     let mut sampled = Vec::new();
+    let mut ticker = Ticker::new(
+        format!("record {env}"),
+        "episodes kept",
+        episodes as u64,
+        !progress,
+    );
     while demo.episode_lengths.len() < episodes {
         if sampled.len() >= max_tries {
             let (lo, hi) = sampled
@@ -127,6 +137,7 @@ pub fn record(
                 if let (Some(s), Some(r)) = (demo.sparse_returns.as_mut(), ep.sparse_return) {
                     s.push(r);
                 }
+                ticker.advance(1);
             }
             obs.clear();
             actions.clear();

@@ -14,6 +14,7 @@
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
+//! - [`progress`]: progress lines with an ETA from the recent pace.
 //! - [`stats`]: medians and means with their spread, for the printed tables.
 //! - [`subnormal`]: a guard that flushes subnormal floats to zero while the learner updates.
 //! - [`error`]: the crate's one error type.
@@ -34,6 +35,7 @@ pub mod file;
 pub mod link;
 pub mod normalizer;
 pub mod policy;
+pub mod progress;
 pub mod space;
 pub mod sparse;
 pub mod stats;

@@ -76,15 +76,7 @@ pub fn train(config: &TrainConfig, out: &Path, local: LocalOptions, start: Start
     let finished = finished?;
     acted?;
     if let Some(v) = videographer {
-        let filmed = v.finish()?;
-        if !local.quiet {
-            eprintln!(
-                "videos: {} clips in {} ({} skipped: the clip before was still being drawn)",
-                filmed.written,
-                out.join("videos").display(),
-                filmed.skipped
-            );
-        }
+        v.finish(local.quiet)?;
     }
     Ok(finished.ended)
 }

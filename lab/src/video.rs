@@ -15,9 +15,23 @@ use crate::error::{Error, Result, Within};
 /// Frames of the clips: half gymnasium's size, so a clip costs a few seconds.
 const CLIP_SCALE: u32 = 2;
 
+/// One episode at half gymnasium's size, on evaluation seeds.
+fn clip_options(env: &str) -> ClipOptions {
+    let (width, height) = pofd_render::default_size(env);
+    ClipOptions {
+        episodes: 1,
+        width: width / CLIP_SCALE,
+        height: height / CLIP_SCALE,
+        camera: Camera::Default,
+        seed: 1_000_000,
+        max_fps: 50.0,
+    }
+}
+
 /// The clips' thread, and what the learner hands it.
 pub struct Videographer {
     every: usize,
+    videos: PathBuf,
     clips: SyncSender<(usize, PolicyWeights)>,
     thread: JoinHandle<Result<usize>>,
     skipped: usize,
@@ -31,30 +45,33 @@ pub struct Filmed {
 }
 
 impl Videographer {
-    /// Checks that `env` can be drawn here (an offscreen GL context, for MuJoCo envs), then
-    /// starts the thread that writes the clips into `dir/videos`.
-    pub fn start(env: &str, dir: &Path, every: usize) -> Result<Videographer> {
+    /// Fails when `env` cannot be drawn here (no offscreen GL context, for MuJoCo envs), or
+    /// `every` is 0: before training, not at the first clip.
+    pub fn check(env: &str, every: usize) -> Result<()> {
         if every == 0 {
             return Err(Error::Invalid("--video-every must be at least 1".into()));
         }
-        let (width, height) = pofd_render::default_size(env);
-        let options = ClipOptions {
-            episodes: 1,
-            width: width / CLIP_SCALE,
-            height: height / CLIP_SCALE,
-            camera: Camera::Default,
-            seed: 1_000_000,
-            max_fps: 50.0,
-        };
-        // Made and dropped here only to fail before training when rendering cannot work.
+        let options = clip_options(env);
+        // Made and dropped here only to fail when rendering cannot work.
         pofd_render::Renderer::new(env, options.width, options.height, &options.camera)
             .within(|| "--video-every".to_string())?;
+        Ok(())
+    }
+
+    /// [`Videographer::check`]s, then starts the thread that writes the clips into
+    /// `dir/videos`.
+    pub fn start(env: &str, dir: &Path, every: usize) -> Result<Videographer> {
+        Videographer::check(env, every)?;
+        let options = clip_options(env);
         let videos = dir.join("videos");
         std::fs::create_dir_all(&videos)
             .within(|| format!("cannot create {}", videos.display()))?;
         let (clips, requests) = mpsc::sync_channel::<(usize, PolicyWeights)>(0);
         let env = env.to_string();
+        let dir = videos.clone();
         let thread = std::thread::spawn(move || {
+            pofd_render::yield_to_others();
+            let videos = dir;
             let mut written = 0;
             for (iteration, weights) in requests {
                 let clip = pofd_render::policy_clip(&weights, &env, &options)
@@ -68,6 +85,7 @@ impl Videographer {
         });
         Ok(Videographer {
             every,
+            videos,
             clips,
             thread,
             skipped: 0,
@@ -86,13 +104,22 @@ impl Videographer {
         }
     }
 
-    /// Waits for the clip being drawn, then stops the thread.
-    pub fn finish(self) -> Result<Filmed> {
+    /// Waits for the clip being drawn, then stops the thread; says what it filmed unless
+    /// `quiet`.
+    pub fn finish(self, quiet: bool) -> Result<Filmed> {
         drop(self.clips);
         let written = self
             .thread
             .join()
             .map_err(|_| Error::Invalid("the video thread panicked".into()))??;
+        if !quiet {
+            eprintln!(
+                "videos: {written} clips in {} ({} skipped: the clip before was still being \
+                 drawn)",
+                self.videos.display(),
+                self.skipped
+            );
+        }
         Ok(Filmed {
             written,
             skipped: self.skipped,

@@ -27,6 +27,17 @@ pub use error::{Error, Result};
 pub use mujoco::Camera;
 pub use video::{VideoFormat, write_video};
 
+/// Lowers the calling thread's priority to the least (nice 19), so that clips drawn beside
+/// training take only the CPU training leaves (on Linux the nice value is a thread's own).
+/// Best effort: where it is refused, the thread keeps its priority.
+#[allow(unsafe_code)]
+pub fn yield_to_others() {
+    // SAFETY: setpriority and gettid read and write no memory of this program.
+    unsafe {
+        libc::setpriority(libc::PRIO_PROCESS, libc::gettid() as libc::id_t, 19);
+    }
+}
+
 /// An RGB image, rows top to bottom, 3 bytes a pixel.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use pofd_e2e::{pofd, pofd_ok, scratch};
+use pofd_e2e::{pofd, pofd_ok, scratch, up_cartpole_sparse};
 
 /// (frames, width, height) of a GIF as Pillow reads it.
 fn pillow_reads(gif: &Path) -> (usize, u32, u32) {
@@ -132,24 +132,10 @@ fn a_video_of_an_unknown_kind_or_a_missing_source_is_refused_by_name() {
     assert!(!dir.join("w.gif").exists());
 }
 
-#[test]
-fn training_with_video_every_writes_clips_into_the_run_directory() {
-    let dir = scratch("video-every");
-    let run = dir.join("run");
-    let out = pofd_ok(&[
-        "train",
-        "--env",
-        "CartPole-v1",
-        "--preset",
-        "none",
-        "--steps",
-        "8192",
-        "--video-every",
-        "1",
-        "--out",
-        run.to_str().unwrap(),
-    ]);
-    let stderr = String::from_utf8_lossy(&out.stderr);
+/// The clips `--video-every` left in `run` (the run's stderr says how many), each a GIF
+/// Pillow reads at half gymnasium's CartPole size.
+fn assert_clips(run: &Path, stderr: &[u8]) {
+    let stderr = String::from_utf8_lossy(stderr);
     let line = stderr
         .lines()
         .find(|l| l.starts_with("videos: "))
@@ -176,6 +162,55 @@ fn training_with_video_every_writes_clips_into_the_run_directory() {
         assert_eq!((w, h), (300, 200), "half gymnasium's 600 x 400");
         assert!(frames >= 2, "{name}: {frames} frames");
     }
+}
+
+#[test]
+fn training_with_video_every_writes_clips_into_the_run_directory() {
+    let dir = scratch("video-every");
+    let run = dir.join("run");
+    let out = pofd_ok(&[
+        "train",
+        "--env",
+        "CartPole-v1",
+        "--preset",
+        "none",
+        "--steps",
+        "8192",
+        "--video-every",
+        "1",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert_clips(&run, &out.stderr);
+}
+
+#[test]
+fn up_with_video_every_has_its_learner_write_clips() {
+    let dir = scratch("up-video-every");
+    let run = dir.join("run");
+    let out = up_cartpole_sparse("up-video-every", 1)
+        .args(["--steps", "16384", "--video-every", "2", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_clips(&run, &out.stderr);
+    // Refused before anything starts, not by a learner restarted over and over.
+    let out = up_cartpole_sparse("up-video-zero", 1)
+        .args(["--steps", "16384", "--video-every", "0", "--out"])
+        .arg(dir.join("zero"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--video-every must be at least 1"),
+        "{err}"
+    );
+    assert!(!dir.join("zero").join("store").exists(), "{err}");
 }
 
 /// With ffmpeg on PATH, an .mp4 that ffprobe reads (H.264, sides padded to even); without

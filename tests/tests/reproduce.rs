@@ -246,7 +246,8 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     assert!(fourth.status.success());
     assert!(result.exists());
     // Over the 3 s it tried the held run twice or more (every 2 s), but said so once, and
-    // announced the run once, when it held it.
+    // announced the run once, when it held it, as the one run of the sitting without a
+    // result (ppo-sparse has one).
     let said = String::from_utf8_lossy(&fourth.stderr);
     let lines = |pattern: &str| said.lines().filter(|l| l.contains(pattern)).count();
     assert_eq!(
@@ -256,7 +257,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     );
     assert_eq!(
         said.lines()
-            .filter(|l| *l == "reproduce: CartPole-v1 pofd seed 0")
+            .filter(|l| *l == "reproduce: CartPole-v1 pofd seed 0 (run 1 of 1 this sitting)")
             .count(),
         1,
         "{said}"

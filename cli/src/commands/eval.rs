@@ -27,6 +27,9 @@ pub struct EvalArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// No progress line: only the result and errors.
+    #[arg(long)]
+    quiet: bool,
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
@@ -36,6 +39,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         envs: args.envs,
         seed: args.seed,
         stochastic: args.stochastic,
+        progress: !args.quiet,
     };
     let e = evaluate_checkpoint(&ckpt, &options)?;
     if args.json {

@@ -6,6 +6,7 @@ use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 
+use pofd_lab::video::Videographer;
 use pofd_learner::policy_service::{LivePolicy, PolicyEndpoint, PolicyServer, Snapshot};
 use pofd_learner::run::{CheckpointStore, Ended, Run, RunOptions, Start};
 use pofd_learner::runner::Gatherer;
@@ -59,6 +60,10 @@ pub struct LearnerArgs {
     /// No progress lines: only errors.
     #[arg(long)]
     quiet: bool,
+    /// Write a short clip (GIF) of the current policy into DIR/videos every K iterations,
+    /// drawn on a thread beside training (off by default).
+    #[arg(long, value_name = "K")]
+    video_every: Option<usize>,
     /// Started by `pofd up`: exit when it is gone.
     #[arg(long, hide = true)]
     supervised: bool,
@@ -142,11 +147,20 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     ]);
     let sparse = config.sparse_spec()?;
     let mut gatherer = Gatherer::new(&args.run, spec.id, sparse.as_ref(), args.max_lag);
+    let mut videographer = args
+        .video_every
+        .map(|every| Videographer::start(&config.env, &args.out, every))
+        .transpose()?;
     let finished = run.train(
         &mut gatherer,
         &mut chunks,
         &mut weights,
-        &mut |learner, published| live.publish(Snapshot::of(learner, published.clone())),
+        &mut |learner, published| {
+            if let Some(v) = videographer.as_mut() {
+                v.offer(learner.iteration(), published);
+            }
+            live.publish(Snapshot::of(learner, published.clone()))
+        },
         checkpoints.as_mut().map(|c| c as &mut dyn CheckpointStore),
         &|| stop.load(Ordering::Relaxed),
     )?;
@@ -156,6 +170,9 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     drop(endpoint);
     if let Some(c) = checkpoints.as_mut() {
         c.flush(STORE_PATIENCE, &|| stop.load(Ordering::Relaxed))?;
+    }
+    if let Some(v) = videographer {
+        v.finish(args.quiet)?;
     }
     if !args.quiet {
         let i = &finished.intake;

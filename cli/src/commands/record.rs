@@ -30,6 +30,9 @@ pub struct RecordArgs {
     /// Output .npz.
     #[arg(long)]
     out: PathBuf,
+    /// No progress line and no summary: only errors.
+    #[arg(long)]
+    quiet: bool,
 }
 
 pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
@@ -49,10 +52,14 @@ pub fn run(args: &RecordArgs) -> anyhow::Result<()> {
         max_tries,
         seed: args.seed,
         deterministic: args.deterministic,
+        progress: !args.quiet,
     };
     let r = record_checkpoint(&ckpt, &source, &options)?;
     let npz = pofd_demo_store::npz::export(&r.demo)?;
     super::write_file(&args.out, &npz)?;
+    if args.quiet {
+        return Ok(());
+    }
     let returns = r.demo.episode_returns.as_deref().unwrap_or_default();
     eprintln!(
         "kept {} of {} sampled episodes ({} steps), dense returns {:?}; wrote {}",

@@ -64,6 +64,10 @@ pub struct UpArgs {
     /// No progress lines from the processes: only errors.
     #[arg(long)]
     quiet: bool,
+    /// The learner writes a short clip (GIF) of the current policy into DIR/videos every K
+    /// iterations, drawn on a thread beside training (off by default).
+    #[arg(long, value_name = "K")]
+    video_every: Option<usize>,
 }
 
 fn actor_count(spec: &str) -> anyhow::Result<usize> {
@@ -115,6 +119,10 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
     config.clone().check()?;
     let demos = pofd_lab::demos::load(&config, None)?;
     let n = actor_count(&args.actors)?;
+    // The learner would fail at start, again at every restart.
+    if let Some(every) = args.video_every {
+        pofd_lab::video::Videographer::check(&config.env, every)?;
+    }
     let (run, out) = run_and_dir(args, &config_args, &config)?;
     let tokens = Tokens::of(args, &out)?;
     // Refused here, before anything starts, as the children would refuse it.
@@ -326,6 +334,10 @@ fn learner_args(
             vec![]
         },
         token_flag("policy-token-file", &args.policy_token_file),
+        match args.video_every {
+            Some(k) => flags(&[("video-every", k.to_string())]),
+            None => vec![],
+        },
     ]
     .concat()
 }

@@ -29,7 +29,7 @@ use crate::plot;
 
 pub use data::DATA_FILE;
 pub use glance::at_a_glance;
-use runs::{demonstration_once_free, once_free, run_dir, run_one};
+use runs::{Sitting, demonstration_once_free, once_free, run_dir, run_one};
 pub use table::DECLARED_SEEDS;
 use table::{efficiency_lines, goal_line, row, run_lines};
 use tasks::select_tasks;
@@ -70,6 +70,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
     })?;
     std::fs::create_dir_all(&args.out)
         .within(|| format!("cannot create {}", args.out.display()))?;
+    let sitting = Sitting::plan(&tasks, &args.out, args)?;
     // First every run no other process holds; then, once those are done, the ones another
     // process held, waited for (and trained here if that process ended without them), so
     // that each process's table is whole, whichever of several sharing the runs ends last.
@@ -84,7 +85,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
             for seed in 0..args.seeds {
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
                 // still make the table, and the next sitting tries it again.
-                match run_one(task, method, seed, &demo, &dir, args) {
+                match run_one(task, method, seed, &demo, &dir, args, &sitting) {
                     Ok(r) => results.push(r),
                     Err(e) if e.held_lock().is_some() => {
                         if !args.quiet {
@@ -105,7 +106,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
     for (task, dir, demo, demo_return, mut results, left) in envs {
         for (method, seed) in left {
             match once_free(
-                || run_one(task, method, seed, &demo, &dir, args),
+                || run_one(task, method, seed, &demo, &dir, args, &sitting),
                 |lock| {
                     if !args.quiet {
                         eprintln!(

@@ -1,12 +1,15 @@
 //! The runs of one env: its demonstration (made once), then each method and seed trained,
 //! resumed or left to another process, and evaluated.
 
+use std::cell::Cell;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use pofd_actor::evaluate::{EvalOptions, Evaluation};
 use pofd_actor::record::RecordOptions;
 use pofd_core::demo::Demonstration;
 use pofd_core::file::write_atomically;
+use pofd_core::progress::fmt_duration;
 use pofd_learner::checkpoint::Checkpoint;
 use pofd_learner::config::{Algo, Optimizer, Schedule};
 use pofd_learner::presets::preset_config;
@@ -79,6 +82,7 @@ pub(super) fn demonstration(task: &Task, dir: &Path, quiet: bool) -> Result<(Pat
             max_tries: 200 * task.demo_episodes,
             seed: 0,
             deterministic: false,
+            progress: !quiet,
         };
         let recording = record_checkpoint(
             &ckpt,
@@ -257,6 +261,73 @@ pub(super) fn finished(
         .within(|| format!("{}: remove it to redo the run", result_path.display()))
 }
 
+/// How far this sitting of a reproduction is: the runs it found without a result and their
+/// budgets, those it has finished since, and when the rest will be done at the pace kept so
+/// far (env steps of budget per second, training and evaluation together).
+pub(super) struct Sitting {
+    runs: usize,
+    budget: u64,
+    finished_runs: Cell<usize>,
+    finished_budget: Cell<u64>,
+    /// Finished by another process sharing the runs: out of the plan, not of the pace.
+    elsewhere: Cell<u64>,
+    started: Instant,
+}
+
+impl Sitting {
+    /// The runs of `tasks` x `args.methods` x seeds that have no result yet.
+    pub(super) fn plan(tasks: &[&Task], out: &Path, args: &Reproduction) -> Result<Sitting> {
+        let (mut runs, mut budget) = (0, 0);
+        for task in tasks {
+            let env_dir = out.join(task.key);
+            for &method in args.methods.iter().filter(|m| m.fits(task)) {
+                for seed in 0..args.seeds {
+                    if !run_dir(&env_dir, method, seed).join("result.json").exists() {
+                        let demo = env_dir.join("demo.npz");
+                        runs += 1;
+                        budget += method_config(task, method, seed, &demo, args)?.steps;
+                    }
+                }
+            }
+        }
+        Ok(Sitting {
+            runs,
+            budget,
+            finished_runs: Cell::new(0),
+            finished_budget: Cell::new(0),
+            elsewhere: Cell::new(0),
+            started: Instant::now(),
+        })
+    }
+
+    /// `run 4 of 27 this sitting; the rest in about 2h07m` (no time before a run is done).
+    fn line(&self) -> String {
+        let done = self.finished_budget.get();
+        let left = self.budget.saturating_sub(done + self.elsewhere.get());
+        let rate = done as f64 / self.started.elapsed().as_secs_f64();
+        let eta = if done > 0 {
+            format!("; the rest in about {}", fmt_duration(left as f64 / rate))
+        } else {
+            String::new()
+        };
+        format!(
+            "run {} of {} this sitting{eta}",
+            self.finished_runs.get() + 1,
+            self.runs
+        )
+    }
+
+    fn finished(&self, budget: u64, here: bool) {
+        if here {
+            self.finished_runs.set(self.finished_runs.get() + 1);
+            self.finished_budget
+                .set(self.finished_budget.get() + budget);
+        } else {
+            self.elsewhere.set(self.elsewhere.get() + budget);
+        }
+    }
+}
+
 /// Trains and evaluates one run (its directory under `env_dir`) unless it already has a result.
 pub(super) fn run_one(
     task: &Task,
@@ -265,6 +336,7 @@ pub(super) fn run_one(
     demo: &Path,
     env_dir: &Path,
     args: &Reproduction,
+    sitting: &Sitting,
 ) -> Result<RunResult> {
     let dir = &run_dir(env_dir, method, seed);
     let result_path = dir.join("result.json");
@@ -281,10 +353,16 @@ pub(super) fn run_one(
     let mut _held = Some(RunDir::lock(dir)?);
     // Another process may have finished it between the first look and the lock.
     if let Some(done) = finished(dir, &config, demos)? {
+        sitting.finished(config.steps, false);
         return Ok(done);
     }
     if !args.quiet {
-        eprintln!("reproduce: {} {} seed {seed}", task.env, method.name());
+        eprintln!(
+            "reproduce: {} {} seed {seed} ({})",
+            task.env,
+            method.name(),
+            sitting.line()
+        );
     }
     let final_path = dir.join("final.ckpt");
     // final.ckpt is written once training is over: then only the evaluation is left.
@@ -298,6 +376,7 @@ pub(super) fn run_one(
             .within(|| format!("{} {} seed {seed}", task.env, method.name()))?;
         _held = Some(RunDir::lock(dir)?);
         if let Some(done) = finished(dir, &config, demos)? {
+            sitting.finished(config.steps, false);
             return Ok(done);
         }
     }
@@ -309,6 +388,7 @@ pub(super) fn run_one(
     }
     let options = EvalOptions {
         episodes: args.episodes,
+        progress: !args.quiet,
         ..EvalOptions::default()
     };
     let evaluation = evaluate_checkpoint(&ckpt, &options)?;
@@ -324,6 +404,7 @@ pub(super) fn run_one(
         &result_path,
         serde_json::to_string_pretty(&result)?.as_bytes(),
     )?;
+    sitting.finished(config.steps, true);
     Ok(result)
 }
 
@@ -390,5 +471,38 @@ mod tests {
             expert.unwrap().steps,
             preset_config("hopper").unwrap().steps
         );
+    }
+
+    /// The plan counts every run without a result and its budget; the time left is the
+    /// budget left at the pace of the runs this sitting finished, and a run another process
+    /// finished leaves the plan without speeding the pace.
+    #[test]
+    fn a_sitting_counts_its_runs_and_tells_the_time_left_from_its_pace() {
+        let out = std::env::temp_dir().join(format!("pofd-sitting-{}", std::process::id()));
+        let cartpole = TASKS.iter().find(|t| t.key == "cartpole").unwrap();
+        let args = Reproduction {
+            env: "cartpole".into(),
+            methods: vec![Method::PpoSparse, Method::Pofd],
+            seeds: 2,
+            budget: Some(1000),
+            out: out.clone(),
+            ..reproduction(Setting::Pofd)
+        };
+        let done = run_dir(&out.join("cartpole"), Method::Pofd, 1);
+        std::fs::create_dir_all(&done).unwrap();
+        std::fs::write(done.join("result.json"), "{}").unwrap();
+        let mut sitting = Sitting::plan(&[cartpole], &out, &args).unwrap();
+        assert_eq!((sitting.runs, sitting.budget), (3, 3000));
+        assert_eq!(sitting.line(), "run 1 of 3 this sitting");
+        sitting.started -= std::time::Duration::from_secs(100);
+        sitting.finished(1000, true);
+        sitting.finished(1000, false);
+        // 1,000 steps of budget in 100 s; 1,000 left: about 100 s.
+        let line = sitting.line();
+        assert!(
+            line.starts_with("run 2 of 3 this sitting; the rest in about 1m4"),
+            "{line}"
+        );
+        std::fs::remove_dir_all(&out).unwrap();
     }
 }

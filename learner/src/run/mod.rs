@@ -25,7 +25,7 @@ use pofd_core::policy::weights::PolicyWeights;
 pub use best::Best;
 pub use dir::{RunDir, check_owner, owner};
 pub use events::EventFile;
-pub use progress::{Progress, STOP_WINDOW, fmt_duration, fmt_return};
+pub use progress::{Progress, STOP_WINDOW, fmt_return};
 
 use crate::checkpoint::Checkpoint;
 use crate::runner::{Gatherer, Hooks, Intake};

@@ -6,6 +6,8 @@ use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Instant;
 
+use pofd_core::progress::{Pace, fmt_duration};
+
 use super::events::EventFile;
 use crate::checkpoint::Checkpoint;
 use crate::{Error, IterationMetrics, Learner};
@@ -20,19 +22,6 @@ pub fn fmt_return(x: Option<f64>) -> String {
     x.map_or_else(|| "-".into(), |v| format!("{v:.1}"))
 }
 
-/// Seconds as the progress line prints them: `42s`, `3m05s`, `2h07m`.
-pub fn fmt_duration(seconds: f64) -> String {
-    if !seconds.is_finite() {
-        return "-".into();
-    }
-    let s = seconds.round() as u64;
-    match s {
-        0..60 => format!("{s}s"),
-        60..3600 => format!("{}m{:02}s", s / 60, s % 60),
-        _ => format!("{}h{:02}m", s / 3600, s % 3600 / 60),
-    }
-}
-
 pub struct Progress {
     metrics: std::fs::File,
     events: EventFile,
@@ -41,8 +30,9 @@ pub struct Progress {
     tty: bool,
     pub(super) started: Instant,
     last: Instant,
-    first_steps: u64,
     last_steps: u64,
+    /// The recent pace in env steps, for the ETA and the printed rate.
+    pace: Pace,
     stop_at_return: Option<f64>,
     reached: bool,
     pub(super) last_return: Option<f64>,
@@ -84,8 +74,8 @@ impl Progress {
             tty: std::io::stderr().is_terminal() && !quiet,
             started: Instant::now(),
             last: Instant::now(),
-            first_steps: start_steps,
             last_steps: start_steps,
+            pace: Pace::new(start_steps),
             stop_at_return,
             reached: false,
             last_return: None,
@@ -119,16 +109,14 @@ impl Progress {
             reason: e.to_string(),
         })?;
         self.events.record(&m)?;
-        let overall =
-            (m.env_steps - self.first_steps) as f64 / self.started.elapsed().as_secs_f64();
-        let left = self.total.saturating_sub(m.env_steps) as f64 / overall.max(1e-9);
+        self.pace.note(m.env_steps);
         let mut line = format!(
             "[{:>5.1}%] {}/{} steps  {:.0} steps/s  ETA {}  return {}  sparse {}",
             100.0 * m.env_steps as f64 / self.total as f64,
             m.env_steps,
             self.total,
-            overall,
-            fmt_duration(left),
+            self.pace.rate().unwrap_or(m.steps_per_s),
+            fmt_duration(self.pace.seconds_left(self.total)),
             fmt_return(m.mean_return),
             fmt_return(m.mean_sparse_return)
         );
@@ -178,18 +166,5 @@ impl Progress {
             );
         }
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::fmt_duration;
-
-    #[test]
-    fn durations_read_as_a_person_says_them() {
-        assert_eq!(fmt_duration(41.6), "42s");
-        assert_eq!(fmt_duration(185.0), "3m05s");
-        assert_eq!(fmt_duration(7620.0), "2h07m");
-        assert_eq!(fmt_duration(f64::INFINITY), "-");
     }
 }
