@@ -10,18 +10,19 @@ of: an actor, the learner, the demo store (at most --kills in all); then the run
 its steps undisturbed. After the first checkpoint it files a
 copy of the run's latest.ckpt in the store under version 10^12 (`pofd checkpoints put`), a
 checkpoint stored under a version not its own, which every restarted learner must skip. A
-thread calls `pofd policy act` --act-rate times a second. Every 5 s it samples the RSS of
-every process of the run.
+thread calls `pofd policy act` --act-rate times a second while the run trains. Every 5 s it
+samples the RSS of every process of every run.
 
 At the end it checks and prints (JSON in OUT/soak.json, a table on stdout): the run finished
 its steps (as many as the undisturbed runs); the store's file verifies intact (`pofd
 demo-store --check`); the store's newest checkpoint of the run, the planted one aside, is the
 final policy's version (no acknowledged write lost); the disturbed run's final evaluation is
-not below the lowest of the undisturbed runs', and its training curve (mean return of the
-recent episodes, at CURVE_POINTS evenly spaced env steps) lies within the undisturbed runs'
-range at most points (how many is printed); every role's RSS at its last sample is at most
-RSS_GROWTH x its first plus RSS_SLACK_MIB (flat). Also printed: kills by kind, restarts seen
-by the supervisor, Act calls answered, the store's size. Exit 1 when a check fails.
+not below the lowest of the undisturbed runs', nor the mean of its training curve (mean
+return of the recent episodes at CURVE_POINTS evenly spaced env steps) below theirs (the
+points inside, above and below their range are printed); every process of every run that
+lived RSS_MIN_LIFE_S or more stayed flat (see RSS_GROWTH). Also printed: kills by kind,
+restarts seen by the supervisor, Act calls answered, the store's size. Exit 1 when a check
+fails.
 
 Usage: chaos_soak.py POFD OUT [--preset P] [--actors N] [--steps S] [--seed K]
                      [--calm-seeds K,K,...] [--kills K] [--act-rate R] [--minutes M]
@@ -40,10 +41,14 @@ import time
 
 PLANTED = 10**12
 CURVE_POINTS = 20
-# A process whose RSS ends within this of its start is flat (allocator pools, the replay of a
-# run's first chunks and the learner's buffers settle in the first minutes).
-RSS_GROWTH = 1.5
-RSS_SLACK_MIB = 8
+# A process is flat when its RSS at its last sample is within RSS_GROWTH x + RSS_SLACK_MIB of
+# its RSS once settled (RSS_SETTLE_S after it was first seen: buffers, the allocator's pools
+# and the first checkpoints take their size in the first minutes). Judged on the processes
+# that lived RSS_MIN_LIFE_S or more; a killed and restarted one is a new process.
+RSS_SETTLE_S = 120
+RSS_MIN_LIFE_S = 600
+RSS_GROWTH = 1.25
+RSS_SLACK_MIB = 4
 
 
 def children(pid):
@@ -127,7 +132,7 @@ def wait_for(path, seconds):
     raise SystemExit(f"soak: {path} did not appear within {seconds} s")
 
 
-def disturbed(pofd, args, out):
+def disturbed(pofd, args, out, calm):
     run = f"soak-{args.seed}"
     run_dir = os.path.join(out, "disturbed")
     log = open(os.path.join(out, "disturbed.log"), "w")
@@ -139,17 +144,24 @@ def disturbed(pofd, args, out):
     deadline = time.time() + 60 * args.minutes
 
     def sample():
+        runs = [("disturbed", proc)] + [(f"undisturbed-{seed}", p) for seed, p in calm]
         while not stop.is_set():
-            for pid, argv in children(proc.pid) + [(proc.pid, [pofd, "up"])]:
-                kib = rss_kib(pid)
-                if kib is not None:
-                    first_last = rss.setdefault(role(argv), [kib, kib, kib])
-                    first_last[1] = kib
-                    first_last[2] = max(first_last[2], kib)
+            now = time.time()
+            for name, up_proc in runs:
+                for pid, argv in children(up_proc.pid) + [(up_proc.pid, [pofd, "up"])]:
+                    kib = rss_kib(pid)
+                    if kib is None:
+                        continue
+                    r = rss.setdefault(pid, {"run": name, "role": role(argv), "seen_s": now,
+                                             "first": kib, "settled": None, "last": kib,
+                                             "last_s": now, "peak": kib})
+                    if r["settled"] is None and now - r["seen_s"] >= RSS_SETTLE_S:
+                        r["settled"] = kib
+                    r["last"], r["last_s"], r["peak"] = kib, now, max(r["peak"], kib)
             stop.wait(5)
 
     def flood():
-        while not stop.is_set():
+        while not stop.is_set() and proc.poll() is None:
             r = subprocess.run([pofd, "policy", "--learner", ends["policy"], "act", "--obs",
                                 ",".join(["0"] * args.obs_dim)], capture_output=True)
             acts["ok" if r.returncode == 0 else "failed"] += 1
@@ -184,6 +196,8 @@ def disturbed(pofd, args, out):
             next_kill = time.time() + rng.uniform(20, 60)
         time.sleep(0.5)
     status = proc.wait()
+    for _, p in calm:
+        p.wait()
     stop.set()
     for t in threads:
         t.join()
@@ -218,7 +232,8 @@ def main():
         log = open(os.path.join(args.out, f"undisturbed-{seed}.log"), "w")
         calm.append((seed, run_dir, log, up(pofd, args, f"calm-{seed}", run_dir, log,
                                              seed=seed)))
-    run, run_dir, status, kills, rss, acts, planted = disturbed(pofd, args, args.out)
+    run, run_dir, status, kills, rss, acts, planted = disturbed(
+        pofd, args, args.out, [(seed, proc) for seed, _, _, proc in calm])
     disturbed_s = time.time() - started
     calm_status = {seed: proc.wait() for seed, _, _, proc in calm}
     calm_s = time.time() - started
@@ -260,11 +275,21 @@ def main():
             "curve": curve(calm_rows, args.steps),
         }
     own_curve = curve(rows, args.steps)
-    inside = 0
+    inside, above, below = 0, 0, 0
     for k, value in enumerate(own_curve):
         others = [u["curve"][k] for u in undisturbed.values() if u["curve"][k] is not None]
-        if value is not None and others and min(others) <= value <= max(others):
+        if value is None or not others:
+            below += 1
+        elif value < min(others):
+            below += 1
+        elif value > max(others):
+            above += 1
+        else:
             inside += 1
+
+    def area(points):
+        return sum(p or 0.0 for p in points) / len(points)
+    calm_areas = [area(u["curve"]) for u in undisturbed.values()]
     result = {
         "preset": args.preset, "actors": args.actors, "steps": args.steps, "seed": args.seed,
         "minutes_disturbed": args.minutes, "curve_points": CURVE_POINTS,
@@ -277,11 +302,13 @@ def main():
             "store_check": (check.stdout + check.stderr).strip(),
             "store_versions": versions, "final_policy_version": final_version,
             "store_bytes": store_bytes,
-            "rss_kib_first_last_peak": rss,
+            "rss_kib_per_process": sorted(rss.values(), key=lambda r: (r["run"], r["seen_s"])),
             "final_eval": final_eval(pofd, os.path.join(run_dir, "final.ckpt"), args.episodes),
-            "curve": own_curve, "curve_points_inside_spread": inside,
+            "curve": own_curve, "curve_points_inside_above_below": [inside, above, below],
+            "curve_mean": area(own_curve),
         },
         "undisturbed": undisturbed, "undisturbed_wall_s": round(calm_s, 1),
+        "undisturbed_curve_means": calm_areas,
         "final_eval_episodes": args.episodes,
     }
     d = result["disturbed"]
@@ -303,12 +330,16 @@ def main():
     if d["final_eval"] is None or not finals or d["final_eval"] < min(finals):
         failures.append(f"the disturbed run's final evaluation {d['final_eval']} is below the "
                         f"undisturbed runs' {finals}")
-    if 2 * inside < CURVE_POINTS:
-        failures.append(f"the disturbed curve is inside the undisturbed runs' range at only "
-                        f"{inside} of {CURVE_POINTS} points")
-    for r, (first, last, _) in sorted(rss.items()):
-        if last > RSS_GROWTH * first + RSS_SLACK_MIB * 1024:
-            failures.append(f"RSS of {r} grew from {first / 1024:.1f} to {last / 1024:.1f} MiB")
+    if area(own_curve) < min(calm_areas):
+        failures.append(f"the disturbed curve's mean {area(own_curve):.1f} is below the "
+                        f"undisturbed runs' {[round(a, 1) for a in calm_areas]}")
+    judged = [r for r in rss.values()
+              if r["settled"] is not None and r["last_s"] - r["seen_s"] >= RSS_MIN_LIFE_S]
+    for r in judged:
+        if r["last"] > RSS_GROWTH * r["settled"] + RSS_SLACK_MIB * 1024:
+            failures.append(f"RSS of {r['run']} {r['role']} grew from {r['settled'] / 1024:.1f} "
+                            f"to {r['last'] / 1024:.1f} MiB")
+    result["rss_judged_processes"] = len(judged)
     result["failures"] = failures
     with open(os.path.join(args.out, "soak.json"), "w") as f:
         json.dump(result, f, indent=2)
@@ -319,14 +350,19 @@ def main():
     for seed, u in undisturbed.items():
         print(f"  undisturbed {seed}: exit {u['exit']}, {u['env_steps']} steps, restarts "
               f"{u['restarts_seen']}, final eval {u['final_eval']}")
-    print(f"  curve inside the undisturbed range at {inside} of {CURVE_POINTS} points")
+    print(f"  curve: mean over {CURVE_POINTS} points {area(own_curve):.1f}, undisturbed "
+          f"{[round(a, 1) for a in calm_areas]}; inside their range at {inside} points, above "
+          f"{above}, below {below}")
     print(f"  kills {d['kills_by_kind']}, restarts seen {d['restarts_seen']}, planted "
           f"{d['planted_checkpoint']} (skipped {d['planted_skipped_by_learners']} times), "
           f"Act {d['act_calls']}")
     print(f"  store: {d['store_check']}; {d['store_bytes']} bytes; versions {d['store_versions']}")
-    for r, (first, last, peak) in sorted(d["rss_kib_first_last_peak"].items()):
-        print(f"  RSS {r:<12} first {first / 1024:7.1f} MiB  last {last / 1024:7.1f} MiB  "
-              f"peak {peak / 1024:7.1f} MiB")
+    print(f"  RSS of the {len(judged)} processes that lived {RSS_MIN_LIFE_S} s or more "
+          f"(settled at {RSS_SETTLE_S} s / last / peak, MiB):")
+    for r in sorted(judged, key=lambda r: (r["run"], r["role"])):
+        print(f"    {r['run']:<16} {r['role']:<12} {r['settled'] / 1024:7.1f} "
+              f"{r['last'] / 1024:7.1f} {r['peak'] / 1024:7.1f}  "
+              f"({(r['last_s'] - r['seen_s']) / 60:.0f} min)")
     for f in failures:
         print(f"  FAILED: {f}")
     sys.exit(1 if failures else 0)

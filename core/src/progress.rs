@@ -119,11 +119,6 @@ impl Ticker {
         }
     }
 
-    /// One that prints nothing (a library caller's default).
-    pub fn silent() -> Ticker {
-        Ticker::new("", "", 0, true)
-    }
-
     /// `by` more units are done; prints the line when one is due.
     pub fn advance(&mut self, by: u64) {
         self.done += by;

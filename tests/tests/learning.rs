@@ -92,10 +92,12 @@ fn pofd_solves_sparse_cartpole_from_one_poor_demonstration_and_ppo_does_not() {
         "CartPole-v1 TYPE2 sparse, 150k steps, 100-episode eval, seeds 0-2: pofd {pofd_returns:?}, \
          ppo {ppo_returns:?}"
     );
-    // Measured with the hand-written PPO step, seeds 0-5: 400.0, 500, 500, 500, 500, 479.5
-    // (the final policy of an annealed run; its training return stayed near 480).
+    // Measured with D's gradient penalty 0.3, seeds 0-5: 500, 500, 500, 500, 461.7, 500 (the
+    // penalty chosen on seeds 10-49, one of which ended below 475). Seeds 0 and 1 are the
+    // new user's two (a run without a preset resolves to this one): 475 and up, as promised.
     for (seed, ret) in pofd_returns.iter().enumerate() {
-        assert!(*ret >= 350.0, "pofd seed {seed}: mean return {ret}");
+        let floor = if seed < 2 { 475.0 } else { 350.0 };
+        assert!(*ret >= floor, "pofd seed {seed}: mean return {ret}");
     }
     let pofd_mean = pofd_returns.iter().sum::<f64>() / 3.0;
     assert!(pofd_mean >= 450.0, "pofd: {pofd_returns:?}");

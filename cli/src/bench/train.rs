@@ -127,12 +127,17 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     // among them, so a busy moment of the machine lands on all rows of a round alike.
     let mut env_s = Vec::new();
     let mut timings: Vec<Vec<TrainTiming>> = vec![Vec::new(); trainers.len()];
+    let rows = (args.rounds * (1 + trainers.len())) as u64;
+    let mut ticker = pofd_core::progress::Ticker::new("bench train", "rows timed", rows, false);
     for _ in 0..args.rounds {
         env_s.push(env_seconds(&base, args.iterations)?);
+        ticker.advance(1);
         for ((_, trainer), times) in trainers.iter_mut().zip(&mut timings) {
             times.push(trainer.time(args.iterations)?);
+            ticker.advance(1);
         }
     }
+    drop(ticker);
     let per_step = |s: f64| 1e6 * s / steps;
     let env_us = per_step(median(env_s));
     // Each round's rate over the same round's ppo rate (the first ppo row).
