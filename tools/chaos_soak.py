@@ -196,13 +196,14 @@ def disturbed(pofd, args, out, calm):
             next_kill = time.time() + rng.uniform(20, 60)
         time.sleep(0.5)
     status = proc.wait()
+    ended = time.time()
     for _, p in calm:
         p.wait()
     stop.set()
     for t in threads:
         t.join()
     log.close()
-    return run, run_dir, status, kills, rss, acts, planted
+    return run, run_dir, status, ended, kills, rss, acts, planted
 
 
 def main():
@@ -232,9 +233,9 @@ def main():
         log = open(os.path.join(args.out, f"undisturbed-{seed}.log"), "w")
         calm.append((seed, run_dir, log, up(pofd, args, f"calm-{seed}", run_dir, log,
                                              seed=seed)))
-    run, run_dir, status, kills, rss, acts, planted = disturbed(
+    run, run_dir, status, ended, kills, rss, acts, planted = disturbed(
         pofd, args, args.out, [(seed, proc) for seed, _, _, proc in calm])
-    disturbed_s = time.time() - started
+    disturbed_s = ended - started
     calm_status = {seed: proc.wait() for seed, _, _, proc in calm}
     calm_s = time.time() - started
     for _, _, log, _ in calm:
@@ -307,7 +308,7 @@ def main():
             "curve": own_curve, "curve_points_inside_above_below": [inside, above, below],
             "curve_mean": area(own_curve),
         },
-        "undisturbed": undisturbed, "undisturbed_wall_s": round(calm_s, 1),
+        "undisturbed": undisturbed, "undisturbed_wall_s_all": round(calm_s, 1),
         "undisturbed_curve_means": calm_areas,
         "final_eval_episodes": args.episodes,
     }

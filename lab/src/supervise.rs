@@ -105,6 +105,12 @@ fn backoff(level: u32) -> Duration {
     Duration::from_millis(500 * (1 << level.min(5))).min(Duration::from_secs(10))
 }
 
+/// The backoff level after a crash of a child that had run for `ran`: one more, or afresh
+/// for a child that ran a healthy while (a crash an hour in is not the sixth of a series).
+fn level_after(level: u32, ran: Duration) -> u32 {
+    if ran >= HEALTHY { 1 } else { level + 1 }
+}
+
 /// Why [`supervise`] returned.
 pub enum Outcome {
     Finished,
@@ -145,12 +151,7 @@ pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) ->
                 c.quick_failures = 0;
             }
             c.restarts += 1;
-            // A child that ran a healthy while before it crashed starts the backoff afresh.
-            c.backoff_level = if c.started.elapsed() >= HEALTHY {
-                1
-            } else {
-                c.backoff_level + 1
-            };
+            c.backoff_level = level_after(c.backoff_level, c.started.elapsed());
             let backoff = backoff(c.backoff_level);
             c.next_start = Instant::now() + backoff;
             eprintln!(
@@ -167,6 +168,18 @@ pub fn supervise(children: &mut [Supervised], stop: &AtomicBool, quiet: bool) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_backoff_starts_afresh_after_a_healthy_while() {
+        let crashed_quickly = (0..6).fold(0, |l, _| level_after(l, Duration::from_secs(2)));
+        assert_eq!(backoff(crashed_quickly), Duration::from_secs(10));
+        let after_a_while = level_after(crashed_quickly, HEALTHY);
+        assert_eq!(backoff(after_a_while), Duration::from_secs(1));
+        assert_eq!(
+            level_after(after_a_while, HEALTHY - Duration::from_secs(1)),
+            2
+        );
+    }
 
     #[test]
     fn the_backoff_doubles_to_ten_seconds() {
