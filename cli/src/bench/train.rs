@@ -34,6 +34,9 @@ pub struct TrainBenchArgs {
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
+    /// No progress line: only the table (or the JSON) and errors.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// A trainer `pofd bench train` times.
@@ -128,7 +131,8 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
     let mut env_s = Vec::new();
     let mut timings: Vec<Vec<TrainTiming>> = vec![Vec::new(); trainers.len()];
     let rows = (args.rounds * (1 + trainers.len())) as u64;
-    let mut ticker = pofd_core::progress::Ticker::new("bench train", "rows timed", rows, false);
+    let mut ticker =
+        pofd_core::progress::Ticker::new("bench train", "rows timed", rows, args.quiet);
     for _ in 0..args.rounds {
         env_s.push(env_seconds(&base, args.iterations)?);
         ticker.advance(1);

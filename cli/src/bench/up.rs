@@ -34,6 +34,9 @@ pub struct UpBenchArgs {
     /// Print JSON lines instead of a table.
     #[arg(long)]
     json: bool,
+    /// No progress line: only the table (or the JSON) and errors.
+    #[arg(long)]
+    quiet: bool,
 }
 
 /// us per chunk and MB/s of each transport.
@@ -90,11 +93,16 @@ pub fn run(args: &UpBenchArgs) -> anyhow::Result<()> {
     // Rounds of every whole run in turn, with the physics limit measured in each round
     // beside what it divides.
     let mut rounds = Vec::new();
+    // Per round: the in-process run, each actor count, the gRPC actor.
+    let runs = (args.rounds * (2 + args.actors.len())) as u64;
+    let mut ticker = pofd_core::progress::Ticker::new("bench up", "runs timed", runs, args.quiet);
     for r in 0..args.rounds {
         let limit = bare_rate(spec)?.map(|b| b * cores as f64);
         let round_dir = dir.join(format!("round{r}"));
-        rounds.push((whole_runs(&round_dir, &config_path, &args.actors)?, limit));
+        let timed = whole_runs(&round_dir, &config_path, &args.actors, &mut ticker)?;
+        rounds.push((timed, limit));
     }
+    drop(ticker);
     let chunk_bytes = pofd_core::wire::encoded_len(
         config.rollout.steps,
         config.envs,
@@ -206,6 +214,7 @@ fn whole_runs(
     dir: &Path,
     config_path: &Path,
     actors: &[usize],
+    ticker: &mut pofd_core::progress::Ticker,
 ) -> anyhow::Result<Vec<(String, Timed)>> {
     let exe = std::env::current_exe().context("cannot find this program's path")?;
     let s = |x: &str| x.to_string();
@@ -224,6 +233,7 @@ fn whole_runs(
     let mut rows = Vec::new();
     let train = [&[s("train")][..], &common, &out_of("train")].concat();
     rows.push((s("train (in-process)"), time_process(&exe, &train, None)?));
+    ticker.advance(1);
     for &n in actors {
         let run = format!("bench-up-{}-{n}", std::process::id());
         let up = [
@@ -235,6 +245,7 @@ fn whole_runs(
         .concat();
         let name = format!("up, {n} actor{}", if n == 1 { "" } else { "s" });
         rows.push((name, time_process(&exe, &up, None)?));
+        ticker.advance(1);
     }
     // The learner alone, its one actor over gRPC on loopback.
     let grpc_run = format!("bench-up-{}-grpc", std::process::id());
@@ -258,6 +269,7 @@ fn whole_runs(
     ]
     .concat();
     let timed = time_process(&exe, &up, Some((&actor, &grpc_dir)))?;
+    ticker.advance(1);
     rows.push((s("up, 1 gRPC actor"), timed));
     Ok(rows)
 }
