@@ -1,7 +1,7 @@
 //! `--video-every K`: a short clip of the current policy every K iterations, written into the
-//! run directory (DIR/videos/iter-NNNNNN.gif), drawn on a thread of its own so the learner
-//! never waits for it: an iteration whose clip would start while the last is still being
-//! drawn gets none, and the run says how many it skipped.
+//! run directory (DIR/videos/iter-NNNNNN.gif), drawn on a thread of its own at the lowest
+//! priority so the learner never waits for it: an iteration whose clip would start while the
+//! last is still being drawn gets none, and the run says how many it skipped.
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, SyncSender, TrySendError};
@@ -67,16 +67,14 @@ impl Videographer {
         std::fs::create_dir_all(&videos)
             .within(|| format!("cannot create {}", videos.display()))?;
         let (clips, requests) = mpsc::sync_channel::<(usize, PolicyWeights)>(0);
-        let env = env.to_string();
-        let dir = videos.clone();
+        let (env, into) = (env.to_string(), videos.clone());
         let thread = std::thread::spawn(move || {
             pofd_render::yield_to_others();
-            let videos = dir;
             let mut written = 0;
             for (iteration, weights) in requests {
                 let clip = pofd_render::policy_clip(&weights, &env, &options)
                     .within(|| format!("the clip of iteration {iteration}"))?;
-                let path: PathBuf = videos.join(format!("iter-{iteration:06}.gif"));
+                let path: PathBuf = into.join(format!("iter-{iteration:06}.gif"));
                 pofd_render::write_video(&path, &clip.frames, clip.fps)
                     .within(|| format!("the clip of iteration {iteration}"))?;
                 written += 1;
