@@ -70,7 +70,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
     })?;
     std::fs::create_dir_all(&args.out)
         .within(|| format!("cannot create {}", args.out.display()))?;
-    let sitting = Sitting::plan(&tasks, &args.out, args)?;
+    let sitting = Sitting::plan(&tasks, args)?;
     // First every run no other process holds; then, once those are done, the ones another
     // process held, waited for (and trained here if that process ended without them), so
     // that each process's table is whole, whichever of several sharing the runs ends last.

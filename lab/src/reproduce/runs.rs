@@ -275,11 +275,11 @@ pub(super) struct Sitting {
 }
 
 impl Sitting {
-    /// The runs of `tasks` x `args.methods` x seeds that have no result yet.
-    pub(super) fn plan(tasks: &[&Task], out: &Path, args: &Reproduction) -> Result<Sitting> {
+    /// The runs of `tasks` x `args.methods` x seeds under `args.out` that have no result yet.
+    pub(super) fn plan(tasks: &[&Task], args: &Reproduction) -> Result<Sitting> {
         let (mut runs, mut budget) = (0, 0);
         for task in tasks {
-            let env_dir = out.join(task.key);
+            let env_dir = args.out.join(task.key);
             for &method in args.methods.iter().filter(|m| m.fits(task)) {
                 for seed in 0..args.seeds {
                     if !run_dir(&env_dir, method, seed).join("result.json").exists() {
@@ -491,7 +491,7 @@ mod tests {
         let done = run_dir(&out.join("cartpole"), Method::Pofd, 1);
         std::fs::create_dir_all(&done).unwrap();
         std::fs::write(done.join("result.json"), "{}").unwrap();
-        let mut sitting = Sitting::plan(&[cartpole], &out, &args).unwrap();
+        let mut sitting = Sitting::plan(&[cartpole], &args).unwrap();
         assert_eq!((sitting.runs, sitting.budget), (3, 3000));
         assert_eq!(sitting.line(), "run 1 of 3 this sitting");
         sitting.started -= std::time::Duration::from_secs(100);
