@@ -56,6 +56,8 @@ pub enum Error {
     Demo(String),
     #[error("bad chunk: {0}")]
     Chunk(String),
+    #[error("optimizer state: {0}")]
+    Optimizer(String),
     #[error("bad policy weights: {0}")]
     Weights(String),
     #[error("{env}: observation buffer has {got} entries, expected {expected}")]

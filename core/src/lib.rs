@@ -4,6 +4,7 @@
 //! - [`env`]: the [`Env`](env::Env) trait, what one step returns, simulator states, and the
 //!   static [`EnvSpec`](env::EnvSpec) table of every environment id, so that crates which
 //!   never step an environment (learner, demo store) still know its spaces.
+//! - [`adam`]: Adam over flat parameters, as burn's and PyTorch's, its state as bytes.
 //! - [`backend`]: the burn device, chosen at run time (flex or ndarray).
 //! - [`chunk`]: the batch of steps actors hand to the learner.
 //! - [`wire`]: a chunk's byte layout (header and columns), checked column by column on decode.
@@ -26,6 +27,7 @@
 // and the MXCSR flush-to-zero guard (`subnormal`).
 #![deny(unsafe_code)]
 
+pub mod adam;
 pub mod backend;
 pub mod chunk;
 pub mod demo;

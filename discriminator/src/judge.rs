@@ -59,9 +59,9 @@ impl DiscriminatorTrainer {
         rng: &mut impl Rng,
     ) -> Judgement {
         if !self.config.absorbing {
-            let stats = self.update(policy, expert, rng);
+            let (stats, logits) = self.update_and_judge(policy, expert, rng);
             return Judgement {
-                logits: self.logits(policy),
+                logits,
                 absorbing_logit: None,
                 stats,
             };
@@ -70,13 +70,13 @@ impl DiscriminatorTrainer {
         let (obs_dim, action_dim) = (self.obs_dim() - 1, self.action_dim());
         let policy_rows = with_absorbing(policy, obs_dim, action_dim, policy_terminations);
         let expert_rows = with_absorbing(expert, obs_dim, action_dim, expert_terminations);
-        let stats = self.update(pairs(&policy_rows), pairs(&expert_rows), rng);
+        let (stats, mut logits) =
+            self.update_and_judge(pairs(&policy_rows), pairs(&expert_rows), rng);
         let empty = Pairs {
             obs: &[],
             actions: &[],
         };
         let absorbing = with_absorbing(empty, obs_dim, action_dim, 1);
-        let mut logits = self.logits(pairs(&policy_rows));
         logits.truncate(policy.len(obs_dim));
         Judgement {
             logits,
@@ -140,11 +140,9 @@ mod tests {
                 ..DiscriminatorConfig::default()
             };
             let width = 2 + usize::from(absorbing);
-            let fresh = || {
-                DiscriminatorTrainer::new(width, kind, config.clone(), Device::flex().autodiff())
-            };
+            let fresh = || DiscriminatorTrainer::new(width, kind, config.clone(), &Device::flex());
             let mut d = fresh();
-            let (model, optimizer) = d.to_bytes().unwrap();
+            let (model, optimizer) = d.to_bytes();
             let mut before = fresh();
             before.restore(&model, &optimizer).unwrap();
             let judgement = d.judge(policy, 1, expert, 1, &mut rand_pcg::Pcg64::seed_from_u64(0));

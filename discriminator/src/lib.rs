@@ -6,8 +6,10 @@
 //! from logits: `-log D = softplus(-logit)`, finite for every logit.
 //!
 //! - [`shaping`]: numerically stable softplus and the shaping term -log D.
-//! - [`model`]: the discriminator network on (normalised obs, action; one-hot if discrete).
-//! - [`train`]: binary cross-entropy on logits, Adam, k steps on mixed minibatches.
+//! - [`model`]: the discriminator network on (normalised obs, action; one-hot if discrete),
+//!   and its burn form (initialisation, older checkpoints, the reference loss).
+//! - [`train`]: binary cross-entropy on logits with the gradient penalty, Adam, k steps on
+//!   mixed minibatches, by hand over flat parameters.
 //! - [`judge`]: one iteration of D in Algorithm 1 (update, then the updated D's logits),
 //!   with the absorbing state's columns when D judges it.
 

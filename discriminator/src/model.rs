@@ -1,12 +1,16 @@
 //! D_w(s, a): an MLP (tanh, 2 x 100 by default) on concat(normalised obs, action) giving one
-//! logit; discrete actions enter one-hot, continuous ones clipped to the action bounds.
+//! logit; discrete actions enter one-hot, continuous ones clipped to the action bounds. Its
+//! parameters are flat, in [`MlpShape`]'s order, like the policy's.
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use pofd_core::Error;
 use pofd_core::policy::ActionKind;
+use pofd_core::policy::dense::MlpShape;
 use pofd_core::policy::mlp::{Mlp, fast_tanh};
 use serde::{Deserialize, Serialize};
+
+use crate::shaping::softplus;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -83,55 +87,60 @@ impl DiscriminatorConfig {
     }
 }
 
+/// D's layer sizes: the input row (observation, action) to one logit.
+pub fn shape(obs_dim: usize, kind: ActionKind, config: &DiscriminatorConfig) -> MlpShape {
+    MlpShape::new(obs_dim + kind.out_dim(), &config.hidden, 1)
+}
+
+/// D as a burn module: its initialisation (orthogonal, gain 1 on the logit), the record that
+/// checkpoints before format 6 hold, and, in the tests, the autodiff reference of the
+/// hand-written update. Training runs over flat parameters ([`crate::train`]).
 #[derive(Module, Debug)]
 pub struct Discriminator {
     pub net: Mlp,
 }
 
 impl Discriminator {
-    pub fn new(
-        obs_dim: usize,
-        kind: ActionKind,
-        config: &DiscriminatorConfig,
-        device: &Device,
-    ) -> Discriminator {
-        let mut sizes = vec![obs_dim + kind.out_dim()];
-        sizes.extend(&config.hidden);
-        sizes.push(1);
+    pub fn new(shape: &MlpShape, device: &Device) -> Discriminator {
         Discriminator {
-            net: Mlp::new(&sizes, 1.0, device),
+            net: Mlp::new(&shape.0, 1.0, device),
         }
     }
 
-    /// Logits `[B]` for inputs `[B, obs_dim + action width]`.
-    pub fn logits(&self, input: Tensor<2>) -> Tensor<1> {
-        let [b, _] = input.dims();
-        self.net.forward(input).reshape([b])
-    }
-
-    /// Logits `[B]` and their gradients with respect to the inputs `[B, width]`, by the chain
-    /// rule written out for the tanh MLP: burn has no double backward, and in this form the
-    /// gradient is an ordinary expression that the optimiser can differentiate (for the
-    /// gradient penalty).
-    pub fn logits_and_input_gradients(&self, input: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
-        let [b, _] = input.dims();
+    /// D's loss on input rows `[B, width]` against labels (1: policy), in burn: binary
+    /// cross-entropy on the logits plus `penalty_weight` times the mean squared input
+    /// gradient, written out by the chain rule (burn has no double backward; in this form
+    /// the gradient is an expression autodiff can differentiate). The reference the
+    /// hand-written step is tested and timed against.
+    pub fn reference_loss(&self, rows: &[f32], labels: &[f32], penalty_weight: f64) -> Tensor<1> {
+        let device = self.net.layers[0].weight.device();
+        let b = labels.len();
+        let input =
+            Tensor::<2>::from_data(TensorData::new(rows.to_vec(), [b, rows.len() / b]), &device);
         let layers = &self.net.layers;
         let last = layers.len() - 1;
-        let mut hidden = Vec::with_capacity(last);
-        let mut x = input;
+        let (mut x, mut hidden) = (input, Vec::new());
         for layer in &layers[..last] {
             x = fast_tanh(layer.forward(x));
             hidden.push(x.clone());
         }
         let logits = layers[last].forward(x).reshape([b]);
-        // d logit / d h_last = W_last^T for every row.
-        let w_last = layers[last].weight.val().transpose(); // [1, H]
-        let mut grad = w_last.repeat_dim(0, b); // [B, H]
+        // d logit / d h_last = W_last^T on every row, then back through each tanh layer.
+        let mut grad = layers[last].weight.val().transpose().repeat_dim(0, b);
         for (layer, h) in layers[..last].iter().zip(&hidden).rev() {
             let dz = grad * h.clone().square().neg().add_scalar(1.0);
             grad = dz.matmul(layer.weight.val().transpose());
         }
-        (logits, grad)
+        let y = Tensor::<1>::from_data(TensorData::new(labels.to_vec(), [b]), &device);
+        let bce = (y.clone() * softplus(logits.clone().neg())
+            + y.neg().add_scalar(1.0) * softplus(logits))
+        .mean();
+        bce + grad
+            .square()
+            .sum_dim(1)
+            .mean()
+            .reshape([1])
+            .mul_scalar(penalty_weight)
     }
 }
 
@@ -166,53 +175,9 @@ pub fn input_rows(
     (rows, width)
 }
 
-/// Uploads input rows to a device.
-pub fn input_tensor(rows: Vec<f32>, width: usize, device: &Device) -> Tensor<2> {
-    let n = rows.len() / width;
-    Tensor::from_data(TensorData::new(rows, [n, width]), device)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn input_gradients_match_finite_differences() {
-        let device = Device::flex();
-        device.seed(3);
-        let kind = ActionKind::Gaussian {
-            dim: 1,
-            low: -1.0,
-            high: 1.0,
-        };
-        let config = DiscriminatorConfig {
-            hidden: vec![8, 8],
-            ..DiscriminatorConfig::default()
-        };
-        let d = Discriminator::new(2, kind, &config, &device);
-        let x = vec![0.3f32, -0.2, 0.5, -0.7, 0.1, 0.9];
-        let (_, grad) = d.logits_and_input_gradients(input_tensor(x.clone(), 3, &device));
-        let grad: Vec<f32> = grad.into_data().try_to_vec::<f32>().unwrap();
-        let logit = |rows: Vec<f32>| -> Vec<f32> {
-            d.logits(input_tensor(rows, 3, &device))
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap()
-        };
-        let eps = 1e-2f32;
-        for j in 0..x.len() {
-            let (mut up, mut down) = (x.clone(), x.clone());
-            up[j] += eps;
-            down[j] -= eps;
-            let row = j / 3;
-            let fd = (logit(up)[row] - logit(down)[row]) / (2.0 * eps);
-            assert!(
-                (fd - grad[j]).abs() < 2e-3 * fd.abs().max(1.0),
-                "input {j}: analytic {} vs finite difference {fd}",
-                grad[j]
-            );
-        }
-    }
 
     #[test]
     fn continuous_actions_are_clipped_and_bad_config_is_named() {

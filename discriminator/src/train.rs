@@ -1,18 +1,24 @@
 //! Training D: binary cross-entropy on logits (policy pairs labelled 1, expert pairs 0, as in
 //! the paper), Adam, `steps` updates per iteration on minibatches that mix both classes, with
 //! an optional gradient penalty.
+//!
+//! Forward, backward (the penalty's double backward included) and Adam run over flat
+//! parameters, by hand, as the policy's PPO step does: at D's sizes burn spent most of an
+//! update in per-op overhead. The tests hold the hand-written step to burn's autodiff of the
+//! same loss.
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
-use burn::tensor::{Bytes, Device, Tensor, TensorData};
+use burn::tensor::{Bytes, Device};
 use pofd_core::Error;
+use pofd_core::adam::Adam;
 use pofd_core::policy::ActionKind;
+use pofd_core::policy::dense::{MlpShape, PenaltyScratch, Tape};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::model::{Discriminator, DiscriminatorConfig, input_rows, input_tensor};
-use crate::shaping::{softplus, softplus_f64};
+use crate::model::{Discriminator, DiscriminatorConfig, input_rows, shape};
+use crate::shaping::softplus_f64;
 
 /// (obs, action) pairs of one class: normalised obs `N x obs_dim`, actions `N x action_dim`.
 #[derive(Debug, Clone, Copy)]
@@ -43,13 +49,29 @@ pub struct DiscriminatorStats {
     pub mean_shaping: f64,
 }
 
+/// The network's bytes in a checkpoint: magic, format, the layer sizes, the parameters.
+const MAGIC: &[u8; 8] = b"POFDDISC";
+const FORMAT: u16 = 1;
+
 pub struct DiscriminatorTrainer {
     pub config: DiscriminatorConfig,
-    pub model: Discriminator,
+    shape: MlpShape,
+    /// D's parameters, flat in [`MlpShape`]'s order.
+    params: Vec<f32>,
+    adam: Adam,
     obs_dim: usize,
     kind: ActionKind,
-    optimizer: ModuleOptimizer,
-    device: Device,
+    work: Workspace,
+}
+
+/// Buffers of one Adam step, kept so that a warm step allocates nothing.
+#[derive(Default)]
+struct Workspace {
+    tape: Tape,
+    d_logits: Vec<f32>,
+    grads: Vec<f32>,
+    below: Vec<f32>,
+    penalty: PenaltyScratch,
 }
 
 /// `count` pairs drawn with replacement: (obs, actions).
@@ -70,51 +92,117 @@ fn sample(
     (obs, actions)
 }
 
-fn adam() -> ModuleOptimizer {
-    AdamConfig::new().init()
+/// D's objective on one minibatch, before the penalty: the binary cross-entropy of logits
+/// `z` against labels `y` (1: policy), `y softplus(-z) + (1 - y) softplus(z)`, averaged; its
+/// gradient by the logits, `(sigmoid(z) - y) / rows`, goes to `d_logits`.
+fn cross_entropy(logits: &[f32], labels: &[f32], d_logits: &mut Vec<f32>) -> f64 {
+    let rows = logits.len() as f64;
+    d_logits.clear();
+    let mut sum = 0.0;
+    for (&z, &y) in logits.iter().zip(labels) {
+        let (z64, y64) = (f64::from(z), f64::from(y));
+        sum += y64 * softplus_f64(-z64) + (1.0 - y64) * softplus_f64(z64);
+        let d = 1.0 / (1.0 + (-z64).exp());
+        d_logits.push(((d - y64) / rows) as f32);
+    }
+    sum / rows
 }
 
 impl DiscriminatorTrainer {
-    /// `device` must be an autodiff device.
+    /// A fresh D, initialised by burn on `device` (whose seed decides the weights).
     pub fn new(
         obs_dim: usize,
         kind: ActionKind,
         config: DiscriminatorConfig,
-        device: Device,
+        device: &Device,
     ) -> Self {
-        let model = Discriminator::new(obs_dim, kind, &config, &device);
+        let shape = shape(obs_dim, kind, &config);
+        let params = Discriminator::new(&shape, device).net.flat_params();
         DiscriminatorTrainer {
             config,
-            model,
+            shape,
+            params,
+            adam: Adam::default(),
             obs_dim,
             kind,
-            optimizer: adam(),
-            device,
+            work: Workspace::default(),
         }
     }
 
     /// The network and the optimizer state as two byte buffers (for checkpoints).
-    pub fn to_bytes(&self) -> Result<(Vec<u8>, Vec<u8>), Error> {
-        let state = |e: burn::store::RecordError| Error::Weights(format!("discriminator: {e}"));
-        let model = self
-            .model
-            .clone()
-            .into_record()
-            .into_bytes()
-            .map_err(state)?;
-        let optimizer = self.optimizer.into_bytes().map_err(state)?;
-        Ok((model.to_vec(), optimizer.to_vec()))
+    pub fn to_bytes(&self) -> (Vec<u8>, Vec<u8>) {
+        let mut model = Vec::with_capacity(12 + 4 * (self.shape.0.len() + self.params.len()));
+        model.extend_from_slice(MAGIC);
+        model.extend_from_slice(&FORMAT.to_le_bytes());
+        model.extend_from_slice(&(self.shape.0.len() as u16).to_le_bytes());
+        for &size in &self.shape.0 {
+            model.extend_from_slice(&(size as u32).to_le_bytes());
+        }
+        for p in &self.params {
+            model.extend_from_slice(&p.to_le_bytes());
+        }
+        (model, self.adam.to_bytes())
     }
 
-    /// Restores what [`DiscriminatorTrainer::to_bytes`] wrote; fails if it does not fit.
+    /// Restores what [`DiscriminatorTrainer::to_bytes`] wrote; fails, naming what differs,
+    /// if it does not fit. A burn record (checkpoints before format 6) loads its network, and
+    /// Adam starts with fresh moments: burn's state is keyed by ids of burn's parameters.
     pub fn restore(&mut self, model: &[u8], optimizer: &[u8]) -> Result<(), Error> {
-        let state = |e: burn::store::RecordError| Error::Weights(format!("discriminator: {e}"));
-        let record =
-            ModuleRecord::from_bytes(Bytes::from_bytes_vec(model.to_vec())).map_err(state)?;
-        self.model = self.model.clone().try_load_record(record).map_err(state)?;
-        self.optimizer = adam()
-            .from_bytes(Bytes::from_bytes_vec(optimizer.to_vec()))
-            .map_err(state)?;
+        let bad = |what: String| Error::Weights(format!("discriminator: {what}"));
+        if !model.starts_with(MAGIC) {
+            let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model.to_vec()))
+                .map_err(|e| bad(e.to_string()))?;
+            let net = Discriminator::new(&self.shape, &Device::flex())
+                .try_load_record(record)
+                .map_err(|e| bad(e.to_string()))?;
+            self.params = net.net.flat_params();
+            self.adam = Adam::default();
+            return Ok(());
+        }
+        let word = |at: usize, n: usize| {
+            model
+                .get(at..at + n)
+                .ok_or_else(|| bad(format!("truncated at byte {at}")))
+        };
+        let format = u16::from_le_bytes(word(8, 2)?.try_into().expect("2 bytes"));
+        if format != FORMAT {
+            return Err(bad(format!("format {format}, this pofd reads {FORMAT}")));
+        }
+        let layers = u16::from_le_bytes(word(10, 2)?.try_into().expect("2 bytes")) as usize;
+        let sizes = (0..layers)
+            .map(|k| {
+                Ok(u32::from_le_bytes(
+                    word(12 + 4 * k, 4)?.try_into().expect("4 bytes"),
+                ))
+            })
+            .collect::<Result<Vec<u32>, Error>>()?;
+        if sizes
+            .iter()
+            .map(|&s| s as usize)
+            .ne(self.shape.0.iter().copied())
+        {
+            return Err(bad(format!(
+                "the stored network has layer sizes {sizes:?}, this run's {:?}",
+                self.shape.0
+            )));
+        }
+        let floats = &model[12 + 4 * layers..];
+        if floats.len() != 4 * self.shape.param_count() {
+            return Err(bad(format!(
+                "{} bytes of parameters, layers {sizes:?} need {}",
+                floats.len(),
+                4 * self.shape.param_count()
+            )));
+        }
+        let params: Vec<f32> = floats
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
+            .collect();
+        if params.iter().any(|p| !p.is_finite()) {
+            return Err(bad("a parameter is not a finite number".into()));
+        }
+        self.adam = Adam::from_bytes(optimizer, params.len())?;
+        self.params = params;
         Ok(())
     }
 
@@ -127,20 +215,57 @@ impl DiscriminatorTrainer {
         self.kind.action_dim()
     }
 
-    /// Logits of pairs under the current D (no gradient).
+    /// Logits of pairs under the current D.
     pub fn logits(&self, pairs: Pairs) -> Vec<f64> {
         if pairs.obs.is_empty() {
             return Vec::new();
         }
         let (rows, width) = input_rows(pairs.obs, pairs.actions, self.obs_dim, self.kind);
-        let model = self.model.valid();
-        let device = model.net.layers[0].weight.device();
-        let l: Vec<f32> = model
-            .logits(input_tensor(rows, width, &device))
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32");
-        l.into_iter().map(f64::from).collect()
+        let mut tape = Tape::default();
+        self.shape
+            .forward(&self.params, &rows, rows.len() / width, &mut tape);
+        tape.output().iter().map(|&z| f64::from(z)).collect()
+    }
+
+    /// The loss of input rows `rows` against `labels`, its gradient left in the workspace:
+    /// (binary cross-entropy, gradient penalty before its weight; 0 when off).
+    fn loss_and_gradient(&mut self, rows: &[f32], labels: &[f32]) -> (f64, f64) {
+        let Workspace {
+            tape,
+            d_logits,
+            grads,
+            below,
+            penalty,
+        } = &mut self.work;
+        self.shape.forward(&self.params, rows, labels.len(), tape);
+        let bce = cross_entropy(tape.output(), labels, d_logits);
+        grads.clear();
+        grads.resize(self.params.len(), 0.0);
+        let weight = self.config.gradient_penalty;
+        let penalty = if weight > 0.0 {
+            self.shape.backward_with_input_gradient_penalty(
+                &self.params,
+                tape,
+                d_logits,
+                weight as f32,
+                grads,
+                penalty,
+            )
+        } else {
+            self.shape
+                .backward(&self.params, tape, d_logits, grads, below);
+            0.0
+        };
+        (bce, f64::from(penalty))
+    }
+
+    /// One Adam step on input rows ([`input_rows`]) against their labels (1: policy):
+    /// (binary cross-entropy, gradient penalty before its weight) before the step.
+    pub fn step(&mut self, rows: &[f32], labels: &[f32]) -> (f64, f64) {
+        let losses = self.loss_and_gradient(rows, labels);
+        self.adam
+            .step(&mut self.params, &self.work.grads, self.config.lr);
+        losses
     }
 
     /// `config.steps` Adam steps on minibatches of policy and expert pairs.
@@ -150,48 +275,33 @@ impl DiscriminatorTrainer {
         expert: Pairs,
         rng: &mut impl Rng,
     ) -> DiscriminatorStats {
+        self.update_and_judge(policy, expert, rng).0
+    }
+
+    /// [`DiscriminatorTrainer::update`], and the updated D's logits on `policy`, which its
+    /// statistics read anyway.
+    pub(crate) fn update_and_judge(
+        &mut self,
+        policy: Pairs,
+        expert: Pairs,
+        rng: &mut impl Rng,
+    ) -> (DiscriminatorStats, Vec<f64>) {
         let a = self.kind.action_dim();
         let n_expert = ((self.config.minibatch as f64 * self.config.expert_fraction).round()
             as usize)
             .clamp(1, self.config.minibatch - 1);
         let n_policy = self.config.minibatch - n_expert;
+        let mut labels = vec![1f32; n_policy];
+        labels.extend(vec![0f32; n_expert]);
         let (mut loss_sum, mut penalty_sum) = (0.0, 0.0);
-        let penalty_weight = self.config.gradient_penalty;
         for _ in 0..self.config.steps {
             let (p_obs, p_act) = sample(policy, n_policy, self.obs_dim, a, rng);
             let (e_obs, e_act) = sample(expert, n_expert, self.obs_dim, a, rng);
-            let (mut rows, width) = input_rows(&p_obs, &p_act, self.obs_dim, self.kind);
+            let (mut rows, _) = input_rows(&p_obs, &p_act, self.obs_dim, self.kind);
             rows.extend(input_rows(&e_obs, &e_act, self.obs_dim, self.kind).0);
-            let mut labels = vec![1f32; n_policy];
-            labels.extend(vec![0f32; n_expert]);
-            let input = input_tensor(rows, width, &self.device);
-            let (logits, penalty) = if penalty_weight > 0.0 {
-                let (logits, grad) = self.model.logits_and_input_gradients(input);
-                (logits, Some(grad.square().sum_dim(1).mean()))
-            } else {
-                (self.model.logits(input), None)
-            };
-            let y = Tensor::<1>::from_data(
-                TensorData::new(labels, [n_policy + n_expert]),
-                &self.device,
-            );
-            // BCE with logits: y * softplus(-z) + (1 - y) * softplus(z).
-            let bce = (y.clone() * softplus(logits.clone().neg())
-                + y.neg().add_scalar(1.0) * softplus(logits))
-            .mean();
-            loss_sum += f64::from(bce.clone().into_scalar::<f32>());
-            let loss = match penalty {
-                Some(p) => {
-                    let p = p.reshape([1]);
-                    penalty_sum += f64::from(p.clone().into_scalar::<f32>());
-                    bce + p.mul_scalar(penalty_weight)
-                }
-                None => bce,
-            };
-            let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-            self.model = self
-                .optimizer
-                .step(self.config.lr, self.model.clone(), grads);
+            let (bce, penalty) = self.step(&rows, &labels);
+            loss_sum += bce;
+            penalty_sum += penalty;
         }
         let d = |z: f64| 1.0 / (1.0 + (-z).exp());
         let (lp, le) = (self.logits(policy), self.logits(expert));
@@ -199,7 +309,7 @@ impl DiscriminatorTrainer {
             v.iter().map(|&x| f(x)).sum::<f64>() / v.len().max(1) as f64
         };
         let steps = self.config.steps as f64;
-        DiscriminatorStats {
+        let stats = DiscriminatorStats {
             loss: loss_sum / steps,
             gradient_penalty: penalty_sum / steps,
             policy_accuracy: mean(&lp, &|z| f64::from(u8::from(z > 0.0))),
@@ -207,13 +317,17 @@ impl DiscriminatorTrainer {
             mean_d_policy: mean(&lp, &d),
             mean_d_expert: mean(&le, &d),
             mean_shaping: mean(&lp, &|z| softplus_f64(-z)),
-        }
+        };
+        (stats, lp)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use rand::SeedableRng;
+
+    use burn::tensor::Tensor;
+    use pofd_core::policy::mlp::Mlp;
 
     use super::*;
     use crate::shaping::minus_log_d;
@@ -249,7 +363,7 @@ mod tests {
             gradient_penalty,
             ..DiscriminatorConfig::default()
         };
-        let mut trainer = DiscriminatorTrainer::new(2, KIND, config, device);
+        let mut trainer = DiscriminatorTrainer::new(2, KIND, config, &device);
         let stats = trainer.update(
             Pairs {
                 obs: &p.0,
@@ -296,28 +410,153 @@ mod tests {
         );
     }
 
+    /// The mean squared input gradient of D's logit over the rows of `p`.
+    fn slope(t: &DiscriminatorTrainer, p: &(Vec<f32>, Vec<f32>)) -> f64 {
+        let (rows, width) = input_rows(&p.0, &p.1, 2, KIND);
+        let mut tape = Tape::default();
+        t.shape
+            .forward(&t.params, &rows, rows.len() / width, &mut tape);
+        let mut d_logits = vec![0.0; rows.len() / width];
+        let mut grads = vec![0.0; t.params.len()];
+        let penalty = t.shape.backward_with_input_gradient_penalty(
+            &t.params,
+            &tape,
+            &mut d_logits,
+            1.0,
+            &mut grads,
+            &mut PenaltyScratch::default(),
+        );
+        f64::from(penalty)
+    }
+
     #[test]
     fn the_gradient_penalty_keeps_d_smoother() {
         let [p, _] = separable();
-        let slope = |t: &DiscriminatorTrainer| {
-            let (rows, width) = input_rows(&p.0, &p.1, 2, KIND);
-            let model = t.model.valid();
-            let device = model.net.layers[0].weight.device();
-            let (_, g) = model.logits_and_input_gradients(input_tensor(rows, width, &device));
-            f64::from(g.square().sum_dim(1).mean().into_scalar::<f32>())
-        };
         let (free, free_stats) = trained(0.0);
         let (smooth, smooth_stats) = trained(1.0);
         assert_eq!(free_stats.gradient_penalty, 0.0);
         assert!(smooth_stats.gradient_penalty > 0.0);
         assert!(
-            slope(&smooth) < 0.5 * slope(&free),
+            slope(&smooth, &p) < 0.5 * slope(&free, &p),
             "penalised {} vs free {}",
-            slope(&smooth),
-            slope(&free)
+            slope(&smooth, &p),
+            slope(&free, &p)
         );
         // Still the right way round.
         assert!(smooth_stats.mean_d_policy > smooth_stats.mean_d_expert);
+    }
+
+    /// The hand-written loss and gradient against burn's autodiff of the same loss: with and
+    /// without the penalty, continuous and one-hot inputs, 2 and 3 hidden layers.
+    #[test]
+    fn the_hand_written_gradient_is_burns_autodiff_of_the_same_loss() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
+        let kinds = [
+            (KIND, vec![9, 7]),
+            (ActionKind::Discrete { n: 3 }, vec![6, 8, 5]),
+        ];
+        for (kind, hidden) in kinds {
+            for weight in [0.0, 0.7] {
+                let config = DiscriminatorConfig {
+                    hidden: hidden.clone(),
+                    gradient_penalty: weight,
+                    ..DiscriminatorConfig::default()
+                };
+                let device = Device::flex().autodiff();
+                let mut ours = DiscriminatorTrainer::new(4, kind, config.clone(), &device);
+                // Weights away from the initialisation, so that no layer is near-linear.
+                ours.params
+                    .iter_mut()
+                    .for_each(|p| *p += rng.random_range(-0.5..0.5));
+                let b = 11;
+                let obs: Vec<f32> = (0..b * 4).map(|_| rng.random_range(-2.0..2.0)).collect();
+                let actions: Vec<f32> = match kind {
+                    ActionKind::Discrete { n } => (0..b).map(|i| (i % n) as f32).collect(),
+                    _ => (0..b).map(|_| rng.random_range(-1.5..1.5)).collect(),
+                };
+                let (rows, _) = input_rows(&obs, &actions, 4, kind);
+                let labels: Vec<f32> = (0..b).map(|i| (i % 2) as f32).collect();
+                let (bce, penalty) = ours.loss_and_gradient(&rows, &labels);
+
+                let burn_d = Discriminator {
+                    net: Mlp::from_flat(&ours.params, &ours.shape.0, &device),
+                };
+                let loss = burn_d.reference_loss(&rows, &labels, weight);
+                let total = f64::from(loss.clone().into_scalar::<f32>());
+                assert!(
+                    (bce + weight * penalty - total).abs() < 1e-5 * total.abs().max(1.0),
+                    "loss {bce} + {weight} x {penalty} vs burn's {total}"
+                );
+                let grads = loss.backward();
+                let mut expected = Vec::new();
+                for layer in &burn_d.net.layers {
+                    let g = |t: Tensor<2>| t.into_data().try_to_vec::<f32>().unwrap();
+                    expected.extend(g(layer.weight.grad(&grads).unwrap()));
+                    let bias = layer.bias.as_ref().unwrap().grad(&grads).unwrap();
+                    expected.extend(bias.into_data().try_to_vec::<f32>().unwrap());
+                }
+                // Each entry to 1e-4 of the largest gradient of its own layer, so that an
+                // error in a hidden layer cannot hide behind a large output gradient.
+                let mut at = 0;
+                for w in ours.shape.0.windows(2) {
+                    let n = w[0] * w[1] + w[1];
+                    let (mine, theirs) = (&ours.work.grads[at..at + n], &expected[at..at + n]);
+                    let scale = theirs.iter().fold(0f32, |m, g| m.max(g.abs()));
+                    for (k, (a, e)) in mine.iter().zip(theirs).enumerate() {
+                        assert!(
+                            (a - e).abs() <= 1e-4 * scale.max(1e-6) + 1e-7,
+                            "{kind:?}, penalty {weight}, parameter {}: {a} vs burn's {e}",
+                            at + k
+                        );
+                    }
+                    at += n;
+                }
+            }
+        }
+    }
+
+    /// The whole step, Adam included, over many steps: the hand-written D lands where burn's
+    /// module with burn's Adam lands on the same minibatches.
+    #[test]
+    fn two_hundred_steps_land_where_burns_adam_lands() {
+        use burn::optim::{AdamConfig, GradientsParams};
+
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+        let kind = ActionKind::Discrete { n: 2 };
+        let config = DiscriminatorConfig {
+            gradient_penalty: 0.3,
+            minibatch: 64,
+            ..DiscriminatorConfig::default()
+        };
+        let device = Device::flex().autodiff();
+        let mut ours = DiscriminatorTrainer::new(4, kind, config.clone(), &device);
+        let mut theirs = Some(Discriminator {
+            net: Mlp::from_flat(&ours.params, &ours.shape.0, &device),
+        });
+        let mut adam = AdamConfig::new().init();
+        let start = ours.params.clone();
+        let labels: Vec<f32> = (0..64).map(|i| f32::from(u8::from(i < 32))).collect();
+        for _ in 0..200 {
+            let obs: Vec<f32> = (0..64 * 4)
+                .map(|i| rng.random_range(-1.0..1.0) + if i < 128 { 0.3 } else { -0.3 })
+                .collect();
+            let actions: Vec<f32> = (0..64).map(|i| (i % 2) as f32).collect();
+            let (rows, _) = input_rows(&obs, &actions, 4, kind);
+            ours.step(&rows, &labels);
+            let d = theirs.take().unwrap();
+            let loss = d.reference_loss(&rows, &labels, config.gradient_penalty);
+            let grads = GradientsParams::from_grads(loss.backward(), &d);
+            theirs = Some(adam.step(config.lr, d, grads));
+        }
+        let expected = theirs.unwrap().net.flat_params();
+        let moved = expected
+            .iter()
+            .zip(&start)
+            .any(|(a, b)| (a - b).abs() > 1e-2);
+        assert!(moved, "200 steps must move D");
+        for (k, (a, e)) in ours.params.iter().zip(&expected).enumerate() {
+            assert!((a - e).abs() < 1e-5, "parameter {k}: {a} vs burn's {e}");
+        }
     }
 
     #[test]
@@ -328,15 +567,43 @@ mod tests {
             obs: &p.0,
             actions: &p.1,
         };
-        let (model, optimizer) = trainer.to_bytes().unwrap();
-        let device = Device::flex().autodiff();
-        let mut fresh = DiscriminatorTrainer::new(2, KIND, trainer.config.clone(), device.clone());
+        let (model, optimizer) = trainer.to_bytes();
+        let device = Device::flex();
+        let mut fresh = DiscriminatorTrainer::new(2, KIND, trainer.config.clone(), &device);
         assert_ne!(fresh.logits(pairs), trainer.logits(pairs));
         fresh.restore(&model, &optimizer).unwrap();
         assert_eq!(fresh.logits(pairs), trainer.logits(pairs));
-        let mut other = DiscriminatorTrainer::new(3, KIND, trainer.config.clone(), device);
-        assert!(other.restore(&model, &optimizer).is_err(), "wrong shapes");
+        assert_eq!(fresh.adam, trainer.adam, "the moments come back too");
+        let mut other = DiscriminatorTrainer::new(3, KIND, trainer.config.clone(), &device);
+        let err = other.restore(&model, &optimizer).unwrap_err().to_string();
+        assert!(
+            err.contains("layer sizes [3, 100, 100, 1], this run's [4, 100, 100, 1]"),
+            "{err}"
+        );
         assert!(fresh.restore(b"junk", &optimizer).is_err());
+        let err = fresh
+            .restore(&model[..model.len() - 4], &optimizer)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("bytes of parameters"), "{err}");
+        let mut nan = model.clone();
+        let at = nan.len() - 4;
+        nan[at..].copy_from_slice(&f32::NAN.to_le_bytes());
+        let err = fresh.restore(&nan, &optimizer).unwrap_err().to_string();
+        assert!(err.contains("not a finite number"), "{err}");
+        assert!(
+            fresh.restore(&model, b"junk").is_err(),
+            "a damaged Adam state"
+        );
+        // What checkpoints before format 6 hold: burn's record of the network.
+        let legacy = Discriminator {
+            net: Mlp::from_flat(&trainer.params, &trainer.shape.0, &device),
+        };
+        let record = legacy.into_record().into_bytes().unwrap().to_vec();
+        let mut old = DiscriminatorTrainer::new(2, KIND, trainer.config.clone(), &device);
+        old.restore(&record, b"burn's optimizer record").unwrap();
+        assert_eq!(old.logits(pairs), trainer.logits(pairs));
+        assert!(old.adam.is_empty(), "Adam starts afresh");
     }
 
     #[test]

@@ -9,19 +9,23 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Tensor, TensorData};
 use pofd_core::Backend;
 use pofd_core::policy::mlp::Mlp;
-use pofd_core::policy::{Agent, Decision, PolicyConfig};
+use pofd_core::policy::{ActionKind, Agent, Decision, PolicyConfig};
 use pofd_core::stats::median;
+use pofd_discriminator::model::Discriminator;
+use pofd_discriminator::{self as discriminator, DiscriminatorConfig, DiscriminatorTrainer};
 use rand::{Rng, SeedableRng};
 
+use pofd_core::adam::Adam;
+
 use crate::Error;
-use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::ppo;
 use crate::update::{self, Batch, SharedSettings};
 
-/// Medians over `reps` of the hand-written inference and PPO step against the same network
-/// and loss in burn (flex, ndarray), on `env`'s network: one row per path, microseconds for
-/// inference of 1, 8 and 64 observations and a PPO minibatch step of 64 and 2048.
+/// Medians over `reps` of the hand-written inference, PPO step and discriminator step against
+/// the same network and loss in burn (flex, ndarray), on `env`'s networks: one row per path,
+/// microseconds for inference of 1, 8 and 64 observations, a PPO minibatch step of 64 and
+/// 2048, and D's step on 256 pairs with the gradient penalty.
 pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error> {
     if reps == 0 {
         return Err(Error::Config("--reps must be at least 1".into()));
@@ -98,6 +102,26 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
         });
         row.push(per_update / 4.0);
     }
+    // D's Adam step as the sparse MuJoCo presets take it: 256 pairs, the gradient penalty on.
+    let d_config = DiscriminatorConfig {
+        gradient_penalty: 0.1,
+        ..DiscriminatorConfig::default()
+    };
+    let d_kind = ActionKind::of(spec);
+    let d_shape = discriminator::model::shape(spec.obs_dim, d_kind, &d_config);
+    let d_rows: Vec<f32> = (0..d_config.minibatch * d_shape.0[0])
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let d_labels: Vec<f32> = (0..d_config.minibatch).map(|i| (i % 2) as f32).collect();
+    let mut d = DiscriminatorTrainer::new(
+        spec.obs_dim,
+        d_kind,
+        d_config.clone(),
+        &Backend::Flex.device(),
+    );
+    row.push(time_us((reps / 20).max(2), &mut || {
+        std::hint::black_box(d.step(&d_rows, &d_labels));
+    }));
     rows.push(("hand-written".into(), row));
 
     // The same network and loss in burn (autodiff, burn's Adam) on each backend.
@@ -128,6 +152,14 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
                 net = Some(optim.step(3e-4, n, grads));
             }));
         }
+        let mut d = Some(Discriminator::new(&d_shape, &ad));
+        let mut optim = AdamConfig::new().init();
+        row.push(time_us((reps / 20).max(2), &mut || {
+            let n = d.take().expect("D");
+            let loss = n.reference_loss(&d_rows, &d_labels, d_config.gradient_penalty);
+            let grads = GradientsParams::from_grads(loss.backward(), &n);
+            d = Some(optim.step(d_config.lr, n, grads));
+        }));
         rows.push((format!("burn {backend}"), row));
     }
     Ok(rows)

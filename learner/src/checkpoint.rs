@@ -2,18 +2,19 @@
 //! so a crash never leaves a torn checkpoint behind.
 //!
 //! Layout: `b"POFDCKPT"`, format u32, then length-prefixed (u64) sections: metadata as JSON,
-//! the policy weights buffer, the actor-critic's Adam state ([`crate::adam::Adam`], in the
-//! weights' parameter order), the discriminator's network as a burn record and its
-//! optimizer state (both empty when the run has no discriminator; the record carries burn's
-//! parameter ids, which key that optimizer's state), the off-policy state
+//! the policy weights buffer, the actor-critic's Adam state ([`pofd_core::adam::Adam`], in the
+//! weights' parameter order), the discriminator's flat network and its Adam state (both
+//! empty when the run has no discriminator), the off-policy state
 //! ([`crate::off_policy::state`]: networks and replay memory; empty for on-policy runs);
 //! then the SHA-256 of everything before it, so a damaged byte in any section is found
 //! before anything is read.
 //!
-//! Older files still load: format 4 (no off-policy section), format 3 (the same sections, no checksum: only the weights
-//! buffer checks itself), format 2 (whose actor-critic optimizer state was burn's, followed
-//! by a burn record of the network) and format 1 (three sections), the last two with fresh
-//! moments for the actor-critic's Adam.
+//! Older files still load: format 5 (the discriminator's network as a burn record and burn's
+//! optimizer state: the network loads, its Adam starts with fresh moments), format 4 (no
+//! off-policy section, and format 5's discriminator), format 3 (the same sections, no
+//! checksum: only the weights buffer checks itself), format 2 (whose actor-critic optimizer
+//! state was burn's, followed by a burn record of the network) and format 1 (three
+//! sections), the last two with fresh moments for the actor-critic's Adam.
 
 use std::path::Path;
 
@@ -27,7 +28,7 @@ use crate::Error;
 use crate::config::TrainConfig;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
-const FORMAT: u32 = 5;
+const FORMAT: u32 = 6;
 /// The first format with an off-policy section.
 const OFF_POLICY: u32 = 5;
 /// The first format whose file ends with its checksum.
@@ -368,10 +369,15 @@ mod tests {
             ..ckpt.clone()
         };
         assert_eq!(Checkpoint::from_bytes(&off.to_bytes(), "f").unwrap(), off);
-        let err = Checkpoint::from_bytes(&file(6, &[]), "f")
+        // Format 5: the same sections (the discriminator's are told apart by their bytes).
+        let mut five = file(5, &[&json, b"weights", b"adam", b"d", b"d-adam", b"replay"]);
+        let sum = checksum(&five);
+        five.extend_from_slice(&sum);
+        assert_eq!(Checkpoint::from_bytes(&five, "f").unwrap(), off);
+        let err = Checkpoint::from_bytes(&file(7, &[]), "f")
             .unwrap_err()
             .to_string();
-        assert!(err.contains("formats 1 to 5"), "{err}");
+        assert!(err.contains("formats 1 to 6"), "{err}");
     }
 
     #[test]

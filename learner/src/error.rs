@@ -8,8 +8,6 @@ pub enum Error {
     Config(String),
     #[error("checkpoint {path}: {reason}")]
     Checkpoint { path: String, reason: String },
-    #[error("optimizer state: {0}")]
-    Optimizer(String),
     #[error(transparent)]
     Transport(#[from] pofd_core::link::LinkError),
     #[error("policy service: {0}")]

@@ -22,7 +22,6 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use crate::Error;
-use crate::adam::Adam;
 use crate::bc::{self, BcReport};
 use crate::config::{Optimizer, TrainParams};
 use crate::gae::gae;
@@ -31,6 +30,7 @@ use crate::off_policy::OffPolicyStats;
 use crate::reward::{RewardScaler, Shaping, training_reward};
 use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
+use pofd_core::adam::Adam;
 
 /// Recent episodes the reported returns average over.
 const RECENT_EPISODES: usize = 100;
@@ -187,7 +187,7 @@ impl Learner {
                 params.spec.obs_dim + usize::from(cfg.discriminator.absorbing),
                 kind,
                 cfg.discriminator.clone(),
-                device.clone(),
+                &device,
             )
         });
         let normalizer = ObsNormalizer::new(params.spec.obs_dim, cfg.normalize.obs_clip);
@@ -592,10 +592,7 @@ impl Learner {
 
     /// Everything needed to resume.
     pub fn checkpoint(&self) -> Result<crate::checkpoint::Checkpoint, Error> {
-        let discriminator = match &self.discriminator {
-            Some(d) => Some(d.to_bytes()?),
-            None => None,
-        };
+        let discriminator = self.discriminator.as_ref().map(|d| d.to_bytes());
         Ok(crate::checkpoint::Checkpoint {
             meta: crate::checkpoint::CheckpointMeta {
                 config: self.params.config.clone(),

@@ -7,7 +7,6 @@
 //! - [`reward`]: the paper's shaped reward r - lambda1 log D, what each algorithm trains on,
 //!   the lambda1 schedule, reward scaling.
 //! - [`gae`]: generalised advantage estimation over chunks.
-//! - [`adam`]: Adam over flat parameters, for the hand-written PPO and critic steps.
 //! - [`update`]: what the policy optimisers share (the batch, minibatches, statistics).
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
 //! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
@@ -16,7 +15,7 @@
 //! - [`learner`]: [`Learner`](learner::Learner), which turns chunks into policy updates and
 //!   publishes inference weights; it reads only chunks, so the in-process trainer and the
 //!   distributed learner share it.
-//! - [`off_policy`]: DQfD over a prioritised replay memory, inside the same
+//! - [`off_policy`]: DQfD, DDPGfD, SAC and RLPD over a prioritised replay memory, inside the same
 //!   [`Learner`](learner::Learner) (an iteration's chunks become replay transitions).
 //! - [`checkpoint`]: learner state to and from a file.
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
@@ -25,7 +24,6 @@
 
 #![forbid(unsafe_code)]
 
-pub mod adam;
 pub mod bc;
 pub mod bench;
 pub mod checkpoint;

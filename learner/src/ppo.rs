@@ -10,12 +10,12 @@ use burn::tensor::Tensor;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
-use crate::adam::Adam;
 use crate::config::PpoConfig;
 use crate::update::{
     Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, log_prob_entropy,
     value_loss,
 };
+use pofd_core::adam::Adam;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
 

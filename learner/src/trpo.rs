@@ -18,12 +18,12 @@ use pofd_core::policy::mlp::Mlp;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
-use crate::adam::Adam;
 use crate::config::TrpoConfig;
 use crate::update::{
     Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, gather,
     log_prob_entropy, scalar, value_loss,
 };
+use pofd_core::adam::Adam;
 
 /// Solves `A x = b` for a symmetric positive definite `A` given as its product with a
 /// vector, by at most `iterations` steps of conjugate gradient from x = 0.

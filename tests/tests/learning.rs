@@ -92,7 +92,7 @@ fn pofd_solves_sparse_cartpole_from_one_poor_demonstration_and_ppo_does_not() {
         "CartPole-v1 TYPE2 sparse, 150k steps, 100-episode eval, seeds 0-2: pofd {pofd_returns:?}, \
          ppo {ppo_returns:?}"
     );
-    // Measured with D's gradient penalty 0.3, seeds 0-5: 500, 500, 500, 500, 461.7, 500 (the
+    // Measured with D's gradient penalty 1.0, seeds 0-5: 500, 500, 500, 500, 500, 490.6 (the
     // penalty chosen on seeds 10-49, one of which ended below 475). Seeds 0 and 1 are the
     // new user's two (a run without a preset resolves to this one): 475 and up, as promised.
     for (seed, ret) in pofd_returns.iter().enumerate() {
@@ -120,8 +120,9 @@ fn pofd_with_trpo_solves_sparse_cartpole_for_three_seeds() {
         ],
     );
     println!("CartPole-v1 TYPE2 sparse, POfD with TRPO, 150k steps, seeds 0-2: {returns:?}");
-    // Seeds 10-29 with D's gradient penalty 0.3: 17 of 20 at 475 or more (the others 381.3,
-    // 207.4, 435.6; with 0.1: 13 of 20); seeds 0-2: 500, 355.9, 500.
+    // Seeds 10-29 with D's gradient penalty 1.0: 16 of 20 at 475 or more (the others 121.5,
+    // 282.4, 332.3, 412.7; with burn's D, 17 of 20 at 0.3 and 13 at 0.1); seeds 0-2: 500,
+    // 500, 500.
     let solved = returns.iter().filter(|r| **r >= 475.0).count();
     assert!(solved >= 2, "{returns:?}");
 }

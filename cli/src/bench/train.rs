@@ -226,29 +226,36 @@ pub fn train_bench(args: &TrainBenchArgs) -> anyhow::Result<()> {
 pub fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     let rows = pofd_learner::bench::backends(&args.env, args.reps)?;
     println!(
-        "{} network (64x64 tanh policy + value), 1 thread, median of {} reps",
+        "{} networks (64x64 tanh policy + value; D 100x100, gradient penalty 0.1), 1 thread, median of {} reps",
         args.env, args.reps
     );
     println!(
-        "{:<12} {:>10} {:>10} {:>10} {:>14} {:>16}",
-        "path", "infer b1", "infer b8", "infer b64", "PPO step mb64", "PPO step mb2048"
+        "{:<12} {:>10} {:>10} {:>10} {:>14} {:>16} {:>14}",
+        "path",
+        "infer b1",
+        "infer b8",
+        "infer b64",
+        "PPO step mb64",
+        "PPO step mb2048",
+        "D step mb256"
     );
     for (name, r) in &rows {
         println!(
-            "{:<12} {:>8.1}us {:>8.1}us {:>8.1}us {:>12.1}us {:>14.1}us",
-            name, r[0], r[1], r[2], r[3], r[4]
+            "{:<12} {:>8.1}us {:>8.1}us {:>8.1}us {:>12.1}us {:>14.1}us {:>12.1}us",
+            name, r[0], r[1], r[2], r[3], r[4], r[5]
         );
     }
     for (name, r) in &rows[1..] {
         let x: Vec<f64> = r.iter().zip(&rows[0].1).map(|(b, h)| b / h).collect();
         println!(
-            "{:<12} {:>9.2}x {:>9.2}x {:>9.2}x {:>13.2}x {:>15.2}x",
+            "{:<12} {:>9.2}x {:>9.2}x {:>9.2}x {:>13.2}x {:>15.2}x {:>13.2}x",
             format!("{}/hand", name.trim_start_matches("burn ")),
             x[0],
             x[1],
             x[2],
             x[3],
-            x[4]
+            x[4],
+            x[5]
         );
     }
     if pofd_core::env::spec(&args.env)?

@@ -176,7 +176,7 @@ impl MlpShape {
             self.param_count(),
             "gradients of another shape"
         );
-        self.backpropagate(params, tape, d_out, Some(grads), scratch, None);
+        self.backpropagate(params, tape, d_out, Some(grads), scratch, None, &[]);
     }
 
     /// The gradient of a loss with respect to the forward pass's input, `d_input [rows,
@@ -191,9 +191,119 @@ impl MlpShape {
         scratch: &mut Vec<f32>,
         d_input: &mut Vec<f32>,
     ) {
-        self.backpropagate(params, tape, d_out, None, scratch, Some(d_input));
+        self.backpropagate(params, tape, d_out, None, scratch, Some(d_input), &[]);
     }
 
+    /// For an MLP with one output (a logit): the input-gradient penalty of the last forward
+    /// pass, `P = mean over rows of ||d out / d input||^2`, returned, with the gradient of
+    /// `weight * P + L` added to `grads`, where `d_out` is the gradient of the loss `L` at the
+    /// output (as for [`MlpShape::backward`]). This is the double backward the gradient penalty
+    /// needs, written out: the input gradient is a second pass down the network
+    /// (`u_{l-1} = (u_l * (1 - h_l^2)) W_l^T`, from `u = w_out`), and its own backward pass
+    /// reaches the parameters twice, through the weights it multiplies by and through the
+    /// hidden activations `h_l`, which it hands to the ordinary backward pass at each layer.
+    pub fn backward_with_input_gradient_penalty(
+        &self,
+        params: &[f32],
+        tape: &Tape,
+        d_out: &mut Vec<f32>,
+        weight: f32,
+        grads: &mut [f32],
+        scratch: &mut PenaltyScratch,
+    ) -> f32 {
+        assert_eq!(self.output(), 1, "the penalty is of a one-output MLP");
+        assert_eq!(
+            grads.len(),
+            self.param_count(),
+            "gradients of another shape"
+        );
+        let rows = tape.rows;
+        let layers: Vec<_> = self.layers().collect();
+        let n = layers.len();
+        let PenaltyScratch {
+            u,
+            d,
+            u_bar,
+            d_bar,
+            hidden,
+            below,
+        } = scratch;
+        // u[l]: d out / d acts[l], for l = n-1 (the output layer's input) down to 0.
+        u.resize_with(n, Vec::new);
+        d.resize_with(n, Vec::new);
+        let (_, _, w_out, b_out) = layers[n - 1];
+        u[n - 1].clear();
+        for _ in 0..rows {
+            u[n - 1].extend_from_slice(&params[w_out..b_out]);
+        }
+        for l in (0..n - 1).rev() {
+            let (i, o, w, b) = layers[l];
+            // d[l]: d out / d (layer l's pre-activation), through its tanh.
+            let (below_l, above) = u.split_at_mut(l + 1);
+            d[l].clear();
+            d[l].extend(
+                above[0]
+                    .iter()
+                    .zip(&tape.acts[l + 1])
+                    .map(|(g, h)| g * (1.0 - h * h)),
+            );
+            below_l[l].resize(rows * i, 0.0);
+            gemm(
+                (rows, o, i),
+                &d[l],
+                false,
+                &params[w..b],
+                true,
+                0.0,
+                &mut below_l[l],
+            );
+        }
+        let penalty = u[0].iter().map(|g| g * g).sum::<f32>() / rows as f32;
+
+        // Backward through the input gradient, from d P / d u[0] = 2 u[0] / rows.
+        u_bar.clear();
+        u_bar.extend(u[0].iter().map(|g| 2.0 * weight * g / rows as f32));
+        hidden.resize_with(n, Vec::new);
+        hidden[0].clear();
+        for l in 0..n - 1 {
+            let (i, o, w, b) = layers[l];
+            // u[l] = d[l] W_l^T: to W_l, and to d[l].
+            gemm(
+                (i, rows, o),
+                u_bar,
+                true,
+                &d[l],
+                false,
+                1.0,
+                &mut grads[w..b],
+            );
+            d_bar.resize(rows * o, 0.0);
+            gemm((rows, i, o), u_bar, false, &params[w..b], false, 0.0, d_bar);
+            // d[l] = u[l+1] * (1 - h^2): to u[l+1], and to the activation h = acts[l+1].
+            let h = &tape.acts[l + 1];
+            hidden[l + 1].clear();
+            hidden[l + 1].extend(
+                d_bar
+                    .iter()
+                    .zip(&u[l + 1])
+                    .zip(h)
+                    .map(|((db, g), h)| -2.0 * h * db * g),
+            );
+            u_bar.clear();
+            u_bar.extend(d_bar.iter().zip(h).map(|(db, h)| db * (1.0 - h * h)));
+        }
+        // u[n-1] is the output layer's weight column on every row.
+        for row in u_bar.chunks_exact(layers[n - 1].0) {
+            grads[w_out..b_out]
+                .iter_mut()
+                .zip(row)
+                .for_each(|(g, x)| *g += x);
+        }
+        self.backpropagate(params, tape, d_out, Some(grads), below, None, hidden);
+        penalty
+    }
+
+    #[allow(clippy::too_many_arguments)]
     fn backpropagate(
         &self,
         params: &[f32],
@@ -202,6 +312,7 @@ impl MlpShape {
         mut grads: Option<&mut [f32]>,
         scratch: &mut Vec<f32>,
         d_input: Option<&mut Vec<f32>>,
+        hidden: &[Vec<f32>],
     ) {
         let rows = tape.rows;
         assert_eq!(
@@ -233,6 +344,10 @@ impl MlpShape {
             if l > 0 {
                 below.resize(rows * i, 0.0);
                 gemm((rows, o, i), delta, false, &params[w..b], true, 0.0, below);
+                // What reaches this layer's input by another path (the gradient penalty's).
+                if let Some(extra) = hidden.get(l).filter(|e| !e.is_empty()) {
+                    below.iter_mut().zip(extra).for_each(|(d, e)| *d += e);
+                }
                 // Through the tanh that made this layer's input: d tanh = 1 - tanh^2.
                 for (d, y) in below.iter_mut().zip(input) {
                     *d *= 1.0 - y * y;
@@ -254,6 +369,17 @@ impl MlpShape {
             );
         }
     }
+}
+
+/// Buffers of [`MlpShape::backward_with_input_gradient_penalty`], reused across calls.
+#[derive(Debug, Clone, Default)]
+pub struct PenaltyScratch {
+    u: Vec<Vec<f32>>,
+    d: Vec<Vec<f32>>,
+    u_bar: Vec<f32>,
+    d_bar: Vec<f32>,
+    hidden: Vec<Vec<f32>>,
+    below: Vec<f32>,
 }
 
 /// The activations of one forward pass, kept for its backward pass; reused across calls so
@@ -394,6 +520,53 @@ mod tests {
         assert_eq!(ours.len(), expected.len());
         for (a, b) in ours.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+
+    /// The penalty is the mean squared input gradient, and its parameter gradient matches
+    /// central differences of the penalty (the discriminator's tests hold the whole loss to
+    /// burn's autodiff).
+    #[test]
+    fn the_input_gradient_penalty_and_its_gradient_agree_with_finite_differences() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(8);
+        let shape = MlpShape::new(3, &[5, 4], 1);
+        let (params, _) = random_mlp(&shape, &mut rng);
+        let rows = 6;
+        let x: Vec<f32> = (0..rows * 3).map(|_| rng.random_range(-1.5..1.5)).collect();
+        let penalty = |params: &[f32], grads: &mut [f32]| {
+            let mut tape = Tape::default();
+            shape.forward(params, &x, rows, &mut tape);
+            let mut zero = vec![0.0; rows];
+            let mut scratch = PenaltyScratch::default();
+            shape.backward_with_input_gradient_penalty(
+                params,
+                &tape,
+                &mut zero,
+                1.0,
+                grads,
+                &mut scratch,
+            )
+        };
+        let mut grads = vec![0.0; shape.param_count()];
+        let p = penalty(&params, &mut grads);
+        let mut tape = Tape::default();
+        shape.forward(&params, &x, rows, &mut tape);
+        let (mut ones, mut d_input) = (vec![1.0; rows], Vec::new());
+        shape.input_gradient(&params, &tape, &mut ones, &mut Vec::new(), &mut d_input);
+        let expected = d_input.iter().map(|g| g * g).sum::<f32>() / rows as f32;
+        assert!((p - expected).abs() < 1e-5 * expected, "{p} vs {expected}");
+        let eps = 1e-2f32;
+        for k in 0..params.len() {
+            let (mut up, mut down) = (params.clone(), params.clone());
+            up[k] += eps;
+            down[k] -= eps;
+            let mut unused = vec![0.0; params.len()];
+            let fd = (penalty(&up, &mut unused) - penalty(&down, &mut unused)) / (2.0 * eps);
+            assert!(
+                (fd - grads[k]).abs() < 3e-3 * (1.0 + fd.abs()),
+                "parameter {k}: {} vs finite difference {fd}",
+                grads[k]
+            );
         }
     }
 }

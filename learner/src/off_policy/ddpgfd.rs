@@ -25,7 +25,7 @@ use super::config::DdpgfdConfig;
 use super::replay::{Replay, Sample};
 use super::{Cadence, Method, OffPolicyStats, Parts, PartsMut};
 use crate::Error;
-use crate::adam::Adam;
+use pofd_core::adam::Adam;
 
 /// The targets of a draw: y_1 = r + gamma (1 - terminal) Q'(s', pi'(s')) and y_n the same
 /// from the state m steps on, discounted gamma^m.

@@ -25,12 +25,12 @@ use pofd_core::chunk::Chunk;
 use pofd_core::demo::Demonstration;
 use pofd_core::policy::{ActionKind, Agent};
 
-use crate::adam::Adam;
 use crate::config::Algo;
 use crate::{Error, TrainParams};
 use ddpgfd::Ddpgfd;
 use dqfd::Dqfd;
 use nstep::{NStep, Streams};
+use pofd_core::adam::Adam;
 use replay::{Replay, Transitions};
 use sac::Sac;
 

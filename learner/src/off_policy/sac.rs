@@ -29,7 +29,7 @@ use super::ddpgfd::{Targets, critic_objective, join, normalise, soft_update};
 use super::replay::{Replay, Sample};
 use super::{Cadence, Method, OffPolicyStats, Parts, PartsMut};
 use crate::Error;
-use crate::adam::Adam;
+use pofd_core::adam::Adam;
 
 /// SAC's actor loss: mean_i [alpha log pi_i - q_i], and its gradients at each log pi_i and
 /// each q_i (the same for every row).

@@ -14,7 +14,7 @@
 use super::OffPolicy;
 use super::replay::Transitions;
 use crate::Error;
-use crate::adam::Adam;
+use pofd_core::adam::Adam;
 
 const MAGIC: &[u8; 8] = b"POFDOFFP";
 const FORMAT: u16 = 2;
