@@ -1,4 +1,9 @@
-//! Generates bindings to the system's MuJoCo 2.2 (Debian's `libmujoco-dev`) at build time.
+//! Generates bindings to MuJoCo 2.2.2 at build time: the system's (Debian's `libmujoco-dev`),
+//! or the one under `MUJOCO_DIR` (`include/` and `lib/`, as `POFD_MUJOCO=wheel
+//! scripts/setup.sh` unpacks PyPI's mujoco 2.2.2 wheel), or `MUJOCO_INCLUDE_DIR` and
+//! `MUJOCO_LIB_DIR` apart. Both libraries have the soname `libmujoco.so.2.2.2` and the same
+//! headers, so which one a binary runs on is the dynamic loader's choice at run time
+//! (`LD_LIBRARY_PATH`), not the build's.
 //!
 //! The simulation API (`mj*` functions, types and constants) and MuJoCo's own renderer
 //! (`mjv_*`, `mjr_*`, used by `pofd-render` in an offscreen context) are bound; the UI
@@ -8,19 +13,26 @@ use std::env;
 use std::path::{Path, PathBuf};
 
 fn main() {
-    let include = env::var("MUJOCO_INCLUDE_DIR").unwrap_or_else(|_| "/usr/include".to_string());
+    let root = env::var("MUJOCO_DIR").ok();
+    let under = |sub: &str| root.as_ref().map(|r| format!("{r}/{sub}"));
+    let include = env::var("MUJOCO_INCLUDE_DIR")
+        .ok()
+        .or_else(|| under("include"))
+        .unwrap_or_else(|| "/usr/include".to_string());
     let header = Path::new(&include).join("mujoco/mujoco.h");
+    println!("cargo:rerun-if-env-changed=MUJOCO_DIR");
     println!("cargo:rerun-if-env-changed=MUJOCO_INCLUDE_DIR");
     println!("cargo:rerun-if-env-changed=MUJOCO_LIB_DIR");
     println!("cargo:rerun-if-changed={}", header.display());
     if !header.exists() {
         panic!(
             "MuJoCo headers not found at {}: install Debian's libmujoco-dev 2.2.2 \
-             (`sudo apt-get install libmujoco-dev libclang-dev`) or set MUJOCO_INCLUDE_DIR",
+             (`sudo apt-get install libmujoco-dev libclang-dev`), or run `POFD_MUJOCO=wheel \
+             scripts/setup.sh` and source the env.sh it names, or set MUJOCO_DIR",
             header.display()
         );
     }
-    if let Ok(dir) = env::var("MUJOCO_LIB_DIR") {
+    if let Some(dir) = env::var("MUJOCO_LIB_DIR").ok().or_else(|| under("lib")) {
         println!("cargo:rustc-link-search=native={dir}");
     }
     println!("cargo:rustc-link-lib=dylib=mujoco");

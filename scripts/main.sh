@@ -6,6 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+source scripts/mujoco.sh
+mujoco_env
 cargo build --release --locked -p pofd
 target=${CARGO_TARGET_DIR:-target}
 pofd=$target/release/pofd

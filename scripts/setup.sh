@@ -4,9 +4,19 @@
 # offscreen OpenGL (libosmesa6, for `pofd render`), cargo-nextest for the tests, and the
 # Python packages the tests check pofd's files with.
 # Safe to run again.
+#
+# POFD_MUJOCO=wheel takes MuJoCo 2.2.2 from PyPI's `mujoco==2.2.2` wheel instead of Debian's
+# package: the same version, headers and soname, built with AVX (faster per mj_step;
+# docs/BENCHMARKS.md), unpacked under POFD_MUJOCO_DIR (default
+# ~/.local/share/pofd/mujoco-2.2.2-wheel) once its SHA-256 is checked, with an env.sh there
+# that points the build (MUJOCO_DIR) and the loader (LD_LIBRARY_PATH) at it; scripts/main.sh
+# and scripts/test.sh source it themselves when POFD_MUJOCO=wheel.
 set -euo pipefail
+cd "$(dirname "$0")/.."
+source scripts/mujoco.sh
 
-packages=(libmujoco-dev libclang-dev pkg-config libosmesa6)
+packages=(libclang-dev pkg-config libosmesa6)
+[ "$mujoco" = wheel ] || packages+=(libmujoco-dev)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -18,11 +28,32 @@ if [ ${#missing[@]} -gt 0 ]; then
     $sudo apt-get update -q
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "${missing[@]}"
 fi
-version=$(dpkg-query -W -f='${Version}' libmujoco-dev)
-case "$version" in
-    2.2.2*) ;;
-    *) echo "setup: libmujoco-dev is $version; pofd needs 2.2.2 (Debian 12's)" >&2; exit 1 ;;
-esac
+if [ "$mujoco" = wheel ]; then
+    if [ ! -e "$mujoco_dir/lib/libmujoco.so.2.2.2" ]; then
+        echo "setup: taking MuJoCo 2.2.2 from PyPI's wheel into $mujoco_dir"
+        download=$(mktemp -d)
+        python3 -m pip download -q --disable-pip-version-check --no-deps \
+            --only-binary=:all: --platform manylinux_2_17_x86_64 --python-version 310 \
+            -d "$download" mujoco==2.2.2
+        wheel="$download/$mujoco_wheel"
+        echo "$mujoco_wheel_sha256  $wheel" | sha256sum --check --quiet ||
+            { echo "setup: the downloaded wheel's SHA-256 is not the pinned one" >&2; exit 1; }
+        python3 scripts/unpack_mujoco_wheel.py "$wheel" "$mujoco_dir"
+        rm -rf "$download"
+    fi
+    {
+        echo "# MuJoCo 2.2.2 from PyPI's wheel, for pofd's build and the processes it starts."
+        echo "export MUJOCO_DIR=\"$mujoco_dir\""
+        echo "export LD_LIBRARY_PATH=\"$mujoco_dir/lib\${LD_LIBRARY_PATH:+:\$LD_LIBRARY_PATH}\""
+    } > "$mujoco_dir/env.sh"
+    echo "setup: MuJoCo from the wheel; to build or run pofd by hand: source $mujoco_dir/env.sh"
+else
+    version=$(dpkg-query -W -f='${Version}' libmujoco-dev)
+    case "$version" in
+        2.2.2*) ;;
+        *) echo "setup: libmujoco-dev is $version; pofd needs 2.2.2 (Debian 12's)" >&2; exit 1 ;;
+    esac
+fi
 
 if ! cargo nextest --version >/dev/null 2>&1; then
     echo "setup: installing cargo-nextest"

@@ -4,6 +4,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
+source scripts/mujoco.sh
+mujoco_env
 cargo fmt --all --check
 cargo clippy --locked --workspace --all-targets -- -D warnings
 # Release: the learning tests need optimised code, and main.sh builds release anyway.

@@ -35,6 +35,23 @@ const WARNING_KINDS: [&str; sys::mjtWarning__mjNWARNING as usize] = [
     "bad ctrl",
 ];
 
+/// Which MuJoCo this process runs on: its version string and the file the dynamic loader
+/// mapped (`/proc/self/maps`; Debian's libmujoco-dev or the PyPI wheel's library, whichever
+/// `LD_LIBRARY_PATH` and the loader found first). Benchmarks print it beside their numbers.
+pub fn library() -> String {
+    // SAFETY: mj_versionString returns a pointer to a static, NUL-terminated string.
+    let version = unsafe { CStr::from_ptr(sys::mj_versionString()) }
+        .to_string_lossy()
+        .into_owned();
+    let maps = std::fs::read_to_string("/proc/self/maps").unwrap_or_default();
+    let file = maps
+        .lines()
+        .filter_map(|line| line.split_whitespace().nth(5))
+        .find(|path| path.contains("libmujoco"))
+        .unwrap_or("(file not found in /proc/self/maps)");
+    format!("MuJoCo {version}, {file}")
+}
+
 thread_local! {
     /// The text of the last warning MuJoCo raised on this thread (MuJoCo calls the warning
     /// handler on the thread that runs the step).

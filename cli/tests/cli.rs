@@ -58,6 +58,13 @@ fn bench_envs_prints_a_row_per_env_with_the_ratio() {
     assert_eq!(rows.len(), 2);
     assert_eq!(rows[0]["env"], "Hopper-v4");
     assert!(rows[0]["ratio"].as_f64().unwrap() > 0.0);
+    // Which MuJoCo ran: its version and the file the loader mapped, as the loader saw it.
+    let library = rows[0]["mujoco"].as_str().unwrap();
+    let file = library.strip_prefix("MuJoCo 2.2.2, ").expect(library);
+    assert!(
+        file.ends_with("libmujoco.so.2.2.2") && std::path::Path::new(file).exists(),
+        "{library}"
+    );
     assert!(
         rows[1]["ratio"].is_null(),
         "no bare loop for classic control"

@@ -41,9 +41,10 @@ pub struct EnvBenchArgs {
     json: bool,
 }
 
-fn print_row(row: &BenchRow, json: bool) {
+fn print_row(row: &BenchRow, library: &str, json: bool) {
     if json {
         let line = serde_json::json!({
+            "mujoco": library,
             "env": row.env,
             "steps": row.steps,
             "resets": row.resets,
@@ -87,7 +88,9 @@ fn env_bench(args: &EnvBenchArgs) -> anyhow::Result<()> {
         seed: args.seed,
     };
     let specs = params.specs()?;
+    let library = pofd_actor::mujoco::library();
     if !args.json {
+        println!("{library}");
         println!(
             "single thread, median of {} rounds; bare = mj_step x frame_skip on the same model, \
              same actions and resets",
@@ -100,7 +103,7 @@ fn env_bench(args: &EnvBenchArgs) -> anyhow::Result<()> {
     }
     // Rows are printed as they finish: the whole table takes a while.
     for spec in specs {
-        print_row(&bench_env(spec, &params)?, args.json);
+        print_row(&bench_env(spec, &params)?, &library, args.json);
     }
     Ok(())
 }
