@@ -78,9 +78,8 @@ impl Adam {
         b.extend_from_slice(&FORMAT.to_le_bytes());
         b.extend_from_slice(&(self.time as u64).to_le_bytes());
         b.extend_from_slice(&(self.len() as u64).to_le_bytes());
-        for x in self.moment_1.iter().chain(&self.moment_2) {
-            b.extend_from_slice(&x.to_le_bytes());
-        }
+        crate::le::put_f32s(&mut b, &self.moment_1);
+        crate::le::put_f32s(&mut b, &self.moment_2);
         b
     }
 
@@ -104,10 +103,7 @@ impl Adam {
         if bytes.len() != 26 + 8 * n {
             return Err(bad(format!("{} bytes for {n} parameters", bytes.len())));
         }
-        let floats: Vec<f32> = bytes[26..]
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect();
+        let floats = crate::le::f32s(&bytes[26..]);
         if floats.iter().any(|x| !x.is_finite()) || time > i32::MAX as u64 {
             return Err(bad("non-finite moment or implausible step count".into()));
         }

@@ -12,6 +12,7 @@
 //!   `pofd-transport`).
 //! - [`demo`]: demonstrations and their validation.
 //! - [`file`]: files written whole or not at all.
+//! - [`le`]: f32 buffers as the little-endian bytes of checkpoint sections.
 //! - [`policy`]: policy and value networks, action distributions, the flat weights buffer.
 //! - [`normalizer`]: running observation statistics, mergeable.
 //! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
@@ -34,6 +35,7 @@ pub mod demo;
 pub mod env;
 pub mod error;
 pub mod file;
+pub mod le;
 pub mod link;
 pub mod normalizer;
 pub mod policy;

@@ -12,6 +12,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device};
 use pofd_core::Error;
 use pofd_core::adam::Adam;
+use pofd_core::le::{f32s, put_f32s};
 use pofd_core::policy::ActionKind;
 use pofd_core::policy::dense::{MlpShape, PenaltyScratch, Tape};
 use rand::Rng;
@@ -138,9 +139,7 @@ impl DiscriminatorTrainer {
         for &size in &self.shape.0 {
             model.extend_from_slice(&(size as u32).to_le_bytes());
         }
-        for p in &self.params {
-            model.extend_from_slice(&p.to_le_bytes());
-        }
+        put_f32s(&mut model, &self.params);
         (model, self.adam.to_bytes())
     }
 
@@ -194,10 +193,7 @@ impl DiscriminatorTrainer {
                 4 * self.shape.param_count()
             )));
         }
-        let params: Vec<f32> = floats
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect();
+        let params = f32s(floats);
         if params.iter().any(|p| !p.is_finite()) {
             return Err(bad("a parameter is not a finite number".into()));
         }

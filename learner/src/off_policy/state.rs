@@ -15,13 +15,10 @@ use super::OffPolicy;
 use super::replay::Transitions;
 use crate::Error;
 use pofd_core::adam::Adam;
+use pofd_core::le::{f32s, put_f32s};
 
 const MAGIC: &[u8; 8] = b"POFDOFFP";
 const FORMAT: u16 = 2;
-
-fn put_f32s(b: &mut Vec<u8>, v: &[f32]) {
-    v.iter().for_each(|x| b.extend_from_slice(&x.to_le_bytes()));
-}
 
 struct Reader<'a> {
     b: &'a [u8],
@@ -62,11 +59,7 @@ impl Reader<'_> {
         Ok(n)
     }
     fn f32s(&mut self, n: usize) -> Result<Vec<f32>, Error> {
-        let raw = self.take(4 * n)?;
-        let v: Vec<f32> = raw
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes")))
-            .collect();
+        let v = f32s(self.take(4 * n)?);
         if v.iter().any(|x| !x.is_finite()) {
             return Err(bad("a non-finite value".into()));
         }
