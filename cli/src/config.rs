@@ -60,6 +60,10 @@ pub struct ConfigArgs {
     /// Checkpoint every K iterations besides the final one.
     #[arg(long)]
     checkpoint_every: Option<usize>,
+    /// The learner's threads: each minibatch's gradient over this many shards of its rows at
+    /// once (a seeded run repeats exactly for a given count).
+    #[arg(long)]
+    learner_threads: Option<usize>,
 }
 
 /// `--preset none`: the defaults alone, not the env's tuned preset.
@@ -131,6 +135,9 @@ pub fn resolve_config(args: &ConfigArgs, quiet: bool) -> anyhow::Result<TrainCon
     }
     if let Some(k) = args.checkpoint_every {
         config.checkpoint_every = k;
+    }
+    if let Some(t) = args.learner_threads {
+        config.learner_threads = t;
     }
     Ok(config)
 }

@@ -748,6 +748,44 @@ fn benchmarks_interleave_their_rows_over_rounds() {
             .unwrap()
             > 0.0
     );
+
+    let learner = pofd(&[
+        "bench",
+        "learner",
+        "--preset",
+        "cartpole-sparse",
+        "--threads",
+        "1,2",
+        "--iterations",
+        "2",
+        "--rounds",
+        "2",
+        "--json",
+    ]);
+    assert!(learner.status.success(), "{}", stderr(&learner));
+    let rows: Vec<serde_json::Value> = stdout(&learner)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let threads: Vec<u64> = rows
+        .iter()
+        .map(|r| r["threads"].as_u64().unwrap())
+        .collect();
+    assert_eq!(threads, [1, 2]);
+    for row in &rows {
+        let (lo, mid, hi) = (
+            row["absorbable_steps_per_s_min"].as_f64().unwrap(),
+            row["absorbable_steps_per_s"].as_f64().unwrap(),
+            row["absorbable_steps_per_s_max"].as_f64().unwrap(),
+        );
+        assert!(0.0 < lo && lo <= mid && mid <= hi, "{row}");
+        assert!(row["actors_at_saturation"].as_f64().unwrap() > 0.0, "{row}");
+    }
+    assert!(rows[0]["ratio_to_one_thread"].is_null());
+    assert!(rows[1]["ratio_to_one_thread"].as_f64().unwrap() > 0.0);
+    let zero = pofd(&["bench", "learner", "--threads", "0"]);
+    assert_eq!(zero.status.code(), Some(1), "{}", stderr(&zero));
+    assert!(stderr(&zero).contains("--threads"), "{}", stderr(&zero));
 }
 
 /// A token file others can read is warned about; an empty one is refused, naming it.

@@ -18,6 +18,38 @@ pub struct Adam {
     moment_2: Vec<f32>,
 }
 
+/// The constants of one Adam step, for parameters taken in parts ([`Adam::begin`]).
+#[derive(Debug, Clone, Copy)]
+pub struct AdamStep {
+    beta_1: f32,
+    beta_2: f32,
+    step: f32,
+    epsilon: f32,
+}
+
+impl AdamStep {
+    /// The step on `params`, down `grads`, with their moments.
+    pub fn apply(
+        &self,
+        params: &mut [f32],
+        grads: &[f32],
+        moment_1: &mut [f32],
+        moment_2: &mut [f32],
+    ) {
+        let n = params.len();
+        assert!(
+            grads.len() == n && moment_1.len() == n && moment_2.len() == n,
+            "a gradient and moments per parameter"
+        );
+        let (b1, b2, step, epsilon) = (self.beta_1, self.beta_2, self.step, self.epsilon);
+        for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(moment_1).zip(moment_2) {
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * g * g;
+            *p -= step * *m / (v.sqrt() + epsilon);
+        }
+    }
+}
+
 impl Default for Adam {
     /// SB3 / PyTorch's defaults, with SB3's epsilon of 1e-5.
     fn default() -> Self {
@@ -37,30 +69,28 @@ impl Adam {
     /// number of parameters.
     pub fn step(&mut self, params: &mut [f32], grads: &[f32], lr: f64) {
         assert_eq!(params.len(), grads.len(), "a gradient per parameter");
+        let (step, moment_1, moment_2) = self.begin(params.len(), lr);
+        step.apply(params, grads, moment_1, moment_2);
+    }
+
+    /// A step begun, to be taken in parts (a part of the parameters per thread): its
+    /// constants, and the moments of every parameter, to be split as the parameters are.
+    pub fn begin(&mut self, params: usize, lr: f64) -> (AdamStep, &mut [f32], &mut [f32]) {
         if self.time == 0 && self.moment_1.is_empty() {
-            self.moment_1 = vec![0.0; params.len()];
-            self.moment_2 = vec![0.0; params.len()];
+            self.moment_1 = vec![0.0; params];
+            self.moment_2 = vec![0.0; params];
         }
-        assert_eq!(
-            self.moment_1.len(),
-            params.len(),
-            "Adam state of another network"
-        );
+        assert_eq!(self.moment_1.len(), params, "Adam state of another network");
         self.time += 1;
         let (b1, b2) = (self.beta_1, self.beta_2);
         let correction_2 = (1.0 - b2.powi(self.time)).sqrt();
-        let step = lr as f32 * correction_2 / (1.0 - b1.powi(self.time));
-        let epsilon = self.epsilon * correction_2;
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grads)
-            .zip(&mut self.moment_1)
-            .zip(&mut self.moment_2)
-        {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / (v.sqrt() + epsilon);
-        }
+        let step = AdamStep {
+            beta_1: b1,
+            beta_2: b2,
+            step: lr as f32 * correction_2 / (1.0 - b1.powi(self.time)),
+            epsilon: self.epsilon * correction_2,
+        };
+        (step, &mut self.moment_1, &mut self.moment_2)
     }
 
     /// Parameters the state is for (0 before the first step).

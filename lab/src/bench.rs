@@ -1,6 +1,7 @@
 //! Benchmarks' measurements: the in-process trainer's iterations without its threads,
-//! timed by part, and the env alone on the same actions (`pofd bench train`); a process tree
-//! run to the end with its peak memory (`pofd bench up`).
+//! timed by part, and the env alone on the same actions (`pofd bench train`); a learner fed
+//! recorded chunks as fast as it takes them (`pofd bench learner`); a process tree run to the
+//! end with its peak memory (`pofd bench up`).
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -8,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use pofd_actor::VecEnv;
 use pofd_actor::rollout::Rollout;
+use pofd_core::chunk::Chunk;
 use pofd_core::demo::Demonstration;
 use pofd_core::env::ActionSpec;
 use pofd_learner::run::EventFile;
@@ -144,6 +146,81 @@ impl TimedTrainer {
 impl Drop for TimedTrainer {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.events_dir);
+    }
+}
+
+/// A run's chunks as `pofd train` makes them (one actor, each iteration's chunk from the
+/// policy the last update made), recorded once to feed learners as fast as they take them
+/// (`pofd bench learner`). A fresh learner of one thread given them in order is that run again,
+/// so every chunk it trains on is on-policy; with more threads the floats drift slightly.
+pub struct RecordedRun {
+    config: TrainConfig,
+    demo: Option<Demonstration>,
+    chunks: Vec<Chunk>,
+    /// The one actor's env steps/s while recording (its envs and the policy's inference).
+    pub actor_steps_per_s: f64,
+}
+
+impl RecordedRun {
+    /// `iterations` timed iterations of `config` (and one warm-up before them).
+    pub fn record(
+        config: &TrainConfig,
+        demo: Option<&Demonstration>,
+        iterations: usize,
+    ) -> Result<RecordedRun> {
+        let mut config = config.clone();
+        config.learner_threads = 1;
+        config.steps = (config.rollout.steps * config.envs * (iterations + 1)) as u64;
+        let sparse = config.sparse_spec()?;
+        let mut rollout = Rollout::new(
+            VecEnv::new(&config.env, sparse.as_ref(), config.envs)?,
+            0,
+            0,
+        )?;
+        let mut learner = Learner::new(config.clone().check()?, demo)?;
+        let (mut chunks, mut rollout_s) = (Vec::new(), 0.0);
+        for i in 0..=iterations {
+            let t0 = Instant::now();
+            let chunk = rollout.collect(
+                learner.policy(),
+                learner.normalizer(),
+                learner.version(),
+                config.rollout.steps,
+            )?;
+            if i > 0 {
+                rollout_s += t0.elapsed().as_secs_f64();
+            }
+            learner.update(std::slice::from_ref(&chunk))?;
+            chunks.push(chunk);
+        }
+        let timed = (config.rollout.steps * config.envs * iterations) as f64;
+        Ok(RecordedRun {
+            config,
+            demo: demo.cloned(),
+            chunks,
+            actor_steps_per_s: timed / rollout_s,
+        })
+    }
+
+    /// Env steps of the timed iterations.
+    pub fn steps(&self) -> usize {
+        self.chunks[1..].iter().map(Chunk::len).sum()
+    }
+
+    /// Seconds a fresh learner of `threads` takes to update on the recorded chunks, one
+    /// iteration each, the first (its warm-up) untimed.
+    pub fn update_seconds(&self, threads: usize) -> Result<f64> {
+        let config = TrainConfig {
+            learner_threads: threads,
+            ..self.config.clone()
+        };
+        let mut learner = Learner::new(config.check()?, self.demo.as_ref())?;
+        learner.update(&self.chunks[..1])?;
+        let t0 = Instant::now();
+        for chunk in &self.chunks[1..] {
+            learner.update(std::slice::from_ref(chunk))?;
+        }
+        Ok(t0.elapsed().as_secs_f64())
     }
 }
 

@@ -20,6 +20,7 @@ use pofd_core::adam::Adam;
 use crate::Error;
 use crate::config::PpoConfig;
 use crate::ppo;
+use crate::threads::Threads;
 use crate::update::{self, Batch, SharedSettings};
 
 /// Medians over `reps` of the hand-written inference, PPO step and discriminator step against
@@ -98,6 +99,7 @@ pub fn backends(env: &str, reps: usize) -> Result<Vec<(String, Vec<f64>)>, Error
                 objective,
                 3e-4,
                 &mut rng.clone(),
+                &Threads::new(1).expect("one thread"),
             );
         });
         row.push(per_update / 4.0);

@@ -12,6 +12,7 @@ use crate::Error;
 pub use crate::off_policy::config::{
     DdpgfdConfig, DqfdConfig, ReplayConfig, RlpdConfig, SacConfig,
 };
+use crate::threads::MAX_THREADS;
 
 /// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -408,6 +409,10 @@ pub struct TrainConfig {
     /// burn's backend, for what burn computes: the discriminator, TRPO's policy step and
     /// cloning (acting and PPO's steps are hand-written).
     pub backend: Backend,
+    /// The learner's threads: each minibatch's gradient (PPO's, the critic's) over this many
+    /// shards of its rows at once ([`crate::threads`]). Seeded runs repeat exactly for a
+    /// given count.
+    pub learner_threads: usize,
     /// Checkpoint every K iterations (0: only at the end).
     pub checkpoint_every: usize,
     pub policy: PolicyConfig,
@@ -441,6 +446,7 @@ impl Default for TrainConfig {
             seed: 0,
             envs: 1,
             backend: Backend::Flex,
+            learner_threads: 1,
             checkpoint_every: 0,
             policy: PolicyConfig::default(),
             rollout: RolloutConfig::default(),
@@ -563,6 +569,12 @@ impl TrainConfig {
         let p = &self.ppo;
         if self.envs == 0 || self.envs > 4096 {
             return bad(format!("envs must be in 1..=4096, got {}", self.envs));
+        }
+        if !(1..=MAX_THREADS).contains(&self.learner_threads) {
+            return bad(format!(
+                "learner_threads must be in 1..={MAX_THREADS}, got {}",
+                self.learner_threads
+            ));
         }
         if self.rollout.steps == 0 || p.epochs == 0 || p.minibatch == 0 {
             return bad("rollout.steps, ppo.epochs and ppo.minibatch must be positive".into());
@@ -916,6 +928,17 @@ mod tests {
         let mut c = TrainConfig::default();
         c.ppo.target_kl = -0.01;
         assert!(c.check().unwrap_err().to_string().contains("ppo.target_kl"));
+        for threads in [0, MAX_THREADS + 1] {
+            let c = TrainConfig {
+                learner_threads: threads,
+                ..TrainConfig::default()
+            };
+            let err = c.check().unwrap_err().to_string();
+            assert!(
+                err.contains("learner_threads") && err.contains("got"),
+                "{err}"
+            );
+        }
         let p = TrainConfig {
             steps: 10_000,
             envs: 2,

@@ -28,6 +28,7 @@ use crate::gae::gae;
 use crate::off_policy::OffPolicy;
 use crate::off_policy::OffPolicyStats;
 use crate::reward::{RewardScaler, Shaping, training_reward};
+use crate::threads::Threads;
 use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
 use pofd_core::adam::Adam;
@@ -104,6 +105,8 @@ pub struct Learner {
     /// The off-policy method's state (dqfd, ddpgfd); `net` is then the acting policy it
     /// publishes.
     off_policy: Option<OffPolicy>,
+    /// Where the update's minibatch gradients are computed (`learner_threads`).
+    threads: Threads,
 }
 
 impl Learner {
@@ -199,6 +202,7 @@ impl Learner {
             Some(off) => off.acting_agent(&params, 0),
             None => net,
         };
+        let threads = Threads::new(cfg.learner_threads)?;
         Ok(Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,
@@ -217,6 +221,7 @@ impl Learner {
             pretrained: None,
             demos_hash: demos.map(pofd_proto::convert::episodes_hash),
             off_policy,
+            threads,
         })
     }
 
@@ -535,6 +540,7 @@ impl Learner {
                 shared,
                 lr,
                 &mut self.rng,
+                &self.threads,
             ),
             Optimizer::Trpo => trpo::update(
                 &mut net,
@@ -544,6 +550,7 @@ impl Learner {
                 &config.trpo,
                 &mut self.rng,
                 &self.device,
+                &self.threads,
             ),
         };
         // A non-finite loss means non-finite weights: the rollouts they would act in are
@@ -751,6 +758,41 @@ mod tests {
         .unwrap()
         .check()
         .unwrap()
+    }
+
+    #[test]
+    fn a_seeded_run_repeats_exactly_for_a_thread_count_and_nearly_across_counts() {
+        let demo = demo();
+        for optimizer in ["ppo", "trpo"] {
+            let run = |threads: usize| {
+                let params = TrainConfig::from_toml(&format!(
+                    "algo = 'pofd'\noptimizer = '{optimizer}'\nsparse = 'survival:200'\n\
+                     steps = 640\nlearner_threads = {threads}\n[rollout]\nsteps = 64\n\
+                     [ppo]\nminibatch = 32\nepochs = 2\n[trpo]\nvalue_minibatch = 32\n"
+                ))
+                .unwrap()
+                .check()
+                .unwrap();
+                let mut learner = Learner::new(params, Some(&demo)).unwrap();
+                for i in 0..3 {
+                    learner.update(&[chunk(64, 0.5 + i as f32)]).unwrap();
+                }
+                learner.policy().params.clone()
+            };
+            let (one, two, three) = (run(1), run(2), run(3));
+            assert_eq!(one, run(1), "{optimizer}: 1 thread, run again");
+            assert_eq!(two, run(2), "{optimizer}: 2 threads, run again");
+            for (count, other) in [(2, &two), (3, &three)] {
+                let worst = one
+                    .iter()
+                    .zip(other)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0f32, f32::max);
+                // Adam's steps are near lr (3e-4) whatever a gradient's size, so rounding
+                // that flips a tiny gradient's sign moves a weight by about 2 lr a step.
+                assert!(worst < 1e-2, "{optimizer}: {count} threads off by {worst}");
+            }
+        }
     }
 
     #[test]

@@ -11,8 +11,9 @@ use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::PpoConfig;
+use crate::threads::Threads;
 use crate::update::{
-    Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, log_prob_entropy,
+    Batch, Minibatch, Shard, Shards, SharedSettings, UpdateStats, Workspace, log_prob_entropy,
     value_loss,
 };
 use pofd_core::adam::Adam;
@@ -38,24 +39,23 @@ pub fn reference_loss(
     policy_loss + value_loss.mul_scalar(cfg.vf_coef) - entropy.mean().mul_scalar(lambda2)
 }
 
-/// One minibatch's PPO loss on `ws.rows`: fills `ws.grads` with its gradient and returns
-/// (policy loss, value loss, entropy) with the probability ratios in `ratios`.
+/// PPO's loss on `ws.rows`, a shard of a minibatch: adds its part of the gradient to
+/// `ws.grads` (zeros) and returns its part of (policy loss, value loss, entropy), with the
+/// probability ratios in `ws.ratios`.
 fn loss_and_gradient(
     agent: &Agent,
     cfg: &PpoConfig,
     lambda2: f64,
     ws: &mut Workspace,
-    ratios: &mut Vec<f64>,
+    shard: Shard,
 ) -> [f64; 3] {
     let layout = &agent.layout;
     let (policy, log_std, _) = layout.split(&agent.params);
     let m = ws.rows.returns.len();
-    let mf = m as f64;
-    ws.grads.clear();
-    ws.grads.resize(layout.param_count(), 0.0);
+    let mf = shard.rows as f64;
     let mut grads = std::mem::take(&mut ws.grads);
     let (g_policy, g_log_std, g_value) = layout.split_mut(&mut grads);
-    let value_loss = value_loss(agent, ws, cfg.vf_coef, g_value);
+    let value_loss = value_loss(agent, ws, cfg.vf_coef, g_value, shard.rows);
 
     layout
         .policy
@@ -64,7 +64,7 @@ fn loss_and_gradient(
     let k = layout.policy.output();
     ws.d_policy.clear();
     ws.d_policy.resize(m * k, 0.0);
-    ratios.clear();
+    let ratios = &mut ws.ratios;
     let (mut policy_loss, mut entropy) = (0.0, 0.0);
     // d(loss)/d(log-prob) of row i, from the clipped surrogate.
     let mut surrogate = |i: usize, log_prob: f64| {
@@ -87,7 +87,6 @@ fn loss_and_gradient(
             let a = k;
             let sum_log_std: f64 = log_std.iter().map(|&l| f64::from(l)).sum();
             let inv_std: Vec<f64> = log_std.iter().map(|&l| (-f64::from(l)).exp()).collect();
-            entropy = sum_log_std + 0.5 * a as f64 * (1.0 + LN_2PI);
             for i in 0..m {
                 let mut quad = 0.0;
                 for j in 0..a {
@@ -104,8 +103,11 @@ fn loss_and_gradient(
                     g_log_std[j] += (d_lp * (z * z - 1.0)) as f32;
                 }
             }
-            // The entropy's gradient in each log-std is 1.
-            g_log_std.iter_mut().for_each(|g| *g -= lambda2 as f32);
+            // The entropy depends on the log-stds alone (its gradient in each is 1).
+            if shard.first {
+                entropy = sum_log_std + 0.5 * a as f64 * (1.0 + LN_2PI);
+                g_log_std.iter_mut().for_each(|g| *g -= lambda2 as f32);
+            }
         }
         ActionKind::Discrete { .. } => {
             let mut log_p = vec![0f64; k];
@@ -147,7 +149,9 @@ fn loss_and_gradient(
     [policy_loss, value_loss, entropy]
 }
 
-/// One PPO update of `agent` on `batch` at learning rate `lr`.
+/// One PPO update of `agent` on `batch` at learning rate `lr`, each minibatch's gradient
+/// over `threads`.
+#[allow(clippy::too_many_arguments)]
 pub fn update(
     agent: &mut Agent,
     optimizer: &mut Adam,
@@ -155,50 +159,47 @@ pub fn update(
     cfg: &PpoConfig,
     shared: SharedSettings,
     lr: f64,
-    rng: &mut impl rand::Rng,
+    rng: &mut (impl rand::Rng + Send),
+    threads: &Threads,
 ) -> UpdateStats {
-    let mut stats = UpdateStats::default();
-    let mut ws = Workspace::default();
-    let mut ratios = Vec::new();
-    let mut order: Vec<usize> = (0..batch.len()).collect();
-    'epochs: for _ in 0..cfg.epochs {
-        order.shuffle(rng);
-        for idx in order.chunks(cfg.minibatch) {
-            ws.rows.gather(batch, idx, shared.normalize_advantages);
-            let [pl, vl, ent] = loss_and_gradient(agent, cfg, shared.lambda2, &mut ws, &mut ratios);
-            let m = ratios.len() as f64;
-            let kl = ratios.iter().map(|&r| r - 1.0 - r.ln()).sum::<f64>() / m;
-            // SB3's early stop: the policy has left the trust region the clip stands for,
-            // so this step and the rest of the update are skipped.
-            if cfg.target_kl > 0.0 && kl > 1.5 * cfg.target_kl {
-                break 'epochs;
+    threads.install(|| {
+        let mut stats = UpdateStats::default();
+        let mut shards = Shards::new(threads);
+        let len = agent.layout.param_count();
+        let mut order: Vec<usize> = (0..batch.len()).collect();
+        'epochs: for _ in 0..cfg.epochs {
+            order.shuffle(rng);
+            for idx in order.chunks(cfg.minibatch) {
+                shards.gather(batch, idx, shared.normalize_advantages);
+                let agent_now = &*agent;
+                let [pl, vl, ent] = shards.gradient(threads, len, |ws, shard| {
+                    loss_and_gradient(agent_now, cfg, shared.lambda2, ws, shard)
+                });
+                let m = idx.len() as f64;
+                let kl = shards.ratios().map(|r| r - 1.0 - r.ln()).sum::<f64>() / m;
+                // SB3's early stop: the policy has left the trust region the clip stands for,
+                // so this step and the rest of the update are skipped.
+                if cfg.target_kl > 0.0 && kl > 1.5 * cfg.target_kl {
+                    break 'epochs;
+                }
+                let clipped = shards.ratios().filter(|&r| (r - 1.0).abs() > cfg.clip);
+                stats.clip_fraction += clipped.count() as f64 / m;
+                stats.grad_norm += shards.step(
+                    threads,
+                    &mut agent.params,
+                    optimizer,
+                    lr,
+                    shared.max_grad_norm,
+                );
+                stats.approx_kl += kl;
+                stats.policy_loss += pl;
+                stats.value_loss += vl;
+                stats.entropy += ent;
+                stats.minibatches += 1;
             }
-            stats.grad_norm += clip_global_norm(&mut ws.grads, shared.max_grad_norm);
-            optimizer.step(&mut agent.params, &ws.grads, lr);
-            stats.approx_kl += kl;
-            stats.clip_fraction += ratios
-                .iter()
-                .filter(|&&r| (r - 1.0).abs() > cfg.clip)
-                .count() as f64
-                / m;
-            stats.policy_loss += pl;
-            stats.value_loss += vl;
-            stats.entropy += ent;
-            stats.minibatches += 1;
         }
-    }
-    let k = stats.minibatches.max(1) as f64;
-    for x in [
-        &mut stats.policy_loss,
-        &mut stats.value_loss,
-        &mut stats.entropy,
-        &mut stats.approx_kl,
-        &mut stats.clip_fraction,
-        &mut stats.grad_norm,
-    ] {
-        *x /= k;
-    }
-    stats
+        stats.average()
+    })
 }
 
 #[cfg(test)]
@@ -208,7 +209,7 @@ pub(crate) mod tests {
     use rand::{Rng, SeedableRng};
 
     use super::*;
-    use crate::update::{gather, scalar};
+    use crate::update::{clip_global_norm, gather, scalar};
 
     /// One policy of each action kind, for the update tests here and in trpo.
     pub(crate) fn kinds() -> [ActionKind; 2] {
@@ -292,15 +293,39 @@ pub(crate) mod tests {
                 .for_each(|w| *w *= 50.0);
             let b = batch(&agent, 32, &mut rng);
             let idx: Vec<usize> = (0..32).collect();
-            let mut ws = Workspace::default();
-            ws.rows.gather(&b, &idx, true);
-            let mut ratios = Vec::new();
-            let [pl, vl, ent] = loss_and_gradient(&agent, &cfg, lambda2, &mut ws, &mut ratios);
+            // The minibatch whole, and in 2 and 3 shards (of 16 and 10-11 rows).
+            let mut by_threads = [1, 2, 3].map(|count| {
+                let threads = Threads::new(count).unwrap();
+                let mut shards = Shards::new(&threads);
+                shards.gather(&b, &idx, true);
+                let stats = shards.gradient(&threads, agent.layout.param_count(), |ws, shard| {
+                    loss_and_gradient(&agent, &cfg, lambda2, ws, shard)
+                });
+                let ratios: Vec<f64> = shards.ratios().collect();
+                (stats, shards.summed_gradient(), ratios)
+            });
+            let ([pl, vl, ent], whole, ratios) = by_threads[0].clone();
             let clipped = ratios
                 .iter()
                 .filter(|r| (*r - 1.0).abs() > cfg.clip)
                 .count();
             assert!(clipped > 0 && clipped < 32, "{kind:?}: {clipped} clipped");
+            for (count, (stats, grads, shard_ratios)) in [2, 3].iter().zip(&mut by_threads[1..]) {
+                assert_eq!(shard_ratios, &ratios, "{kind:?}, {count} threads: ratios");
+                for (a, b) in stats.iter().zip([pl, vl, ent]) {
+                    assert!(
+                        (a - b).abs() < 1e-9 * b.abs().max(1.0),
+                        "{count}: {a} vs {b}"
+                    );
+                }
+                let largest = whole.iter().fold(0f32, |m, g| m.max(g.abs()));
+                for (a, b) in grads.iter().zip(&whole) {
+                    assert!(
+                        (a - b).abs() <= 1e-5 * largest,
+                        "{count} threads: {a} vs {b}"
+                    );
+                }
+            }
 
             let device = Device::flex().autodiff();
             let net = agent.to_net(&device);
@@ -335,8 +360,8 @@ pub(crate) mod tests {
                 }
             }
             let total_len: usize = blocks.iter().map(|(_, g)| g.len()).sum();
-            assert_eq!(total_len, ws.grads.len());
-            let mut ours = ws.grads.as_slice();
+            assert_eq!(total_len, whole.len());
+            let mut ours = whole.as_slice();
             for (name, expected) in &blocks {
                 let (block, rest) = ours.split_at(expected.len());
                 ours = rest;
@@ -372,7 +397,8 @@ pub(crate) mod tests {
                 max_grad_norm: 0.5,
             };
             let mut optim = Adam::default();
-            let stats = update(&mut agent, &mut optim, &b, &cfg, raw, 1e-2, &mut rng);
+            let one = Threads::new(1).unwrap();
+            let stats = update(&mut agent, &mut optim, &b, &cfg, raw, 1e-2, &mut rng, &one);
             let after = log_probs(&agent, &b);
             assert!(
                 after[0] > before[0] && after[2] > before[2],
@@ -416,6 +442,7 @@ pub(crate) mod tests {
                     objective,
                     1e-2,
                     &mut rng,
+                    &Threads::new(1).unwrap(),
                 );
                 (stats.minibatches, log_probs(&agent, &b))
             };

@@ -30,6 +30,11 @@ pub struct Intake {
     pub other_reward: u64,
     /// Missing from an actor's sequence (overwritten in a full buffer).
     pub lost: u64,
+    /// Acted with a policy newer than the learner's: one a killed learner made and lost
+    /// (its successor goes on from the last checkpoint). Its log-probabilities and its
+    /// observations' coordinates are of weights this learner never had.
+    #[serde(default)]
+    pub ahead: u64,
 }
 
 impl Intake {
@@ -109,6 +114,14 @@ impl Gatherer {
             self.intake.stale += 1;
             return;
         }
+        if chunk.policy_version > version {
+            self.intake.ahead += 1;
+            return self.refuse(format!(
+                "chunk of policy version {} refused by a learner at version {version} (a \
+                 policy lost with a restarted learner)",
+                chunk.policy_version
+            ));
+        }
         self.intake.accepted += 1;
         self.pending.push(chunk);
     }
@@ -164,7 +177,7 @@ pub fn run(
         };
         let mut m = learner.update(&batch_chunks)?;
         let i = &gatherer.intake;
-        m.dropped_chunks = (i.stale + i.invalid + i.foreign + i.other_reward) as usize;
+        m.dropped_chunks = (i.stale + i.invalid + i.foreign + i.other_reward + i.ahead) as usize;
         let published = learner.weights();
         weights.publish(&published.to_bytes())?;
         (hooks.on_iteration)(learner, &m, &published)?;

@@ -19,9 +19,10 @@ use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::TrpoConfig;
+use crate::threads::Threads;
 use crate::update::{
-    Batch, Minibatch, SharedSettings, UpdateStats, Workspace, clip_global_norm, gather,
-    log_prob_entropy, scalar, value_loss,
+    Batch, Minibatch, Shards, SharedSettings, UpdateStats, gather, log_prob_entropy, scalar,
+    value_loss,
 };
 use pofd_core::adam::Adam;
 
@@ -312,15 +313,18 @@ fn fisher_product(
 
 /// One TRPO update of `agent` on `batch`: the policy by a natural-gradient step inside the
 /// KL trust region (differentiated in burn on `device`, an autodiff device), the value
-/// network by Adam (`optimizer`, over the value network's parameters alone).
+/// network by Adam (`optimizer`, over the value network's parameters alone), each of its
+/// minibatches' gradients over `threads`.
+#[allow(clippy::too_many_arguments)]
 pub fn update(
     agent: &mut Agent,
     optimizer: &mut Adam,
     batch: &Batch,
     shared: SharedSettings,
     cfg: &TrpoConfig,
-    rng: &mut impl rand::Rng,
+    rng: &mut (impl rand::Rng + Send),
     device: &Device,
+    threads: &Threads,
 ) -> UpdateStats {
     let kind = agent.kind;
     let net = agent.to_net(device);
@@ -379,24 +383,35 @@ pub fn update(
     let stepped = Agent::of(&net, kind);
     let policy_len = agent.params.len() - agent.layout.value.param_count();
     agent.params[..policy_len].copy_from_slice(&stepped.params[..policy_len]);
-    // The critic, separately: epochs of shuffled minibatches of the value loss.
+    // The critic, separately: epochs of shuffled minibatches of the value loss, each
+    // minibatch's gradient over `threads`.
     let value_len = agent.layout.value.param_count();
-    let mut ws = Workspace::default();
     let mut order = all;
-    for _ in 0..cfg.value_epochs {
-        order.shuffle(rng);
-        for idx in order.chunks(cfg.value_minibatch) {
-            ws.rows.gather(batch, idx, false);
-            ws.grads.clear();
-            ws.grads.resize(value_len, 0.0);
-            let mut grads = std::mem::take(&mut ws.grads);
-            stats.value_loss += value_loss(agent, &mut ws, 1.0, &mut grads);
-            stats.minibatches += 1;
-            clip_global_norm(&mut grads, shared.max_grad_norm);
-            optimizer.step(&mut agent.params[policy_len..], &grads, cfg.value_lr);
-            ws.grads = grads;
+    threads.install(|| {
+        let mut shards = Shards::new(threads);
+        for _ in 0..cfg.value_epochs {
+            order.shuffle(rng);
+            for idx in order.chunks(cfg.value_minibatch) {
+                shards.gather(batch, idx, false);
+                let critic = &*agent;
+                let [loss, ..] = shards.gradient(threads, value_len, |ws, shard| {
+                    let mut grads = std::mem::take(&mut ws.grads);
+                    let loss = value_loss(critic, ws, 1.0, &mut grads, shard.rows);
+                    ws.grads = grads;
+                    [loss, 0.0, 0.0]
+                });
+                stats.value_loss += loss;
+                stats.minibatches += 1;
+                shards.step(
+                    threads,
+                    &mut agent.params[policy_len..],
+                    optimizer,
+                    cfg.value_lr,
+                    shared.max_grad_norm,
+                );
+            }
         }
-    }
+    });
     stats.value_loss /= stats.minibatches.max(1) as f64;
     stats
 }
@@ -540,8 +555,9 @@ mod tests {
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let mut agent = Agent::of(&net, kind);
             let value_before = agent.layout.split(&agent.params).2.to_vec();
+            let one = Threads::new(1).unwrap();
             let stats = update(
-                &mut agent, &mut optim, &b, objective, &cfg, &mut rng, &device,
+                &mut agent, &mut optim, &b, objective, &cfg, &mut rng, &device, &one,
             );
             let new = agent.to_net(&device);
             let kl = mean_kl(&new, kind, mb.obs.clone(), &old);

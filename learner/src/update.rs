@@ -9,6 +9,10 @@ use pofd_core::policy::distribution::{categorical_log_prob_entropy, gaussian_log
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use serde::{Deserialize, Serialize};
 
+use pofd_core::adam::Adam;
+
+use crate::threads::Threads;
+
 /// The steps one update reads: all chunks of an iteration, concatenated.
 #[derive(Debug, Clone, Default)]
 pub struct Batch {
@@ -76,6 +80,24 @@ pub struct UpdateStats {
     /// `ppo.target_kl`.
     #[serde(default)]
     pub minibatches: usize,
+}
+
+impl UpdateStats {
+    /// The sums over the minibatches as their means.
+    pub(crate) fn average(mut self) -> UpdateStats {
+        let k = self.minibatches.max(1) as f64;
+        for x in [
+            &mut self.policy_loss,
+            &mut self.value_loss,
+            &mut self.entropy,
+            &mut self.approx_kl,
+            &mut self.clip_fraction,
+            &mut self.grad_norm,
+        ] {
+            *x /= k;
+        }
+        self
+    }
 }
 
 impl Batch {
@@ -196,7 +218,7 @@ pub fn log_prob_entropy(
     }
 }
 
-/// The buffers one update's minibatch steps reuse (activations, gradients, rows).
+/// The buffers one shard of a minibatch step reuses (its rows, activations, gradient).
 #[derive(Debug, Default)]
 pub(crate) struct Workspace {
     pub rows: Batch,
@@ -206,6 +228,157 @@ pub(crate) struct Workspace {
     pub d_value: Vec<f32>,
     pub grads: Vec<f32>,
     pub scratch: Vec<f32>,
+    /// PPO's probability ratios of the rows.
+    pub ratios: Vec<f64>,
+    /// The shard's part of the loss's statistics.
+    stats: [f64; 3],
+}
+
+/// Which part of a minibatch a shard's loss computes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Shard {
+    /// Rows in the whole minibatch: every mean divides by it.
+    pub rows: usize,
+    /// The first shard adds the terms that do not depend on the rows, once a minibatch.
+    pub first: bool,
+}
+
+/// A minibatch in contiguous shards of its rows, a workspace each, for the learner's
+/// threads; one shard is the minibatch itself. What an update's minibatch steps reuse.
+#[derive(Debug)]
+pub(crate) struct Shards {
+    /// The whole minibatch, when it is split.
+    minibatch: Batch,
+    idx: Vec<usize>,
+    work: Vec<Workspace>,
+    /// The shards' gradients summed, when there are several.
+    sum: Vec<f32>,
+}
+
+impl Shards {
+    pub fn new(threads: &Threads) -> Shards {
+        Shards {
+            minibatch: Batch::default(),
+            idx: Vec::new(),
+            work: (0..threads.count()).map(|_| Workspace::default()).collect(),
+            sum: Vec::new(),
+        }
+    }
+
+    /// The steps `idx` of `batch` (advantages normalised over all of them when asked), split.
+    pub fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
+        if let [only] = self.work.as_mut_slice() {
+            return only.rows.gather(batch, idx, normalize);
+        }
+        self.minibatch.gather(batch, idx, normalize);
+        let (m, count) = (idx.len(), self.work.len());
+        for (s, ws) in self.work.iter_mut().enumerate() {
+            self.idx.clear();
+            self.idx.extend(s * m / count..(s + 1) * m / count);
+            ws.rows.gather(&self.minibatch, &self.idx, false);
+        }
+    }
+
+    /// The gradient of the minibatch's loss over `len` parameters, every shard's part at
+    /// once on `threads`: `loss(ws, shard)` adds its shard's part to `ws.grads` (zeros) and
+    /// returns its part of the statistics, which are summed and returned. The parts of the
+    /// gradient are summed by [`Shards::step`].
+    pub fn gradient(
+        &mut self,
+        threads: &Threads,
+        len: usize,
+        loss: impl Fn(&mut Workspace, Shard) -> [f64; 3] + Sync,
+    ) -> [f64; 3] {
+        let rows = self.work.iter().map(|ws| ws.rows.len()).sum();
+        threads.each(&mut self.work, |s, ws| {
+            ws.grads.clear();
+            ws.grads.resize(len, 0.0);
+            ws.ratios.clear();
+            let shard = Shard {
+                rows,
+                first: s == 0,
+            };
+            ws.stats = match ws.rows.is_empty() {
+                true => [0.0; 3],
+                false => loss(ws, shard),
+            };
+        });
+        let mut stats = [0.0; 3];
+        for ws in &self.work {
+            stats.iter_mut().zip(ws.stats).for_each(|(a, b)| *a += b);
+        }
+        stats
+    }
+
+    /// Adam's step of `params` at `lr` down the gradient, its global norm clipped to
+    /// `max_norm`; returns the norm before clipping. With several shards the parameters are
+    /// split in as many parts, one a thread: each part's gradient is its shards' parts summed
+    /// in shard order, then clipped and stepped.
+    pub fn step(
+        &mut self,
+        threads: &Threads,
+        params: &mut [f32],
+        adam: &mut Adam,
+        lr: f64,
+        max_norm: f64,
+    ) -> f64 {
+        if let [only] = self.work.as_mut_slice() {
+            let norm = clip_global_norm(&mut only.grads, max_norm);
+            adam.step(params, &only.grads, lr);
+            return norm;
+        }
+        let len = params.len();
+        let part = len.div_ceil(self.work.len());
+        self.sum.resize(len, 0.0);
+        let work = &self.work;
+        let mut sums: Vec<(usize, &mut [f32], f64)> = self
+            .sum
+            .chunks_mut(part)
+            .enumerate()
+            .map(|(p, sum)| (p * part, sum, 0.0))
+            .collect();
+        threads.each(&mut sums, |_, (start, sum, squares)| {
+            sum.copy_from_slice(&work[0].grads[*start..*start + sum.len()]);
+            for ws in &work[1..] {
+                let grads = &ws.grads[*start..*start + sum.len()];
+                sum.iter_mut().zip(grads).for_each(|(g, &x)| *g += x);
+            }
+            *squares = sum.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
+        });
+        let norm = sums.iter().map(|s| s.2).sum::<f64>().sqrt();
+        let scale = match norm > max_norm {
+            true => (max_norm / (norm + 1e-6)) as f32,
+            false => 1.0,
+        };
+        let (adam_step, moment_1, moment_2) = adam.begin(len, lr);
+        let mut parts: Vec<_> = params
+            .chunks_mut(part)
+            .zip(self.sum.chunks_mut(part))
+            .zip(moment_1.chunks_mut(part).zip(moment_2.chunks_mut(part)))
+            .collect();
+        threads.each(&mut parts, |_, ((params, grads), (m1, m2))| {
+            if scale != 1.0 {
+                grads.iter_mut().for_each(|g| *g *= scale);
+            }
+            adam_step.apply(params, grads, m1, m2);
+        });
+        norm
+    }
+
+    /// The minibatch's gradient, its shards' parts summed in shard order.
+    #[cfg(test)]
+    pub fn summed_gradient(&self) -> Vec<f32> {
+        let mut sum = self.work[0].grads.clone();
+        for ws in &self.work[1..] {
+            sum.iter_mut().zip(&ws.grads).for_each(|(g, &x)| *g += x);
+        }
+        sum
+    }
+
+    /// PPO's probability ratios of the minibatch's rows, in row order.
+    pub fn ratios(&self) -> impl Iterator<Item = f64> + '_ {
+        self.work.iter().flat_map(|ws| ws.ratios.iter().copied())
+    }
 }
 
 /// Scales `grads` so that their global L2 norm is at most `max_norm`; returns the norm
@@ -223,9 +396,16 @@ pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
     norm
 }
 
-/// The mean squared error of the value network on `ws.rows` (their returns); adds its
-/// gradient times `coef` to `grads` (the value network's part).
-pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &mut [f32]) -> f64 {
+/// The mean squared error of the value network on `ws.rows` (their returns), a shard of a
+/// minibatch of `rows` rows (its part of the mean); adds its gradient times `coef` to `grads`
+/// (the value network's part).
+pub(crate) fn value_loss(
+    agent: &Agent,
+    ws: &mut Workspace,
+    coef: f64,
+    grads: &mut [f32],
+    rows: usize,
+) -> f64 {
     let layout = &agent.layout;
     let params = layout.split(&agent.params).2;
     let m = ws.rows.returns.len();
@@ -237,7 +417,7 @@ pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &m
     for (&v, &r) in ws.value_tape.output().iter().zip(&ws.rows.returns) {
         let e = f64::from(v) - f64::from(r);
         loss += e * e;
-        ws.d_value.push((coef * 2.0 * e / m as f64) as f32);
+        ws.d_value.push((coef * 2.0 * e / rows as f64) as f32);
     }
     layout.value.backward(
         params,
@@ -246,5 +426,5 @@ pub(crate) fn value_loss(agent: &Agent, ws: &mut Workspace, coef: f64, grads: &m
         grads,
         &mut ws.scratch,
     );
-    loss / m as f64
+    loss / rows as f64
 }

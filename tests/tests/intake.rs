@@ -1,6 +1,7 @@
 //! What the learner loop does with chunks it cannot trust, over real iceoryx2 shared memory:
-//! wrong headers, wrong sizes, non-finite values, another run or env, too old, paid by another
-//! reward. Each is dropped and counted; only the good chunks are trained on.
+//! wrong headers, wrong sizes, non-finite values, another run or env, too old, of a policy the
+//! learner never had, paid by another reward. Each is dropped and counted; only the good
+//! chunks are trained on.
 
 use std::cell::Cell;
 use std::time::{Duration, Instant};
@@ -113,6 +114,21 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     assert_eq!(learner.iteration(), 2);
     assert_eq!((intake.stale, intake.accepted), (1, 2));
     assert!((intake.stale_fraction() - 1.0 / 3.0).abs() < 1e-12);
+
+    // A chunk of a version the learner never made (a killed learner's, lost with it: this
+    // one went on from an older checkpoint) is refused; the next good one trains.
+    let lost = collect(&mut rollout, &learner, 7);
+    let fresh = collect(&mut rollout, &learner, 2);
+    send(&mut tx, &wire::encode(&header(&run, env), &lost));
+    send(&mut tx, &wire::encode(&header(&run, env), &fresh));
+    let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    assert_eq!(learner.iteration(), 3);
+    assert_eq!((intake.ahead, intake.accepted), (1, 3));
+    let refusal = gatherer.last_refusal.as_deref().unwrap();
+    assert!(
+        refusal.contains("version 7") && refusal.contains("at version 2"),
+        "{refusal}"
+    );
 }
 
 #[test]

@@ -1,5 +1,6 @@
 //! `pofd bench ...`: benchmark tables (`up`: the distributed run against `pofd train`).
 
+mod learner;
 mod train;
 mod up;
 
@@ -11,6 +12,9 @@ pub enum BenchCommand {
     Envs(EnvBenchArgs),
     /// Whole-process training env steps/s of a preset, and the time per env step by part.
     Train(train::TrainBenchArgs),
+    /// Env steps/s the learner can absorb per preset and thread count, fed recorded chunks
+    /// as fast as it takes them, and the actor count at which it saturates.
+    Learner(learner::LearnerBenchArgs),
     /// Policy inference and PPO minibatch steps, hand-written against burn (flex, ndarray).
     Backends(train::BackendBenchArgs),
     /// Demo store puts and gets per second and MB/s on loopback.
@@ -71,6 +75,7 @@ pub fn run(cmd: &BenchCommand) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Envs(args) => env_bench(args),
         BenchCommand::Train(args) => train::train_bench(args),
+        BenchCommand::Learner(args) => learner::learner_bench(args),
         BenchCommand::Backends(args) => train::backend_bench(args),
         BenchCommand::Store(args) => store_bench(args),
         BenchCommand::Up(args) => up::run(args),

@@ -178,13 +178,15 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         let i = &finished.intake;
         eprintln!(
             "learner: chunks accepted {}, stale {} ({:.1}% of the steps simulated, dropped), \
-             invalid {}, foreign {}, paid by another reward {}, lost {}{}",
+             invalid {}, foreign {}, paid by another reward {}, of a lost policy {}, lost \
+             {}{}",
             i.accepted,
             i.stale,
             100.0 * i.stale_fraction(),
             i.invalid,
             i.foreign,
             i.other_reward,
+            i.ahead,
             i.lost,
             finished
                 .last_refusal
