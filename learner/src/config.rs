@@ -406,8 +406,9 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Envs stepped together in one thread.
     pub envs: usize,
-    /// burn's backend, for what burn computes: the discriminator, TRPO's policy step and
-    /// cloning (acting and PPO's steps are hand-written).
+    /// burn's backend, for what burn computes: TRPO's surrogate gradient and line search,
+    /// cloning, the networks' initialisation (acting, PPO's and D's steps and TRPO's Fisher
+    /// products are hand-written).
     pub backend: Backend,
     /// The learner's threads: each minibatch's gradient (PPO's, the critic's) over this many
     /// shards of its rows at once ([`crate::threads`]). Seeded runs repeat exactly for a

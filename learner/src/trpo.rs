@@ -10,11 +10,11 @@
 //! parameters (logits: `diag(p) - p p^T`; Gaussian mean: `1 / sigma^2`; log-std: 2), and
 //! `J^T u` by one ordinary backward pass. At the old policy that is the KL's Hessian.
 
-use burn::module::{Module, Param};
+use burn::module::Param;
 use burn::optim::GradientsParams;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor, TensorData};
-use pofd_core::policy::mlp::Mlp;
+use pofd_core::policy::dense::Tape;
 use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
@@ -157,81 +157,110 @@ impl PolicyParams {
         }
         net
     }
-
-    /// The direction `flat` as per-layer (weight, bias) tangents on `device`.
-    fn tangents(
-        &self,
-        flat: &[f64],
-        layers: usize,
-        device: &Device,
-    ) -> Vec<(Tensor<2>, Tensor<1>)> {
-        let mut pieces = self.pieces(flat).into_iter();
-        (0..layers)
-            .map(|_| {
-                let w = pieces.next().expect("weight");
-                let b = pieces.next().expect("bias");
-                (Tensor::from_data(w, device), Tensor::from_data(b, device))
-            })
-            .collect()
-    }
 }
 
-/// The MLP's output and its directional derivative along per-layer (weight, bias) tangents:
-/// forward-mode differentiation through `x W + b` and tanh.
-fn mlp_jvp(mlp: &Mlp, x: Tensor<2>, tangents: &[(Tensor<2>, Tensor<1>)]) -> Tensor<2> {
-    let last = mlp.layers.len() - 1;
-    let mut h = x;
-    let mut dh: Option<Tensor<2>> = None;
-    for (i, (layer, (dw, db))) in mlp.layers.iter().zip(tangents).enumerate() {
-        let w = layer.weight.val();
-        let b = layer.bias.as_ref().expect("bias").val();
-        let [n, _] = h.dims();
-        let out = w.dims()[1];
-        let a = h.clone().matmul(w.clone()) + b.reshape([1, out]).expand([n, out]);
-        let mut da = h.clone().matmul(dw.clone()) + db.clone().reshape([1, out]).expand([n, out]);
-        if let Some(dh) = dh {
-            da = da + dh.matmul(w);
-        }
-        if i == last {
-            return da;
-        }
-        h = pofd_core::policy::mlp::fast_tanh(a);
-        // d tanh(a) = (1 - tanh(a)^2) da
-        dh = Some(h.clone().square().neg().add_scalar(1.0) * da);
-    }
-    unreachable!("an MLP has an output layer")
-}
-
-/// What the KL and the Fisher products need of the policy at the old parameters, computed
-/// once per update (conjugate gradient and the line search read it many times).
+/// What the line search's KL needs of the policy at the old parameters, computed once per
+/// update.
 struct OldPolicy {
     /// Logits or Gaussian means, `[N, k]`, detached.
     out: Tensor<2>,
     log_std: Option<Tensor<1>>,
-    /// The policy network without autodiff, for forward-mode products.
-    plain: Mlp,
-    /// The distribution's Fisher in its own parameters, without autodiff: the softmax
-    /// probabilities `[N, n]` (M = diag(p) - p p^T), or `1 / sigma^2` as a `[1, dim]` row.
-    fisher: Tensor<2>,
 }
 
 impl OldPolicy {
-    fn of(net: &ActorCritic, kind: ActionKind, obs: &Tensor<2>) -> OldPolicy {
-        let out = net.policy.forward(obs.clone()).detach();
-        let log_std = net.log_std.as_ref().map(|ls| ls.val().detach());
-        let fisher = match kind {
-            ActionKind::Discrete { .. } => softmax(out.clone().inner(), 1),
-            ActionKind::Gaussian { dim, .. } => {
-                let ls = log_std.clone().expect("Gaussian policy").inner();
-                ls.mul_scalar(-2.0).exp().reshape([1, dim])
-            }
-        };
+    fn of(net: &ActorCritic, obs: &Tensor<2>) -> OldPolicy {
         OldPolicy {
-            out,
-            log_std,
-            plain: net.policy.valid(),
-            fisher,
+            out: net.policy.forward(obs.clone()).detach(),
+            log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
         }
+    }
+}
+
+/// The old policy as the hand-written Fisher product reads it, made once per update: the
+/// forward pass over the batch at the old parameters, and the distribution's Fisher in its
+/// own parameters (the softmax probabilities `[N, n]`, or `1 / sigma^2` per action dim).
+struct OldTape {
+    tape: Tape,
+    fisher: Vec<f32>,
+    d_out: Vec<f32>,
+    scratch: Vec<f32>,
+}
+
+impl OldTape {
+    fn of(agent: &Agent, obs: &[f32]) -> OldTape {
+        let layout = &agent.layout;
+        let (policy, log_std, _) = layout.split(&agent.params);
+        let rows = obs.len() / layout.policy.0[0];
+        let mut tape = Tape::default();
+        layout.policy.forward(policy, obs, rows, &mut tape);
+        let fisher = match agent.kind {
+            ActionKind::Discrete { n } => {
+                let mut p = tape.output().to_vec();
+                for row in p.chunks_exact_mut(n) {
+                    let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+                    row.iter_mut().for_each(|x| *x = (*x - max).exp());
+                    let sum: f32 = row.iter().sum();
+                    row.iter_mut().for_each(|x| *x /= sum);
+                }
+                p
+            }
+            ActionKind::Gaussian { .. } => log_std.iter().map(|&l| (-2.0 * l).exp()).collect(),
+        };
+        OldTape {
+            tape,
+            fisher,
+            d_out: Vec::new(),
+            scratch: Vec::new(),
+        }
+    }
+
+    /// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
+    /// averaged over the batch, in the agent's policy coordinates (the MLP's parameters,
+    /// then the log-stds): forward mode for `J v`, the backward pass for `J^T`.
+    fn fisher_product(&mut self, agent: &Agent, damping: f64, v: &[f64]) -> Vec<f64> {
+        let layout = &agent.layout;
+        let policy = layout.split(&agent.params).0;
+        let shape = &layout.policy;
+        let (m, k) = (shape.param_count(), shape.output());
+        let dir: Vec<f32> = v[..m].iter().map(|&x| x as f32).collect();
+        shape.jvp(policy, &dir, &self.tape, &mut self.d_out, &mut self.scratch);
+        let scale = 1.0 / (self.d_out.len() / k) as f32;
+        match agent.kind {
+            ActionKind::Discrete { .. } => {
+                for (d, p) in self
+                    .d_out
+                    .chunks_exact_mut(k)
+                    .zip(self.fisher.chunks_exact(k))
+                {
+                    let pd: f32 = d.iter().zip(p).map(|(x, y)| x * y).sum();
+                    d.iter_mut()
+                        .zip(p)
+                        .for_each(|(x, y)| *x = y * (*x - pd) * scale);
+                }
+            }
+            ActionKind::Gaussian { .. } => {
+                for d in self.d_out.chunks_exact_mut(k) {
+                    d.iter_mut()
+                        .zip(&self.fisher)
+                        .for_each(|(x, f)| *x *= f * scale);
+                }
+            }
+        }
+        let mut jtu = vec![0f32; m];
+        shape.backward(
+            policy,
+            &self.tape,
+            &mut self.d_out,
+            &mut jtu,
+            &mut self.scratch,
+        );
+        let mut fv: Vec<f64> = jtu.iter().map(|&x| f64::from(x)).collect();
+        // The log-std block of the Fisher is 2 I (the mean over states of a constant).
+        fv.extend(v[m..].iter().map(|x| 2.0 * x));
+        for (f, x) in fv.iter_mut().zip(v) {
+            *f += damping * x;
+        }
+        fv
     }
 }
 
@@ -269,50 +298,9 @@ fn mean_kl(net: &ActorCritic, kind: ActionKind, obs: Tensor<2>, old: &OldPolicy)
     scalar(kl) / n as f64
 }
 
-/// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
-/// averaged over the batch.
-fn fisher_product(
-    net: &ActorCritic,
-    params: &PolicyParams,
-    kind: ActionKind,
-    obs: &Tensor<2>,
-    old: &OldPolicy,
-    damping: f64,
-    v: &[f64],
-) -> Vec<f64> {
-    let device = obs.device();
-    let tangents = params.tangents(v, old.plain.layers.len(), &device);
-    let d_out = mlp_jvp(&old.plain, obs.clone().inner(), &tangents);
-    let [n, k] = d_out.dims();
-    let scale = 1.0 / n as f64;
-    let u = match kind {
-        ActionKind::Discrete { .. } => {
-            let p = old.fisher.clone();
-            let pd = (p.clone() * d_out.clone()).sum_dim(1).expand([n, k]);
-            p * (d_out - pd)
-        }
-        ActionKind::Gaussian { .. } => d_out * old.fisher.clone().expand([n, k]),
-    }
-    .mul_scalar(scale);
-    // J^T u: the gradient of sum(out * u) with u held fixed.
-    let out = net.policy.forward(obs.clone());
-    let u = Tensor::from_data(u.into_data(), &out.device());
-    let mut fv = params.gradient(net, (out * u).sum());
-    if let ActionKind::Gaussian { dim, .. } = kind {
-        // The log-std block of the Fisher is 2 I (the mean over states of a constant).
-        let start = fv.len() - dim;
-        for i in 0..dim {
-            fv[start + i] += 2.0 * v[start + i];
-        }
-    }
-    for (f, x) in fv.iter_mut().zip(v) {
-        *f += damping * x;
-    }
-    fv
-}
-
 /// One TRPO update of `agent` on `batch`: the policy by a natural-gradient step inside the
-/// KL trust region (differentiated in burn on `device`, an autodiff device), the value
+/// KL trust region (the surrogate's gradient and the line search in burn on `device`, an
+/// autodiff device; the Fisher products by hand, [`OldTape`]), the value
 /// network by Adam (`optimizer`, over the value network's parameters alone), each of its
 /// minibatches' gradients over `threads`.
 #[allow(clippy::too_many_arguments)]
@@ -331,7 +319,7 @@ pub fn update(
     let params = PolicyParams::of(&net);
     let all: Vec<usize> = (0..batch.len()).collect();
     let mb = gather(batch, kind, &all, shared.normalize_advantages, device);
-    let old = OldPolicy::of(&net, kind, &mb.obs);
+    let old = OldPolicy::of(&net, &mb.obs);
     let theta_old = PolicyParams::values(&net);
     let surrogate_before = surrogate(&net, kind, &mb, shared.lambda2);
     let before = scalar(surrogate_before.clone());
@@ -343,12 +331,13 @@ pub fn update(
     };
     let mut net = net;
     if grad_norm > 0.0 {
+        let mut old_tape = OldTape::of(agent, &batch.obs);
         let direction = conjugate_gradient(
-            |v| fisher_product(&net, &params, kind, &mb.obs, &old, cfg.damping, v),
+            |v| old_tape.fisher_product(agent, cfg.damping, v),
             &g,
             cfg.cg_iterations,
         );
-        let f_dir = fisher_product(&net, &params, kind, &mb.obs, &old, cfg.damping, &direction);
+        let f_dir = old_tape.fisher_product(agent, cfg.damping, &direction);
         let curvature: f64 = direction.iter().zip(&f_dir).map(|(a, b)| a * b).sum();
         if curvature > 0.0 {
             let beta = (2.0 * cfg.max_kl / curvature).sqrt();
@@ -419,11 +408,124 @@ pub fn update(
 #[cfg(test)]
 mod tests {
 
+    use burn::module::Module;
     use pofd_core::policy::PolicyConfig;
+    use pofd_core::policy::mlp::Mlp;
     use rand::{Rng, SeedableRng};
 
     use super::*;
     use crate::ppo::tests::kinds;
+
+    /// The policy's output and its Fisher at the old parameters in burn, for the oracle.
+    struct BurnFisher {
+        /// The policy network without autodiff, for forward-mode products.
+        plain: Mlp,
+        /// The softmax probabilities `[N, n]` (M = diag(p) - p p^T), or `1 / sigma^2` as a
+        /// `[1, dim]` row.
+        fisher: Tensor<2>,
+    }
+
+    impl BurnFisher {
+        fn of(net: &ActorCritic, kind: ActionKind, old: &OldPolicy) -> BurnFisher {
+            let fisher = match kind {
+                ActionKind::Discrete { .. } => softmax(old.out.clone().inner(), 1),
+                ActionKind::Gaussian { dim, .. } => {
+                    let ls = old.log_std.clone().expect("Gaussian policy").inner();
+                    ls.mul_scalar(-2.0).exp().reshape([1, dim])
+                }
+            };
+            BurnFisher {
+                plain: net.policy.valid(),
+                fisher,
+            }
+        }
+    }
+
+    /// The direction `flat` as per-layer (weight, bias) tangents on `device`.
+    fn tangents(
+        params: &PolicyParams,
+        flat: &[f64],
+        layers: usize,
+        device: &Device,
+    ) -> Vec<(Tensor<2>, Tensor<1>)> {
+        let mut pieces = params.pieces(flat).into_iter();
+        (0..layers)
+            .map(|_| {
+                let w = pieces.next().expect("weight");
+                let b = pieces.next().expect("bias");
+                (Tensor::from_data(w, device), Tensor::from_data(b, device))
+            })
+            .collect()
+    }
+
+    /// The MLP's output and its directional derivative along per-layer (weight, bias) tangents:
+    /// forward-mode differentiation through `x W + b` and tanh.
+    fn mlp_jvp(mlp: &Mlp, x: Tensor<2>, tangents: &[(Tensor<2>, Tensor<1>)]) -> Tensor<2> {
+        let last = mlp.layers.len() - 1;
+        let mut h = x;
+        let mut dh: Option<Tensor<2>> = None;
+        for (i, (layer, (dw, db))) in mlp.layers.iter().zip(tangents).enumerate() {
+            let w = layer.weight.val();
+            let b = layer.bias.as_ref().expect("bias").val();
+            let [n, _] = h.dims();
+            let out = w.dims()[1];
+            let a = h.clone().matmul(w.clone()) + b.reshape([1, out]).expand([n, out]);
+            let mut da =
+                h.clone().matmul(dw.clone()) + db.clone().reshape([1, out]).expand([n, out]);
+            if let Some(dh) = dh {
+                da = da + dh.matmul(w);
+            }
+            if i == last {
+                return da;
+            }
+            h = pofd_core::policy::mlp::fast_tanh(a);
+            // d tanh(a) = (1 - tanh(a)^2) da
+            dh = Some(h.clone().square().neg().add_scalar(1.0) * da);
+        }
+        unreachable!("an MLP has an output layer")
+    }
+
+    /// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
+    /// averaged over the batch.
+    fn burn_fisher_product(
+        net: &ActorCritic,
+        params: &PolicyParams,
+        kind: ActionKind,
+        obs: &Tensor<2>,
+        old: &BurnFisher,
+        damping: f64,
+        v: &[f64],
+    ) -> Vec<f64> {
+        let device = obs.device();
+        let tangents = tangents(params, v, old.plain.layers.len(), &device);
+        let d_out = mlp_jvp(&old.plain, obs.clone().inner(), &tangents);
+        let [n, k] = d_out.dims();
+        let scale = 1.0 / n as f64;
+        let u = match kind {
+            ActionKind::Discrete { .. } => {
+                let p = old.fisher.clone();
+                let pd = (p.clone() * d_out.clone()).sum_dim(1).expand([n, k]);
+                p * (d_out - pd)
+            }
+            ActionKind::Gaussian { .. } => d_out * old.fisher.clone().expand([n, k]),
+        }
+        .mul_scalar(scale);
+        // J^T u: the gradient of sum(out * u) with u held fixed.
+        let out = net.policy.forward(obs.clone());
+        let u = Tensor::from_data(u.into_data(), &out.device());
+        let mut fv = params.gradient(net, (out * u).sum());
+        if let ActionKind::Gaussian { dim, .. } = kind {
+            // The log-std block of the Fisher is 2 I (the mean over states of a constant).
+            let start = fv.len() - dim;
+            for i in 0..dim {
+                fv[start + i] += 2.0 * v[start + i];
+            }
+        }
+        for (f, x) in fv.iter_mut().zip(v) {
+            *f += damping * x;
+        }
+        fv
+    }
 
     #[test]
     fn conjugate_gradient_solves_a_known_spd_system() {
@@ -475,7 +577,7 @@ mod tests {
     }
 
     #[test]
-    fn the_fisher_product_is_the_curvature_of_the_kl() {
+    fn the_fisher_product_is_burns_and_the_curvature_of_the_kl() {
         // KL(old || old + eps v) = eps^2 / 2 v^T F v + O(eps^3), for directions in every
         // parameter and in the first layer alone (whose effect passes through every tanh).
         let device = Device::flex().autodiff();
@@ -502,7 +604,10 @@ mod tests {
             let net = params.with_values(net, &theta);
             let b = batch(&net, kind, 64, &device);
             let mb = gather(&b, kind, &(0..64).collect::<Vec<_>>(), false, &device);
-            let old = OldPolicy::of(&net, kind, &mb.obs);
+            let old = OldPolicy::of(&net, &mb.obs);
+            let burn_old = BurnFisher::of(&net, kind, &old);
+            let agent = Agent::of(&net, kind);
+            let mut old_tape = OldTape::of(&agent, &b.obs);
             let first_layer: usize = params.shapes[..2]
                 .iter()
                 .map(|s| s.iter().product::<usize>())
@@ -518,7 +623,17 @@ mod tests {
                         }
                     })
                     .collect();
-                let fv = fisher_product(&net, &params, kind, &mb.obs, &old, 0.0, &v);
+                let fv = old_tape.fisher_product(&agent, 0.0, &v);
+                // The hand-written product is burn's forward mode and autodiff's.
+                let burns = burn_fisher_product(&net, &params, kind, &mb.obs, &burn_old, 0.1, &v);
+                let largest = burns.iter().fold(0f64, |m, x| m.max(x.abs()));
+                let damped = old_tape.fisher_product(&agent, 0.1, &v);
+                for (i, (a, e)) in damped.iter().zip(&burns).enumerate() {
+                    assert!(
+                        (a - e).abs() <= 1e-4 * largest,
+                        "{kind:?}, [{i}]: {a} vs burn's {e}"
+                    );
+                }
                 let vfv: f64 = v.iter().zip(&fv).map(|(a, b)| a * b).sum();
                 let eps = 1e-2;
                 let moved: Vec<f64> = theta.iter().zip(&v).map(|(t, d)| t + eps * d).collect();
@@ -549,7 +664,7 @@ mod tests {
                 max_grad_norm: 0.5,
             };
             let mb = gather(&b, kind, &all, objective.normalize_advantages, &device);
-            let old = OldPolicy::of(&net, kind, &mb.obs);
+            let old = OldPolicy::of(&net, &mb.obs);
             let before = scalar(surrogate(&net, kind, &mb, 0.0));
             let mut optim = Adam::default();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);

@@ -194,6 +194,58 @@ impl MlpShape {
         self.backpropagate(params, tape, d_out, None, scratch, Some(d_input), &[]);
     }
 
+    /// The change of the forward pass's output on `tape` along the parameter direction `dir`
+    /// (the parameters' layout), `J dir [rows, output]`, into `d_out`: forward-mode
+    /// differentiation (`dz_l = dh_{l-1} W_l + h_{l-1} dW_l + db_l`, `dh_l = (1 - h_l^2)
+    /// dz_l`). TRPO's Fisher product is `J^T M J v`: this, then [`MlpShape::backward`].
+    pub fn jvp(
+        &self,
+        params: &[f32],
+        dir: &[f32],
+        tape: &Tape,
+        d_out: &mut Vec<f32>,
+        scratch: &mut Vec<f32>,
+    ) {
+        assert_eq!(
+            dir.len(),
+            self.param_count(),
+            "a direction of another shape"
+        );
+        let rows = tape.rows;
+        let n_layers = self.0.len() - 1;
+        // `below` is the input's change (none at the first layer), `dz` this layer's.
+        let (mut below, mut dz) = (scratch, d_out);
+        for (l, (i, o, w, b)) in self.layers().enumerate() {
+            dz.clear();
+            for _ in 0..rows {
+                dz.extend_from_slice(&dir[b..b + o]);
+            }
+            gemm(
+                (rows, i, o),
+                &tape.acts[l],
+                false,
+                &dir[w..],
+                false,
+                1.0,
+                dz,
+            );
+            if l > 0 {
+                gemm((rows, i, o), below, false, &params[w..], false, 1.0, dz);
+            }
+            if l + 1 < n_layers {
+                for (d, y) in dz.iter_mut().zip(&tape.acts[l + 1]) {
+                    *d *= 1.0 - y * y;
+                }
+            }
+            std::mem::swap(&mut below, &mut dz);
+        }
+        // The last layer's change is in `below`, which is `scratch` after an even number of
+        // layers: move it into `d_out`.
+        if n_layers.is_multiple_of(2) {
+            std::mem::swap(below, dz);
+        }
+    }
+
     /// For an MLP with one output (a logit): the input-gradient penalty of the last forward
     /// pass, `P = mean over rows of ||d out / d input||^2`, returned, with the gradient of
     /// `weight * P + L` added to `grads`, where `d_out` is the gradient of the loss `L` at the
@@ -520,6 +572,60 @@ mod tests {
         assert_eq!(ours.len(), expected.len());
         for (a, b) in ours.iter().zip(&expected) {
             assert!((a - b).abs() < 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+
+    /// `J v` by forward mode is the adjoint of the backward pass (held to burn above):
+    /// `u . (J v) = (J^T u) . v` for any u, v; and it is the output's central difference along
+    /// v. Odd and even layer counts (the result's buffer swaps with the scratch's).
+    #[test]
+    fn the_forward_mode_product_is_the_backward_passs_adjoint_and_the_outputs_change() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(9);
+        for hidden in [&[6][..], &[7, 6], &[5, 6, 4]] {
+            let shape = MlpShape::new(5, hidden, 3);
+            let (params, _) = random_mlp(&shape, &mut rng);
+            let rows = 8;
+            let x: Vec<f32> = (0..rows * 5).map(|_| rng.random_range(-2.0..2.0)).collect();
+            let n = shape.param_count();
+            let v: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let u: Vec<f32> = (0..rows * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let mut tape = Tape::default();
+            shape.forward(&params, &x, rows, &mut tape);
+            let (mut jv, mut scratch) = (Vec::new(), Vec::new());
+            shape.jvp(&params, &v, &tape, &mut jv, &mut scratch);
+            assert_eq!(jv.len(), rows * 3, "{hidden:?}");
+            let mut jtu = vec![0f32; n];
+            shape.backward(&params, &tape, &mut u.clone(), &mut jtu, &mut scratch);
+            let dot = |a: &[f32], b: &[f32]| -> f64 {
+                a.iter()
+                    .zip(b)
+                    .map(|(x, y)| f64::from(*x) * f64::from(*y))
+                    .sum()
+            };
+            let (left, right) = (dot(&u, &jv), dot(&jtu, &v));
+            assert!(
+                (left - right).abs() < 1e-4 * left.abs().max(1.0),
+                "{hidden:?}: u.Jv {left} vs J^T u.v {right}"
+            );
+            let eps = 1e-3f32;
+            let moved = |sign: f32| {
+                let p: Vec<f32> = params
+                    .iter()
+                    .zip(&v)
+                    .map(|(p, d)| p + sign * eps * d)
+                    .collect();
+                let mut t = Tape::default();
+                shape.forward(&p, &x, rows, &mut t);
+                t.output().to_vec()
+            };
+            let (up, down) = (moved(1.0), moved(-1.0));
+            for (k, a) in jv.iter().enumerate() {
+                let fd = (up[k] - down[k]) / (2.0 * eps);
+                assert!(
+                    (a - fd).abs() < 2e-2 * (1.0 + fd.abs()),
+                    "{hidden:?}[{k}]: {a} vs {fd}"
+                );
+            }
         }
     }
 
