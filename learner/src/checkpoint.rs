@@ -26,6 +26,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::Error;
 use crate::config::TrainConfig;
+use crate::reward::RunningReturn;
 
 const MAGIC: &[u8; 8] = b"POFDCKPT";
 const FORMAT: u32 = 6;
@@ -57,6 +58,10 @@ pub struct CheckpointMeta {
     #[serde(default)]
     pub recent_episodes: Vec<EpisodeStats>,
     pub reward_moments: Option<RunningMoments>,
+    /// The reward scaler's running returns (absent from files before they were kept: a
+    /// learner resumed from one scales from zero returns).
+    #[serde(default)]
+    pub reward_returns: Vec<RunningReturn>,
     /// [`episodes_hash`] of the demonstration the run trained on (none in files written
     /// before it was kept, and in runs without one).
     #[serde(default)]
@@ -310,6 +315,7 @@ mod tests {
                 length: 5,
             }],
             reward_moments: None,
+            reward_returns: Vec::new(),
             demos_hash: None,
             learner_rng: None,
         }

@@ -609,6 +609,7 @@ impl Learner {
                 recent_returns: self.recent_returns(),
                 recent_episodes: self.recent.iter().cloned().collect(),
                 reward_moments: self.reward_scaler.moments.clone(),
+                reward_returns: self.reward_scaler.running_returns(),
                 demos_hash: self.demos_hash.clone(),
                 learner_rng: Some(self.rng.clone()),
             },
@@ -684,6 +685,9 @@ impl Learner {
         learner.iteration = ckpt.meta.iteration;
         learner.env_steps = ckpt.meta.env_steps;
         learner.reward_scaler.moments = ckpt.meta.reward_moments.clone();
+        learner
+            .reward_scaler
+            .restore_running_returns(&ckpt.meta.reward_returns);
         learner.recent = ckpt.meta.recent_episodes.iter().cloned().collect();
         if let Some(rng) = &ckpt.meta.learner_rng {
             learner.rng = rng.clone();
@@ -888,6 +892,11 @@ mod tests {
         assert_eq!(
             resumed.optimizer, learner.optimizer,
             "Adam's moments carry on"
+        );
+        assert!(!learner.reward_scaler.running_returns().is_empty());
+        assert_eq!(
+            resumed.reward_scaler, learner.reward_scaler,
+            "the reward scaler's running returns carry on"
         );
         // The window of recent episodes carries on: the first iteration after the resume,
         // which ends none, reports the episode that ended before it.

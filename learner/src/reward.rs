@@ -91,7 +91,35 @@ pub struct RewardScaler {
     returns: HashMap<(u32, usize), f64>,
 }
 
+/// One actor-env's running discounted return, as a checkpoint keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunningReturn {
+    pub actor: u32,
+    pub env: usize,
+    pub value: f64,
+}
+
 impl RewardScaler {
+    /// Each actor-env's running discounted return, in order: a learner restarted under
+    /// `pofd up` needs them to scale the next rewards as the killed one would have (the
+    /// actors' episodes go on across the restart).
+    pub fn running_returns(&self) -> Vec<RunningReturn> {
+        let mut all: Vec<RunningReturn> = self
+            .returns
+            .iter()
+            .map(|(&(actor, env), &value)| RunningReturn { actor, env, value })
+            .collect();
+        all.sort_by_key(|r| (r.actor, r.env));
+        all
+    }
+
+    pub fn restore_running_returns(&mut self, returns: &[RunningReturn]) {
+        self.returns = returns
+            .iter()
+            .map(|r| ((r.actor, r.env), r.value))
+            .collect();
+    }
+
     pub fn scale(&mut self, chunk: &Chunk, rewards: &mut [f64], gamma: f64, clip: f64) {
         let moments = self.moments.get_or_insert_with(|| RunningMoments::new(1));
         let e = chunk.num_envs;
