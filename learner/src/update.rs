@@ -100,11 +100,42 @@ impl UpdateStats {
     }
 }
 
+/// The mean and standard deviation a minibatch's advantages are normalised with.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct AdvantageScale {
+    mean: f64,
+    std: f64,
+}
+
+impl AdvantageScale {
+    /// Over the advantages of the steps `idx` of `batch`; none for fewer than two steps.
+    fn of(batch: &Batch, idx: &[usize]) -> Option<AdvantageScale> {
+        let m = idx.len();
+        if m < 2 {
+            return None;
+        }
+        let adv = || idx.iter().map(|&i| f64::from(batch.advantages[i]));
+        let mean = adv().sum::<f64>() / m as f64;
+        let var = adv().map(|x| (x - mean).powi(2)).sum::<f64>() / (m - 1) as f64;
+        Some(AdvantageScale {
+            mean,
+            std: var.sqrt() + 1e-8,
+        })
+    }
+}
+
 impl Batch {
     /// Becomes the steps `idx` of `batch`, row after row (advantages normalised over them
     /// when asked): a minibatch, in buffers reused from one to the next.
     pub(crate) fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
-        let (d, a, m) = (batch.obs_dim, batch.action_dim, idx.len());
+        let scale = normalize.then(|| AdvantageScale::of(batch, idx)).flatten();
+        self.gather_scaled(batch, idx, scale);
+    }
+
+    /// Becomes the steps `idx` of `batch`, their advantages normalised by `scale` (a whole
+    /// minibatch's, when these rows are one shard of it).
+    fn gather_scaled(&mut self, batch: &Batch, idx: &[usize], scale: Option<AdvantageScale>) {
+        let (d, a) = (batch.obs_dim, batch.action_dim);
         let k = batch.reward_state_dim;
         (self.obs_dim, self.action_dim, self.reward_state_dim) = (d, a, k);
         for v in [
@@ -128,16 +159,9 @@ impl Batch {
             self.returns.push(batch.returns[i]);
         }
         critic_input(&self.obs, d, &self.reward_states, k, &mut self.critic_obs);
-        if normalize && m > 1 {
-            let adv = &mut self.advantages;
-            let mean = adv.iter().map(|&x| f64::from(x)).sum::<f64>() / m as f64;
-            let var = adv
-                .iter()
-                .map(|&x| (f64::from(x) - mean).powi(2))
-                .sum::<f64>()
-                / (m - 1) as f64;
-            let std = var.sqrt() + 1e-8;
-            adv.iter_mut()
+        if let Some(AdvantageScale { mean, std }) = scale {
+            self.advantages
+                .iter_mut()
                 .for_each(|x| *x = ((f64::from(*x) - mean) / std) as f32);
         }
     }
@@ -247,9 +271,6 @@ pub(crate) struct Shard {
 /// threads; one shard is the minibatch itself. What an update's minibatch steps reuse.
 #[derive(Debug)]
 pub(crate) struct Shards {
-    /// The whole minibatch, when it is split.
-    minibatch: Batch,
-    idx: Vec<usize>,
     work: Vec<Workspace>,
     /// The shards' gradients summed, when there are several.
     sum: Vec<f32>,
@@ -258,8 +279,6 @@ pub(crate) struct Shards {
 impl Shards {
     pub fn new(threads: &Threads) -> Shards {
         Shards {
-            minibatch: Batch::default(),
-            idx: Vec::new(),
             work: (0..threads.count()).map(|_| Workspace::default()).collect(),
             sum: Vec::new(),
         }
@@ -267,15 +286,11 @@ impl Shards {
 
     /// The steps `idx` of `batch` (advantages normalised over all of them when asked), split.
     pub fn gather(&mut self, batch: &Batch, idx: &[usize], normalize: bool) {
-        if let [only] = self.work.as_mut_slice() {
-            return only.rows.gather(batch, idx, normalize);
-        }
-        self.minibatch.gather(batch, idx, normalize);
+        let scale = normalize.then(|| AdvantageScale::of(batch, idx)).flatten();
         let (m, count) = (idx.len(), self.work.len());
         for (s, ws) in self.work.iter_mut().enumerate() {
-            self.idx.clear();
-            self.idx.extend(s * m / count..(s + 1) * m / count);
-            ws.rows.gather(&self.minibatch, &self.idx, false);
+            ws.rows
+                .gather_scaled(batch, &idx[s * m / count..(s + 1) * m / count], scale);
         }
     }
 
