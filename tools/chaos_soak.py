@@ -6,7 +6,8 @@ started together so that they share the machine alike. Bounded in time and in ki
 only children of the `pofd up` it started, by PID.
 
 During the disturbed run's first --minutes, every 20-60 s (seeded) the driver SIGKILLs one
-of: an actor, the learner, the demo store (at most --kills in all); then the run finishes
+of: an actor, the learner, the demo store (at most --kills in all; --kill-kinds narrows the
+choice, to find which kind of fault costs what); then the run finishes
 its steps undisturbed. After the first checkpoint it files a
 copy of the run's latest.ckpt in the store under version 10^12 (`pofd checkpoints put`), a
 checkpoint stored under a version not its own, which every restarted learner must skip. A
@@ -21,12 +22,15 @@ not below the lowest of the undisturbed runs', nor the mean of its training curv
 return of the recent episodes at CURVE_POINTS evenly spaced env steps) below theirs (the
 points inside, above and below their range are printed); every process of every run that
 lived RSS_MIN_LIFE_S or more stayed flat (see RSS_GROWTH). Also printed: kills by kind,
-restarts seen by the supervisor, Act calls answered, the store's size. Exit 1 when a check
+restarts seen by the supervisor, Act calls answered, the store's size, and the env steps lost
+to learner kills (trained by a killed learner since its last checkpoint, so trained again:
+the steps `pofd policy info` reported just before each kill against its successor's first
+report). Exit 1 when a check
 fails.
 
 Usage: chaos_soak.py POFD OUT [--preset P] [--actors N] [--steps S] [--seed K]
                      [--calm-seeds K,K,...] [--kills K] [--act-rate R] [--minutes M]
-                     [--episodes E]
+                     [--episodes E] [--kill-kinds actor,learner,demo-store]
 """
 
 import argparse
@@ -121,6 +125,16 @@ def up(pofd, args, run, out, log, seed):
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log)
 
 
+def trained_steps(pofd, policy):
+    """The env steps the live learner reports (`pofd policy info`), None while none answers."""
+    r = subprocess.run([pofd, "policy", "--learner", policy, "--json", "info"],
+                       capture_output=True, text=True)
+    try:
+        return json.loads(r.stdout)["env_steps"] if r.returncode == 0 else None
+    except (ValueError, KeyError):
+        return None
+
+
 def wait_for(path, seconds):
     deadline = time.time() + seconds
     while time.time() < deadline:
@@ -172,7 +186,13 @@ def disturbed(pofd, args, out, calm):
         t.start()
     planted = False
     next_kill = time.time() + rng.uniform(20, 60)
+    resuming = None  # the last learner kill, until its successor answers
     while proc.poll() is None:
+        if resuming is not None:
+            now = trained_steps(pofd, ends["policy"])
+            if now is not None:
+                resuming["resumed_env_steps"] = now
+                resuming = None
         latest = os.path.join(run_dir, "latest.ckpt")
         if not planted and os.path.exists(latest):
             r = subprocess.run([pofd, "checkpoints", "--store", ends["store"], "--token-file",
@@ -183,15 +203,23 @@ def disturbed(pofd, args, out, calm):
                 print(f"soak: planting failed: {r.stderr.strip()}", flush=True)
         if time.time() >= next_kill and time.time() < deadline and len(kills) < args.kills:
             victims = [(pid, role(argv)) for pid, argv in children(proc.pid)]
-            kinds = sorted({"actor" if r.startswith("actor") else r for _, r in victims})
+            kinds = sorted({"actor" if r.startswith("actor") else r for _, r in victims}
+                           & set(args.kill_kinds.split(",")))
             if kinds:
                 kind = rng.choice(kinds)
                 pid, name = rng.choice([v for v in victims
                                         if (v[1].startswith("actor") and kind == "actor")
                                         or v[1] == kind])
+                # A learner's steps since its last checkpoint are trained again by its
+                # successor: the steps it reported just before the kill, against those its
+                # successor first reports (at most one iteration past where it resumed).
+                before = trained_steps(pofd, ends["policy"]) if kind == "learner" else None
                 os.kill(pid, signal.SIGKILL)
                 kills.append({"at_s": round(time.time() - (deadline - 60 * args.minutes), 1),
                               "kind": kind, "role": name, "pid": pid})
+                if kind == "learner":
+                    kills[-1].update(env_steps_before=before, resumed_env_steps=None)
+                    resuming = kills[-1]
                 print(f"soak: SIGKILL {name} (pid {pid})", flush=True)
             next_kill = time.time() + rng.uniform(20, 60)
         time.sleep(0.5)
@@ -222,6 +250,8 @@ def main():
     p.add_argument("--minutes", type=float, default=30.0,
                    help="how long the driver disturbs the run")
     p.add_argument("--episodes", type=int, default=100, help="episodes of each final evaluation")
+    p.add_argument("--kill-kinds", default="actor,learner,demo-store",
+                   help="the kinds of process the driver may kill")
     args = p.parse_args()
     pofd = os.path.abspath(args.pofd)
     os.makedirs(args.out, exist_ok=True)
@@ -288,16 +318,22 @@ def main():
         else:
             inside += 1
 
+    measured = [k for k in kills if k.get("env_steps_before") is not None
+                and k.get("resumed_env_steps") is not None]
+    lost = sum(max(0, k["env_steps_before"] - k["resumed_env_steps"]) for k in measured)
+
     def area(points):
         return sum(p or 0.0 for p in points) / len(points)
     calm_areas = [area(u["curve"]) for u in undisturbed.values()]
     result = {
         "preset": args.preset, "actors": args.actors, "steps": args.steps, "seed": args.seed,
-        "minutes_disturbed": args.minutes, "curve_points": CURVE_POINTS,
+        "minutes_disturbed": args.minutes, "kill_kinds": args.kill_kinds.split(","),
+        "curve_points": CURVE_POINTS,
         "disturbed": {
             "exit": status, "wall_s": round(disturbed_s, 1), "env_steps": steps,
             "kills": kills, "kills_by_kind": {k: sum(1 for x in kills if x["kind"] == k)
                                               for k in sorted({x["kind"] for x in kills})},
+            "steps_lost_to_learner_kills": lost, "learner_kills_measured": len(measured),
             "restarts_seen": restarts, "planted_checkpoint": planted,
             "planted_skipped_by_learners": skipped, "act_calls": acts,
             "store_check": (check.stdout + check.stderr).strip(),
@@ -357,6 +393,8 @@ def main():
     print(f"  kills {d['kills_by_kind']}, restarts seen {d['restarts_seen']}, planted "
           f"{d['planted_checkpoint']} (skipped {d['planted_skipped_by_learners']} times), "
           f"Act {d['act_calls']}")
+    print(f"  steps trained again after learner kills: {d['steps_lost_to_learner_kills']} over "
+          f"the {d['learner_kills_measured']} kills whose before and after were both read")
     print(f"  store: {d['store_check']}; {d['store_bytes']} bytes; versions {d['store_versions']}")
     print(f"  RSS of the {len(judged)} processes that lived {RSS_MIN_LIFE_S} s or more "
           f"(settled at {RSS_SETTLE_S} s / last / peak, MiB):")
