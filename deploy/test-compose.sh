@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # End-to-end test of deploy/docker-compose.yml, for real: builds the image from this build's
-# binary on a locally made Debian 12 base (no registry is reachable here), runs
-# `docker compose up` with 2 actor replicas on the sparse CartPole preset (TLS and a token,
+# binary and the wheel's MuJoCo library on a locally made Debian 12 base (no registry is
+# reachable here), checks that its pofd runs on that library, runs `docker compose up`
+# with 2 actor replicas on the sparse CartPole preset (TLS and a token,
 # from the compose file's secrets service), checks that the learner's port is on 127.0.0.1
 # only and refuses plaintext, waits for the learner to report a mean return >= 400 through
 # `pofd policy info` from the host (trusting the compose CA), kills one
@@ -64,11 +65,21 @@ if ! docker image inspect pofd-base:bookworm >/dev/null 2>&1; then
   $sudo tar -C "$work/rootfs" -c . | docker import - pofd-base:bookworm >/dev/null
   $sudo rm -rf "$work/rootfs"
 fi
-mkdir -p "$work/ctx/target/release"
+mkdir -p "$work/ctx/target/release" "$work/ctx/mujoco/lib"
 cp "$pofd" "$work/ctx/target/release/pofd"
+# The image runs on the wheel's MuJoCo whichever library this host built on (same soname).
+source "$root/scripts/mujoco.sh"
+mujoco_fetch_wheel "$mujoco_dir" >/dev/null
+cp "$mujoco_dir/lib/libmujoco.so.2.2.2" "$work/ctx/mujoco/lib/"
 DOCKER_BUILDKIT=0 docker build -q -f deploy/Dockerfile --build-arg BINARY=host \
   --build-arg BASE=pofd-base:bookworm --build-arg BUILDER=pofd-base:bookworm \
   -t "$image" "$work/ctx" >"$work/build.log" 2>&1 || { cat "$work/build.log"; exit 1; }
+# The image's pofd runs on the wheel's library it carries.
+ran_on=$(docker run --rm "$image" envs | tail -1)
+case "$ran_on" in
+  *"MuJoCo 2.2.2, /usr/local/lib/libmujoco.so.2.2.2") echo "compose: the image's pofd: $ran_on" ;;
+  *) echo "compose: the image's pofd runs on an unexpected MuJoCo: $ran_on"; exit 1 ;;
+esac
 port=$(python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')
 learner=https://127.0.0.1:$port
 # A longer run than the preset's, so that the checks happen while it trains: the check reads

@@ -1,9 +1,11 @@
-//! Generates bindings to MuJoCo 2.2.2 at build time: the system's (Debian's `libmujoco-dev`),
-//! or the one under `MUJOCO_DIR` (`include/` and `lib/`, as `POFD_MUJOCO=wheel
-//! scripts/setup.sh` unpacks PyPI's mujoco 2.2.2 wheel), or `MUJOCO_INCLUDE_DIR` and
-//! `MUJOCO_LIB_DIR` apart. Both libraries have the soname `libmujoco.so.2.2.2` and the same
+//! Generates bindings to MuJoCo 2.2.2 at build time: the one under `MUJOCO_DIR` (`include/`
+//! and `lib/`, as `scripts/setup.sh` unpacks PyPI's mujoco 2.2.2 wheel by default), or
+//! `MUJOCO_INCLUDE_DIR` and `MUJOCO_LIB_DIR` apart, or the system's (Debian's
+//! `libmujoco-dev`). Both libraries have the soname `libmujoco.so.2.2.2` and the same
 //! headers, so which one a binary runs on is the dynamic loader's choice at run time
-//! (`LD_LIBRARY_PATH`), not the build's.
+//! (`LD_LIBRARY_PATH` first); a library directory given here is also passed on to the crates
+//! that depend on this one (`DEP_MUJOCO_LIB_DIR`), so that the `pofd` binary can name it as
+//! its run path and run without `LD_LIBRARY_PATH`.
 //!
 //! The simulation API (`mj*` functions, types and constants) and MuJoCo's own renderer
 //! (`mjv_*`, `mjr_*`, used by `pofd-render` in an offscreen context) are bound; the UI
@@ -26,14 +28,15 @@ fn main() {
     println!("cargo:rerun-if-changed={}", header.display());
     if !header.exists() {
         panic!(
-            "MuJoCo headers not found at {}: install Debian's libmujoco-dev 2.2.2 \
-             (`sudo apt-get install libmujoco-dev libclang-dev`), or run `POFD_MUJOCO=wheel \
-             scripts/setup.sh` and source the env.sh it names, or set MUJOCO_DIR",
+            "MuJoCo headers not found at {}: run scripts/setup.sh, then `source \
+             scripts/env.sh` for a build by hand (or set MUJOCO_DIR, or install Debian's \
+             libmujoco-dev 2.2.2 and build with POFD_MUJOCO=debian)",
             header.display()
         );
     }
     if let Some(dir) = env::var("MUJOCO_LIB_DIR").ok().or_else(|| under("lib")) {
         println!("cargo:rustc-link-search=native={dir}");
+        println!("cargo:lib_dir={dir}");
     }
     println!("cargo:rustc-link-lib=dylib=mujoco");
 

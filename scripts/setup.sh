@@ -1,22 +1,23 @@
 #!/usr/bin/env bash
 # Installs what pofd needs on a fresh Debian 12 machine with a Rust toolchain, skipping what
-# is already there: Debian's MuJoCo 2.2.2 (libmujoco-dev), libclang (bindgen), Mesa's
-# offscreen OpenGL (libosmesa6, for `pofd render`), cargo-nextest for the tests, and the
-# Python packages the tests check pofd's files with.
-# Safe to run again.
+# is already there: MuJoCo 2.2.2, libclang (bindgen), Mesa's offscreen OpenGL (libosmesa6,
+# for `pofd render`), cargo-nextest for the tests, and the Python packages the tests check
+# pofd's files with. Safe to run again.
 #
-# POFD_MUJOCO=wheel takes MuJoCo 2.2.2 from PyPI's `mujoco==2.2.2` wheel instead of Debian's
-# package: the same version, headers and soname, built with AVX (faster per mj_step;
+# MuJoCo (scripts/mujoco.sh decides which): by default on x86_64 CPUs with AVX, the library
+# and headers of PyPI's `mujoco==2.2.2` wheel, built with AVX (faster per mj_step;
 # docs/BENCHMARKS.md), unpacked under POFD_MUJOCO_DIR (default
 # ~/.local/share/pofd/mujoco-2.2.2-wheel) once its SHA-256 is checked, with an env.sh there
-# that points the build (MUJOCO_DIR) and the loader (LD_LIBRARY_PATH) at it; scripts/main.sh
-# and scripts/test.sh source it themselves when POFD_MUJOCO=wheel.
+# that points the build (MUJOCO_DIR) and the loader (LD_LIBRARY_PATH) at it (the scripts
+# source it themselves; `source scripts/env.sh` does it for a shell). POFD_MUJOCO=debian (the
+# default elsewhere) installs Debian's libmujoco-dev instead.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source scripts/mujoco.sh
 
 packages=(libclang-dev pkg-config libosmesa6)
 [ "$mujoco" = wheel ] || packages+=(libmujoco-dev)
+python3 -m pip --version >/dev/null 2>&1 || packages+=(python3-pip)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -29,24 +30,13 @@ if [ ${#missing[@]} -gt 0 ]; then
     DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -q "${missing[@]}"
 fi
 if [ "$mujoco" = wheel ]; then
-    if [ ! -e "$mujoco_dir/lib/libmujoco.so.2.2.2" ]; then
-        echo "setup: taking MuJoCo 2.2.2 from PyPI's wheel into $mujoco_dir"
-        download=$(mktemp -d)
-        python3 -m pip download -q --disable-pip-version-check --no-deps \
-            --only-binary=:all: --platform manylinux_2_17_x86_64 --python-version 310 \
-            -d "$download" mujoco==2.2.2
-        wheel="$download/$mujoco_wheel"
-        echo "$mujoco_wheel_sha256  $wheel" | sha256sum --check --quiet ||
-            { echo "setup: the downloaded wheel's SHA-256 is not the pinned one" >&2; exit 1; }
-        python3 scripts/unpack_mujoco_wheel.py "$wheel" "$mujoco_dir"
-        rm -rf "$download"
-    fi
+    mujoco_fetch_wheel "$mujoco_dir"
     {
         echo "# MuJoCo 2.2.2 from PyPI's wheel, for pofd's build and the processes it starts."
         echo "export MUJOCO_DIR=\"$mujoco_dir\""
         echo "export LD_LIBRARY_PATH=\"$mujoco_dir/lib\${LD_LIBRARY_PATH:+:\$LD_LIBRARY_PATH}\""
     } > "$mujoco_dir/env.sh"
-    echo "setup: MuJoCo from the wheel; to build or run pofd by hand: source $mujoco_dir/env.sh"
+    echo "setup: MuJoCo from the wheel in $mujoco_dir; for cargo by hand: source scripts/env.sh"
 else
     version=$(dpkg-query -W -f='${Version}' libmujoco-dev)
     case "$version" in

@@ -6,7 +6,7 @@ pub enum Error {
     #[error(transparent)]
     Core(#[from] pofd_core::Error),
     #[error(
-        "libmujoco reports version {found}, pofd needs {expected} (Debian's libmujoco-dev 2.2.2)"
+        "libmujoco reports version {found}, pofd needs {expected} (PyPI's mujoco 2.2.2 wheel or Debian's libmujoco-dev 2.2.2, scripts/setup.sh)"
     )]
     MujocoVersion { found: i32, expected: i32 },
     #[error("cannot load MuJoCo model {name}: {message}")]

@@ -240,6 +240,7 @@ fn replay_file(path: &Path) -> (String, usize, Diffs) {
 #[test]
 fn replays_every_reference_trajectory_bit_for_bit() {
     let mut failures = Vec::new();
+    println!("on {}", pofd_actor::mujoco::library());
     println!(
         "{:<28} {:>6} {:>8}  largest |diff| (quantity at place)",
         "env", "steps", "values"

@@ -1,5 +1,5 @@
-//! Raw bindings to MuJoCo 2.2.2 as Debian packages it (`libmujoco-dev`), generated at build
-//! time by bindgen over `mujoco/mujoco.h`: the simulation API and the renderer, no UI.
+//! Raw bindings to MuJoCo 2.2.2 (PyPI's wheel's build or Debian's `libmujoco-dev`, the same
+//! headers; see build.rs), generated at build time by bindgen over `mujoco/mujoco.h`: the simulation API and the renderer, no UI.
 //!
 //! Everything here is `unsafe` and unchecked; `pofd_actor::mujoco` is the safe wrapper of
 //! the simulation, `pofd_render` the one of the renderer.

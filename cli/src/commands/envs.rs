@@ -58,5 +58,7 @@ pub fn run(args: &EnvsArgs) -> anyhow::Result<()> {
             paper_sparse(s)
         );
     }
+    // Which of the two MuJoCo builds (Debian's, the wheel's) the loader found.
+    println!("\nthe MuJoCo envs run on {}", pofd_actor::mujoco::library());
     Ok(())
 }
