@@ -42,6 +42,15 @@ impl Rollout {
         &self.venv
     }
 
+    pub fn actor_id(&self) -> u32 {
+        self.actor_id
+    }
+
+    /// The sequence number the next chunk will carry.
+    pub fn next_sequence(&self) -> u64 {
+        self.sequence
+    }
+
     /// Steps every env `steps` times with `agent` (observations normalised by `normalizer`).
     pub fn collect(
         &mut self,

@@ -1,13 +1,16 @@
 //! The actor loop: take the newest weights at every chunk boundary, step the envs for one
-//! chunk, send it; over any transport. The actors of a run are paced ([`Pacing`]) so that
-//! together they simulate what the learner trains on and no more: chunks the learner would
-//! drop as too old are never stepped, so actors do not take cores from the learner for
-//! nothing. With `max_lag` 0 an actor waits for every update (the run is the same, step for
-//! step, as the in-process trainer).
+//! chunk, send it; over any transport. Weights come in announcements that also say which
+//! chunks the learner lets each actor simulate ([`pofd_core::grant`]); an actor steps only
+//! what it is granted ([`Pacing`]), so chunks the learner would drop as too old are never
+//! stepped and actors do not take cores from the learner for nothing. With `max_lag` 0 an
+//! actor steps one batch per update (the run is the same, step for step, as the in-process
+//! trainer).
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use pofd_core::EnvSpec;
+use pofd_core::grant::{self, Grant};
 use pofd_core::link::{ChunkTx, WeightsRx};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::wire::{self, ChunkHeader};
@@ -18,114 +21,97 @@ use crate::rollout::Rollout;
 pub struct ActorOptions {
     pub header: ChunkHeader,
     pub rollout_steps: usize,
-    /// The learner's max policy lag.
-    pub max_lag: u64,
-    /// This actor's place among the actors that share the learner's batches: its index
-    /// and their count (0 of 1 for an actor on its own).
-    pub share: (u64, u64),
-    /// Chunks the learner trains on per policy version (its batch over this actor's chunk,
-    /// rounded up).
-    pub chunks_per_update: u64,
-    /// The transport never loses a chunk (in process): a learner that waits is updating, not
-    /// missing a chunk, so no chunk beyond the schedule is ever granted and a slow update
-    /// cannot change what is stepped.
+    /// The transport never loses a chunk (in process): a chunk the learner has not heard is
+    /// on its way, never lost, so none is sent beyond the grants and a slow update cannot
+    /// change what is stepped.
     pub lossless: bool,
 }
 
-/// Which chunks an actor may simulate. The learner trains on `k` chunks per policy version;
-/// the `n` actors of a run take the chunks of that schedule in turn (chunk `j` is actor
-/// `j mod n`'s), and the schedule may run `max_lag` versions ahead of the newest weights, so
-/// the actors together keep at most `max_lag * k` chunks waiting: none grows old enough to
-/// be dropped, and the actors still step while the learner updates. Counting starts again
-/// at a version that is not newer than the last (the learner restarted from a
-/// checkpoint). Over a transport that can lose a chunk, a learner that waits longer than
-/// three of its recent update intervals (a chunk was lost) gets one more chunk, so a lost
-/// chunk never stalls the run.
+/// Whether an actor may simulate its next chunk, from its grant in the newest announcement.
+/// An actor the learner does not list (not heard yet, or the learner restarted) sends one
+/// chunk to become known. Over a transport that can lose a chunk, an actor whose newest chunk
+/// an announcement after it still calls unheard, three announcement intervals (at least a
+/// second) after it was sent, sends one more, so a lost chunk never stalls the run; a long
+/// update, during which nothing is announced, is not taken for a loss.
 pub struct Pacing {
-    index: u64,
-    actors: u64,
-    per_update: u64,
-    max_lag: u64,
-    /// The version counting started at, and the newest seen.
-    first: Option<u64>,
-    newest: u64,
-    sent: u64,
-    /// Chunks granted beyond the schedule because the learner waited.
-    extra: u64,
+    actor_id: u32,
     lossless: bool,
+    /// Its grant in the newest announcement; None while the learner does not list it.
+    grant: Option<Grant>,
+    /// Sequence numbers sent that the learner had not heard at the newest announcement.
+    unheard: VecDeque<u64>,
+    last_sent: Option<Instant>,
+    last_announcement: Option<Instant>,
+    newest_version: Option<u64>,
     since_newest: Instant,
     interval: Duration,
 }
 
+/// The shortest wait before a chunk the learner has not heard is taken for lost.
+const MIN_PATIENCE: Duration = Duration::from_secs(1);
+
 impl Pacing {
-    pub fn new(opts: &ActorOptions) -> Pacing {
-        let (index, actors) = opts.share;
+    pub fn new(actor_id: u32, lossless: bool) -> Pacing {
         Pacing {
-            index,
-            actors: actors.max(1),
-            per_update: opts.chunks_per_update.max(1),
-            max_lag: opts.max_lag,
-            first: None,
-            newest: 0,
-            sent: 0,
-            extra: 0,
-            lossless: opts.lossless,
+            actor_id,
+            lossless,
+            grant: None,
+            unheard: VecDeque::new(),
+            last_sent: None,
+            last_announcement: None,
+            newest_version: None,
             since_newest: Instant::now(),
             interval: Duration::ZERO,
         }
     }
 
-    /// New weights of `version` arrived.
-    pub fn on_weights(&mut self, version: u64) {
-        match self.first {
-            Some(_) if version > self.newest => {
-                let elapsed = self.since_newest.elapsed();
-                self.interval = elapsed / (version - self.newest) as u32;
-            }
-            _ => {
-                self.first = Some(version);
-                self.sent = 0;
-                self.extra = 0;
-            }
+    /// An announcement of weights of `version` with `grants` arrived.
+    pub fn on_announcement(&mut self, version: u64, grants: &[Grant]) {
+        if let Some(newest) = self.newest_version.filter(|&v| version > v) {
+            self.interval = self.since_newest.elapsed() / (version - newest) as u32;
         }
-        self.newest = version;
-        self.since_newest = Instant::now();
+        if self.newest_version != Some(version) {
+            self.since_newest = Instant::now();
+        }
+        self.newest_version = Some(version);
+        self.last_announcement = Some(Instant::now());
+        let grant = grants.iter().find(|g| g.actor_id == self.actor_id).copied();
+        match grant {
+            Some(g) => self.unheard.retain(|&s| s >= g.heard),
+            // Not listed (the learner restarted): what it heard before is no longer counted.
+            None if self.grant.is_some() => self.unheard.clear(),
+            None => {}
+        }
+        self.grant = grant;
     }
 
-    /// Of the schedule's chunks up to `max_lag` versions past the newest, how many are this
-    /// actor's.
-    fn owed(&self) -> u64 {
-        let versions = self.newest - self.first.unwrap_or(self.newest) + 1 + self.max_lag;
-        let total = versions * self.per_update;
-        if total > self.index {
-            (total - self.index - 1) / self.actors + 1
-        } else {
-            0
-        }
-    }
-
-    /// Whether the next chunk may be simulated now.
-    pub fn may_send(&mut self) -> bool {
-        if self.first.is_none() {
+    /// Whether the chunk numbered `sequence` may be simulated now.
+    pub fn may_send(&self, sequence: u64) -> bool {
+        if self.newest_version.is_none() {
             return false;
         }
-        if self.sent < self.owed() + self.extra {
-            return true;
+        match self.grant {
+            // Listed, with the sequence numbers the learner heard (not a restart's).
+            Some(g) if sequence >= g.heard => {
+                let unheard = self.unheard.len() as u64;
+                let announced_since = self.last_announcement > self.last_sent;
+                g.room(unheard) > 0 || (unheard > 0 && announced_since && self.lost())
+            }
+            // Unknown to the learner: one chunk makes it known.
+            _ => self.unheard.is_empty() || self.lost(),
         }
-        if self.lossless {
-            return false;
-        }
-        let patience = (3 * self.interval).max(Duration::from_secs(1));
-        if self.since_newest.elapsed() > patience * (self.extra as u32 + 1) {
-            self.extra += 1;
-            return true;
-        }
-        false
     }
 
-    /// A chunk reached the learner.
-    pub fn sent(&mut self) {
-        self.sent += 1;
+    /// The newest chunk sent has waited longer than the learner takes to hear one.
+    fn lost(&self) -> bool {
+        let patience = (3 * self.interval).max(MIN_PATIENCE);
+        !self.lossless && self.last_sent.is_some_and(|t| t.elapsed() > patience)
+    }
+
+    /// The chunk numbered `sequence` reached the learner's transport.
+    pub fn sent(&mut self, sequence: u64) {
+        self.unheard.push_back(sequence);
+        self.last_sent = Some(Instant::now());
     }
 }
 
@@ -154,19 +140,24 @@ pub fn run(
 ) -> Result<ActorStats, Error> {
     let mut stats = ActorStats::default();
     let mut current: Option<PolicyWeights> = None;
-    let mut pacing = Pacing::new(opts);
+    let mut pacing = Pacing::new(rollout.actor_id(), opts.lossless);
     while !stop() {
         while let Some(bytes) = weights_rx.newest()? {
-            match PolicyWeights::from_bytes(&bytes).and_then(|w| w.check_env(spec).map(|_| w)) {
-                Ok(w) => {
+            let announced = grant::decode(&bytes).and_then(|(grants, weights)| {
+                let w = PolicyWeights::from_bytes(weights)?;
+                w.check_env(spec)?;
+                Ok((grants, w))
+            });
+            match announced {
+                Ok((grants, w)) => {
                     stats.newest_version = w.version;
-                    pacing.on_weights(w.version);
+                    pacing.on_announcement(w.version, &grants);
                     current = Some(w);
                 }
                 Err(_) => stats.bad_weights += 1,
             }
         }
-        if current.is_none() || !pacing.may_send() {
+        if current.is_none() || !pacing.may_send(rollout.next_sequence()) {
             // Waiting for the learner: a short sleep, not a spin.
             std::thread::sleep(Duration::from_millis(1));
             continue;
@@ -183,7 +174,7 @@ pub fn run(
         loop {
             if chunk_tx.send(&bytes)? > 0 {
                 stats.chunks_sent += 1;
-                pacing.sent();
+                pacing.sent(chunk.sequence);
                 break;
             }
             // No learner listens (not started yet, or restarting): retry, then give up on
@@ -202,121 +193,78 @@ pub fn run(
 mod tests {
     use super::*;
 
-    fn options(index: u64, actors: u64, k: u64, max_lag: u64) -> ActorOptions {
-        options_over(index, actors, k, max_lag, false)
-    }
-
-    fn options_over(index: u64, actors: u64, k: u64, max_lag: u64, lossless: bool) -> ActorOptions {
-        ActorOptions {
-            header: ChunkHeader {
-                run_id: "r".into(),
-                env_id: "CartPole-v1".into(),
-                sparse: None,
-            },
-            rollout_steps: 8,
-            max_lag,
-            share: (index, actors),
-            chunks_per_update: k,
-            lossless,
-        }
-    }
-
-    /// `n` actors and a learner that trains on the `k` oldest chunks whenever it has them:
-    /// (chunks dropped as too old, updates made, chunks left waiting at the end).
-    fn simulate(n: u64, k: u64, max_lag: u64, updates: u64) -> (u64, u64, usize) {
-        let mut actors: Vec<Pacing> = (0..n)
-            .map(|i| Pacing::new(&options(i, n, k, max_lag)))
-            .collect();
-        let (mut version, mut stale, mut made) = (0u64, 0u64, 0u64);
-        let mut pending: Vec<u64> = Vec::new();
-        actors.iter_mut().for_each(|a| a.on_weights(0));
-        while made < updates {
-            let before = pending.len();
-            for a in &mut actors {
-                while a.may_send() {
-                    a.sent();
-                    pending.push(version);
-                }
-            }
-            pending.retain(|&v| {
-                let fresh = v + max_lag >= version;
-                stale += u64::from(!fresh);
-                fresh
-            });
-            if pending.len() < k as usize {
-                assert!(
-                    pending.len() > before,
-                    "the learner starved at version {version}"
-                );
-                continue;
-            }
-            pending.drain(..k as usize);
-            version += 1;
-            made += 1;
-            actors.iter_mut().for_each(|a| a.on_weights(version));
-        }
-        (stale, made, pending.len())
-    }
-
-    #[test]
-    fn the_actors_together_step_what_the_learner_trains_on() {
-        for (n, k, lag) in [
-            (1, 1, 0),
-            (1, 1, 1),
-            (2, 1, 1),
-            (2, 2, 1),
-            (3, 2, 2),
-            (4, 1, 1),
-        ] {
-            let (stale, made, waiting) = simulate(n, k, lag, 200);
-            assert_eq!(stale, 0, "{n} actors, {k} chunks a batch, lag {lag}");
-            assert_eq!(made, 200);
-            assert!(waiting as u64 <= lag * k, "{waiting} chunks wait");
+    fn grant(heard: u64, until: u64) -> Grant {
+        Grant {
+            actor_id: 7,
+            heard,
+            until,
         }
     }
 
     #[test]
-    fn with_no_lag_an_actor_steps_one_chunk_per_version() {
-        let mut p = Pacing::new(&options(0, 1, 1, 0));
-        assert!(!p.may_send(), "no weights yet");
-        p.on_weights(4);
-        assert!(p.may_send());
-        p.sent();
-        assert!(!p.may_send());
-        p.on_weights(5);
-        assert!(p.may_send());
-        p.sent();
-        // The learner restarted from an older checkpoint: counting starts again.
-        p.on_weights(3);
-        assert!(p.may_send());
-    }
-
-    #[test]
-    fn a_learner_that_waits_gets_one_more_chunk() {
-        let mut p = Pacing::new(&options(0, 1, 1, 0));
-        p.on_weights(0);
-        p.sent();
-        assert!(!p.may_send());
-        std::thread::sleep(Duration::from_millis(1100));
-        assert!(p.may_send(), "a lost chunk must not stall the run");
-        p.sent();
-        assert!(!p.may_send(), "one more, not a flood");
-    }
-
-    /// In process no chunk is lost: a slow update (DDPGfD's first, 256 gradient steps) must
-    /// not make the actor step a chunk the learner then drops, which made a seeded run
-    /// depend on how long its updates took.
-    #[test]
-    fn a_lossless_transport_never_gets_a_chunk_beyond_the_schedule() {
-        let mut p = Pacing::new(&options_over(0, 1, 1, 0, true));
-        p.on_weights(0);
-        p.sent();
-        std::thread::sleep(Duration::from_millis(1100));
-        assert!(
-            !p.may_send(),
-            "the learner is updating, not missing a chunk"
+    fn an_actor_the_learner_does_not_list_sends_one_chunk_to_become_known() {
+        let mut p = Pacing::new(7, false);
+        assert!(!p.may_send(0), "no weights yet");
+        p.on_announcement(0, &[]);
+        assert!(p.may_send(0));
+        p.sent(0);
+        assert!(!p.may_send(1), "one chunk, then wait to be heard");
+        // Another actor's grant is not this one's.
+        p.on_announcement(
+            0,
+            &[Grant {
+                actor_id: 8,
+                ..grant(0, 5)
+            }],
         );
-        p.on_weights(1);
-        assert!(p.may_send());
+        assert!(!p.may_send(1));
+    }
+
+    #[test]
+    fn a_listed_actor_sends_what_it_is_granted_and_no_more() {
+        let mut p = Pacing::new(7, false);
+        p.on_announcement(1, &[grant(1, 3)]);
+        assert!(p.may_send(1));
+        p.sent(1);
+        assert!(p.may_send(2));
+        p.sent(2);
+        assert!(!p.may_send(3));
+        // Chunk 1 heard, chunk 2 not yet, one more granted.
+        p.on_announcement(2, &[grant(2, 4)]);
+        assert!(p.may_send(3));
+        p.sent(3);
+        assert!(!p.may_send(4));
+        // The learner restarted: it lists nobody, so the actor makes itself known again.
+        p.on_announcement(0, &[]);
+        assert!(p.may_send(4));
+    }
+
+    #[test]
+    fn a_restarted_actor_is_unknown_until_its_new_sequence_is_heard() {
+        let mut p = Pacing::new(7, false);
+        // The learner remembers this id's earlier life, up to sequence 50.
+        p.on_announcement(9, &[grant(50, 52)]);
+        assert!(p.may_send(0));
+        p.sent(0);
+        assert!(!p.may_send(1), "not the old life's grants");
+        p.on_announcement(9, &[grant(1, 2)]);
+        assert!(p.may_send(1));
+    }
+
+    #[test]
+    fn a_chunk_unheard_for_long_is_taken_for_lost_except_in_process() {
+        for lossless in [false, true] {
+            let mut p = Pacing::new(7, lossless);
+            p.on_announcement(0, &[grant(0, 1)]);
+            p.sent(0);
+            assert!(!p.may_send(1));
+            std::thread::sleep(Duration::from_millis(1100));
+            assert!(
+                !p.may_send(1),
+                "nothing announced since: the learner is updating"
+            );
+            p.on_announcement(0, &[grant(0, 1)]);
+            assert_eq!(p.may_send(1), !lossless, "lossless {lossless}");
+        }
     }
 }

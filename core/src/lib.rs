@@ -8,6 +8,8 @@
 //! - [`backend`]: the burn device, chosen at run time (flex or ndarray).
 //! - [`chunk`]: the batch of steps actors hand to the learner.
 //! - [`wire`]: a chunk's byte layout (header and columns), checked column by column on decode.
+//! - [`grant`]: flow control, the chunks the learner lets each actor simulate, sent with
+//!   the weights.
 //! - [`link`]: the transport traits chunks and weights travel through (implemented in
 //!   `pofd-transport`).
 //! - [`demo`]: demonstrations and their validation.
@@ -35,6 +37,7 @@ pub mod demo;
 pub mod env;
 pub mod error;
 pub mod file;
+pub mod grant;
 pub mod le;
 pub mod link;
 pub mod normalizer;

@@ -52,7 +52,7 @@ pub fn train(config: &TrainConfig, out: &Path, local: LocalOptions, start: Start
     let (chunk_tx, mut chunk_rx) = inproc::chunk_channel(16);
     let (mut weights_tx, hub) = inproc::weights_channel();
     let stop = Arc::new(AtomicBool::new(false));
-    let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, sparse.as_ref(), 0);
+    let mut gatherer = Gatherer::new(IN_PROCESS_RUN, &config.env, sparse.as_ref(), 0).lossless();
     let actor = {
         let (config, stop, weights_rx) = (config.clone(), stop.clone(), hub.subscribe());
         std::thread::spawn(move || act(&config, sparse, chunk_tx, weights_rx, &stop))
@@ -99,9 +99,6 @@ fn act(
             sparse: sparse.as_ref().map(SparseSpec::to_string),
         },
         rollout_steps: config.rollout.steps,
-        max_lag: 0,
-        share: (0, 1),
-        chunks_per_update: 1,
         lossless: true,
     };
     runner::run(

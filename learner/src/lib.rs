@@ -22,6 +22,7 @@
 //!   [`Learner`](learner::Learner) (an iteration's chunks become replay transitions).
 //! - [`checkpoint`]: learner state to and from a file.
 //! - [`runner`]: the learner loop over a transport (gathering, refusing, publishing).
+//! - [`grants`]: flow control, the chunks each actor may simulate next.
 //! - [`run`]: a run's lifecycle (its directory, resume, metrics, checkpoints), over the loop.
 //! - [`policy_service`]: the live policy over gRPC (info, act, watch), fed by the loop.
 
@@ -33,6 +34,7 @@ pub mod checkpoint;
 pub mod config;
 mod error;
 pub mod gae;
+pub mod grants;
 pub mod learner;
 pub mod off_policy;
 pub mod policy_service;

@@ -1,17 +1,20 @@
 //! The learner loop over a transport: gather chunks from any number of actors into batches,
-//! refusing what cannot be trusted, run one [`Learner::update`] per batch, publish the new
-//! weights. The same loop runs over in-process channels and shared memory.
+//! refusing what cannot be trusted, run one [`Learner::update`] per batch, announce the new
+//! weights with the chunks each actor may simulate next ([`crate::grants`]). The same loop
+//! runs over in-process channels, shared memory and gRPC.
 
 use std::collections::HashMap;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use pofd_core::chunk::Chunk;
+use pofd_core::grant;
 use pofd_core::link::{ChunkRx, WeightsTx};
 use pofd_core::policy::weights::PolicyWeights;
 use pofd_core::sparse::SparseSpec;
 use pofd_core::wire;
 use serde::{Deserialize, Serialize};
 
+use crate::grants::Granter;
 use crate::{Error, IterationMetrics, Learner};
 
 /// What happened to the chunks that arrived (cumulative).
@@ -54,6 +57,7 @@ pub struct Gatherer {
     max_lag: u64,
     next_sequence: HashMap<u32, u64>,
     pending: Vec<Chunk>,
+    granter: Granter,
     pub intake: Intake,
     /// The last refusal, for logs.
     pub last_refusal: Option<String>,
@@ -68,9 +72,17 @@ impl Gatherer {
             max_lag,
             next_sequence: HashMap::new(),
             pending: Vec::new(),
+            granter: Granter::new(false),
             intake: Intake::default(),
             last_refusal: None,
         }
+    }
+
+    /// For a transport that loses nothing (in process): a grant is never revoked, however
+    /// long an actor takes, so what is stepped does not depend on timing.
+    pub fn lossless(mut self) -> Gatherer {
+        self.granter = Granter::new(true);
+        self
     }
 
     fn refuse(&mut self, why: String) {
@@ -105,6 +117,9 @@ impl Gatherer {
                 paid(&self.sparse)
             ));
         }
+        // It answered a grant, whatever becomes of it below.
+        self.granter
+            .heard(chunk.actor_id, chunk.sequence, chunk.len(), Instant::now());
         let expected = self.next_sequence.entry(chunk.actor_id).or_insert(0);
         if chunk.sequence > *expected {
             self.intake.lost += chunk.sequence - *expected;
@@ -132,6 +147,20 @@ impl Gatherer {
         let before = self.pending.len();
         self.pending.retain(|c| c.policy_version + lag >= version);
         self.intake.stale += (before - self.pending.len()) as u64;
+    }
+
+    /// `weights` announced with the grants as they stand, the room left handed out first.
+    fn announce(&mut self, weights: &[u8]) -> Result<Vec<u8>, Error> {
+        let held = self.pending.iter().map(Chunk::len).sum();
+        self.granter.grant(held, Instant::now());
+        Ok(grant::encode(&self.granter.grants(), weights)?)
+    }
+
+    /// Whether the grants changed while the learner waits (one revoked, an actor heard for
+    /// the first time): then the same weights are announced again.
+    fn regrant(&mut self) -> bool {
+        let held = self.pending.iter().map(Chunk::len).sum();
+        self.granter.grant(held, Instant::now())
     }
 
     /// Whole chunks adding up to at least `steps`, oldest first, if there are enough.
@@ -162,8 +191,10 @@ pub fn run(
     weights: &mut dyn WeightsTx,
     hooks: Hooks,
 ) -> Result<Intake, Error> {
-    weights.publish(&learner.weights().to_bytes())?;
     let batch = learner.params().batch;
+    gatherer.granter.set_window(batch, gatherer.max_lag);
+    let mut announced = learner.weights().to_bytes();
+    weights.publish(&gatherer.announce(&announced)?)?;
     while !learner.is_done() && !(hooks.stop)() {
         let version = learner.version();
         gatherer.expire(version);
@@ -171,15 +202,20 @@ pub fn run(
             chunks.recv(Duration::from_millis(50), &mut |bytes| {
                 gatherer.offer(bytes, version)
             })?;
-            // Late actors get the newest weights only when the publisher looks for them.
-            weights.refresh()?;
+            if gatherer.regrant() {
+                weights.publish(&gatherer.announce(&announced)?)?;
+            } else {
+                // Late actors get the newest weights only when the publisher looks for them.
+                weights.refresh()?;
+            }
             continue;
         };
         let mut m = learner.update(&batch_chunks)?;
         let i = &gatherer.intake;
         m.dropped_chunks = (i.stale + i.invalid + i.foreign + i.other_reward + i.ahead) as usize;
         let published = learner.weights();
-        weights.publish(&published.to_bytes())?;
+        announced = published.to_bytes();
+        weights.publish(&gatherer.announce(&announced)?)?;
         (hooks.on_iteration)(learner, &m, &published)?;
     }
     Ok(gatherer.intake)

@@ -77,7 +77,7 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
             .unwrap()
     };
     let mut rx = ShmChunkRx::open(&run).unwrap();
-    let weights_len = learner.weights().to_bytes().len();
+    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
     let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
     let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
     let mut gatherer = Gatherer::new(&run, env, None, 0);
@@ -160,7 +160,7 @@ fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
     assert_eq!(learner.iteration(), 0);
 
     let mut rx = ShmChunkRx::open(&run).unwrap();
-    let weights_len = learner.weights().to_bytes().len();
+    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
     let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
     let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
     let mut gatherer = Gatherer::new(&run, env, Some(&ours), 0);

@@ -38,14 +38,6 @@ pub struct ActorArgs {
     /// Envs this actor steps (default: the config's); the learner's batch stays the config's.
     #[arg(long = "actor-envs", value_name = "E")]
     actor_envs: Option<usize>,
-    /// The learner's max policy lag: how many versions ahead of the newest weights the
-    /// actors may step (0: wait for every update, deterministic).
-    #[arg(long, default_value_t = 1)]
-    max_lag: u64,
-    /// How many actors share the learner's batches (`pofd up` passes its --actors), so that
-    /// together they step what it trains on; 1 for an actor on its own.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-    actor_count: u64,
     /// shm (the learner on this host) or grpc (the learner at --learner, anywhere).
     #[arg(long, value_enum, default_value_t = Transport::Shm)]
     transport: Transport,
@@ -115,9 +107,6 @@ pub fn run(args: &ActorArgs) -> anyhow::Result<()> {
             sparse: sparse.as_ref().map(ToString::to_string),
         },
         rollout_steps: config.rollout.steps,
-        max_lag: args.max_lag,
-        share: (u64::from(actor_id) % args.actor_count, args.actor_count),
-        chunks_per_update: config.envs.div_ceil(envs) as u64,
         // Shared memory and gRPC lose a chunk when a learner restarts.
         lossless: false,
     };

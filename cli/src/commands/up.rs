@@ -167,12 +167,11 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
             }))?,
         )?;
         // Envs are shared out among the actors, rounded up so that one chunk from each fills
-        // a batch (with max lag 0 an actor sends one chunk per version).
+        // a batch.
         let per_actor = config.envs.div_ceil(n.max(1));
         let common = flags(&[
             ("run", run.clone()),
             ("config", config_path.display().to_string()),
-            ("max-lag", args.max_lag.to_string()),
         ]);
         let learner = learner_args(args, &tokens, &common, &out, &store_url, policy_addr);
         children.push(Supervised::new("learner".into(), exe.clone(), learner).finishing_the_run());
@@ -182,7 +181,6 @@ pub fn run(args: &UpArgs) -> anyhow::Result<()> {
                 common.clone(),
                 flags(&[
                     ("actor-id", i.to_string()),
-                    ("actor-count", n.to_string()),
                     ("actor-envs", per_actor.to_string()),
                 ]),
                 vec!["--supervised".into()],
@@ -323,6 +321,7 @@ fn learner_args(
             ("out", out.display().to_string()),
             ("store", store_url.to_string()),
             ("listen", policy_addr.to_string()),
+            ("max-lag", args.max_lag.to_string()),
             ("actor-token-file", tokens.actor.display().to_string()),
             ("store-token-file", tokens.store.display().to_string()),
         ]),

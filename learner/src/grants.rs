@@ -1,0 +1,264 @@
+//! The learner's side of flow control ([`pofd_core::grant`]): which chunks each actor may
+//! simulate next. The learner holds some steps (chunks that arrived, not yet trained on) and
+//! has granted others that have not arrived; together they stay within a window of
+//! `(1 + max_lag)` batches, so every granted chunk arrives in time to be trained on (when
+//! chunks arrive in the order they were granted). A chunk dropped or lost on the way frees
+//! its room at once; a surplus (a late chunk after its grant was revoked) fills the window
+//! and drains.
+//!
+//! An actor the learner has not heard from is not listed; it sends one chunk, which makes it
+//! known. A grant not answered within a patience (four of the actor's recent chunk times, at
+//! least a second) is revoked and the actor gets no more until it is heard again: a dead
+//! actor never holds the run's window.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use pofd_core::grant::Grant;
+
+/// The shortest patience before a grant is revoked.
+const MIN_PATIENCE: Duration = Duration::from_secs(1);
+/// The longest first estimate of an actor's chunk time.
+const MAX_FIRST_ESTIMATE: Duration = Duration::from_secs(10);
+
+#[derive(Debug)]
+struct Actor {
+    /// One past the newest sequence number heard.
+    heard: u64,
+    /// Granted sequence numbers end here.
+    until: u64,
+    /// Env steps of its chunks.
+    steps: usize,
+    /// Since when its oldest unanswered grant has waited.
+    waiting_since: Option<Instant>,
+    /// Smoothed time from a grant to its chunk.
+    chunk_time: Duration,
+    /// Its last grant, in grant order (round robin among equals).
+    last_granted: u64,
+    /// A grant of it was revoked: none until it is heard again.
+    suspect: bool,
+}
+
+impl Actor {
+    fn unanswered(&self) -> u64 {
+        self.until.saturating_sub(self.heard)
+    }
+
+    fn patience(&self) -> Duration {
+        (4 * self.chunk_time).max(MIN_PATIENCE)
+    }
+}
+
+/// Grants for one learner's actors.
+#[derive(Debug)]
+pub struct Granter {
+    /// Steps held and granted at most.
+    window: usize,
+    /// Never revokes (in process, where nothing is lost: a grant unanswered is an actor
+    /// still stepping).
+    lossless: bool,
+    actors: BTreeMap<u32, Actor>,
+    granted: u64,
+    started: Instant,
+    changed: bool,
+}
+
+impl Granter {
+    pub fn new(lossless: bool) -> Granter {
+        Granter {
+            window: 0,
+            lossless,
+            actors: BTreeMap::new(),
+            granted: 0,
+            started: Instant::now(),
+            changed: false,
+        }
+    }
+
+    /// The window: `(1 + max_lag)` batches of `batch` env steps.
+    pub fn set_window(&mut self, batch: usize, max_lag: u64) {
+        self.window = batch * (1 + max_lag as usize);
+    }
+
+    /// A chunk of this run arrived from `actor_id` (trained on or not: it answered a grant).
+    pub fn heard(&mut self, actor_id: u32, sequence: u64, steps: usize, now: Instant) {
+        let first_estimate = now
+            .saturating_duration_since(self.started)
+            .min(MAX_FIRST_ESTIMATE);
+        let actor = self.actors.entry(actor_id).or_insert_with(|| {
+            self.changed = true;
+            Actor {
+                heard: sequence,
+                until: sequence,
+                steps,
+                waiting_since: None,
+                chunk_time: first_estimate,
+                last_granted: 0,
+                suspect: false,
+            }
+        });
+        if sequence < actor.heard {
+            // Sequences start over: the actor was restarted; what it was granted is gone.
+            actor.until = sequence;
+            actor.waiting_since = None;
+            self.changed = true;
+        }
+        if let Some(since) = actor.waiting_since {
+            actor.chunk_time = (actor.chunk_time * 3 + now.saturating_duration_since(since)) / 4;
+        }
+        actor.heard = sequence + 1;
+        actor.until = actor.until.max(actor.heard);
+        actor.steps = steps;
+        actor.waiting_since = (actor.unanswered() > 0).then_some(now);
+        if actor.suspect {
+            actor.suspect = false;
+            self.changed = true;
+        }
+    }
+
+    /// Revokes grants unanswered past their patience and hands out the room left beside
+    /// `held` steps; whether the grants changed since the last [`Granter::grants`].
+    pub fn grant(&mut self, held: usize, now: Instant) -> bool {
+        if !self.lossless {
+            for actor in self.actors.values_mut() {
+                let late = actor
+                    .waiting_since
+                    .is_some_and(|since| now.saturating_duration_since(since) > actor.patience());
+                if late {
+                    actor.until = actor.heard;
+                    actor.waiting_since = None;
+                    actor.suspect = true;
+                    self.changed = true;
+                }
+            }
+        }
+        let granted: usize = self
+            .actors
+            .values()
+            .map(|a| a.unanswered() as usize * a.steps)
+            .sum();
+        let mut room = self.window as i64 - (held + granted) as i64;
+        while room > 0 {
+            let Some(actor) = self
+                .actors
+                .values_mut()
+                .filter(|a| !a.suspect)
+                .min_by_key(|a| (a.unanswered(), a.last_granted))
+            else {
+                break;
+            };
+            self.granted += 1;
+            actor.last_granted = self.granted;
+            if actor.unanswered() == 0 {
+                actor.waiting_since = Some(now);
+            }
+            actor.until += 1;
+            room -= actor.steps as i64;
+            self.changed = true;
+        }
+        self.changed
+    }
+
+    /// The grants to announce; clears the changed flag.
+    pub fn grants(&mut self) -> Vec<Grant> {
+        self.changed = false;
+        self.actors
+            .iter()
+            .map(|(&actor_id, a)| Grant {
+                actor_id,
+                heard: a.heard,
+                until: a.until,
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn until(g: &mut Granter, id: u32) -> u64 {
+        g.grants()
+            .iter()
+            .find(|x| x.actor_id == id)
+            .map_or(0, |x| x.until - x.heard)
+    }
+
+    #[test]
+    fn the_window_is_shared_and_a_dropped_chunk_frees_its_room() {
+        let t = Instant::now();
+        let mut g = Granter::new(false);
+        g.set_window(100, 1);
+        // Nobody is known: no grants; each actor's first chunk makes it known.
+        assert!(!g.grant(0, t));
+        assert!(g.grants().is_empty());
+        g.heard(0, 0, 100, t);
+        g.heard(1, 0, 100, t);
+        // Both chunks are held (200 steps): the window is full.
+        assert!(g.grant(200, t));
+        assert_eq!((until(&mut g, 0), until(&mut g, 1)), (0, 0));
+        // One batch trained: room for one chunk, to the actor granted least recently.
+        g.grant(100, t);
+        let first = g
+            .grants()
+            .iter()
+            .find(|x| x.until > x.heard)
+            .unwrap()
+            .actor_id;
+        // The other batch trained too: the other actor gets the next chunk.
+        g.grant(0, t);
+        assert_eq!((until(&mut g, 0), until(&mut g, 1)), (1, 1));
+        // actor `first`'s chunk arrives and is dropped as stale (held stays 0): its room is
+        // granted again at once, not lost for the rest of the run.
+        g.heard(first, 1, 100, t);
+        g.grant(0, t);
+        assert_eq!(until(&mut g, first), 1);
+        assert_eq!(until(&mut g, 1 - first), 1);
+    }
+
+    #[test]
+    fn an_unanswered_grant_is_revoked_and_the_actor_waits_to_be_heard() {
+        let t = Instant::now();
+        let mut g = Granter::new(false);
+        g.set_window(100, 1);
+        g.heard(3, 0, 100, t);
+        g.heard(4, 0, 100, t);
+        g.grant(0, t);
+        assert_eq!((until(&mut g, 3), until(&mut g, 4)), (1, 1));
+        // Actor 4 answers, twice; actor 3 does not (dead, or its chunk was lost).
+        let later = t + Duration::from_millis(200);
+        g.heard(4, 1, 100, later);
+        g.grant(0, later);
+        assert_eq!((until(&mut g, 3), until(&mut g, 4)), (1, 1));
+        let much_later = t + Duration::from_millis(1100);
+        g.heard(4, 2, 100, much_later);
+        assert!(g.grant(0, much_later));
+        assert_eq!((until(&mut g, 3), until(&mut g, 4)), (0, 2));
+        // Heard again (restarted: its sequences start over), it is granted again.
+        g.heard(3, 0, 100, much_later);
+        g.grant(0, much_later);
+        let listed = g.grants();
+        let three = listed.iter().find(|x| x.actor_id == 3).unwrap();
+        assert_eq!((three.heard, three.until), (1, 1));
+        // In process nothing is revoked however long an actor takes.
+        let mut g = Granter::new(true);
+        g.set_window(100, 0);
+        g.heard(0, 0, 100, t);
+        g.grant(0, t);
+        g.grants();
+        assert!(!g.grant(0, t + Duration::from_secs(60)));
+        assert_eq!(until(&mut g, 0), 1);
+    }
+
+    #[test]
+    fn a_surplus_fills_the_window_and_nothing_more_is_granted() {
+        let t = Instant::now();
+        let mut g = Granter::new(false);
+        g.set_window(100, 1);
+        g.heard(0, 0, 100, t);
+        g.grant(300, t);
+        assert_eq!(until(&mut g, 0), 0);
+        g.grant(150, t);
+        assert_eq!(until(&mut g, 0), 1, "50 steps of room: one more chunk");
+    }
+}
