@@ -163,8 +163,12 @@ impl Gatherer {
         self.granter.grant(held, Instant::now())
     }
 
-    /// Whole chunks adding up to at least `steps`, oldest first, if there are enough.
+    /// Whole chunks adding up to at least `steps`, those of the oldest policy first (in
+    /// arrival order among equals), if there are enough: a chunk of older weights that
+    /// arrived after newer ones (two actors finishing out of order) is trained on before it
+    /// grows too old.
     fn take(&mut self, steps: usize) -> Option<Vec<Chunk>> {
+        self.pending.sort_by_key(|c| c.policy_version);
         let mut total = 0;
         let n = self.pending.iter().position(|c| {
             total += c.len();

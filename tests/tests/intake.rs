@@ -179,3 +179,52 @@ fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
         "{refusal}"
     );
 }
+
+#[test]
+fn a_chunk_of_older_weights_that_arrives_late_is_trained_on_before_it_grows_too_old() {
+    let run = format!("intake-order-{}", std::process::id());
+    let config = TrainConfig {
+        envs: 2,
+        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
+    };
+    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let env = "CartPole-v1";
+    let mut rx = ShmChunkRx::open(&run).unwrap();
+    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
+    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let mut gatherer = Gatherer::new(&run, env, None, 1);
+    // Two actors: each chunk is one batch.
+    let mut actors: Vec<(Rollout, ShmChunkTx)> = (0..2)
+        .map(|i| {
+            let rollout = Rollout::new(VecEnv::new(env, None, 2).unwrap(), i, i as u32).unwrap();
+            let tx = ShmChunkTx::open(&run, i as u32, wire::encoded_len(32, 2, 4, 1)).unwrap();
+            (rollout, tx)
+        })
+        .collect();
+    let mut step = |i: usize, learner: &Learner| {
+        let w = learner.weights();
+        let (rollout, tx) = &mut actors[i];
+        let chunk = rollout
+            .collect(&w.agent, &w.normalizer, w.version, 32)
+            .unwrap();
+        send(tx, &wire::encode(&header(&run, env), &chunk));
+    };
+    step(0, &learner);
+    one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    // Actor 1 stepped with version 0 but is slow; actor 0's chunk of version 1 comes first.
+    let w0 = learner.weights();
+    step(0, &learner);
+    let (rollout, tx) = &mut actors[1];
+    let late = rollout.collect(&w0.agent, &w0.normalizer, 0, 32).unwrap();
+    send(tx, &wire::encode(&header(&run, env), &late));
+    // Wait until both are there, so that one receive offers both.
+    std::thread::sleep(Duration::from_millis(100));
+    one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    let intake = one_iteration(&mut learner, &mut gatherer, &mut rx, &mut weights);
+    assert_eq!(learner.iteration(), 3);
+    assert_eq!(
+        (intake.accepted, intake.stale),
+        (3, 0),
+        "version 0's chunk trained at version 1, version 1's at version 2"
+    );
+}
