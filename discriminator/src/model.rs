@@ -161,9 +161,9 @@ pub fn input_rows(
         rows.extend_from_slice(&obs[i * obs_dim..(i + 1) * obs_dim]);
         match kind {
             ActionKind::Discrete { n: k } => {
-                let mut one_hot = vec![0f32; k];
-                one_hot[(actions[i] as usize).min(k - 1)] = 1.0;
-                rows.extend(one_hot);
+                let at = rows.len();
+                rows.resize(at + k, 0.0);
+                rows[at + (actions[i] as usize).min(k - 1)] = 1.0;
             }
             ActionKind::Gaussian { dim, low, high } => rows.extend(
                 actions[i * dim..(i + 1) * dim]
