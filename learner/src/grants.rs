@@ -14,12 +14,15 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use pofd_core::grant::Grant;
+use pofd_core::grant::{Grant, MAX_GRANTS};
 
 /// The shortest patience before a grant is revoked.
 const MIN_PATIENCE: Duration = Duration::from_secs(1);
 /// The longest first estimate of an actor's chunk time.
 const MAX_FIRST_ESTIMATE: Duration = Duration::from_secs(10);
+/// An actor not heard for this long is forgotten (it is gone; if not, its next chunk makes
+/// it known again), so that actors that come and go do not grow the announcement.
+const FORGET_AFTER: Duration = Duration::from_secs(600);
 
 #[derive(Debug)]
 struct Actor {
@@ -37,6 +40,7 @@ struct Actor {
     last_granted: u64,
     /// A grant of it was revoked: none until it is heard again.
     suspect: bool,
+    last_heard: Instant,
 }
 
 impl Actor {
@@ -82,6 +86,11 @@ impl Granter {
 
     /// A chunk of this run arrived from `actor_id` (trained on or not: it answered a grant).
     pub fn heard(&mut self, actor_id: u32, sequence: u64, steps: usize, now: Instant) {
+        if self.actors.len() >= MAX_GRANTS && !self.actors.contains_key(&actor_id) {
+            // More actors than an announcement lists: this one's chunks still train, it just
+            // is not granted any (it sends one chunk a second as an unknown actor does).
+            return;
+        }
         let first_estimate = now
             .saturating_duration_since(self.started)
             .min(MAX_FIRST_ESTIMATE);
@@ -95,8 +104,10 @@ impl Granter {
                 chunk_time: first_estimate,
                 last_granted: 0,
                 suspect: false,
+                last_heard: now,
             }
         });
+        actor.last_heard = now;
         if sequence < actor.heard {
             // Sequences start over: the actor was restarted; what it was granted is gone.
             actor.until = sequence;
@@ -119,6 +130,10 @@ impl Granter {
     /// Revokes grants unanswered past their patience and hands out the room left beside
     /// `held` steps; whether the grants changed since the last [`Granter::grants`].
     pub fn grant(&mut self, held: usize, now: Instant) -> bool {
+        let before = self.actors.len();
+        self.actors
+            .retain(|_, a| now.saturating_duration_since(a.last_heard) < FORGET_AFTER);
+        self.changed |= self.actors.len() != before;
         if !self.lossless {
             for actor in self.actors.values_mut() {
                 let late = actor
@@ -248,6 +263,22 @@ mod tests {
         g.grants();
         assert!(!g.grant(0, t + Duration::from_secs(60)));
         assert_eq!(until(&mut g, 0), 1);
+    }
+
+    #[test]
+    fn actors_gone_for_long_are_forgotten_and_the_list_is_bounded() {
+        let t = Instant::now();
+        let mut g = Granter::new(false);
+        g.set_window(100, 1);
+        g.heard(1, 0, 100, t);
+        g.heard(2, 0, 100, t + FORGET_AFTER / 2);
+        assert!(g.grant(0, t + FORGET_AFTER + Duration::from_secs(1)));
+        let ids: Vec<u32> = g.grants().iter().map(|x| x.actor_id).collect();
+        assert_eq!(ids, [2]);
+        for id in 0..MAX_GRANTS as u32 + 10 {
+            g.heard(id + 10, 0, 100, t + FORGET_AFTER);
+        }
+        assert_eq!(g.grants().len(), MAX_GRANTS);
     }
 
     #[test]
