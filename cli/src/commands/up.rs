@@ -22,8 +22,9 @@ use pofd_learner::config::DemoSource;
 pub struct UpArgs {
     #[command(flatten)]
     config: ConfigArgs,
-    /// Actor processes: a number, or `auto` (one per core left after the learner); 0 starts
-    /// none (actors join over gRPC: `pofd actor --transport grpc --learner URL`).
+    /// Actor processes: a number, or `auto` (one per core: actors step only what the learner
+    /// grants, so they leave it a core while it updates); 0 starts none (actors join over
+    /// gRPC: `pofd actor --transport grpc --learner URL`).
     #[arg(long, default_value = "auto")]
     actors: String,
     /// Run id (default: the run an existing --out holds, else the preset or env name and the
@@ -72,8 +73,7 @@ pub struct UpArgs {
 
 fn actor_count(spec: &str) -> anyhow::Result<usize> {
     if spec == "auto" {
-        let cores = std::thread::available_parallelism().map_or(2, |n| n.get());
-        return Ok((cores - 1).max(1));
+        return Ok(std::thread::available_parallelism().map_or(2, |n| n.get()));
     }
     let n: usize = spec
         .parse()
