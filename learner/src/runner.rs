@@ -31,7 +31,9 @@ pub struct Intake {
     /// (or one in a dense run). Never trained on: it would leak that reward into the run.
     #[serde(default)]
     pub other_reward: u64,
-    /// Missing from an actor's sequence (overwritten in a full buffer).
+    /// Missing from an actor's sequence (overwritten in a full buffer), counted from the
+    /// first chunk this learner heard from it (a restarted learner does not count what the
+    /// actor sent its predecessor).
     pub lost: u64,
     /// Acted with a policy newer than the learner's: one a killed learner made and lost
     /// (its successor goes on from the last checkpoint). Its log-probabilities and its
@@ -120,7 +122,10 @@ impl Gatherer {
         // It answered a grant, whatever becomes of it below.
         self.granter
             .heard(chunk.actor_id, chunk.sequence, chunk.len(), Instant::now());
-        let expected = self.next_sequence.entry(chunk.actor_id).or_insert(0);
+        let expected = self
+            .next_sequence
+            .entry(chunk.actor_id)
+            .or_insert(chunk.sequence);
         if chunk.sequence > *expected {
             self.intake.lost += chunk.sequence - *expected;
         }

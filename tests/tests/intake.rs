@@ -228,3 +228,25 @@ fn a_chunk_of_older_weights_that_arrives_late_is_trained_on_before_it_grows_too_
         "version 0's chunk trained at version 1, version 1's at version 2"
     );
 }
+
+#[test]
+fn lost_chunks_are_counted_from_the_first_one_this_learner_heard() {
+    // A restarted learner first hears an actor at its 5th chunk: the four before went to its
+    // predecessor, not lost; a gap after that is.
+    let (run, env) = ("intake-lost", "CartPole-v1");
+    let config = TrainConfig {
+        envs: 2,
+        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
+    };
+    let learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let w = learner.weights();
+    let mut rollout = Rollout::new(VecEnv::new(env, None, 2).unwrap(), 0, 3).unwrap();
+    let chunks: Vec<Chunk> = (0..8)
+        .map(|_| rollout.collect(&w.agent, &w.normalizer, 0, 32).unwrap())
+        .collect();
+    let mut gatherer = Gatherer::new(run, env, None, 1);
+    for i in [4, 5, 7] {
+        gatherer.offer(&wire::encode(&header(run, env), &chunks[i]), 0);
+    }
+    assert_eq!((gatherer.intake.accepted, gatherer.intake.lost), (3, 1));
+}
