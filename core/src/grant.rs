@@ -12,6 +12,7 @@
 //! (which carries its own checksum).
 
 use crate::Error;
+use crate::policy::weights::fnv1a;
 
 const MAGIC: &[u8; 8] = b"POFDGRNT";
 const FORMAT: u16 = 1;
@@ -35,15 +36,9 @@ impl Grant {
     }
 }
 
-/// Bytes an announcement adds to its weights at most.
-pub fn overhead() -> usize {
-    MAGIC.len() + 2 + 4 + MAX_GRANTS * GRANT_BYTES + 8
-}
-
-fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ u64::from(*b)).wrapping_mul(0x100_0000_01b3)
-    })
+/// The longest announcement of a weights buffer of `weights_bytes`, to size a channel.
+pub fn max_len(weights_bytes: usize) -> usize {
+    MAGIC.len() + 2 + 4 + MAX_GRANTS * GRANT_BYTES + 8 + weights_bytes
 }
 
 /// Grants and weights as one message.
@@ -125,7 +120,7 @@ mod tests {
         let (back, weights) = decode(&bytes).unwrap();
         assert_eq!(back, grants);
         assert_eq!(weights, b"weights");
-        assert!(bytes.len() - 7 <= overhead());
+        assert!(bytes.len() <= max_len(7));
 
         let mut damaged = bytes.clone();
         damaged[16] ^= 1;

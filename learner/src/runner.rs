@@ -156,8 +156,7 @@ impl Gatherer {
 
     /// `weights` announced with the grants as they stand, the room left handed out first.
     fn announce(&mut self, weights: &[u8]) -> Result<Vec<u8>, Error> {
-        let held = self.pending.iter().map(Chunk::len).sum();
-        self.granter.grant(held, Instant::now());
+        self.regrant();
         Ok(grant::encode(&self.granter.grants(), weights)?)
     }
 

@@ -33,6 +33,24 @@ fn send(tx: &mut ShmChunkTx, bytes: &[u8]) {
     }
 }
 
+/// A CartPole learner whose batch is one 32-step chunk of 2 envs; `toml` goes before the
+/// `[ppo]` table.
+fn cartpole_learner(toml: &str) -> Learner {
+    let toml = format!("{toml}[ppo]\nrollout_steps = 32\nminibatch = 64\n");
+    let config = TrainConfig {
+        envs: 2,
+        ..TrainConfig::from_toml(&toml).unwrap()
+    };
+    Learner::new(config.check().unwrap(), None).unwrap()
+}
+
+/// The learner's ends of run `run` over shared memory: chunks in, announcements out.
+fn learner_ends(run: &str, learner: &Learner) -> (ShmChunkRx, ShmWeightsTx) {
+    let rx = ShmChunkRx::open(run).unwrap();
+    let weights_len = pofd_core::grant::max_len(learner.weights().to_bytes().len());
+    (rx, ShmWeightsTx::open(run, weights_len).unwrap())
+}
+
 /// Runs the learner loop until one more update.
 fn one_iteration(
     learner: &mut Learner,
@@ -63,11 +81,7 @@ fn one_iteration(
 #[test]
 fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     let run = format!("intake-{}", std::process::id());
-    let config = TrainConfig {
-        envs: 2,
-        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
-    };
-    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let mut learner = cartpole_learner("");
     let env = "CartPole-v1";
     let mut rollout = Rollout::new(VecEnv::new(env, None, 2).unwrap(), 0, 0).unwrap();
     let collect = |rollout: &mut Rollout, learner: &Learner, version: u64| -> Chunk {
@@ -76,9 +90,7 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
             .collect(&w.agent, &w.normalizer, version, 32)
             .unwrap()
     };
-    let mut rx = ShmChunkRx::open(&run).unwrap();
-    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
-    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let (mut rx, mut weights) = learner_ends(&run, &learner);
     let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
     let mut gatherer = Gatherer::new(&run, env, None, 0);
 
@@ -134,12 +146,7 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
 #[test]
 fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
     let run = format!("intake-sparse-{}", std::process::id());
-    let toml = "sparse = \"survival:200\"\n[ppo]\nrollout_steps = 32\nminibatch = 64\n";
-    let config = TrainConfig {
-        envs: 2,
-        ..TrainConfig::from_toml(toml).unwrap()
-    };
-    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let mut learner = cartpole_learner("sparse = \"survival:200\"\n");
     let env = "CartPole-v1";
     let ours: SparseSpec = "survival:200".parse().unwrap();
     let other: SparseSpec = "survival:20".parse().unwrap();
@@ -159,9 +166,7 @@ fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
     assert!(err.to_string().contains("without a sparse column"), "{err}");
     assert_eq!(learner.iteration(), 0);
 
-    let mut rx = ShmChunkRx::open(&run).unwrap();
-    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
-    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let (mut rx, mut weights) = learner_ends(&run, &learner);
     let mut tx = ShmChunkTx::open(&run, 0, wire::encoded_len(32, 2, 4, 1)).unwrap();
     let mut gatherer = Gatherer::new(&run, env, Some(&ours), 0);
     send(&mut tx, &wire::encode(&paid(Some(&other)), &elsewhere));
@@ -183,15 +188,9 @@ fn chunks_paid_by_another_reward_are_refused_and_counted_never_trained_on() {
 #[test]
 fn a_chunk_of_older_weights_that_arrives_late_is_trained_on_before_it_grows_too_old() {
     let run = format!("intake-order-{}", std::process::id());
-    let config = TrainConfig {
-        envs: 2,
-        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
-    };
-    let mut learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let mut learner = cartpole_learner("");
     let env = "CartPole-v1";
-    let mut rx = ShmChunkRx::open(&run).unwrap();
-    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
-    let mut weights = ShmWeightsTx::open(&run, weights_len).unwrap();
+    let (mut rx, mut weights) = learner_ends(&run, &learner);
     let mut gatherer = Gatherer::new(&run, env, None, 1);
     // Two actors: each chunk is one batch.
     let mut actors: Vec<(Rollout, ShmChunkTx)> = (0..2)
@@ -234,11 +233,7 @@ fn lost_chunks_are_counted_from_the_first_one_this_learner_heard() {
     // A restarted learner first hears an actor at its 5th chunk: the four before went to its
     // predecessor, not lost; a gap after that is.
     let (run, env) = ("intake-lost", "CartPole-v1");
-    let config = TrainConfig {
-        envs: 2,
-        ..TrainConfig::from_toml("[ppo]\nrollout_steps = 32\nminibatch = 64\n").unwrap()
-    };
-    let learner = Learner::new(config.check().unwrap(), None).unwrap();
+    let learner = cartpole_learner("");
     let w = learner.weights();
     let mut rollout = Rollout::new(VecEnv::new(env, None, 2).unwrap(), 0, 3).unwrap();
     let chunks: Vec<Chunk> = (0..8)

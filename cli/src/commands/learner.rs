@@ -140,7 +140,7 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
         Box::new(shm::ShmChunkRx::open(&args.run)?),
         Box::new(grpc_chunks),
     ]);
-    let weights_len = learner.weights().to_bytes().len() + pofd_core::grant::overhead();
+    let weights_len = pofd_core::grant::max_len(learner.weights().to_bytes().len());
     let mut weights = FanoutTx(vec![
         Box::new(shm::ShmWeightsTx::open(&args.run, weights_len)?),
         Box::new(grpc_weights),
