@@ -3,6 +3,7 @@
 //! for checkpoints.
 
 use crate::Error;
+use crate::threads::Threads;
 
 const MAGIC: &[u8; 8] = b"POFDADAM";
 const FORMAT: u16 = 1;
@@ -50,6 +51,29 @@ impl AdamStep {
     }
 }
 
+/// The factor that brings a gradient of global L2 norm `norm` to at most `max_norm`.
+fn clip_scale(norm: f64, max_norm: f64) -> f32 {
+    match norm > max_norm {
+        true => (max_norm / (norm + 1e-6)) as f32,
+        false => 1.0,
+    }
+}
+
+fn squared_norm(grads: &[f32]) -> f64 {
+    grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum()
+}
+
+/// Scales `grads` so that their global L2 norm is at most `max_norm`; returns the norm
+/// before scaling.
+pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
+    let norm = squared_norm(grads).sqrt();
+    let scale = clip_scale(norm, max_norm);
+    if scale != 1.0 {
+        grads.iter_mut().for_each(|g| *g *= scale);
+    }
+    norm
+}
+
 impl Default for Adam {
     /// SB3 / PyTorch's defaults, with SB3's epsilon of 1e-5.
     fn default() -> Self {
@@ -91,6 +115,73 @@ impl Adam {
             epsilon: self.epsilon * correction_2,
         };
         (step, &mut self.moment_1, &mut self.moment_2)
+    }
+
+    /// One step of `params` at `lr` down a minibatch's gradient computed in `shards` (parts
+    /// over its rows, summed in shard order into `sum`), its global L2 norm clipped to
+    /// `max_norm` when there is one; returns that norm before clipping. With several shards
+    /// the parameters are split in as many parts, one a thread of `threads`: each part's
+    /// gradient is its shards' parts summed, then clipped and stepped. One shard steps as
+    /// [`clip_global_norm`] and [`Adam::step`] do.
+    pub fn step_sharded(
+        &mut self,
+        threads: &Threads,
+        params: &mut [f32],
+        shards: &[&[f32]],
+        sum: &mut Vec<f32>,
+        lr: f64,
+        max_norm: Option<f64>,
+    ) -> Option<f64> {
+        let len = params.len();
+        assert!(
+            shards.iter().all(|s| s.len() == len),
+            "a gradient per parameter in every shard"
+        );
+        if let [only] = shards {
+            let norm = max_norm.map(|_| squared_norm(only).sqrt());
+            let scale = norm.zip(max_norm).map_or(1.0, |(n, m)| clip_scale(n, m));
+            if scale == 1.0 {
+                self.step(params, only, lr);
+            } else {
+                sum.clear();
+                sum.extend(only.iter().map(|&g| g * scale));
+                self.step(params, sum, lr);
+            }
+            return norm;
+        }
+        let part = len.div_ceil(shards.len());
+        sum.resize(len, 0.0);
+        let mut sums: Vec<(usize, &mut [f32], f64)> = sum
+            .chunks_mut(part)
+            .enumerate()
+            .map(|(p, sum)| (p * part, sum, 0.0))
+            .collect();
+        threads.each(&mut sums, |_, (start, sum, squares)| {
+            let range = *start..*start + sum.len();
+            sum.copy_from_slice(&shards[0][range.clone()]);
+            for shard in &shards[1..] {
+                let grads = &shard[range.clone()];
+                sum.iter_mut().zip(grads).for_each(|(g, &x)| *g += x);
+            }
+            if max_norm.is_some() {
+                *squares = squared_norm(sum);
+            }
+        });
+        let norm = max_norm.map(|_| sums.iter().map(|s| s.2).sum::<f64>().sqrt());
+        let scale = norm.zip(max_norm).map_or(1.0, |(n, m)| clip_scale(n, m));
+        let (adam_step, moment_1, moment_2) = self.begin(len, lr);
+        let mut parts: Vec<_> = params
+            .chunks_mut(part)
+            .zip(sum.chunks_mut(part))
+            .zip(moment_1.chunks_mut(part).zip(moment_2.chunks_mut(part)))
+            .collect();
+        threads.each(&mut parts, |_, ((params, grads), (m1, m2))| {
+            if scale != 1.0 {
+                grads.iter_mut().for_each(|g| *g *= scale);
+            }
+            adam_step.apply(params, grads, m1, m2);
+        });
+        norm
     }
 
     /// Parameters the state is for (0 before the first step).

@@ -20,6 +20,7 @@
 //! - [`sparse`]: which sparse reward a run pays, as the spec string names it.
 //! - [`progress`]: progress lines with an ETA from the recent pace.
 //! - [`stats`]: medians and means with their spread, for the printed tables.
+//! - [`threads`]: the learner's thread pool, over which minibatch gradients are sharded.
 //! - [`subnormal`]: a guard that flushes subnormal floats to zero while the learner updates.
 //! - [`error`]: the crate's one error type.
 //!
@@ -48,6 +49,7 @@ pub mod sparse;
 pub mod stats;
 #[allow(unsafe_code)]
 pub mod subnormal;
+pub mod threads;
 pub mod wire;
 
 pub use backend::Backend;

@@ -5,7 +5,8 @@
 //! Forward, backward (the penalty's double backward included) and Adam run over flat
 //! parameters, by hand, as the policy's PPO step does: at D's sizes burn spent most of an
 //! update in per-op overhead. The tests hold the hand-written step to burn's autodiff of the
-//! same loss.
+//! same loss. Like the policy's, a minibatch's gradient (and the judging of a rollout) is
+//! computed in shards of its rows over the learner's threads and summed in shard order.
 
 use burn::module::Module;
 use burn::store::ModuleRecord;
@@ -15,6 +16,7 @@ use pofd_core::adam::Adam;
 use pofd_core::le::{f32s, put_f32s};
 use pofd_core::policy::ActionKind;
 use pofd_core::policy::dense::{MlpShape, PenaltyScratch, Tape};
+use pofd_core::threads::Threads;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -62,10 +64,14 @@ pub struct DiscriminatorTrainer {
     adam: Adam,
     obs_dim: usize,
     kind: ActionKind,
-    work: Workspace,
+    /// Where a minibatch's shards are computed, a workspace each.
+    threads: Threads,
+    shards: Vec<Workspace>,
+    /// The shards' gradients summed.
+    sum: Vec<f32>,
 }
 
-/// Buffers of one Adam step, kept so that a warm step allocates nothing.
+/// Buffers of one shard of an Adam step, kept so that a warm step allocates nothing.
 #[derive(Default)]
 struct Workspace {
     tape: Tape,
@@ -73,6 +79,13 @@ struct Workspace {
     grads: Vec<f32>,
     below: Vec<f32>,
     penalty: PenaltyScratch,
+    /// The shard's part of (cross-entropy, penalty).
+    losses: (f64, f64),
+}
+
+/// The rows of shard `s` of `count` over `rows` rows.
+fn shard_span(s: usize, count: usize, rows: usize) -> std::ops::Range<usize> {
+    s * rows / count..(s + 1) * rows / count
 }
 
 /// `count` pairs drawn with replacement: (obs, actions).
@@ -94,10 +107,11 @@ fn sample(
 }
 
 /// D's objective on one minibatch, before the penalty: the binary cross-entropy of logits
-/// `z` against labels `y` (1: policy), `y softplus(-z) + (1 - y) softplus(z)`, averaged; its
-/// gradient by the logits, `(sigmoid(z) - y) / rows`, goes to `d_logits`.
-fn cross_entropy(logits: &[f32], labels: &[f32], d_logits: &mut Vec<f32>) -> f64 {
-    let rows = logits.len() as f64;
+/// `z` against labels `y` (1: policy), `y softplus(-z) + (1 - y) softplus(z)`, averaged over
+/// the minibatch's `rows` (of which these may be a shard); its gradient by the logits,
+/// `(sigmoid(z) - y) / rows`, goes to `d_logits`.
+fn cross_entropy(logits: &[f32], labels: &[f32], rows: usize, d_logits: &mut Vec<f32>) -> f64 {
+    let rows = rows as f64;
     d_logits.clear();
     let mut sum = 0.0;
     for (&z, &y) in logits.iter().zip(labels) {
@@ -126,8 +140,17 @@ impl DiscriminatorTrainer {
             adam: Adam::default(),
             obs_dim,
             kind,
-            work: Workspace::default(),
+            threads: Threads::default(),
+            shards: vec![Workspace::default()],
+            sum: Vec::new(),
         }
+    }
+
+    /// This D with its minibatch gradients and its judging sharded over `threads`.
+    pub fn with_threads(mut self, threads: Threads) -> Self {
+        self.shards = (0..threads.count()).map(|_| Workspace::default()).collect();
+        self.threads = threads;
+        self
     }
 
     /// The network and the optimizer state as two byte buffers (for checkpoints).
@@ -217,51 +240,92 @@ impl DiscriminatorTrainer {
             return Vec::new();
         }
         let (rows, width) = input_rows(pairs.obs, pairs.actions, self.obs_dim, self.kind);
-        let mut tape = Tape::default();
-        self.shape
-            .forward(&self.params, &rows, rows.len() / width, &mut tape);
-        tape.output().iter().map(|&z| f64::from(z)).collect()
+        let n = rows.len() / width;
+        let mut shards = vec![Vec::new(); self.threads.count()];
+        let count = shards.len();
+        self.threads.each(&mut shards, |s, logits| {
+            let span = shard_span(s, count, n);
+            if !span.is_empty() {
+                let mut tape = Tape::default();
+                let shard = &rows[span.start * width..span.end * width];
+                self.shape
+                    .forward(&self.params, shard, span.len(), &mut tape);
+                logits.extend(tape.output().iter().map(|&z| f64::from(z)));
+            }
+        });
+        shards.concat()
     }
 
-    /// The loss of input rows `rows` against `labels`, its gradient left in the workspace:
-    /// (binary cross-entropy, gradient penalty before its weight; 0 when off).
+    /// The loss of input rows `rows` against `labels`, its gradient left in the shards'
+    /// workspaces: (binary cross-entropy, gradient penalty before its weight; 0 when off).
     fn loss_and_gradient(&mut self, rows: &[f32], labels: &[f32]) -> (f64, f64) {
-        let Workspace {
-            tape,
-            d_logits,
-            grads,
-            below,
-            penalty,
-        } = &mut self.work;
-        self.shape.forward(&self.params, rows, labels.len(), tape);
-        let bce = cross_entropy(tape.output(), labels, d_logits);
-        grads.clear();
-        grads.resize(self.params.len(), 0.0);
+        let (m, count) = (labels.len(), self.shards.len());
+        let width = rows.len() / m;
+        let (shape, params) = (&self.shape, &self.params);
         let weight = self.config.gradient_penalty;
-        let penalty = if weight > 0.0 {
-            self.shape.backward_with_input_gradient_penalty(
-                &self.params,
-                tape,
-                d_logits,
-                weight as f32,
-                grads,
-                penalty,
-            )
-        } else {
-            self.shape
-                .backward(&self.params, tape, d_logits, grads, below);
-            0.0
-        };
-        (bce, f64::from(penalty))
+        self.threads.each(&mut self.shards, |s, ws| {
+            let span = shard_span(s, count, m);
+            ws.grads.clear();
+            ws.grads.resize(params.len(), 0.0);
+            ws.losses = (0.0, 0.0);
+            if span.is_empty() {
+                return;
+            }
+            let shard = &rows[span.start * width..span.end * width];
+            shape.forward(params, shard, span.len(), &mut ws.tape);
+            let bce = cross_entropy(ws.tape.output(), &labels[span], m, &mut ws.d_logits);
+            let penalty = if weight > 0.0 {
+                shape.backward_with_input_gradient_penalty(
+                    params,
+                    &ws.tape,
+                    &mut ws.d_logits,
+                    weight as f32,
+                    m,
+                    &mut ws.grads,
+                    &mut ws.penalty,
+                )
+            } else {
+                shape.backward(
+                    params,
+                    &ws.tape,
+                    &mut ws.d_logits,
+                    &mut ws.grads,
+                    &mut ws.below,
+                );
+                0.0
+            };
+            ws.losses = (bce, f64::from(penalty));
+        });
+        self.shards
+            .iter()
+            .fold((0.0, 0.0), |(b, p), ws| (b + ws.losses.0, p + ws.losses.1))
     }
 
     /// One Adam step on input rows ([`input_rows`]) against their labels (1: policy):
     /// (binary cross-entropy, gradient penalty before its weight) before the step.
     pub fn step(&mut self, rows: &[f32], labels: &[f32]) -> (f64, f64) {
         let losses = self.loss_and_gradient(rows, labels);
-        self.adam
-            .step(&mut self.params, &self.work.grads, self.config.lr);
+        let shards: Vec<&[f32]> = self.shards.iter().map(|ws| ws.grads.as_slice()).collect();
+        let lr = self.config.lr;
+        self.adam.step_sharded(
+            &self.threads,
+            &mut self.params,
+            &shards,
+            &mut self.sum,
+            lr,
+            None,
+        );
         losses
+    }
+
+    /// The last step's gradient, its shards' parts summed in shard order.
+    #[cfg(test)]
+    fn gradient(&self) -> Vec<f32> {
+        let mut sum = self.shards[0].grads.clone();
+        for ws in &self.shards[1..] {
+            sum.iter_mut().zip(&ws.grads).for_each(|(g, &x)| *g += x);
+        }
+        sum
     }
 
     /// `config.steps` Adam steps on minibatches of policy and expert pairs.
@@ -419,6 +483,7 @@ mod tests {
             &tape,
             &mut d_logits,
             1.0,
+            rows.len() / width,
             &mut grads,
             &mut PenaltyScratch::default(),
         );
@@ -496,7 +561,7 @@ mod tests {
                 let mut at = 0;
                 for w in ours.shape.0.windows(2) {
                     let n = w[0] * w[1] + w[1];
-                    let (mine, theirs) = (&ours.work.grads[at..at + n], &expected[at..at + n]);
+                    let (mine, theirs) = (&ours.gradient()[at..at + n], &expected[at..at + n]);
                     let scale = theirs.iter().fold(0f32, |m, g| m.max(g.abs()));
                     for (k, (a, e)) in mine.iter().zip(theirs).enumerate() {
                         assert!(
@@ -508,6 +573,63 @@ mod tests {
                     at += n;
                 }
             }
+        }
+    }
+
+    /// A minibatch in 2 and 3 shards (of 5-6 and 3-4 rows; the penalty on) has the whole's
+    /// losses and gradient to rounding, and steps the same way twice for a thread count.
+    #[test]
+    fn sharded_over_threads_the_step_is_the_whole_minibatchs() {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(6);
+        let config = DiscriminatorConfig {
+            hidden: vec![9, 7],
+            gradient_penalty: 0.7,
+            ..DiscriminatorConfig::default()
+        };
+        let b = 11;
+        let obs: Vec<f32> = (0..b * 4).map(|_| rng.random_range(-2.0..2.0)).collect();
+        let actions: Vec<f32> = (0..b).map(|_| rng.random_range(-1.5..1.5)).collect();
+        let (rows, _) = input_rows(&obs, &actions, 4, KIND);
+        let labels: Vec<f32> = (0..b).map(|i| (i % 2) as f32).collect();
+        let trainer = |count: usize| {
+            let device = Device::flex().autodiff();
+            device.seed(3);
+            DiscriminatorTrainer::new(4, KIND, config.clone(), &device)
+                .with_threads(Threads::new(count).unwrap())
+        };
+        let mut whole = trainer(1);
+        let (bce, penalty) = whole.loss_and_gradient(&rows, &labels);
+        let expected = whole.gradient();
+        let scale = expected.iter().fold(0f32, |m, g| m.max(g.abs()));
+        let logits = whole.logits(Pairs {
+            obs: &obs,
+            actions: &actions,
+        });
+        for count in [2, 3] {
+            let mut sharded = trainer(count);
+            let (b2, p2) = sharded.loss_and_gradient(&rows, &labels);
+            assert!((b2 - bce).abs() < 1e-6 && (p2 - penalty).abs() < 1e-6);
+            for (k, (a, e)) in sharded.gradient().iter().zip(&expected).enumerate() {
+                assert!(
+                    (a - e).abs() <= 1e-5 * scale,
+                    "{count} threads, {k}: {a} vs {e}"
+                );
+            }
+            let l2 = sharded.logits(Pairs {
+                obs: &obs,
+                actions: &actions,
+            });
+            assert_eq!(l2.len(), logits.len());
+            for (a, e) in l2.iter().zip(&logits) {
+                assert!((a - e).abs() < 1e-5, "{count} threads: logit {a} vs {e}");
+            }
+            let mut again = trainer(count);
+            for _ in 0..5 {
+                sharded.step(&rows, &labels);
+                again.step(&rows, &labels);
+            }
+            assert_eq!(sharded.params, again.params, "{count} threads, twice");
+            assert_ne!(sharded.params, trainer(count).params, "the steps moved D");
         }
     }
 

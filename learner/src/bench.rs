@@ -20,8 +20,8 @@ use pofd_core::adam::Adam;
 use crate::Error;
 use crate::config::PpoConfig;
 use crate::ppo;
-use crate::threads::Threads;
 use crate::update::{self, Batch, SharedSettings};
+use pofd_core::threads::Threads;
 
 /// Medians over `reps` of the hand-written inference, PPO step and discriminator step against
 /// the same network and loss in burn (flex, ndarray), on `env`'s networks: one row per path,

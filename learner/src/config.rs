@@ -12,7 +12,7 @@ use crate::Error;
 pub use crate::off_policy::config::{
     DdpgfdConfig, DqfdConfig, ReplayConfig, RlpdConfig, SacConfig,
 };
-use crate::threads::MAX_THREADS;
+use pofd_core::threads::MAX_THREADS;
 
 /// What the policy is trained on. All three are the same trainer (docs/METHOD.md, baselines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]

@@ -28,10 +28,10 @@ use crate::gae::gae;
 use crate::off_policy::OffPolicy;
 use crate::off_policy::OffPolicyStats;
 use crate::reward::{RewardScaler, Shaping, training_reward};
-use crate::threads::Threads;
 use crate::update::{Batch, SharedSettings, UpdateStats};
 use crate::{ppo, trpo};
 use pofd_core::adam::Adam;
+use pofd_core::threads::Threads;
 
 /// Recent episodes the reported returns average over.
 const RECENT_EPISODES: usize = 100;
@@ -185,6 +185,7 @@ impl Learner {
             &ActorCritic::new(obs_dim, k, kind, &cfg.policy, &device),
             kind,
         );
+        let threads = Threads::new(cfg.learner_threads)?;
         let discriminator = cfg.algo.uses_discriminator().then(|| {
             DiscriminatorTrainer::new(
                 params.spec.obs_dim + usize::from(cfg.discriminator.absorbing),
@@ -192,6 +193,7 @@ impl Learner {
                 cfg.discriminator.clone(),
                 &device,
             )
+            .with_threads(threads.clone())
         });
         let normalizer = ObsNormalizer::new(params.spec.obs_dim, cfg.normalize.obs_clip);
         let off_policy = match cfg.algo.is_off_policy() {
@@ -202,7 +204,6 @@ impl Learner {
             Some(off) => off.acting_agent(&params, 0),
             None => net,
         };
-        let threads = Threads::new(cfg.learner_threads)?;
         Ok(Learner {
             rng: rand_pcg::Pcg64::seed_from_u64(cfg.seed.wrapping_add(1)),
             params,

@@ -7,10 +7,8 @@
 //! - [`reward`]: the paper's shaped reward r - lambda1 log D, what each algorithm trains on,
 //!   the lambda1 schedule, reward scaling.
 //! - [`gae`]: generalised advantage estimation over chunks.
-//! - [`update`]: what the policy optimisers share (the batch, minibatches in shards,
-//!   statistics).
-//! - [`threads`]: the learner's threads, over which a minibatch's gradient is computed in
-//!   shards.
+//! - [`update`]: what the policy optimisers share (the batch, minibatches in shards over
+//!   the learner's threads, `pofd_core::threads`, statistics).
 //! - [`ppo`]: the clipped-surrogate PPO update on a batch of steps.
 //! - [`trpo`]: the alternative update, a natural-gradient step in a KL trust region.
 //! - [`bc`]: behavioural cloning on the demonstrations, an optional first phase.
@@ -43,7 +41,6 @@ pub mod presets;
 pub mod reward;
 pub mod run;
 pub mod runner;
-pub mod threads;
 pub mod trpo;
 pub mod update;
 

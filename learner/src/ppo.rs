@@ -11,12 +11,12 @@ use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::PpoConfig;
-use crate::threads::Threads;
 use crate::update::{
     Batch, Minibatch, Shard, Shards, SharedSettings, UpdateStats, Workspace, log_prob_entropy,
     value_loss,
 };
 use pofd_core::adam::Adam;
+use pofd_core::threads::Threads;
 
 const LN_2PI: f64 = 1.837_877_066_409_345_3;
 
@@ -209,7 +209,8 @@ pub(crate) mod tests {
     use rand::{Rng, SeedableRng};
 
     use super::*;
-    use crate::update::{clip_global_norm, gather, scalar};
+    use crate::update::{gather, scalar};
+    use pofd_core::adam::clip_global_norm;
 
     /// One policy of each action kind, for the update tests here and in trpo.
     pub(crate) fn kinds() -> [ActionKind; 2] {

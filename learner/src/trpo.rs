@@ -19,12 +19,12 @@ use pofd_core::policy::{ActionKind, ActorCritic, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::TrpoConfig;
-use crate::threads::Threads;
 use crate::update::{
     Batch, Minibatch, Shards, SharedSettings, UpdateStats, gather, log_prob_entropy, scalar,
     value_loss,
 };
 use pofd_core::adam::Adam;
+use pofd_core::threads::Threads;
 
 /// Solves `A x = b` for a symmetric positive definite `A` given as its product with a
 /// vector, by at most `iterations` steps of conjugate gradient from x = 0.

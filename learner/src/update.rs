@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use pofd_core::adam::Adam;
 
-use crate::threads::Threads;
+use pofd_core::threads::Threads;
 
 /// The steps one update reads: all chunks of an iteration, concatenated.
 #[derive(Debug, Clone, Default)]
@@ -325,10 +325,8 @@ impl Shards {
         stats
     }
 
-    /// Adam's step of `params` at `lr` down the gradient, its global norm clipped to
-    /// `max_norm`; returns the norm before clipping. With several shards the parameters are
-    /// split in as many parts, one a thread: each part's gradient is its shards' parts summed
-    /// in shard order, then clipped and stepped.
+    /// Adam's step of `params` at `lr` down the minibatch's gradient, its global norm
+    /// clipped to `max_norm` ([`Adam::step_sharded`]); returns the norm before clipping.
     pub fn step(
         &mut self,
         threads: &Threads,
@@ -337,47 +335,9 @@ impl Shards {
         lr: f64,
         max_norm: f64,
     ) -> f64 {
-        if let [only] = self.work.as_mut_slice() {
-            let norm = clip_global_norm(&mut only.grads, max_norm);
-            adam.step(params, &only.grads, lr);
-            return norm;
-        }
-        let len = params.len();
-        let part = len.div_ceil(self.work.len());
-        self.sum.resize(len, 0.0);
-        let work = &self.work;
-        let mut sums: Vec<(usize, &mut [f32], f64)> = self
-            .sum
-            .chunks_mut(part)
-            .enumerate()
-            .map(|(p, sum)| (p * part, sum, 0.0))
-            .collect();
-        threads.each(&mut sums, |_, (start, sum, squares)| {
-            sum.copy_from_slice(&work[0].grads[*start..*start + sum.len()]);
-            for ws in &work[1..] {
-                let grads = &ws.grads[*start..*start + sum.len()];
-                sum.iter_mut().zip(grads).for_each(|(g, &x)| *g += x);
-            }
-            *squares = sum.iter().map(|&g| f64::from(g) * f64::from(g)).sum();
-        });
-        let norm = sums.iter().map(|s| s.2).sum::<f64>().sqrt();
-        let scale = match norm > max_norm {
-            true => (max_norm / (norm + 1e-6)) as f32,
-            false => 1.0,
-        };
-        let (adam_step, moment_1, moment_2) = adam.begin(len, lr);
-        let mut parts: Vec<_> = params
-            .chunks_mut(part)
-            .zip(self.sum.chunks_mut(part))
-            .zip(moment_1.chunks_mut(part).zip(moment_2.chunks_mut(part)))
-            .collect();
-        threads.each(&mut parts, |_, ((params, grads), (m1, m2))| {
-            if scale != 1.0 {
-                grads.iter_mut().for_each(|g| *g *= scale);
-            }
-            adam_step.apply(params, grads, m1, m2);
-        });
-        norm
+        let shards: Vec<&[f32]> = self.work.iter().map(|ws| ws.grads.as_slice()).collect();
+        adam.step_sharded(threads, params, &shards, &mut self.sum, lr, Some(max_norm))
+            .expect("a norm when clipping")
     }
 
     /// The minibatch's gradient, its shards' parts summed in shard order.
@@ -394,21 +354,6 @@ impl Shards {
     pub fn ratios(&self) -> impl Iterator<Item = f64> + '_ {
         self.work.iter().flat_map(|ws| ws.ratios.iter().copied())
     }
-}
-
-/// Scales `grads` so that their global L2 norm is at most `max_norm`; returns the norm
-/// before scaling.
-pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
-    let norm = grads
-        .iter()
-        .map(|&g| f64::from(g) * f64::from(g))
-        .sum::<f64>()
-        .sqrt();
-    if norm > max_norm {
-        let scale = (max_norm / (norm + 1e-6)) as f32;
-        grads.iter_mut().for_each(|g| *g *= scale);
-    }
-    norm
 }
 
 /// The mean squared error of the value network on `ws.rows` (their returns), a shard of a

@@ -3,9 +3,9 @@
 //! it saturates.
 
 use pofd_core::stats::median_range;
+use pofd_core::threads::MAX_THREADS;
 use pofd_lab::bench::{RecordedRun, random_demo};
 use pofd_learner::presets;
-use pofd_learner::threads::MAX_THREADS;
 
 #[derive(clap::Args)]
 pub struct LearnerBenchArgs {

@@ -254,12 +254,16 @@ impl MlpShape {
     /// (`u_{l-1} = (u_l * (1 - h_l^2)) W_l^T`, from `u = w_out`), and its own backward pass
     /// reaches the parameters twice, through the weights it multiplies by and through the
     /// hidden activations `h_l`, which it hands to the ordinary backward pass at each layer.
+    /// When the pass is a shard of a minibatch of `mean_over` rows (`tape.rows` for a whole
+    /// one), the mean is over those: the shards' penalties and gradients sum to the whole's.
+    #[allow(clippy::too_many_arguments)]
     pub fn backward_with_input_gradient_penalty(
         &self,
         params: &[f32],
         tape: &Tape,
         d_out: &mut Vec<f32>,
         weight: f32,
+        mean_over: usize,
         grads: &mut [f32],
         scratch: &mut PenaltyScratch,
     ) -> f32 {
@@ -310,11 +314,11 @@ impl MlpShape {
                 &mut below_l[l],
             );
         }
-        let penalty = u[0].iter().map(|g| g * g).sum::<f32>() / rows as f32;
+        let penalty = u[0].iter().map(|g| g * g).sum::<f32>() / mean_over as f32;
 
-        // Backward through the input gradient, from d P / d u[0] = 2 u[0] / rows.
+        // Backward through the input gradient, from d P / d u[0] = 2 u[0] / mean_over.
         u_bar.clear();
-        u_bar.extend(u[0].iter().map(|g| 2.0 * weight * g / rows as f32));
+        u_bar.extend(u[0].iter().map(|g| 2.0 * weight * g / mean_over as f32));
         hidden.resize_with(n, Vec::new);
         hidden[0].clear();
         for l in 0..n - 1 {
@@ -649,6 +653,7 @@ mod tests {
                 &tape,
                 &mut zero,
                 1.0,
+                rows,
                 grads,
                 &mut scratch,
             )

@@ -18,8 +18,8 @@ use super::config::DqfdConfig;
 use super::replay::{Replay, Sample, Transitions};
 use super::{Cadence, Method, OffPolicyStats, Parts, PartsMut};
 use crate::Error;
-use crate::update::clip_global_norm;
 use pofd_core::adam::Adam;
+use pofd_core::adam::clip_global_norm;
 
 /// The dueling head over an MLP's outputs `[V, A_1..A_n]`: Q_a = V + A_a - mean(A).
 fn dueling(out: &[f32], n: usize, q: &mut Vec<f32>) {

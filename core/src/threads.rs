@@ -1,6 +1,6 @@
-//! The learner's threads (`learner_threads` in a config): an update's minibatch gradients computed
-//! over shards of the minibatch's rows at once, one shard per thread, and summed in shard
-//! order, so a seeded run gives the same floats every time for a given thread count (not
+//! The learner's threads (`learner_threads` in a config): a minibatch's gradient (the policy's,
+//! the critic's, D's) computed over shards of its rows at once, one shard per thread, and
+//! summed in shard order, so a seeded run gives the same floats every time for a given thread count (not
 //! across counts: a sum in another order rounds differently). One thread runs everything on
 //! the caller's thread, as before there were threads.
 
@@ -25,6 +25,16 @@ pub struct Threads {
 impl std::fmt::Debug for Threads {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "Threads({})", self.count)
+    }
+}
+
+impl Default for Threads {
+    /// One thread: everything on the caller's.
+    fn default() -> Self {
+        Threads {
+            count: 1,
+            pool: None,
+        }
     }
 }
 
