@@ -7,7 +7,8 @@
 //! PyTorch's `set_flush_denormal` does; numbers in the normal range are unchanged.
 //!
 //! The mode is per thread and held by a guard, so actors and the simulator (which step
-//! outside it) keep the default IEEE behaviour the conformance trajectories were made with.
+//! outside it) keep the default IEEE behaviour the conformance trajectories were made with;
+//! the learner's own threads, which run nothing else, flush for their whole life.
 
 /// While alive, the current thread flushes subnormal results to zero and reads subnormal
 /// inputs as zero (x86-64's MXCSR FTZ and DAZ bits). On dropping, the previous mode returns.
@@ -59,6 +60,13 @@ impl FlushSubnormals {
         #[cfg(not(target_arch = "x86_64"))]
         FlushSubnormals {}
     }
+}
+
+/// The current thread flushes subnormals for the rest of its life: for threads that run
+/// nothing but learner updates (the learner's pool, [`crate::threads::Threads`]), where a
+/// guard would have to outlive every job the thread is handed.
+pub fn flush_for_this_threads_life() {
+    std::mem::forget(FlushSubnormals::new());
 }
 
 impl Default for FlushSubnormals {

@@ -47,6 +47,9 @@ impl Threads {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(count)
                     .thread_name(|i| format!("pofd-learner-{i}"))
+                    // As the learner's own thread does while it updates: subnormal gradients
+                    // and moments cost a hundred times a normal number's arithmetic.
+                    .start_handler(|_| crate::subnormal::flush_for_this_threads_life())
                     .build()
                     .map_err(|e| Error::Config(format!("threads = {count}: {e}")))?,
             )),
@@ -99,6 +102,25 @@ mod tests {
             assert_eq!(items, (1..=7).collect::<Vec<_>>());
             let on_pool = threads.install(|| rayon::current_thread_index().is_some());
             assert_eq!(on_pool, count > 1, "{count} threads");
+        }
+    }
+
+    /// The pool's threads flush subnormals to zero, as the learner's thread does while it
+    /// updates (inside its guard, which a job handed to the pool does not carry).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_pools_threads_flush_subnormals() {
+        let product = |a: f32, b: f32| std::hint::black_box(a) * std::hint::black_box(b);
+        let (a, b) = (2f32.powi(-70), 2f32.powi(-60));
+        let threads = Threads::new(2).unwrap();
+        let mut items = vec![1f32; 4];
+        threads.each(&mut items, |_, x| *x = product(a, b));
+        assert_eq!(items, vec![0.0; 4], "a subnormal result on a pool thread");
+        let _flush = crate::subnormal::FlushSubnormals::new();
+        for count in [1, 2] {
+            let threads = Threads::new(count).unwrap();
+            let flushed = threads.install(|| product(a, b));
+            assert_eq!(flushed, 0.0, "{count} threads");
         }
     }
 }
