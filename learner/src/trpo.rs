@@ -178,83 +178,122 @@ impl OldPolicy {
 
 /// The old policy as the hand-written Fisher product reads it, made once per update: the
 /// forward pass over the batch at the old parameters, and the distribution's Fisher in its
-/// own parameters (the softmax probabilities `[N, n]`, or `1 / sigma^2` per action dim).
+/// own parameters (the softmax probabilities `[N, n]`, or `1 / sigma^2` per action dim), in
+/// shards of the batch's rows over the learner's threads.
 struct OldTape {
+    shards: Vec<OldShard>,
+    /// Rows of the whole batch: the product is a mean over them.
+    rows: usize,
+}
+
+/// One shard of [`OldTape`], with the buffers of its part of a product.
+#[derive(Default)]
+struct OldShard {
     tape: Tape,
     fisher: Vec<f32>,
     d_out: Vec<f32>,
     scratch: Vec<f32>,
+    /// Its part of `J^T M J v`.
+    jtu: Vec<f32>,
 }
 
 impl OldTape {
-    fn of(agent: &Agent, obs: &[f32]) -> OldTape {
+    fn of(agent: &Agent, obs: &[f32], threads: &Threads) -> OldTape {
         let layout = &agent.layout;
         let (policy, log_std, _) = layout.split(&agent.params);
-        let rows = obs.len() / layout.policy.0[0];
-        let mut tape = Tape::default();
-        layout.policy.forward(policy, obs, rows, &mut tape);
-        let fisher = match agent.kind {
-            ActionKind::Discrete { n } => {
-                let mut p = tape.output().to_vec();
-                for row in p.chunks_exact_mut(n) {
-                    let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-                    row.iter_mut().for_each(|x| *x = (*x - max).exp());
-                    let sum: f32 = row.iter().sum();
-                    row.iter_mut().for_each(|x| *x /= sum);
-                }
-                p
+        let width = layout.policy.0[0];
+        let rows = obs.len() / width;
+        let mut shards: Vec<OldShard> = (0..threads.count()).map(|_| OldShard::default()).collect();
+        let count = shards.len();
+        threads.each(&mut shards, |s, shard| {
+            let span = s * rows / count..(s + 1) * rows / count;
+            if span.is_empty() {
+                return;
             }
-            ActionKind::Gaussian { .. } => log_std.iter().map(|&l| (-2.0 * l).exp()).collect(),
-        };
-        OldTape {
-            tape,
-            fisher,
-            d_out: Vec::new(),
-            scratch: Vec::new(),
-        }
+            let obs = &obs[span.start * width..span.end * width];
+            layout
+                .policy
+                .forward(policy, obs, span.len(), &mut shard.tape);
+            shard.fisher = match agent.kind {
+                ActionKind::Discrete { n } => {
+                    let mut p = shard.tape.output().to_vec();
+                    for row in p.chunks_exact_mut(n) {
+                        let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+                        row.iter_mut().for_each(|x| *x = (*x - max).exp());
+                        let sum: f32 = row.iter().sum();
+                        row.iter_mut().for_each(|x| *x /= sum);
+                    }
+                    p
+                }
+                ActionKind::Gaussian { .. } => log_std.iter().map(|&l| (-2.0 * l).exp()).collect(),
+            };
+        });
+        shards.retain(|shard| !shard.fisher.is_empty());
+        OldTape { shards, rows }
     }
 
     /// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
     /// averaged over the batch, in the agent's policy coordinates (the MLP's parameters,
-    /// then the log-stds): forward mode for `J v`, the backward pass for `J^T`.
-    fn fisher_product(&mut self, agent: &Agent, damping: f64, v: &[f64]) -> Vec<f64> {
+    /// then the log-stds): forward mode for `J v`, the backward pass for `J^T`, each shard's
+    /// rows on a thread, their parts summed in shard order.
+    fn fisher_product(
+        &mut self,
+        agent: &Agent,
+        damping: f64,
+        v: &[f64],
+        threads: &Threads,
+    ) -> Vec<f64> {
         let layout = &agent.layout;
         let policy = layout.split(&agent.params).0;
         let shape = &layout.policy;
         let (m, k) = (shape.param_count(), shape.output());
         let dir: Vec<f32> = v[..m].iter().map(|&x| x as f32).collect();
-        shape.jvp(policy, &dir, &self.tape, &mut self.d_out, &mut self.scratch);
-        let scale = 1.0 / (self.d_out.len() / k) as f32;
-        match agent.kind {
-            ActionKind::Discrete { .. } => {
-                for (d, p) in self
-                    .d_out
-                    .chunks_exact_mut(k)
-                    .zip(self.fisher.chunks_exact(k))
-                {
-                    let pd: f32 = d.iter().zip(p).map(|(x, y)| x * y).sum();
-                    d.iter_mut()
-                        .zip(p)
-                        .for_each(|(x, y)| *x = y * (*x - pd) * scale);
+        let scale = 1.0 / self.rows as f32;
+        threads.each(&mut self.shards, |_, shard| {
+            shape.jvp(
+                policy,
+                &dir,
+                &shard.tape,
+                &mut shard.d_out,
+                &mut shard.scratch,
+            );
+            match agent.kind {
+                ActionKind::Discrete { .. } => {
+                    for (d, p) in shard
+                        .d_out
+                        .chunks_exact_mut(k)
+                        .zip(shard.fisher.chunks_exact(k))
+                    {
+                        let pd: f32 = d.iter().zip(p).map(|(x, y)| x * y).sum();
+                        d.iter_mut()
+                            .zip(p)
+                            .for_each(|(x, y)| *x = y * (*x - pd) * scale);
+                    }
+                }
+                ActionKind::Gaussian { .. } => {
+                    for d in shard.d_out.chunks_exact_mut(k) {
+                        d.iter_mut()
+                            .zip(&shard.fisher)
+                            .for_each(|(x, f)| *x *= f * scale);
+                    }
                 }
             }
-            ActionKind::Gaussian { .. } => {
-                for d in self.d_out.chunks_exact_mut(k) {
-                    d.iter_mut()
-                        .zip(&self.fisher)
-                        .for_each(|(x, f)| *x *= f * scale);
-                }
-            }
+            shard.jtu.clear();
+            shard.jtu.resize(m, 0.0);
+            shape.backward(
+                policy,
+                &shard.tape,
+                &mut shard.d_out,
+                &mut shard.jtu,
+                &mut shard.scratch,
+            );
+        });
+        let mut fv: Vec<f64> = self.shards[0].jtu.iter().map(|&x| f64::from(x)).collect();
+        for shard in &self.shards[1..] {
+            fv.iter_mut()
+                .zip(&shard.jtu)
+                .for_each(|(f, &x)| *f += f64::from(x));
         }
-        let mut jtu = vec![0f32; m];
-        shape.backward(
-            policy,
-            &self.tape,
-            &mut self.d_out,
-            &mut jtu,
-            &mut self.scratch,
-        );
-        let mut fv: Vec<f64> = jtu.iter().map(|&x| f64::from(x)).collect();
         // The log-std block of the Fisher is 2 I (the mean over states of a constant).
         fv.extend(v[m..].iter().map(|x| 2.0 * x));
         for (f, x) in fv.iter_mut().zip(v) {
@@ -331,13 +370,10 @@ pub fn update(
     };
     let mut net = net;
     if grad_norm > 0.0 {
-        let mut old_tape = OldTape::of(agent, &batch.obs);
-        let direction = conjugate_gradient(
-            |v| old_tape.fisher_product(agent, cfg.damping, v),
-            &g,
-            cfg.cg_iterations,
-        );
-        let f_dir = old_tape.fisher_product(agent, cfg.damping, &direction);
+        let mut old_tape = OldTape::of(agent, &batch.obs, threads);
+        let mut product = |v: &[f64]| old_tape.fisher_product(agent, cfg.damping, v, threads);
+        let direction = conjugate_gradient(&mut product, &g, cfg.cg_iterations);
+        let f_dir = product(&direction);
         let curvature: f64 = direction.iter().zip(&f_dir).map(|(a, b)| a * b).sum();
         if curvature > 0.0 {
             let beta = (2.0 * cfg.max_kl / curvature).sqrt();
@@ -607,7 +643,8 @@ mod tests {
             let old = OldPolicy::of(&net, &mb.obs);
             let burn_old = BurnFisher::of(&net, kind, &old);
             let agent = Agent::of(&net, kind);
-            let mut old_tape = OldTape::of(&agent, &b.obs);
+            let one = Threads::default();
+            let mut old_tape = OldTape::of(&agent, &b.obs, &one);
             let first_layer: usize = params.shapes[..2]
                 .iter()
                 .map(|s| s.iter().product::<usize>())
@@ -623,11 +660,24 @@ mod tests {
                         }
                     })
                     .collect();
-                let fv = old_tape.fisher_product(&agent, 0.0, &v);
+                let fv = old_tape.fisher_product(&agent, 0.0, &v, &one);
+                // In shards over 2 and 3 threads (of 32 and 21-22 rows): the same product.
+                for count in [2, 3] {
+                    let threads = Threads::new(count).unwrap();
+                    let sharded = OldTape::of(&agent, &b.obs, &threads)
+                        .fisher_product(&agent, 0.0, &v, &threads);
+                    let largest = fv.iter().fold(0f64, |m, x| m.max(x.abs()));
+                    for (i, (a, e)) in sharded.iter().zip(&fv).enumerate() {
+                        assert!(
+                            (a - e).abs() <= 1e-5 * largest,
+                            "{count} threads, [{i}]: {a} vs {e}"
+                        );
+                    }
+                }
                 // The hand-written product is burn's forward mode and autodiff's.
                 let burns = burn_fisher_product(&net, &params, kind, &mb.obs, &burn_old, 0.1, &v);
                 let largest = burns.iter().fold(0f64, |m, x| m.max(x.abs()));
-                let damped = old_tape.fisher_product(&agent, 0.1, &v);
+                let damped = old_tape.fisher_product(&agent, 0.1, &v, &one);
                 for (i, (a, e)) in damped.iter().zip(&burns).enumerate() {
                     assert!(
                         (a - e).abs() <= 1e-4 * largest,
