@@ -63,6 +63,24 @@ fn squared_norm(grads: &[f32]) -> f64 {
     grads.iter().map(|&g| f64::from(g) * f64::from(g)).sum()
 }
 
+/// The squared L2 norm of the sum of `shards` (summed in shard order, as the step sums
+/// them), in four running sums: the same number on every thread that computes it.
+fn summed_squared_norm(shards: &[&[f32]]) -> f64 {
+    let summed = |i: usize| f64::from(shards.iter().fold(0f32, |g, shard| g + shard[i]));
+    let len = shards[0].len();
+    let mut lanes = [0f64; 4];
+    for base in (0..len - len % 4).step_by(4) {
+        for (lane, sum) in lanes.iter_mut().enumerate() {
+            let g = summed(base + lane);
+            *sum += g * g;
+        }
+    }
+    for i in len - len % 4..len {
+        lanes[0] += summed(i) * summed(i);
+    }
+    lanes.iter().sum()
+}
+
 /// Scales `grads` so that their global L2 norm is at most `max_norm`; returns the norm
 /// before scaling.
 pub fn clip_global_norm(grads: &mut [f32], max_norm: f64) -> f64 {
@@ -149,39 +167,32 @@ impl Adam {
             }
             return norm;
         }
+        // One hand-off to the threads, not two: every part computes the whole gradient's
+        // norm itself (it needs it before its step), and sums and steps its own parameters.
         let part = len.div_ceil(shards.len());
         sum.resize(len, 0.0);
-        let mut sums: Vec<(usize, &mut [f32], f64)> = sum
-            .chunks_mut(part)
-            .enumerate()
-            .map(|(p, sum)| (p * part, sum, 0.0))
-            .collect();
-        threads.each(&mut sums, |_, (start, sum, squares)| {
-            let range = *start..*start + sum.len();
-            sum.copy_from_slice(&shards[0][range.clone()]);
-            for shard in &shards[1..] {
-                let grads = &shard[range.clone()];
-                sum.iter_mut().zip(grads).for_each(|(g, &x)| *g += x);
-            }
-            if max_norm.is_some() {
-                *squares = squared_norm(sum);
-            }
-        });
-        let norm = max_norm.map(|_| sums.iter().map(|s| s.2).sum::<f64>().sqrt());
-        let scale = norm.zip(max_norm).map_or(1.0, |(n, m)| clip_scale(n, m));
         let (adam_step, moment_1, moment_2) = self.begin(len, lr);
         let mut parts: Vec<_> = params
             .chunks_mut(part)
             .zip(sum.chunks_mut(part))
             .zip(moment_1.chunks_mut(part).zip(moment_2.chunks_mut(part)))
+            .map(|parts| (parts, 0.0))
             .collect();
-        threads.each(&mut parts, |_, ((params, grads), (m1, m2))| {
+        threads.each(&mut parts, |p, (((params, grads), (m1, m2)), norm)| {
+            *norm = max_norm.map_or(0.0, |_| summed_squared_norm(shards).sqrt());
+            let scale = max_norm.map_or(1.0, |m| clip_scale(*norm, m));
+            let start = p * part;
+            grads.copy_from_slice(&shards[0][start..start + grads.len()]);
+            for shard in &shards[1..] {
+                let shard = &shard[start..start + grads.len()];
+                grads.iter_mut().zip(shard).for_each(|(g, &x)| *g += x);
+            }
             if scale != 1.0 {
                 grads.iter_mut().for_each(|g| *g *= scale);
             }
             adam_step.apply(params, grads, m1, m2);
         });
-        norm
+        max_norm.map(|_| parts[0].1)
     }
 
     /// Parameters the state is for (0 before the first step).
@@ -249,6 +260,48 @@ mod tests {
     #[derive(burn::module::Module, Debug)]
     struct Flat {
         w: Param<Tensor<1>>,
+    }
+
+    /// A gradient in 1, 2 and 3 shards over as many threads steps as the whole gradient,
+    /// clipped or not, and reports the whole's norm.
+    #[test]
+    fn a_sharded_step_is_the_whole_gradients_step() {
+        let len = 103;
+        let grads: Vec<Vec<f32>> = (0..3)
+            .map(|s| {
+                (0..len)
+                    .map(|i| ((i * 7 + s * 13) % 11) as f32 - 5.0)
+                    .collect()
+            })
+            .collect();
+        for max_norm in [None, Some(1e9), Some(0.5)] {
+            for count in 1..=3 {
+                let shards: Vec<&[f32]> = grads[..count].iter().map(|g| g.as_slice()).collect();
+                let mut whole: Vec<f32> = (0..len)
+                    .map(|i| shards.iter().map(|s| s[i]).sum())
+                    .collect();
+                let expected_norm = max_norm.map(|m| clip_global_norm(&mut whole, m));
+                let start: Vec<f32> = (0..len).map(|i| i as f32 * 0.01).collect();
+                let (mut ours, mut theirs) = (start.clone(), start.clone());
+                let (mut adam, mut reference) = (Adam::default(), Adam::default());
+                reference.step(&mut theirs, &whole, 0.1);
+                let threads = Threads::new(count).unwrap();
+                let norm =
+                    adam.step_sharded(&threads, &mut ours, &shards, &mut Vec::new(), 0.1, max_norm);
+                match (norm, expected_norm) {
+                    (Some(a), Some(e)) => assert!((a - e).abs() < 1e-9 * e, "{count}: {a} vs {e}"),
+                    (None, None) => {}
+                    other => panic!("{count} shards, {max_norm:?}: norms {other:?}"),
+                }
+                for (a, e) in ours.iter().zip(&theirs) {
+                    assert!(
+                        (a - e).abs() < 1e-6,
+                        "{count} shards, {max_norm:?}: {a} vs {e}"
+                    );
+                }
+                assert_ne!(ours, start);
+            }
+        }
     }
 
     /// Three steps with changing gradients land where burn's Adam lands.
