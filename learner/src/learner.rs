@@ -550,7 +550,6 @@ impl Learner {
                 shared,
                 &config.trpo,
                 &mut self.rng,
-                &self.device,
                 &self.threads,
             ),
         };

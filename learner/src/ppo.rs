@@ -49,13 +49,41 @@ fn loss_and_gradient(
     ws: &mut Workspace,
     shard: Shard,
 ) -> [f64; 3] {
+    let mut grads = std::mem::take(&mut ws.grads);
+    let g_value = agent.layout.split_mut(&mut grads).2;
+    let value_loss = value_loss(agent, ws, cfg.vf_coef, g_value, shard.rows);
+    let [policy_loss, entropy] =
+        surrogate_and_gradient(agent, cfg.clip, lambda2, ws, shard, Some(&mut grads));
+    ws.grads = grads;
+    [policy_loss, value_loss, entropy]
+}
+
+/// The policy's part of PPO's loss on `ws.rows`, a shard of a minibatch: minus the clipped
+/// surrogate, averaged (an infinite `clip` leaves TRPO's plain surrogate), less `lambda2`
+/// times the entropy; returns its part of (that policy loss without the entropy term, the
+/// entropy), with the probability ratios in `ws.ratios`. With `grads` (the agent's
+/// parameters') it adds its part of the gradient there; without, it is the forward pass
+/// alone, its outputs left in `ws.policy_tape`.
+pub(crate) fn surrogate_and_gradient(
+    agent: &Agent,
+    clip: f64,
+    lambda2: f64,
+    ws: &mut Workspace,
+    shard: Shard,
+    grads: Option<&mut [f32]>,
+) -> [f64; 2] {
     let layout = &agent.layout;
     let (policy, log_std, _) = layout.split(&agent.params);
     let m = ws.rows.returns.len();
     let mf = shard.rows as f64;
-    let mut grads = std::mem::take(&mut ws.grads);
-    let (g_policy, g_log_std, g_value) = layout.split_mut(&mut grads);
-    let value_loss = value_loss(agent, ws, cfg.vf_coef, g_value, shard.rows);
+    let with_gradient = grads.is_some();
+    // Without a gradient the log-stds' still accumulate, into a buffer nobody reads.
+    let mut unread = Vec::new();
+    let grads = grads.unwrap_or_else(|| {
+        unread.resize(agent.params.len(), 0.0);
+        &mut unread
+    });
+    let (g_policy, g_log_std, _) = layout.split_mut(grads);
 
     layout
         .policy
@@ -72,7 +100,7 @@ fn loss_and_gradient(
         let ratio = (log_prob - f64::from(ws.rows.log_probs[i])).exp();
         ratios.push(ratio);
         let unclipped = ratio * adv;
-        let clipped = ratio.clamp(1.0 - cfg.clip, 1.0 + cfg.clip) * adv;
+        let clipped = ratio.clamp(1.0 - clip, 1.0 + clip) * adv;
         policy_loss -= unclipped.min(clipped) / mf;
         // Where the clipped term is the smaller one the ratio is outside the clip range and
         // the objective is flat in it.
@@ -138,15 +166,16 @@ fn loss_and_gradient(
             }
         }
     }
-    layout.policy.backward(
-        policy,
-        &ws.policy_tape,
-        &mut ws.d_policy,
-        g_policy,
-        &mut ws.scratch,
-    );
-    ws.grads = grads;
-    [policy_loss, value_loss, entropy]
+    if with_gradient {
+        layout.policy.backward(
+            policy,
+            &ws.policy_tape,
+            &mut ws.d_policy,
+            g_policy,
+            &mut ws.scratch,
+        );
+    }
+    [policy_loss, entropy]
 }
 
 /// One PPO update of `agent` on `batch` at learning rate `lr`, each minibatch's gradient

@@ -4,25 +4,21 @@
 //! when the surrogate improves and the mean KL stays within the bound; the value network is
 //! fitted separately by Adam on the returns.
 //!
-//! burn has no double backward, so the Fisher-vector product is not the Hessian of the KL by
-//! autodiff. It is computed exactly as `J^T M J v`: `J v` by forward-mode differentiation of
+//! Everything is by hand over the agent's flat parameters, in shards of the batch's rows over
+//! the learner's threads; burn's autodiff of the same pieces is the tests' oracle. The
+//! surrogate's gradient is PPO's unclipped. The Fisher-vector product is computed exactly as
+//! `J^T M J v` (burn has no double backward to take the KL's Hessian by): `J v` by forward-mode differentiation of
 //! the tanh MLP (written out here), `M` the Fisher of the action distribution in its own
 //! parameters (logits: `diag(p) - p p^T`; Gaussian mean: `1 / sigma^2`; log-std: 2), and
 //! `J^T u` by one ordinary backward pass. At the old policy that is the KL's Hessian.
 
-use burn::module::Param;
-use burn::optim::GradientsParams;
-use burn::tensor::activation::softmax;
-use burn::tensor::{Device, Tensor, TensorData};
 use pofd_core::policy::dense::Tape;
-use pofd_core::policy::{ActionKind, ActorCritic, Agent};
+use pofd_core::policy::{ActionKind, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::TrpoConfig;
-use crate::update::{
-    Batch, Minibatch, Shards, SharedSettings, UpdateStats, gather, log_prob_entropy, scalar,
-    value_loss,
-};
+use crate::ppo::surrogate_and_gradient;
+use crate::update::{Batch, Shards, SharedSettings, UpdateStats, value_loss};
 use pofd_core::adam::Adam;
 use pofd_core::threads::Threads;
 
@@ -58,132 +54,17 @@ pub fn conjugate_gradient(
     x
 }
 
-/// The policy's parameters in one fixed order (each layer's weight then bias, then the
-/// log-std): the coordinates of TRPO's flat vectors.
-struct PolicyParams {
-    shapes: Vec<Vec<usize>>,
-}
-
-impl PolicyParams {
-    fn of(net: &ActorCritic) -> PolicyParams {
-        let mut shapes = Vec::new();
-        for layer in &net.policy.layers {
-            shapes.push(layer.weight.dims().to_vec());
-            shapes.push(vec![layer.weight.dims()[1]]);
-        }
-        if let Some(ls) = &net.log_std {
-            shapes.push(ls.dims().to_vec());
-        }
-        PolicyParams { shapes }
-    }
-
-    fn len(&self) -> usize {
-        self.shapes
-            .iter()
-            .map(|s| s.iter().product::<usize>())
-            .sum()
-    }
-
-    /// A flat vector as one f32 tensor's data per parameter.
-    fn pieces(&self, flat: &[f64]) -> Vec<TensorData> {
-        let mut at = 0;
-        self.shapes
-            .iter()
-            .map(|s| {
-                let n: usize = s.iter().product();
-                let data: Vec<f32> = flat[at..at + n].iter().map(|&x| x as f32).collect();
-                at += n;
-                TensorData::new(data, s.clone())
-            })
-            .collect()
-    }
-
-    fn values(net: &ActorCritic) -> Vec<f64> {
-        let mut flat = Vec::new();
-        let mut push = |data: TensorData| {
-            flat.extend(data.iter::<f32>().map(f64::from));
-        };
-        for layer in &net.policy.layers {
-            push(layer.weight.val().into_data());
-            push(layer.bias.as_ref().expect("bias").val().into_data());
-        }
-        if let Some(ls) = &net.log_std {
-            push(ls.val().into_data());
-        }
-        flat
-    }
-
-    /// The gradient of `objective` in these coordinates.
-    fn gradient(&self, net: &ActorCritic, objective: Tensor<1>) -> Vec<f64> {
-        let grads = GradientsParams::from_grads(objective.backward(), net);
-        let mut flat = Vec::with_capacity(self.len());
-        let mut push = |g: Option<TensorData>, n: usize| match g {
-            Some(d) => flat.extend(d.iter::<f32>().map(f64::from)),
-            None => flat.extend(std::iter::repeat_n(0.0, n)),
-        };
-        for (layer, s) in net.policy.layers.iter().zip(self.shapes.chunks(2)) {
-            push(
-                grads.get::<2>(layer.weight.id).map(|g| g.into_data()),
-                s[0].iter().product(),
-            );
-            let bias = layer.bias.as_ref().expect("bias");
-            push(grads.get::<1>(bias.id).map(|g| g.into_data()), s[1][0]);
-        }
-        if let Some(ls) = &net.log_std {
-            push(grads.get::<1>(ls.id).map(|g| g.into_data()), ls.dims()[0]);
-        }
-        flat
-    }
-
-    /// The net with its policy parameters replaced by `flat` (ids kept: the value network
-    /// and the optimiser's state are untouched).
-    fn with_values(&self, mut net: ActorCritic, flat: &[f64]) -> ActorCritic {
-        let device = net.value.layers[0].weight.device();
-        let mut pieces = self.pieces(flat).into_iter();
-        let set2 = |p: Param<Tensor<2>>, d: TensorData| {
-            p.map(|_| Tensor::from_data(d, &device).require_grad())
-        };
-        let set1 = |p: Param<Tensor<1>>, d: TensorData| {
-            p.map(|_| Tensor::from_data(d, &device).require_grad())
-        };
-        // Pieces come in the coordinates' order: each layer's weight and bias, then log-std.
-        for layer in net.policy.layers.iter_mut() {
-            layer.weight = set2(layer.weight.clone(), pieces.next().expect("weight"));
-            let bias = layer.bias.take().expect("bias");
-            layer.bias = Some(set1(bias, pieces.next().expect("bias")));
-        }
-        if let Some(ls) = net.log_std.take() {
-            net.log_std = Some(set1(ls, pieces.next().expect("log-std")));
-        }
-        net
-    }
-}
-
-/// What the line search's KL needs of the policy at the old parameters, computed once per
-/// update.
-struct OldPolicy {
-    /// Logits or Gaussian means, `[N, k]`, detached.
-    out: Tensor<2>,
-    log_std: Option<Tensor<1>>,
-}
-
-impl OldPolicy {
-    fn of(net: &ActorCritic, obs: &Tensor<2>) -> OldPolicy {
-        OldPolicy {
-            out: net.policy.forward(obs.clone()).detach(),
-            log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
-        }
-    }
-}
-
 /// The old policy as the hand-written Fisher product reads it, made once per update: the
 /// forward pass over the batch at the old parameters, and the distribution's Fisher in its
 /// own parameters (the softmax probabilities `[N, n]`, or `1 / sigma^2` per action dim), in
 /// shards of the batch's rows over the learner's threads.
 struct OldTape {
+    /// A shard per thread, empty (no Fisher) where the batch has fewer rows than threads.
     shards: Vec<OldShard>,
     /// Rows of the whole batch: the product is a mean over them.
     rows: usize,
+    /// The old log-stds (Gaussian policies), for the KL.
+    log_std: Vec<f32>,
 }
 
 /// One shard of [`OldTape`], with the buffers of its part of a product.
@@ -228,8 +109,46 @@ impl OldTape {
                 ActionKind::Gaussian { .. } => log_std.iter().map(|&l| (-2.0 * l).exp()).collect(),
             };
         });
-        shards.retain(|shard| !shard.fisher.is_empty());
-        OldTape { shards, rows }
+        OldTape {
+            shards,
+            rows,
+            log_std: log_std.to_vec(),
+        }
+    }
+
+    /// The mean KL(old || new) over the batch, from the new policy `agent`'s outputs on the
+    /// same shards of rows (`outputs`, in shard order).
+    fn mean_kl<'a>(&self, agent: &Agent, outputs: impl Iterator<Item = &'a [f32]>) -> f64 {
+        let k = agent.layout.policy.output();
+        let log_std = agent.layout.split(&agent.params).1;
+        let mut sum = 0.0;
+        for (old, new) in self.shards.iter().zip(outputs) {
+            if old.fisher.is_empty() {
+                continue;
+            }
+            for (o, n) in old.tape.output().chunks_exact(k).zip(new.chunks_exact(k)) {
+                sum += match agent.kind {
+                    // sum_c p_old (log p_old - log p)
+                    ActionKind::Discrete { .. } => {
+                        let (lo, ln) = (log_softmax(o), log_softmax(n));
+                        lo.iter()
+                            .zip(&ln)
+                            .map(|(a, b)| a.exp() * (a - b))
+                            .sum::<f64>()
+                    }
+                    // sum_j ls_j - ls_old_j + (sigma_old_j^2 + (mu_old_j - mu_j)^2) / (2 sigma_j^2) - 1/2
+                    ActionKind::Gaussian { .. } => (0..k)
+                        .map(|j| {
+                            let (ls, ls_old) = (f64::from(log_std[j]), f64::from(self.log_std[j]));
+                            let d = f64::from(o[j]) - f64::from(n[j]);
+                            ls - ls_old + ((2.0 * ls_old).exp() + d * d) / (2.0 * (2.0 * ls).exp())
+                                - 0.5
+                        })
+                        .sum(),
+                };
+            }
+        }
+        sum / self.rows as f64
     }
 
     /// The Fisher-vector product at the old policy, plus damping: `(J^T M J + damping) v`
@@ -250,6 +169,11 @@ impl OldTape {
         let dir: Vec<f32> = v[..m].iter().map(|&x| x as f32).collect();
         let scale = 1.0 / self.rows as f32;
         threads.each(&mut self.shards, |_, shard| {
+            shard.jtu.clear();
+            shard.jtu.resize(m, 0.0);
+            if shard.fisher.is_empty() {
+                return;
+            }
             shape.jvp(
                 policy,
                 &dir,
@@ -278,8 +202,6 @@ impl OldTape {
                     }
                 }
             }
-            shard.jtu.clear();
-            shard.jtu.resize(m, 0.0);
             shape.backward(
                 policy,
                 &shard.tape,
@@ -303,46 +225,43 @@ impl OldTape {
     }
 }
 
-/// The surrogate objective `mean(ratio * advantage) + lambda2 * entropy` (to maximise).
-fn surrogate(net: &ActorCritic, kind: ActionKind, mb: &Minibatch, lambda2: f64) -> Tensor<1> {
-    let out = net.policy.forward(mb.obs.clone());
-    let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
-    let ratio = (log_probs - mb.old_log_probs.clone()).exp();
-    (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(lambda2)
+/// The log-probabilities of logits `z`.
+fn log_softmax(z: &[f32]) -> Vec<f64> {
+    let max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
+    let log_sum = max
+        + z.iter()
+            .map(|&x| (f64::from(x) - max).exp())
+            .sum::<f64>()
+            .ln();
+    z.iter().map(|&x| f64::from(x) - log_sum).collect()
 }
 
-/// Mean KL(old || net) over the batch's observations.
-fn mean_kl(net: &ActorCritic, kind: ActionKind, obs: Tensor<2>, old: &OldPolicy) -> f64 {
-    let out = net.policy.forward(obs);
-    let [n, _] = out.dims();
-    let kl = match kind {
-        ActionKind::Discrete { .. } => {
-            let p_old = softmax(old.out.clone(), 1);
-            let log_p_old = burn::tensor::activation::log_softmax(old.out.clone(), 1);
-            let log_p = burn::tensor::activation::log_softmax(out, 1);
-            (p_old * (log_p_old - log_p)).sum()
-        }
-        ActionKind::Gaussian { dim, .. } => {
-            let ls_old = old.log_std.clone().expect("Gaussian policy");
-            let ls = net.log_std.as_ref().expect("Gaussian policy").val();
-            // sum_i ls_i - ls_old_i + (sigma_old_i^2 + (mu_old - mu)^2) / (2 sigma_i^2) - 1/2
-            let per_dim = (ls.clone() - ls_old.clone()).sum().mul_scalar(n as f64);
-            let inv_var: Tensor<2> = ls.clone().mul_scalar(-2.0).exp().reshape([1, dim]);
-            let var_old: Tensor<2> = ls_old.mul_scalar(2.0).exp().reshape([1, dim]);
-            let quad = ((old.out.clone() - out).square() + var_old.expand([n, dim]))
-                * inv_var.expand([n, dim]);
-            per_dim + quad.sum().mul_scalar(0.5) - (0.5 * (n * dim) as f64)
-        }
-    };
-    scalar(kl) / n as f64
+/// TRPO's objective, the surrogate `mean(ratio * advantage) + lambda2 * entropy` (to
+/// maximise), of `agent` on the rows gathered in `shards`, and the mean entropy; with
+/// `gradient`, the gradient of minus the objective is left in the shards.
+fn surrogate(
+    shards: &mut Shards,
+    agent: &Agent,
+    lambda2: f64,
+    threads: &Threads,
+    gradient: bool,
+) -> (f64, f64) {
+    let [policy_loss, entropy, _] = shards.gradient(threads, agent.params.len(), |ws, shard| {
+        let mut grads = std::mem::take(&mut ws.grads);
+        let g = gradient.then_some(&mut grads[..]);
+        let [policy_loss, entropy] =
+            surrogate_and_gradient(agent, f64::INFINITY, lambda2, ws, shard, g);
+        ws.grads = grads;
+        [policy_loss, entropy, 0.0]
+    });
+    (-policy_loss + lambda2 * entropy, entropy)
 }
 
 /// One TRPO update of `agent` on `batch`: the policy by a natural-gradient step inside the
-/// KL trust region (the surrogate's gradient and the line search in burn on `device`, an
-/// autodiff device; the Fisher products by hand, [`OldTape`]), the value
-/// network by Adam (`optimizer`, over the value network's parameters alone), each of its
-/// minibatches' gradients over `threads`.
-#[allow(clippy::too_many_arguments)]
+/// KL trust region, the value network by Adam (`optimizer`, over the value network's
+/// parameters alone). Everything is by hand over flat parameters and in shards of the
+/// batch's rows over `threads`: the surrogate's gradient (PPO's, unclipped), the Fisher
+/// products ([`OldTape`]), the line search's surrogates and KLs, the critic's minibatches.
 pub fn update(
     agent: &mut Agent,
     optimizer: &mut Adam,
@@ -350,25 +269,24 @@ pub fn update(
     shared: SharedSettings,
     cfg: &TrpoConfig,
     rng: &mut (impl rand::Rng + Send),
-    device: &Device,
     threads: &Threads,
 ) -> UpdateStats {
-    let kind = agent.kind;
-    let net = agent.to_net(device);
-    let params = PolicyParams::of(&net);
+    let policy_len = agent.params.len() - agent.layout.value.param_count();
     let all: Vec<usize> = (0..batch.len()).collect();
-    let mb = gather(batch, kind, &all, shared.normalize_advantages, device);
-    let old = OldPolicy::of(&net, &mb.obs);
-    let theta_old = PolicyParams::values(&net);
-    let surrogate_before = surrogate(&net, kind, &mb, shared.lambda2);
-    let before = scalar(surrogate_before.clone());
-    let g = params.gradient(&net, surrogate_before);
+    let mut shards = Shards::new(threads);
+    shards.gather(batch, &all, shared.normalize_advantages);
+    let (before, entropy) = surrogate(&mut shards, agent, shared.lambda2, threads, true);
+    // The objective's gradient: minus the loss's.
+    let g: Vec<f64> = shards.summed_gradient()[..policy_len]
+        .iter()
+        .map(|&x| -f64::from(x))
+        .collect();
     let grad_norm = g.iter().map(|x| x * x).sum::<f64>().sqrt();
     let mut stats = UpdateStats {
         grad_norm,
+        entropy,
         ..UpdateStats::default()
     };
-    let mut net = net;
     if grad_norm > 0.0 {
         let mut old_tape = OldTape::of(agent, &batch.obs, threads);
         let mut product = |v: &[f64]| old_tape.fisher_product(agent, cfg.damping, v, threads);
@@ -377,19 +295,26 @@ pub fn update(
         let curvature: f64 = direction.iter().zip(&f_dir).map(|(a, b)| a * b).sum();
         if curvature > 0.0 {
             let beta = (2.0 * cfg.max_kl / curvature).sqrt();
+            let theta_old: Vec<f64> = agent.params[..policy_len]
+                .iter()
+                .map(|&p| f64::from(p))
+                .collect();
+            let mut candidate = agent.clone();
             let mut fraction = 1.0;
             for _ in 0..cfg.line_search_steps {
-                let theta: Vec<f64> = theta_old
-                    .iter()
-                    .zip(&direction)
-                    .map(|(t, d)| t + fraction * beta * d)
-                    .collect();
-                let candidate = params.with_values(net.clone(), &theta);
-                let kl = mean_kl(&candidate, kind, mb.obs.clone(), &old);
-                let after = scalar(surrogate(&candidate, kind, &mb, shared.lambda2));
+                for (p, (t, d)) in candidate.params[..policy_len]
+                    .iter_mut()
+                    .zip(theta_old.iter().zip(&direction))
+                {
+                    *p = (t + fraction * beta * d) as f32;
+                }
+                let (after, entropy) =
+                    surrogate(&mut shards, &candidate, shared.lambda2, threads, false);
+                let kl = old_tape.mean_kl(&candidate, shards.outputs());
                 if kl.is_finite() && kl <= cfg.max_kl && after > before {
-                    net = candidate;
+                    agent.params[..policy_len].copy_from_slice(&candidate.params[..policy_len]);
                     stats.approx_kl = kl;
+                    stats.entropy = entropy;
                     break;
                 }
                 fraction *= cfg.backtrack;
@@ -398,22 +323,11 @@ pub fn update(
     }
     // Reported as a loss (lower is better), like PPO's.
     stats.policy_loss = -before;
-    let out = net.policy.forward(mb.obs.clone());
-    stats.entropy = scalar(
-        log_prob_entropy(&net, kind, out, mb.actions.clone())
-            .1
-            .mean(),
-    );
-    // The stepped policy (the critic's parameters are untouched by the step).
-    let stepped = Agent::of(&net, kind);
-    let policy_len = agent.params.len() - agent.layout.value.param_count();
-    agent.params[..policy_len].copy_from_slice(&stepped.params[..policy_len]);
     // The critic, separately: epochs of shuffled minibatches of the value loss, each
     // minibatch's gradient over `threads`.
     let value_len = agent.layout.value.param_count();
     let mut order = all;
     threads.install(|| {
-        let mut shards = Shards::new(threads);
         for _ in 0..cfg.value_epochs {
             order.shuffle(rng);
             for idx in order.chunks(cfg.value_minibatch) {
@@ -443,14 +357,176 @@ pub fn update(
 
 #[cfg(test)]
 mod tests {
+    // burn's forms of TRPO's pieces, the oracles of the hand-written ones.
 
-    use burn::module::Module;
-    use pofd_core::policy::PolicyConfig;
+    /// The policy's parameters in one fixed order (each layer's weight then bias, then the
+    /// log-std): the coordinates of TRPO's flat vectors.
+    struct PolicyParams {
+        shapes: Vec<Vec<usize>>,
+    }
+
+    impl PolicyParams {
+        fn of(net: &ActorCritic) -> PolicyParams {
+            let mut shapes = Vec::new();
+            for layer in &net.policy.layers {
+                shapes.push(layer.weight.dims().to_vec());
+                shapes.push(vec![layer.weight.dims()[1]]);
+            }
+            if let Some(ls) = &net.log_std {
+                shapes.push(ls.dims().to_vec());
+            }
+            PolicyParams { shapes }
+        }
+
+        fn len(&self) -> usize {
+            self.shapes
+                .iter()
+                .map(|s| s.iter().product::<usize>())
+                .sum()
+        }
+
+        /// A flat vector as one f32 tensor's data per parameter.
+        fn pieces(&self, flat: &[f64]) -> Vec<TensorData> {
+            let mut at = 0;
+            self.shapes
+                .iter()
+                .map(|s| {
+                    let n: usize = s.iter().product();
+                    let data: Vec<f32> = flat[at..at + n].iter().map(|&x| x as f32).collect();
+                    at += n;
+                    TensorData::new(data, s.clone())
+                })
+                .collect()
+        }
+
+        fn values(net: &ActorCritic) -> Vec<f64> {
+            let mut flat = Vec::new();
+            let mut push = |data: TensorData| {
+                flat.extend(data.iter::<f32>().map(f64::from));
+            };
+            for layer in &net.policy.layers {
+                push(layer.weight.val().into_data());
+                push(layer.bias.as_ref().expect("bias").val().into_data());
+            }
+            if let Some(ls) = &net.log_std {
+                push(ls.val().into_data());
+            }
+            flat
+        }
+
+        /// The gradient of `objective` in these coordinates.
+        fn gradient(&self, net: &ActorCritic, objective: Tensor<1>) -> Vec<f64> {
+            let grads = GradientsParams::from_grads(objective.backward(), net);
+            let mut flat = Vec::with_capacity(self.len());
+            let mut push = |g: Option<TensorData>, n: usize| match g {
+                Some(d) => flat.extend(d.iter::<f32>().map(f64::from)),
+                None => flat.extend(std::iter::repeat_n(0.0, n)),
+            };
+            for (layer, s) in net.policy.layers.iter().zip(self.shapes.chunks(2)) {
+                push(
+                    grads.get::<2>(layer.weight.id).map(|g| g.into_data()),
+                    s[0].iter().product(),
+                );
+                let bias = layer.bias.as_ref().expect("bias");
+                push(grads.get::<1>(bias.id).map(|g| g.into_data()), s[1][0]);
+            }
+            if let Some(ls) = &net.log_std {
+                push(grads.get::<1>(ls.id).map(|g| g.into_data()), ls.dims()[0]);
+            }
+            flat
+        }
+
+        /// The net with its policy parameters replaced by `flat` (ids kept: the value network
+        /// and the optimiser's state are untouched).
+        fn with_values(&self, mut net: ActorCritic, flat: &[f64]) -> ActorCritic {
+            let device = net.value.layers[0].weight.device();
+            let mut pieces = self.pieces(flat).into_iter();
+            let set2 = |p: Param<Tensor<2>>, d: TensorData| {
+                p.map(|_| Tensor::from_data(d, &device).require_grad())
+            };
+            let set1 = |p: Param<Tensor<1>>, d: TensorData| {
+                p.map(|_| Tensor::from_data(d, &device).require_grad())
+            };
+            // Pieces come in the coordinates' order: each layer's weight and bias, then log-std.
+            for layer in net.policy.layers.iter_mut() {
+                layer.weight = set2(layer.weight.clone(), pieces.next().expect("weight"));
+                let bias = layer.bias.take().expect("bias");
+                layer.bias = Some(set1(bias, pieces.next().expect("bias")));
+            }
+            if let Some(ls) = net.log_std.take() {
+                net.log_std = Some(set1(ls, pieces.next().expect("log-std")));
+            }
+            net
+        }
+    }
+
+    /// What the line search's KL needs of the policy at the old parameters, computed once per
+    /// update.
+    struct OldPolicy {
+        /// Logits or Gaussian means, `[N, k]`, detached.
+        out: Tensor<2>,
+        log_std: Option<Tensor<1>>,
+    }
+
+    impl OldPolicy {
+        fn of(net: &ActorCritic, obs: &Tensor<2>) -> OldPolicy {
+            OldPolicy {
+                out: net.policy.forward(obs.clone()).detach(),
+                log_std: net.log_std.as_ref().map(|ls| ls.val().detach()),
+            }
+        }
+    }
+
+    /// The surrogate objective `mean(ratio * advantage) + lambda2 * entropy` (to maximise).
+    fn burn_surrogate(
+        net: &ActorCritic,
+        kind: ActionKind,
+        mb: &Minibatch,
+        lambda2: f64,
+    ) -> Tensor<1> {
+        let out = net.policy.forward(mb.obs.clone());
+        let (log_probs, entropy) = log_prob_entropy(net, kind, out, mb.actions.clone());
+        let ratio = (log_probs - mb.old_log_probs.clone()).exp();
+        (ratio * mb.advantages.clone()).mean() + entropy.mean().mul_scalar(lambda2)
+    }
+
+    /// Mean KL(old || net) over the batch's observations.
+    fn burn_mean_kl(net: &ActorCritic, kind: ActionKind, obs: Tensor<2>, old: &OldPolicy) -> f64 {
+        let out = net.policy.forward(obs);
+        let [n, _] = out.dims();
+        let kl = match kind {
+            ActionKind::Discrete { .. } => {
+                let p_old = softmax(old.out.clone(), 1);
+                let log_p_old = burn::tensor::activation::log_softmax(old.out.clone(), 1);
+                let log_p = burn::tensor::activation::log_softmax(out, 1);
+                (p_old * (log_p_old - log_p)).sum()
+            }
+            ActionKind::Gaussian { dim, .. } => {
+                let ls_old = old.log_std.clone().expect("Gaussian policy");
+                let ls = net.log_std.as_ref().expect("Gaussian policy").val();
+                // sum_i ls_i - ls_old_i + (sigma_old_i^2 + (mu_old - mu)^2) / (2 sigma_i^2) - 1/2
+                let per_dim = (ls.clone() - ls_old.clone()).sum().mul_scalar(n as f64);
+                let inv_var: Tensor<2> = ls.clone().mul_scalar(-2.0).exp().reshape([1, dim]);
+                let var_old: Tensor<2> = ls_old.mul_scalar(2.0).exp().reshape([1, dim]);
+                let quad = ((old.out.clone() - out).square() + var_old.expand([n, dim]))
+                    * inv_var.expand([n, dim]);
+                per_dim + quad.sum().mul_scalar(0.5) - (0.5 * (n * dim) as f64)
+            }
+        };
+        scalar(kl) / n as f64
+    }
+
+    use burn::module::{Module, Param};
+    use burn::optim::GradientsParams;
+    use burn::tensor::activation::softmax;
+    use burn::tensor::{Device, Tensor, TensorData};
     use pofd_core::policy::mlp::Mlp;
+    use pofd_core::policy::{ActorCritic, PolicyConfig};
     use rand::{Rng, SeedableRng};
 
     use super::*;
     use crate::ppo::tests::kinds;
+    use crate::update::{Minibatch, gather, log_prob_entropy, scalar};
 
     /// The policy's output and its Fisher at the old parameters in burn, for the oracle.
     struct BurnFisher {
@@ -688,13 +764,85 @@ mod tests {
                 let eps = 1e-2;
                 let moved: Vec<f64> = theta.iter().zip(&v).map(|(t, d)| t + eps * d).collect();
                 let moved = params.with_values(net.clone(), &moved);
-                let kl = mean_kl(&moved, kind, mb.obs.clone(), &old);
+                let kl = burn_mean_kl(&moved, kind, mb.obs.clone(), &old);
                 let predicted = 0.5 * eps * eps * vfv;
                 assert!(
                     (kl - predicted).abs() < 0.05 * predicted,
                     "{kind:?}, {support} of {} coordinates: KL {kl} vs 0.5 eps^2 v'Fv {predicted}",
                     params.len()
                 );
+            }
+        }
+    }
+
+    /// The hand-written surrogate and its gradient (PPO's loss unclipped) are burn's autodiff
+    /// of the same objective, with and without the entropy bonus and advantage
+    /// normalisation, whole and in 3 shards; the line search's KL is burn's.
+    #[test]
+    fn the_surrogate_its_gradient_and_the_kl_are_burns() {
+        let device = Device::flex().autodiff();
+        for kind in kinds() {
+            let config = PolicyConfig {
+                hidden: vec![8, 8],
+                init_log_std: -0.5,
+                ..PolicyConfig::default()
+            };
+            let behaviour = ActorCritic::new(4, 0, kind, &config, &device);
+            let b = batch(&behaviour, kind, 64, &device);
+            // Away from the behaviour policy, so that the ratios are not 1.
+            let params = PolicyParams::of(&behaviour);
+            let nudge = |scale: f64| {
+                let theta: Vec<f64> = PolicyParams::values(&behaviour)
+                    .iter()
+                    .enumerate()
+                    .map(|(i, t)| t + scale * ((i % 7) as f64 - 3.0))
+                    .collect();
+                params.with_values(behaviour.clone(), &theta)
+            };
+            let (net, other) = (nudge(0.03), nudge(-0.02));
+            let (agent, candidate) = (Agent::of(&net, kind), Agent::of(&other, kind));
+            let all: Vec<usize> = (0..b.len()).collect();
+            for (lambda2, normalize) in [(0.0, false), (0.3, true)] {
+                let mb = gather(&b, kind, &all, normalize, &device);
+                let objective = burn_surrogate(&net, kind, &mb, lambda2);
+                let expected = scalar(objective.clone());
+                let expected_grad = params.gradient(&net, objective);
+                let expected_kl =
+                    burn_mean_kl(&other, kind, mb.obs.clone(), &OldPolicy::of(&net, &mb.obs));
+                for count in [1, 3] {
+                    let threads = Threads::new(count).unwrap();
+                    let mut shards = Shards::new(&threads);
+                    shards.gather(&b, &all, normalize);
+                    let (value, _) = surrogate(&mut shards, &agent, lambda2, &threads, true);
+                    let at = format!("{kind:?}, lambda2 {lambda2}, {count} shards");
+                    assert!(
+                        (value - expected).abs() < 1e-5 * expected.abs().max(1.0),
+                        "{at}: {value} vs {expected}"
+                    );
+                    let grad = shards.summed_gradient();
+                    let mut start = 0;
+                    for shape in &params.shapes {
+                        let n: usize = shape.iter().product();
+                        let block = &expected_grad[start..start + n];
+                        let scale = block.iter().fold(0f64, |m, g| m.max(g.abs()));
+                        for (k, e) in block.iter().enumerate() {
+                            let ours = -f64::from(grad[start + k]);
+                            assert!(
+                                (ours - e).abs() <= 1e-4 * scale + 1e-7,
+                                "{at}, [{}]: {ours} vs burn's {e}",
+                                start + k
+                            );
+                        }
+                        start += n;
+                    }
+                    let old_tape = OldTape::of(&agent, &b.obs, &threads);
+                    surrogate(&mut shards, &candidate, lambda2, &threads, false);
+                    let kl = old_tape.mean_kl(&candidate, shards.outputs());
+                    assert!(
+                        kl > 1e-4 && (kl - expected_kl).abs() < 1e-4 * expected_kl,
+                        "{at}: KL {kl} vs burn's {expected_kl}"
+                    );
+                }
             }
         }
     }
@@ -715,18 +863,16 @@ mod tests {
             };
             let mb = gather(&b, kind, &all, objective.normalize_advantages, &device);
             let old = OldPolicy::of(&net, &mb.obs);
-            let before = scalar(surrogate(&net, kind, &mb, 0.0));
+            let before = scalar(burn_surrogate(&net, kind, &mb, 0.0));
             let mut optim = Adam::default();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
             let mut agent = Agent::of(&net, kind);
             let value_before = agent.layout.split(&agent.params).2.to_vec();
             let one = Threads::new(1).unwrap();
-            let stats = update(
-                &mut agent, &mut optim, &b, objective, &cfg, &mut rng, &device, &one,
-            );
+            let stats = update(&mut agent, &mut optim, &b, objective, &cfg, &mut rng, &one);
             let new = agent.to_net(&device);
-            let kl = mean_kl(&new, kind, mb.obs.clone(), &old);
-            let after = scalar(surrogate(&new, kind, &mb, 0.0));
+            let kl = burn_mean_kl(&new, kind, mb.obs.clone(), &old);
+            let after = scalar(burn_surrogate(&new, kind, &mb, 0.0));
             assert!(kl > 1e-4 && kl <= cfg.max_kl, "{kind:?}: KL {kl}");
             assert!((kl - stats.approx_kl).abs() < 1e-6, "{kind:?}");
             assert!(after > before, "{kind:?}: surrogate {before} -> {after}");

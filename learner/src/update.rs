@@ -220,6 +220,7 @@ pub fn gather(
     }
 }
 
+#[cfg(test)]
 pub(crate) fn scalar(t: Tensor<1>) -> f64 {
     f64::from(t.into_scalar::<f32>())
 }
@@ -341,13 +342,21 @@ impl Shards {
     }
 
     /// The minibatch's gradient, its shards' parts summed in shard order.
-    #[cfg(test)]
     pub fn summed_gradient(&self) -> Vec<f32> {
         let mut sum = self.work[0].grads.clone();
         for ws in &self.work[1..] {
             sum.iter_mut().zip(&ws.grads).for_each(|(g, &x)| *g += x);
         }
         sum
+    }
+
+    /// The policy's outputs on each shard's rows at the last [`Shards::gradient`], in shard
+    /// order (none for an empty shard).
+    pub fn outputs(&self) -> impl Iterator<Item = &[f32]> + '_ {
+        self.work.iter().map(|ws| match ws.rows.is_empty() {
+            true => &[][..],
+            false => ws.policy_tape.output(),
+        })
     }
 
     /// PPO's probability ratios of the minibatch's rows, in row order.
