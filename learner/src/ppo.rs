@@ -58,6 +58,19 @@ fn loss_and_gradient(
     [policy_loss, value_loss, entropy]
 }
 
+/// The log-probabilities of logits `z`, into `log_p` (as long as `z`).
+pub(crate) fn log_softmax(z: &[f32], log_p: &mut [f64]) {
+    let max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
+    let log_z = max
+        + z.iter()
+            .map(|&x| (f64::from(x) - max).exp())
+            .sum::<f64>()
+            .ln();
+    for (lp, &x) in log_p.iter_mut().zip(z) {
+        *lp = f64::from(x) - log_z;
+    }
+}
+
 /// The policy's part of PPO's loss on `ws.rows`, a shard of a minibatch: minus the clipped
 /// surrogate, averaged (an infinite `clip` leaves TRPO's plain surrogate), less `lambda2`
 /// times the entropy; returns its part of (that policy loss without the entropy term, the
@@ -140,17 +153,7 @@ pub(crate) fn surrogate_and_gradient(
         ActionKind::Discrete { .. } => {
             let mut log_p = vec![0f64; k];
             for i in 0..m {
-                let row = &out[i * k..(i + 1) * k];
-                let max = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
-                let log_z = max
-                    + row
-                        .iter()
-                        .map(|&x| (f64::from(x) - max).exp())
-                        .sum::<f64>()
-                        .ln();
-                for (lp, &x) in log_p.iter_mut().zip(row) {
-                    *lp = f64::from(x) - log_z;
-                }
+                log_softmax(&out[i * k..(i + 1) * k], &mut log_p);
                 let h: f64 = -log_p.iter().map(|lp| lp.exp() * lp).sum::<f64>();
                 entropy += h / mf;
                 let chosen = ws.rows.actions[i] as usize;

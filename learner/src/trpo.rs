@@ -17,7 +17,7 @@ use pofd_core::policy::{ActionKind, Agent};
 use rand::seq::SliceRandom;
 
 use crate::config::TrpoConfig;
-use crate::ppo::surrogate_and_gradient;
+use crate::ppo::{log_softmax, surrogate_and_gradient};
 use crate::update::{Batch, Shards, SharedSettings, UpdateStats, value_loss};
 use pofd_core::adam::Adam;
 use pofd_core::threads::Threads;
@@ -121,6 +121,7 @@ impl OldTape {
     fn mean_kl<'a>(&self, agent: &Agent, outputs: impl Iterator<Item = &'a [f32]>) -> f64 {
         let k = agent.layout.policy.output();
         let log_std = agent.layout.split(&agent.params).1;
+        let (mut log_old, mut log_new) = (vec![0.0; k], vec![0.0; k]);
         let mut sum = 0.0;
         for (old, new) in self.shards.iter().zip(outputs) {
             if old.fisher.is_empty() {
@@ -130,11 +131,10 @@ impl OldTape {
                 sum += match agent.kind {
                     // sum_c p_old (log p_old - log p)
                     ActionKind::Discrete { .. } => {
-                        let (lo, ln) = (log_softmax(o), log_softmax(n));
-                        lo.iter()
-                            .zip(&ln)
-                            .map(|(a, b)| a.exp() * (a - b))
-                            .sum::<f64>()
+                        log_softmax(o, &mut log_old);
+                        log_softmax(n, &mut log_new);
+                        let pairs = log_old.iter().zip(&log_new);
+                        pairs.map(|(a, b)| a.exp() * (a - b)).sum::<f64>()
                     }
                     // sum_j ls_j - ls_old_j + (sigma_old_j^2 + (mu_old_j - mu_j)^2) / (2 sigma_j^2) - 1/2
                     ActionKind::Gaussian { .. } => (0..k)
@@ -223,17 +223,6 @@ impl OldTape {
         }
         fv
     }
-}
-
-/// The log-probabilities of logits `z`.
-fn log_softmax(z: &[f32]) -> Vec<f64> {
-    let max = z.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b)) as f64;
-    let log_sum = max
-        + z.iter()
-            .map(|&x| (f64::from(x) - max).exp())
-            .sum::<f64>()
-            .ln();
-    z.iter().map(|&x| f64::from(x) - log_sum).collect()
 }
 
 /// TRPO's objective, the surrogate `mean(ratio * advantage) + lambda2 * entropy` (to
