@@ -76,7 +76,8 @@ fn summed_squared_norm(shards: &[&[f32]]) -> f64 {
         }
     }
     for i in len - len % 4..len {
-        lanes[0] += summed(i) * summed(i);
+        let g = summed(i);
+        lanes[0] += g * g;
     }
     lanes.iter().sum()
 }

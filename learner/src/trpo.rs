@@ -677,17 +677,22 @@ mod tests {
         b
     }
 
+    /// A policy small enough to check coordinate by coordinate, its log-std off the init's.
+    fn small_policy() -> PolicyConfig {
+        PolicyConfig {
+            hidden: vec![8, 8],
+            init_log_std: -0.5,
+            ..PolicyConfig::default()
+        }
+    }
+
     #[test]
     fn the_fisher_product_is_burns_and_the_curvature_of_the_kl() {
         // KL(old || old + eps v) = eps^2 / 2 v^T F v + O(eps^3), for directions in every
         // parameter and in the first layer alone (whose effect passes through every tanh).
         let device = Device::flex().autodiff();
         for kind in kinds() {
-            let config = PolicyConfig {
-                hidden: vec![8, 8],
-                init_log_std: -0.5,
-                ..PolicyConfig::default()
-            };
+            let config = small_policy();
             let net = ActorCritic::new(4, 0, kind, &config, &device);
             let params = PolicyParams::of(&net);
             // A trained-looking output layer (the init's gain 0.01 would hide the hidden
@@ -771,11 +776,7 @@ mod tests {
     fn the_surrogate_its_gradient_and_the_kl_are_burns() {
         let device = Device::flex().autodiff();
         for kind in kinds() {
-            let config = PolicyConfig {
-                hidden: vec![8, 8],
-                init_log_std: -0.5,
-                ..PolicyConfig::default()
-            };
+            let config = small_policy();
             let behaviour = ActorCritic::new(4, 0, kind, &config, &device);
             let b = batch(&behaviour, kind, 64, &device);
             // Away from the behaviour policy, so that the ratios are not 1.
