@@ -6,12 +6,20 @@
 //! its room at once; a surplus (a late chunk after its grant was revoked) fills the window
 //! and drains.
 //!
+//! A grant remembers the policy version it was announced with, the oldest weights its chunk
+//! can be simulated with. While a grant that one more update would make too old is
+//! unanswered, the learner waits for it ([`Granter::must_wait`]) instead of training on the
+//! other actors' newer chunks: a slow actor (one sharing its core with the learner) costs
+//! the others an idle wait, not a chunk simulated for nothing. So that the wait is short,
+//! room goes to the actor whose chunk would arrive soonest (from its recent chunk times and
+//! what it was granted before), round robin among equals: a slower actor is granted less.
+//!
 //! An actor the learner has not heard from is not listed; it sends one chunk, which makes it
 //! known. A grant not answered within a patience (four of the actor's recent chunk times, at
 //! least a second) is revoked and the actor gets no more until it is heard again: a dead
 //! actor never holds the run's window.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use pofd_core::grant::{Grant, MAX_GRANTS};
@@ -30,13 +38,15 @@ struct Actor {
     heard: u64,
     /// Granted sequence numbers end here.
     until: u64,
+    /// The policy version announced with each unanswered grant, `heard..until` in order.
+    granted_at: VecDeque<u64>,
     /// Env steps of its chunks.
     steps: usize,
     /// Since when its oldest unanswered grant has waited.
     waiting_since: Option<Instant>,
     /// Smoothed time from a grant to its chunk.
     chunk_time: Duration,
-    /// Its last grant, in grant order (round robin among equals).
+    /// Its last grant, in grant order (round robin among equal deliveries).
     last_granted: u64,
     /// A grant of it was revoked: none until it is heard again.
     suspect: bool,
@@ -46,6 +56,15 @@ struct Actor {
 impl Actor {
     fn unanswered(&self) -> u64 {
         self.until.saturating_sub(self.heard)
+    }
+
+    /// When a chunk granted now would arrive: after those it was granted before, a chunk
+    /// time each, from when it started on the oldest (an actor late with that one is taken
+    /// to be at least as slow as it has been late).
+    fn delivery(&self, now: Instant) -> Instant {
+        let since = self.waiting_since.unwrap_or(now);
+        let chunk_time = self.chunk_time.max(now.saturating_duration_since(since));
+        since + chunk_time * (self.unanswered() as u32 + 1)
     }
 
     fn patience(&self) -> Duration {
@@ -58,6 +77,7 @@ impl Actor {
 pub struct Granter {
     /// Steps held and granted at most.
     window: usize,
+    max_lag: u64,
     /// Never revokes (in process, where nothing is lost: a grant unanswered is an actor
     /// still stepping).
     lossless: bool,
@@ -71,6 +91,7 @@ impl Granter {
     pub fn new(lossless: bool) -> Granter {
         Granter {
             window: 0,
+            max_lag: 0,
             lossless,
             actors: BTreeMap::new(),
             granted: 0,
@@ -82,6 +103,18 @@ impl Granter {
     /// The window: `(1 + max_lag)` batches of `batch` env steps.
     pub fn set_window(&mut self, batch: usize, max_lag: u64) {
         self.window = batch * (1 + max_lag as usize);
+        self.max_lag = max_lag;
+    }
+
+    /// Whether an update now, at policy `version`, would make an unanswered grant's chunk
+    /// too old to train on: one announced with weights `version - max_lag` (its chunk may
+    /// be of newer weights, if the actor was busy when the grant came; waiting for it then
+    /// costs an idle wait, never a chunk). A revoked grant no longer holds the learner.
+    pub fn must_wait(&self, version: u64) -> bool {
+        self.actors
+            .values()
+            .filter_map(|a| a.granted_at.front())
+            .any(|&g| g + self.max_lag == version)
     }
 
     /// A chunk of this run arrived from `actor_id` (trained on or not: it answered a grant).
@@ -99,6 +132,7 @@ impl Granter {
             Actor {
                 heard: sequence,
                 until: sequence,
+                granted_at: VecDeque::new(),
                 steps,
                 waiting_since: None,
                 chunk_time: first_estimate,
@@ -111,12 +145,17 @@ impl Granter {
         if sequence < actor.heard {
             // Sequences start over: the actor was restarted; what it was granted is gone.
             actor.until = sequence;
+            actor.granted_at.clear();
             actor.waiting_since = None;
             self.changed = true;
         }
         if let Some(since) = actor.waiting_since {
             actor.chunk_time = (actor.chunk_time * 3 + now.saturating_duration_since(since)) / 4;
         }
+        let answered = (sequence + 1).saturating_sub(actor.heard) as usize;
+        actor
+            .granted_at
+            .drain(..answered.min(actor.granted_at.len()));
         actor.heard = sequence + 1;
         actor.until = actor.until.max(actor.heard);
         actor.steps = steps;
@@ -128,8 +167,9 @@ impl Granter {
     }
 
     /// Revokes grants unanswered past their patience and hands out the room left beside
-    /// `held` steps; whether the grants changed since the last [`Granter::grants`].
-    pub fn grant(&mut self, held: usize, now: Instant) -> bool {
+    /// `held` steps, to be announced with weights of `version`; whether the grants changed
+    /// since the last [`Granter::grants`].
+    pub fn grant(&mut self, held: usize, version: u64, now: Instant) -> bool {
         let before = self.actors.len();
         self.actors
             .retain(|_, a| now.saturating_duration_since(a.last_heard) < FORGET_AFTER);
@@ -141,6 +181,7 @@ impl Granter {
                     .is_some_and(|since| now.saturating_duration_since(since) > actor.patience());
                 if late {
                     actor.until = actor.heard;
+                    actor.granted_at.clear();
                     actor.waiting_since = None;
                     actor.suspect = true;
                     self.changed = true;
@@ -158,7 +199,7 @@ impl Granter {
                 .actors
                 .values_mut()
                 .filter(|a| !a.suspect)
-                .min_by_key(|a| (a.unanswered(), a.last_granted))
+                .min_by_key(|a| (a.delivery(now), a.last_granted))
             else {
                 break;
             };
@@ -168,6 +209,7 @@ impl Granter {
                 actor.waiting_since = Some(now);
             }
             actor.until += 1;
+            actor.granted_at.push_back(version);
             room -= actor.steps as i64;
             self.changed = true;
         }
@@ -205,15 +247,15 @@ mod tests {
         let mut g = Granter::new(false);
         g.set_window(100, 1);
         // Nobody is known: no grants; each actor's first chunk makes it known.
-        assert!(!g.grant(0, t));
+        assert!(!g.grant(0, 0, t));
         assert!(g.grants().is_empty());
         g.heard(0, 0, 100, t);
         g.heard(1, 0, 100, t);
         // Both chunks are held (200 steps): the window is full.
-        assert!(g.grant(200, t));
+        assert!(g.grant(200, 0, t));
         assert_eq!((until(&mut g, 0), until(&mut g, 1)), (0, 0));
         // One batch trained: room for one chunk, to the actor granted least recently.
-        g.grant(100, t);
+        g.grant(100, 0, t);
         let first = g
             .grants()
             .iter()
@@ -221,12 +263,12 @@ mod tests {
             .unwrap()
             .actor_id;
         // The other batch trained too: the other actor gets the next chunk.
-        g.grant(0, t);
+        g.grant(0, 0, t);
         assert_eq!((until(&mut g, 0), until(&mut g, 1)), (1, 1));
         // actor `first`'s chunk arrives and is dropped as stale (held stays 0): its room is
         // granted again at once, not lost for the rest of the run.
         g.heard(first, 1, 100, t);
-        g.grant(0, t);
+        g.grant(0, 0, t);
         assert_eq!(until(&mut g, first), 1);
         assert_eq!(until(&mut g, 1 - first), 1);
     }
@@ -238,20 +280,20 @@ mod tests {
         g.set_window(100, 1);
         g.heard(3, 0, 100, t);
         g.heard(4, 0, 100, t);
-        g.grant(0, t);
+        g.grant(0, 0, t);
         assert_eq!((until(&mut g, 3), until(&mut g, 4)), (1, 1));
         // Actor 4 answers, twice; actor 3 does not (dead, or its chunk was lost).
         let later = t + Duration::from_millis(200);
         g.heard(4, 1, 100, later);
-        g.grant(0, later);
+        g.grant(0, 0, later);
         assert_eq!((until(&mut g, 3), until(&mut g, 4)), (1, 1));
         let much_later = t + Duration::from_millis(1100);
         g.heard(4, 2, 100, much_later);
-        assert!(g.grant(0, much_later));
+        assert!(g.grant(0, 0, much_later));
         assert_eq!((until(&mut g, 3), until(&mut g, 4)), (0, 2));
         // Heard again (restarted: its sequences start over), it is granted again.
         g.heard(3, 0, 100, much_later);
-        g.grant(0, much_later);
+        g.grant(0, 0, much_later);
         let listed = g.grants();
         let three = listed.iter().find(|x| x.actor_id == 3).unwrap();
         assert_eq!((three.heard, three.until), (1, 1));
@@ -259,9 +301,9 @@ mod tests {
         let mut g = Granter::new(true);
         g.set_window(100, 0);
         g.heard(0, 0, 100, t);
-        g.grant(0, t);
+        g.grant(0, 0, t);
         g.grants();
-        assert!(!g.grant(0, t + Duration::from_secs(60)));
+        assert!(!g.grant(0, 0, t + Duration::from_secs(60)));
         assert_eq!(until(&mut g, 0), 1);
     }
 
@@ -272,7 +314,7 @@ mod tests {
         g.set_window(100, 1);
         g.heard(1, 0, 100, t);
         g.heard(2, 0, 100, t + FORGET_AFTER / 2);
-        assert!(g.grant(0, t + FORGET_AFTER + Duration::from_secs(1)));
+        assert!(g.grant(0, 0, t + FORGET_AFTER + Duration::from_secs(1)));
         let ids: Vec<u32> = g.grants().iter().map(|x| x.actor_id).collect();
         assert_eq!(ids, [2]);
         for id in 0..MAX_GRANTS as u32 + 10 {
@@ -287,9 +329,9 @@ mod tests {
         let mut g = Granter::new(false);
         g.set_window(100, 1);
         g.heard(0, 0, 100, t);
-        g.grant(300, t);
+        g.grant(300, 0, t);
         assert_eq!(until(&mut g, 0), 0);
-        g.grant(150, t);
+        g.grant(150, 0, t);
         assert_eq!(until(&mut g, 0), 1, "50 steps of room: one more chunk");
     }
 }

@@ -154,24 +154,29 @@ impl Gatherer {
         self.intake.stale += (before - self.pending.len()) as u64;
     }
 
-    /// `weights` announced with the grants as they stand, the room left handed out first.
-    fn announce(&mut self, weights: &[u8]) -> Result<Vec<u8>, Error> {
-        self.regrant();
+    /// `weights` of `version` announced with the grants as they stand, the room left handed
+    /// out first.
+    fn announce(&mut self, weights: &[u8], version: u64) -> Result<Vec<u8>, Error> {
+        self.regrant(version);
         Ok(grant::encode(&self.granter.grants(), weights)?)
     }
 
     /// Whether the grants changed while the learner waits (one revoked, an actor heard for
     /// the first time): then the same weights are announced again.
-    fn regrant(&mut self) -> bool {
+    fn regrant(&mut self, version: u64) -> bool {
         let held = self.pending.iter().map(Chunk::len).sum();
-        self.granter.grant(held, Instant::now())
+        self.granter.grant(held, version, Instant::now())
     }
 
     /// Whole chunks adding up to at least `steps`, those of the oldest policy first (in
-    /// arrival order among equals), if there are enough: a chunk of older weights that
-    /// arrived after newer ones (two actors finishing out of order) is trained on before it
-    /// grows too old.
-    fn take(&mut self, steps: usize) -> Option<Vec<Chunk>> {
+    /// arrival order among equals), if there are enough and no chunk still on its way would
+    /// be made too old by training at `version` now: a chunk of older weights that arrives
+    /// after newer ones (two actors finishing out of order) is trained on before it grows
+    /// too old.
+    fn take(&mut self, steps: usize, version: u64) -> Option<Vec<Chunk>> {
+        if self.granter.must_wait(version) {
+            return None;
+        }
         self.pending.sort_by_key(|c| c.policy_version);
         let mut total = 0;
         let n = self.pending.iter().position(|c| {
@@ -202,16 +207,16 @@ pub fn run(
     let batch = learner.params().batch;
     gatherer.granter.set_window(batch, gatherer.max_lag);
     let mut announced = learner.weights().to_bytes();
-    weights.publish(&gatherer.announce(&announced)?)?;
+    weights.publish(&gatherer.announce(&announced, learner.version())?)?;
     while !learner.is_done() && !(hooks.stop)() {
         let version = learner.version();
         gatherer.expire(version);
-        let Some(batch_chunks) = gatherer.take(batch) else {
+        let Some(batch_chunks) = gatherer.take(batch, version) else {
             chunks.recv(Duration::from_millis(50), &mut |bytes| {
                 gatherer.offer(bytes, version)
             })?;
-            if gatherer.regrant() {
-                weights.publish(&gatherer.announce(&announced)?)?;
+            if gatherer.regrant(version) {
+                weights.publish(&gatherer.announce(&announced, version)?)?;
             } else {
                 // Late actors get the newest weights only when the publisher looks for them.
                 weights.refresh()?;
@@ -223,7 +228,7 @@ pub fn run(
         m.dropped_chunks = (i.stale + i.invalid + i.foreign + i.other_reward + i.ahead) as usize;
         let published = learner.weights();
         announced = published.to_bytes();
-        weights.publish(&gatherer.announce(&announced)?)?;
+        weights.publish(&gatherer.announce(&announced, learner.version())?)?;
         (hooks.on_iteration)(learner, &m, &published)?;
     }
     Ok(gatherer.intake)
