@@ -43,7 +43,8 @@ pub struct DiscriminatorStats {
     pub loss: f64,
     /// Mean gradient penalty term before its weight (0 when off).
     pub gradient_penalty: f64,
-    /// Share of policy pairs with D > 0.5, and of expert pairs with D < 0.5.
+    /// Share of policy pairs with D > 0.5, and of expert pairs with D < 0.5, after the
+    /// update (the expert's of the last step's minibatch: a sample of the demonstrations).
     pub policy_accuracy: f64,
     pub expert_accuracy: f64,
     pub mean_d_policy: f64,
@@ -81,6 +82,8 @@ struct Workspace {
     penalty: PenaltyScratch,
     /// The shard's part of (cross-entropy, penalty).
     losses: (f64, f64),
+    /// The shard's logits when judging.
+    logits: Vec<f64>,
 }
 
 /// The rows of shard `s` of `count` over `rows` rows.
@@ -236,24 +239,39 @@ impl DiscriminatorTrainer {
 
     /// Logits of pairs under the current D.
     pub fn logits(&self, pairs: Pairs) -> Vec<f64> {
+        let mut shards: Vec<Workspace> = (0..self.threads.count())
+            .map(|_| Workspace::default())
+            .collect();
+        self.logits_in(pairs, &mut shards)
+    }
+
+    /// [`DiscriminatorTrainer::logits`] in the step's workspaces, whose buffers are warm: a
+    /// rollout's judging allocates nothing but its result.
+    fn judged(&mut self, pairs: Pairs) -> Vec<f64> {
+        let mut shards = std::mem::take(&mut self.shards);
+        let logits = self.logits_in(pairs, &mut shards);
+        self.shards = shards;
+        logits
+    }
+
+    fn logits_in(&self, pairs: Pairs, shards: &mut [Workspace]) -> Vec<f64> {
         if pairs.obs.is_empty() {
             return Vec::new();
         }
         let (rows, width) = input_rows(pairs.obs, pairs.actions, self.obs_dim, self.kind);
-        let n = rows.len() / width;
-        let mut shards = vec![Vec::new(); self.threads.count()];
-        let count = shards.len();
-        self.threads.each(&mut shards, |s, logits| {
+        let (n, count) = (rows.len() / width, shards.len());
+        self.threads.each(shards, |s, ws| {
             let span = shard_span(s, count, n);
+            ws.logits.clear();
             if !span.is_empty() {
-                let mut tape = Tape::default();
                 let shard = &rows[span.start * width..span.end * width];
                 self.shape
-                    .forward(&self.params, shard, span.len(), &mut tape);
-                logits.extend(tape.output().iter().map(|&z| f64::from(z)));
+                    .forward(&self.params, shard, span.len(), &mut ws.tape);
+                ws.logits
+                    .extend(ws.tape.output().iter().map(|&z| f64::from(z)));
             }
         });
-        shards.concat()
+        shards.iter().flat_map(|ws| &ws.logits).copied().collect()
     }
 
     /// The loss of input rows `rows` against `labels`, its gradient left in the shards'
@@ -354,6 +372,7 @@ impl DiscriminatorTrainer {
         let mut labels = vec![1f32; n_policy];
         labels.extend(vec![0f32; n_expert]);
         let (mut loss_sum, mut penalty_sum) = (0.0, 0.0);
+        let mut last_expert = (Vec::new(), Vec::new());
         for _ in 0..self.config.steps {
             let (p_obs, p_act) = sample(policy, n_policy, self.obs_dim, a, rng);
             let (e_obs, e_act) = sample(expert, n_expert, self.obs_dim, a, rng);
@@ -362,9 +381,17 @@ impl DiscriminatorTrainer {
             let (bce, penalty) = self.step(&rows, &labels);
             loss_sum += bce;
             penalty_sum += penalty;
+            last_expert = (e_obs, e_act);
         }
         let d = |z: f64| 1.0 / (1.0 + (-z).exp());
-        let (lp, le) = (self.logits(policy), self.logits(expert));
+        // The policy's pairs are judged anyway; the expert's statistics are read on the last
+        // step's expert minibatch, not on every demonstrated pair (15,000 with 15
+        // demonstrations) each iteration.
+        let lp = self.judged(policy);
+        let le = self.judged(Pairs {
+            obs: &last_expert.0,
+            actions: &last_expert.1,
+        });
         let mean = |v: &[f64], f: &dyn Fn(f64) -> f64| {
             v.iter().map(|&x| f(x)).sum::<f64>() / v.len().max(1) as f64
         };
