@@ -13,6 +13,8 @@
 //! the others an idle wait, not a chunk simulated for nothing. So that the wait is short,
 //! room goes to the actor whose chunk would arrive soonest (from its recent chunk times and
 //! what it was granted before), round robin among equals: a slower actor is granted less.
+//! A newcomer is taken to be as fast as the fastest, and an actor left without a grant for
+//! a second goes first, so that none is starved by an estimate it cannot correct.
 //!
 //! An actor the learner has not heard from is not listed; it sends one chunk, which makes it
 //! known. A grant not answered within a patience (four of the actor's recent chunk times, at
@@ -65,6 +67,12 @@ impl Actor {
         let since = self.waiting_since.unwrap_or(now);
         let chunk_time = self.chunk_time.max(now.saturating_duration_since(since));
         since + chunk_time * (self.unanswered() as u32 + 1)
+    }
+
+    /// Nothing granted for over [`MIN_PATIENCE`] since it was last heard: it goes first, so
+    /// that a slow estimate (one long chunk) is measured again, not kept for good.
+    fn starved(&self, now: Instant) -> bool {
+        self.unanswered() == 0 && now.saturating_duration_since(self.last_heard) > MIN_PATIENCE
     }
 
     fn patience(&self) -> Duration {
@@ -124,9 +132,17 @@ impl Granter {
             // is not granted any (it sends one chunk a second as an unknown actor does).
             return;
         }
-        let first_estimate = now
-            .saturating_duration_since(self.started)
-            .min(MAX_FIRST_ESTIMATE);
+        // A newcomer is taken to be as fast as the fastest actor known (so that it is granted
+        // work and its own time measured); the first of all, as the time the run has taken.
+        let first_estimate = self
+            .actors
+            .values()
+            .map(|a| a.chunk_time)
+            .min()
+            .unwrap_or_else(|| {
+                now.saturating_duration_since(self.started)
+                    .min(MAX_FIRST_ESTIMATE)
+            });
         let actor = self.actors.entry(actor_id).or_insert_with(|| {
             self.changed = true;
             Actor {
@@ -199,7 +215,7 @@ impl Granter {
                 .actors
                 .values_mut()
                 .filter(|a| !a.suspect)
-                .min_by_key(|a| (a.delivery(now), a.last_granted))
+                .min_by_key(|a| (!a.starved(now), a.delivery(now), a.last_granted))
             else {
                 break;
             };
@@ -239,6 +255,12 @@ mod tests {
             .iter()
             .find(|x| x.actor_id == id)
             .map_or(0, |x| x.until - x.heard)
+    }
+
+    /// Actor `id`'s oldest granted chunk (of 100 steps) arrives at `now`.
+    fn answer_oldest(g: &mut Granter, id: u32, now: Instant) {
+        let oldest = g.grants().iter().find(|x| x.actor_id == id).unwrap().heard;
+        g.heard(id, oldest, 100, now);
     }
 
     #[test]
@@ -321,6 +343,53 @@ mod tests {
             g.heard(id + 10, 0, 100, t + FORGET_AFTER);
         }
         assert_eq!(g.grants().len(), MAX_GRANTS);
+    }
+
+    #[test]
+    fn a_newcomer_and_an_actor_once_slow_are_not_starved() {
+        let ms = Duration::from_millis;
+        let t = Instant::now();
+        let mut g = Granter::new(false);
+        g.set_window(100, 1);
+        g.heard(0, 0, 100, t);
+        // Actor 0 answers every grant in 10 ms, for 200 ms.
+        let mut now = t;
+        for _ in 0..20 {
+            g.grant(0, 0, now);
+            now += ms(10);
+            answer_oldest(&mut g, 0, now);
+        }
+        // Actor 1 joins: taken to be as fast as actor 0 (not as slow as the run is old), it
+        // is granted the room actor 0 would have had second.
+        g.heard(1, 0, 100, now);
+        g.grant(0, 0, now);
+        assert_eq!((until(&mut g, 0), until(&mut g, 1)), (1, 1));
+        // Actor 0 goes on answering every 10 ms; actor 1's chunk takes 0.9 s (within its
+        // patience, so it is not revoked): its estimate grows to about 0.23 s.
+        let tick = |g: &mut Granter, now: Instant| {
+            if until(g, 0) > 0 {
+                answer_oldest(g, 0, now);
+            }
+            g.grant(0, 0, now);
+        };
+        for _ in 0..90 {
+            now += ms(10);
+            tick(&mut g, now);
+        }
+        answer_oldest(&mut g, 1, now);
+        // Actor 0 answers sooner: it is granted all the room...
+        for _ in 0..50 {
+            now += ms(10);
+            tick(&mut g, now);
+            assert_eq!((until(&mut g, 0), until(&mut g, 1)), (2, 0));
+        }
+        // ...until actor 1 has gone a second without a grant: then it goes first, and its
+        // next chunk is measured.
+        for _ in 0..51 {
+            now += ms(10);
+            tick(&mut g, now);
+        }
+        assert_eq!(until(&mut g, 1), 1);
     }
 
     #[test]
