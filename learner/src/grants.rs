@@ -132,31 +132,37 @@ impl Granter {
             // is not granted any (it sends one chunk a second as an unknown actor does).
             return;
         }
-        // A newcomer is taken to be as fast as the fastest actor known (so that it is granted
-        // work and its own time measured); the first of all, as the time the run has taken.
-        let first_estimate = self
-            .actors
-            .values()
-            .map(|a| a.chunk_time)
-            .min()
-            .unwrap_or_else(|| {
-                now.saturating_duration_since(self.started)
-                    .min(MAX_FIRST_ESTIMATE)
-            });
-        let actor = self.actors.entry(actor_id).or_insert_with(|| {
-            self.changed = true;
-            Actor {
+        if !self.actors.contains_key(&actor_id) {
+            // A newcomer is taken to be as fast as the fastest actor known (so that it is
+            // granted work and its own time measured); the first of all, as the time the run
+            // has taken.
+            let chunk_time = self
+                .actors
+                .values()
+                .map(|a| a.chunk_time)
+                .min()
+                .unwrap_or_else(|| {
+                    now.saturating_duration_since(self.started)
+                        .min(MAX_FIRST_ESTIMATE)
+                });
+            let newcomer = Actor {
                 heard: sequence,
                 until: sequence,
                 granted_at: VecDeque::new(),
                 steps,
                 waiting_since: None,
-                chunk_time: first_estimate,
+                chunk_time,
                 last_granted: 0,
                 suspect: false,
                 last_heard: now,
-            }
-        });
+            };
+            self.actors.insert(actor_id, newcomer);
+            self.changed = true;
+        }
+        let actor = self
+            .actors
+            .get_mut(&actor_id)
+            .expect("known or inserted above");
         actor.last_heard = now;
         if sequence < actor.heard {
             // Sequences start over: the actor was restarted; what it was granted is gone.
