@@ -111,13 +111,11 @@ fn cartpole_and_mountaincar_are_drawn_as_gymnasium_draws_them() {
 
 #[test]
 fn a_demonstration_is_replayed_frame_by_frame() {
-    let bytes = std::fs::read(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../demos/hopper-v4.npz"
-    ))
-    .unwrap();
+    // Embedded: a path baked in at compile time names the clone that built this binary (CI
+    // reuses one target directory across clones).
+    let bytes = include_bytes!("../../demos/hopper-v4.npz");
     let spec = pofd_core::env::spec("Hopper-v4").unwrap();
-    let (demo, _) = pofd_demo_store::npz::import(&bytes, spec, "hopper-v4.npz").unwrap();
+    let (demo, _) = pofd_demo_store::npz::import(bytes, spec, "hopper-v4.npz").unwrap();
     let options = ClipOptions {
         episodes: 1,
         width: 64,

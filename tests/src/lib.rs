@@ -27,6 +27,16 @@ pub fn pofd_bin() -> PathBuf {
     bin
 }
 
+/// The builtin CartPole demonstration of the checkout under test. From the runner's
+/// CARGO_MANIFEST_DIR, not the compile-time one: CI reuses one target directory across clones
+/// at different paths, and an unchanged test binary keeps the path of the clone that built it.
+pub fn builtin_cartpole_demo() -> String {
+    let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
+    let path = manifest.join("../demos/cartpole-v1.npz");
+    path.to_str().expect("a UTF-8 path").to_string()
+}
+
 pub fn pofd() -> Command {
     Command::new(pofd_bin())
 }

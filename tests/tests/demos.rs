@@ -252,7 +252,7 @@ fn an_off_policy_run_refuses_a_demonstration_that_does_not_fit_and_a_memory_it_f
     let dir = std::env::temp_dir().join(format!("pofd-offpolicy-demo-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("run");
-    let cartpole = concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz");
+    let cartpole = &pofd_e2e::builtin_cartpole_demo();
     let train = |extra: &[&str]| {
         let mut args = vec![
             "train",

@@ -159,11 +159,7 @@ fn a_run_without_a_preset_takes_the_env_s_tuned_one() {
     let dir = std::env::temp_dir().join(format!("pofd-no-preset-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let demo = dir.join("my-demo.npz");
-    std::fs::copy(
-        concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz"),
-        &demo,
-    )
-    .unwrap();
+    std::fs::copy(pofd_e2e::builtin_cartpole_demo(), &demo).unwrap();
     let demo = demo.to_str().unwrap();
     let run = |name: &str, extra: &[&str]| {
         let out = dir.join(name);

@@ -216,8 +216,7 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
     // the table), ppo-sparse's, which reads none, stands.
     let demo = dir.join("cartpole/demo.npz");
     let recorded = std::fs::read(&demo).unwrap();
-    let builtin = concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz");
-    std::fs::copy(builtin, &demo).unwrap();
+    std::fs::copy(pofd_e2e::builtin_cartpole_demo(), &demo).unwrap();
     let swapped = reproduce(out, "ppo-sparse,pofd").output().unwrap();
     assert_eq!(swapped.status.code(), Some(1));
     let listed = std::fs::read_to_string(dir.join("table.md")).unwrap();

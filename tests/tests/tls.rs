@@ -93,7 +93,7 @@ fn store_and_policy_serve_mutual_tls_and_refuse_plaintext_and_wrong_certificates
             .unwrap()
     };
     // A write and a read over TLS, the client presenting its certificate.
-    let demo = concat!(env!("CARGO_MANIFEST_DIR"), "/../demos/cartpole-v1.npz");
+    let demo = &builtin_cartpole_demo();
     let put = demos(&c.client, &["import", demo, "--env", "CartPole-v1"]);
     assert!(
         put.status.success(),
