@@ -3,7 +3,7 @@
 //! weights with the chunks each actor may simulate next ([`crate::grants`]). The same loop
 //! runs over in-process channels, shared memory and gRPC.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
 
 use pofd_core::chunk::Chunk;
@@ -61,6 +61,8 @@ pub struct Gatherer {
     pending: Vec<Chunk>,
     granter: Granter,
     pub intake: Intake,
+    /// Stale chunks by actor id, for the closing line: which actor falls behind.
+    pub stale_by_actor: BTreeMap<u32, u64>,
     /// The last refusal, for logs.
     pub last_refusal: Option<String>,
 }
@@ -76,6 +78,7 @@ impl Gatherer {
             pending: Vec::new(),
             granter: Granter::new(false),
             intake: Intake::default(),
+            stale_by_actor: BTreeMap::new(),
             last_refusal: None,
         }
     }
@@ -132,6 +135,7 @@ impl Gatherer {
         *expected = chunk.sequence + 1;
         if chunk.policy_version + self.max_lag < version {
             self.intake.stale += 1;
+            *self.stale_by_actor.entry(chunk.actor_id).or_default() += 1;
             return;
         }
         if chunk.policy_version > version {
@@ -148,9 +152,15 @@ impl Gatherer {
 
     /// Drops pending chunks that became too old for `version`.
     fn expire(&mut self, version: u64) {
-        let lag = self.max_lag;
+        let (lag, by_actor) = (self.max_lag, &mut self.stale_by_actor);
         let before = self.pending.len();
-        self.pending.retain(|c| c.policy_version + lag >= version);
+        self.pending.retain(|c| {
+            let fresh = c.policy_version + lag >= version;
+            if !fresh {
+                *by_actor.entry(c.actor_id).or_default() += 1;
+            }
+            fresh
+        });
         self.intake.stale += (before - self.pending.len()) as u64;
     }
 

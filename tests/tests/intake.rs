@@ -126,6 +126,12 @@ fn bad_foreign_and_stale_chunks_are_dropped_and_counted_and_good_ones_train() {
     assert_eq!(learner.iteration(), 2);
     assert_eq!((intake.stale, intake.accepted), (1, 2));
     assert!((intake.stale_fraction() - 1.0 / 3.0).abs() < 1e-12);
+    let by_actor: Vec<(u32, u64)> = gatherer
+        .stale_by_actor
+        .iter()
+        .map(|(&a, &n)| (a, n))
+        .collect();
+    assert_eq!(by_actor, [(0, 1)], "the stale chunk was actor 0's");
 
     // A chunk of a version the learner never made (a killed learner's, lost with it: this
     // one went on from an older checkpoint) is refused; the next good one trains.

@@ -177,12 +177,17 @@ pub fn run(args: &LearnerArgs) -> anyhow::Result<()> {
     if !args.quiet {
         let i = &finished.intake;
         eprintln!(
-            "learner: chunks accepted {}, stale {} ({:.1}% of the steps simulated, dropped), \
+            "learner: chunks accepted {}, stale {} ({:.1}% of the steps simulated, dropped{}), \
              invalid {}, foreign {}, paid by another reward {}, of a lost policy {}, lost \
              {}{}",
             i.accepted,
             i.stale,
             100.0 * i.stale_fraction(),
+            gatherer
+                .stale_by_actor
+                .iter()
+                .map(|(id, n)| format!("; actor {id}: {n}"))
+                .collect::<String>(),
             i.invalid,
             i.foreign,
             i.other_reward,
