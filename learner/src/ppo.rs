@@ -89,14 +89,18 @@ pub(crate) fn surrogate_and_gradient(
     let (policy, log_std, _) = layout.split(&agent.params);
     let m = ws.rows.returns.len();
     let mf = shard.rows as f64;
-    let with_gradient = grads.is_some();
-    // Without a gradient the log-stds' still accumulate, into a buffer nobody reads.
+    // Without a gradient the log-stds' parts still accumulate, into a buffer nobody reads.
     let mut unread = Vec::new();
-    let grads = grads.unwrap_or_else(|| {
-        unread.resize(agent.params.len(), 0.0);
-        &mut unread
-    });
-    let (g_policy, g_log_std, _) = layout.split_mut(grads);
+    let (g_policy, g_log_std) = match grads {
+        Some(grads) => {
+            let (g_policy, g_log_std, _) = layout.split_mut(grads);
+            (Some(g_policy), g_log_std)
+        }
+        None => {
+            unread.resize(log_std.len(), 0.0);
+            (None, unread.as_mut_slice())
+        }
+    };
 
     layout
         .policy
@@ -169,7 +173,7 @@ pub(crate) fn surrogate_and_gradient(
             }
         }
     }
-    if with_gradient {
+    if let Some(g_policy) = g_policy {
         layout.policy.backward(
             policy,
             &ws.policy_tape,

@@ -145,6 +145,16 @@ fn pace(out: &Outcome, from: usize, to: usize) -> f64 {
     (out.updates[to] - out.updates[from]) as f64 / (to - from) as f64
 }
 
+/// The pace over the updates `after` is within 5% of the pace over `before` (the late chunk
+/// came between them).
+fn assert_pace_kept(out: &Outcome, before: (usize, usize), after: (usize, usize)) {
+    let (before, after) = (pace(out, before.0, before.1), pace(out, after.0, after.1));
+    assert!(
+        after <= before * 1.05,
+        "ticks per update {before:.2} before the late chunk, {after:.2} after"
+    );
+}
+
 #[test]
 fn a_late_chunk_is_waited_for_not_simulated_for_nothing() {
     // Two actors of two ticks a chunk, one chunk a batch, lag 1: an update every tick or so.
@@ -152,11 +162,7 @@ fn a_late_chunk_is_waited_for_not_simulated_for_nothing() {
     // chunks first would make it too old, so the learner waits for it.
     let out = simulate(&[2, 2], 100, 100, 1, 300, Some((50, 5)));
     assert_eq!(out.stale, 0, "the late chunk was trained on");
-    let (before, after) = (pace(&out, 10, 50), pace(&out, 100, 299));
-    assert!(
-        after <= before * 1.05,
-        "ticks per update {before:.2} before the late chunk, {after:.2} after"
-    );
+    assert_pace_kept(&out, (10, 50), (100, 299));
 }
 
 #[test]
@@ -166,11 +172,7 @@ fn a_chunk_late_past_its_grant_is_dropped_and_the_pipeline_stays_full() {
     // granted again and the pace is what it was.
     let out = simulate(&[2, 2], 100, 100, 1, 600, Some((50, 300)));
     assert!(out.stale >= 1, "the late chunk was dropped");
-    let (before, after) = (pace(&out, 10, 50), pace(&out, 400, 599));
-    assert!(
-        after <= before * 1.05,
-        "ticks per update {before:.2} before the drop, {after:.2} after"
-    );
+    assert_pace_kept(&out, (10, 50), (400, 599));
 }
 
 #[test]
