@@ -110,17 +110,16 @@ impl NormedMlpShape {
             let Some(g) = gain else { continue };
             let (gain, shift) = (&params[g..g + o], &params[g + o..g + 2 * o]);
             let (normed, inv_sd) = (&mut tape.normed[l], &mut tape.inv_sd[l]);
-            normed.clear();
+            normed.resize(rows * o, 0.0);
             inv_sd.clear();
-            for row in y.chunks_exact_mut(o) {
-                let mean = row.iter().sum::<f32>() / o as f32;
-                let var = row.iter().map(|h| (h - mean) * (h - mean)).sum::<f32>() / o as f32;
+            for (row, z_row) in y.chunks_exact_mut(o).zip(normed.chunks_exact_mut(o)) {
+                let mean = lane_sum(row, row, |h, _| h) / o as f32;
+                let var = lane_sum(row, row, |h, _| (h - mean) * (h - mean)) / o as f32;
                 let inv = 1.0 / (var + EPSILON).sqrt();
                 inv_sd.push(inv);
-                for ((h, &g), &s) in row.iter_mut().zip(gain).zip(shift) {
-                    let z = (*h - mean) * inv;
-                    normed.push(z);
-                    *h = g * z + s;
+                for (((h, z), &g), &s) in row.iter_mut().zip(z_row).zip(gain).zip(shift) {
+                    *z = (*h - mean) * inv;
+                    *h = g * *z + s;
                 }
             }
             tanh_in_place(y);
@@ -214,22 +213,21 @@ impl NormedMlpShape {
                     *d *= 1.0 - a * a;
                 }
                 if let Some(grads) = grads.as_deref_mut() {
-                    for k in 0..i {
-                        grads[g + k] += d_row[k] * z_row[k];
-                        grads[g + i + k] += d_row[k];
+                    let (d_gain, d_shift) = grads[g..g + 2 * i].split_at_mut(i);
+                    for (((dg, ds), &d), &z) in
+                        d_gain.iter_mut().zip(d_shift).zip(&*d_row).zip(z_row)
+                    {
+                        *dg += d * z;
+                        *ds += d;
                     }
                 }
                 // d z = gain * d out; d h = (d z - mean(d z) - z mean(d z z)) / sd.
-                let (mut mean_d, mut mean_dz) = (0.0f32, 0.0f32);
-                for k in 0..i {
-                    d_row[k] *= gain[k];
-                    mean_d += d_row[k];
-                    mean_dz += d_row[k] * z_row[k];
-                }
-                let (mean_d, mean_dz) = (mean_d / i as f32, mean_dz / i as f32);
+                d_row.iter_mut().zip(gain).for_each(|(d, &g)| *d *= g);
+                let mean_d = lane_sum(d_row, d_row, |d, _| d) / i as f32;
+                let mean_dz = lane_sum(d_row, z_row, |d, z| d * z) / i as f32;
                 let inv = inv_sd[r];
-                for k in 0..i {
-                    d_row[k] = inv * (d_row[k] - mean_d - z_row[k] * mean_dz);
+                for (d, &z) in d_row.iter_mut().zip(z_row) {
+                    *d = inv * (*d - mean_d - z * mean_dz);
                 }
             }
             std::mem::swap(&mut delta, &mut below);
@@ -248,6 +246,26 @@ impl NormedMlpShape {
             );
         }
     }
+}
+
+/// The sum of `f(a[k], b[k])` over k in eight interleaved partial sums, added pairwise at
+/// the end: the compiler keeps the partial sums in vector registers, where one running f32
+/// sum is a chain of dependent adds (a LayerNorm row's mean and variance were most of RLPD's
+/// critic step). The order is fixed, so every CPU gets the same bits.
+fn lane_sum(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (a_rest, b_rest) = (a8.remainder(), b8.remainder());
+    for (x, y) in a8.zip(b8) {
+        for k in 0..8 {
+            lanes[k] += f(x[k], y[k]);
+        }
+    }
+    for (lane, (&x, &y)) in lanes.iter_mut().zip(a_rest.iter().zip(b_rest)) {
+        *lane += f(x, y);
+    }
+    let [a, b, c, d, e, f, g, h] = lanes;
+    ((a + e) + (c + g)) + ((b + f) + (d + h))
 }
 
 #[cfg(test)]
