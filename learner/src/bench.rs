@@ -311,6 +311,155 @@ pub fn ddpg_steps(
             }),
         ),
     );
+    Ok(interleaved(paths, reps, rounds))
+}
+
+/// RLPD's critic ensemble step hand-written against the same step in burn (autodiff,
+/// `nn::Linear` and `nn::LayerNorm`, burn's Adam; flex and ndarray), one row per path with its
+/// median microseconds per step in each round: each of `critics` LayerNorm critics, `hidden`
+/// wide, takes one gradient step of the squared TD error on the same uniform draw of
+/// `minibatch` random `env`-shaped transitions towards the same fixed targets, then its
+/// target network moves softly. The targets' own cost (the actor's draw and the target
+/// critics' minimum) is left out of both paths. Rounds interleave the paths, as
+/// [`ddpg_steps`] does.
+pub fn critic_ensemble_steps(
+    env: &str,
+    hidden: &[usize],
+    critics: usize,
+    minibatch: usize,
+    reps: usize,
+    rounds: usize,
+) -> Result<Vec<(String, Vec<f64>)>, Error> {
+    use crate::off_policy::config::{ReplayConfig, RlpdConfig, SacConfig};
+    use crate::off_policy::ddpgfd::Targets;
+    use crate::off_policy::replay::{Replay, TransitionRef, Transitions};
+    use crate::off_policy::sac::Sac;
+    use burn::nn::{LayerNormConfig, LinearConfig};
+
+    if reps == 0 || minibatch == 0 || rounds == 0 || critics == 0 {
+        return Err(Error::Config(
+            "--reps, --rounds, the minibatch and the critics must be at least 1".into(),
+        ));
+    }
+    let spec = pofd_core::env::spec(env)?;
+    let (o, a) = (spec.obs_dim, spec.action_dim());
+    let pofd_core::ActionSpec::Box { low, high, .. } = spec.action else {
+        return Err(Error::Config(format!(
+            "{env} has discrete actions; RLPD needs continuous ones"
+        )));
+    };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
+    let mut memory = Transitions::new(o, a);
+    for _ in 0..10_000 {
+        let obs: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let action: Vec<f32> = (0..a).map(|_| rng.random_range(low..high) as f32).collect();
+        memory.push(TransitionRef {
+            obs: &obs,
+            action: &action,
+            reward: rng.random_range(-1.0..1.0),
+            next_obs: &obs,
+            terminal: false,
+            n_return: 0.0,
+            n_obs: &obs,
+            n_steps: 1,
+            n_terminal: false,
+        });
+    }
+    let mut replay = Replay::new(Transitions::new(o, a), 20_000, 0.0, 1e-3, 1.0)?;
+    replay.extend(&memory);
+    let sac = SacConfig {
+        minibatch,
+        ..SacConfig::default()
+    };
+    let rlpd = RlpdConfig {
+        critics,
+        target_subset: critics.min(2),
+        ..RlpdConfig::default()
+    };
+    let settings = sac.check(Some(&rlpd), &ReplayConfig::default())?;
+    let (tau, lr) = (settings.sac.tau, settings.sac.critic_lr);
+    let targets = Targets {
+        one: (0..minibatch)
+            .map(|_| rng.random_range(-5.0..5.0))
+            .collect(),
+        n: Vec::new(),
+    };
+    let device = Backend::Flex.device();
+    let hand = Sac::new(o, (a, low, high), hidden, 0.99, settings, &device);
+    let sizes: Vec<usize> = [o + a].iter().chain(hidden).chain(&[1]).copied().collect();
+    let mut paths: Vec<(String, Box<dyn FnMut()>)> = Vec::new();
+    for backend in [Backend::Flex, Backend::Ndarray] {
+        let ad = backend.autodiff_device();
+        let (replay, mut rng, targets) = (replay.clone(), rng.clone(), targets.clone());
+        let critic = || NormedCritic {
+            layers: sizes
+                .windows(2)
+                .map(|w| LinearConfig::new(w[0], w[1]).init(&ad))
+                .collect(),
+            norms: hidden
+                .iter()
+                .map(|&h| LayerNormConfig::new(h).with_epsilon(1e-6).init(&ad))
+                .collect(),
+        };
+        let mut online: Vec<Option<NormedCritic>> = (0..critics).map(|_| Some(critic())).collect();
+        // burn initialises parameters lazily and a clone shares the pending initialisation:
+        // one pass first, so that the targets' no_grad leaves the online critics tracked.
+        let probe = Tensor::<2>::zeros([1, o + a], &ad);
+        online
+            .iter()
+            .flatten()
+            .for_each(|c| drop(c.forward(probe.clone())));
+        let mut target: Vec<NormedCritic> = online
+            .iter()
+            .map(|c| c.as_ref().expect("a critic").clone().no_grad())
+            .collect();
+        let mut adams: Vec<_> = (0..critics).map(|_| AdamConfig::new().init()).collect();
+        let y = Tensor::<2>::from_data(TensorData::new(targets.one.clone(), [minibatch, 1]), &ad);
+        let (centre, half) = (0.5 * (low + high), 0.5 * (high - low));
+        paths.push((
+            format!("burn {backend}"),
+            Box::new(move || {
+                let draw = replay.sample_uniform(minibatch, 0.0, &mut rng);
+                let t = &draw.transitions;
+                let mut input = Vec::with_capacity(minibatch * (o + a));
+                for (obs, act) in t.obs.chunks_exact(o).zip(t.actions.chunks_exact(a)) {
+                    input.extend_from_slice(obs);
+                    input.extend(act.iter().map(|&x| ((f64::from(x) - centre) / half) as f32));
+                }
+                let input = Tensor::<2>::from_data(TensorData::new(input, [minibatch, o + a]), &ad);
+                for k in 0..critics {
+                    let c = online[k].take().expect("a critic");
+                    let td = c.forward(input.clone()) - y.clone();
+                    let loss = td.powf_scalar(2.0).mean().mul_scalar(0.5);
+                    let grads = GradientsParams::from_grads(loss.backward(), &c);
+                    let c = adams[k].step(lr, c, grads);
+                    target[k] = target[k].soft_update(&c, tau);
+                    online[k] = Some(c);
+                }
+            }),
+        ));
+    }
+    let mut hand = hand;
+    paths.insert(
+        0,
+        (
+            "hand-written".into(),
+            Box::new(move || {
+                let draw = replay.sample_uniform(minibatch, 0.0, &mut rng);
+                hand.critic_steps(&draw, &targets).expect("a finite step");
+            }),
+        ),
+    );
+    Ok(interleaved(paths, reps, rounds))
+}
+
+/// Every path's `reps` warm-up steps, then `rounds` rounds timing `reps` steps of each path
+/// in turn: per path, its name and each round's median microseconds.
+fn interleaved(
+    mut paths: Vec<(String, Box<dyn FnMut()>)>,
+    reps: usize,
+    rounds: usize,
+) -> Vec<(String, Vec<f64>)> {
     for (_, step) in &mut paths {
         (0..reps).for_each(|_| step());
     }
@@ -327,7 +476,60 @@ pub fn ddpg_steps(
             round.push(median(each));
         }
     }
-    Ok(paths.into_iter().map(|(name, _)| name).zip(times).collect())
+    paths.into_iter().map(|(name, _)| name).zip(times).collect()
+}
+
+/// RLPD's critic in burn's modules: a LayerNorm after each hidden affine map, then tanh.
+#[derive(burn::module::Module, Debug)]
+struct NormedCritic {
+    layers: Vec<Linear>,
+    norms: Vec<burn::nn::LayerNorm>,
+}
+
+impl NormedCritic {
+    fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let mut x = x;
+        for (l, layer) in self.layers.iter().enumerate() {
+            x = layer.forward(x);
+            if let Some(norm) = self.norms.get(l) {
+                x = norm.forward(x).tanh();
+            }
+        }
+        x
+    }
+
+    /// (1 - tau) self + tau online, outside the autodiff graph.
+    fn soft_update(&self, online: &NormedCritic, tau: f64) -> NormedCritic {
+        let mix = |t: Tensor<1>, o: Tensor<1>| {
+            Param::from_tensor((t.mul_scalar(1.0 - tau) + o.mul_scalar(tau)).detach())
+        };
+        let norms = self
+            .norms
+            .iter()
+            .zip(&online.norms)
+            .map(|(t, o)| {
+                let beta = |n: &burn::nn::LayerNorm| n.beta.as_ref().expect("a shift").val();
+                let mut n = t.clone();
+                n.gamma = mix(t.gamma.val(), o.gamma.val());
+                n.beta = Some(mix(beta(t), beta(o)));
+                n
+            })
+            .collect();
+        let plain = soft_update(
+            &Mlp {
+                layers: self.layers.clone(),
+            },
+            &Mlp {
+                layers: online.layers.clone(),
+            },
+            tau,
+        );
+        NormedCritic {
+            layers: plain.layers,
+            norms,
+        }
+        .no_grad()
+    }
 }
 
 /// target <- (1 - tau) target + tau online, layer by layer, outside the autodiff graph.
@@ -348,4 +550,28 @@ fn soft_update(target: &Mlp, online: &Mlp, tau: f64) -> Mlp {
         })
         .collect();
     Mlp { layers }.no_grad()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_critic_ensemble_paths_each_time_every_round_and_discrete_actions_are_refused() {
+        let rows = critic_ensemble_steps("Hopper-v4", &[8], 2, 16, 1, 2).unwrap();
+        let names: Vec<&str> = rows.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["hand-written", "burn flex", "burn ndarray"]);
+        for (name, rounds) in &rows {
+            assert_eq!(rounds.len(), 2, "{name}");
+            assert!(rounds.iter().all(|&us| us > 0.0), "{name}: {rounds:?}");
+        }
+        let err = critic_ensemble_steps("CartPole-v1", &[8], 2, 16, 1, 1)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("discrete actions"), "{err}");
+        let err = critic_ensemble_steps("Hopper-v4", &[8], 0, 16, 1, 1)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("at least 1"), "{err}");
+    }
 }

@@ -293,5 +293,36 @@ pub fn backend_bench(args: &BackendBenchArgs) -> anyhow::Result<()> {
     for (i, (name, _)) in narrow.iter().enumerate() {
         println!("{name:<12} {:>26} {:>26}", cell(&narrow, i), cell(&wide, i));
     }
+    // RLPD's critic ensemble: the default (4 critics on the presets' 64x64) and the published
+    // setting's ensemble (10 critics, 256x256), minibatch 256.
+    println!(
+        "\n{} RLPD critic ensemble step (every LayerNorm critic one step towards the same \
+         targets, Adam, soft targets; minibatch 256), 1 thread; {} rounds of {reps} steps per \
+         path, interleaved; medians of the rounds' medians (lowest-highest)",
+        args.env, args.rounds
+    );
+    println!(
+        "{:<12} {:>26} {:>26}",
+        "path", "4 x 64x64 us (x hand)", "10 x 256x256 us (x hand)"
+    );
+    let ensemble = |critics: usize, hidden: &[usize]| {
+        pofd_learner::bench::critic_ensemble_steps(
+            &args.env,
+            hidden,
+            critics,
+            256,
+            reps,
+            args.rounds,
+        )
+    };
+    let default = ensemble(4, &[64, 64])?;
+    let published = ensemble(10, &[256, 256])?;
+    for (i, (name, _)) in default.iter().enumerate() {
+        println!(
+            "{name:<12} {:>26} {:>26}",
+            cell(&default, i),
+            cell(&published, i)
+        );
+    }
     Ok(())
 }

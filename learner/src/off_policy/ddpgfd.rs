@@ -29,6 +29,7 @@ use pofd_core::adam::Adam;
 
 /// The targets of a draw: y_1 = r + gamma (1 - terminal) Q'(s', pi'(s')) and y_n the same
 /// from the state m steps on, discounted gamma^m.
+#[derive(Clone)]
 pub struct Targets {
     pub one: Vec<f32>,
     pub n: Vec<f32>,

@@ -295,7 +295,7 @@ impl Sac {
 
     /// Each critic's step towards the same targets (its target updated softly after it).
     /// Returns the first critic's TD errors' mean |.|, its mean Q, and the mean loss.
-    fn critic_steps(
+    pub(crate) fn critic_steps(
         &mut self,
         sample: &Sample,
         targets: &Targets,
