@@ -332,12 +332,14 @@ fn reproduce_builds_the_table_resumes_a_killed_run_and_never_redoes_a_finished_o
 }
 
 /// The off-policy baselines are columns like the others: DQfD trains on CartPole from the
-/// same demonstration, DDPGfD (continuous actions only) is not for it.
+/// same demonstration, DDPGfD (continuous actions only) is not for it. Its seeds start where
+/// --first-seed says.
 #[test]
 fn dqfd_has_its_column_and_ddpgfd_is_not_for_cartpole() {
     let dir = std::env::temp_dir().join(format!("pofd-reproduce-dqfd-{}", std::process::id()));
     let out = dir.to_str().unwrap();
     let done = reproduce_with_budget(out, "dqfd,ddpgfd", "20000")
+        .args(["--first-seed", "3"])
         .output()
         .unwrap();
     assert!(
@@ -358,10 +360,12 @@ fn dqfd_has_its_column_and_ddpgfd_is_not_for_cartpole() {
     assert_eq!(row[9], "n/a", "{table}");
     let run_line = table
         .lines()
-        .find(|l| l.starts_with("| CartPole-v1 | dqfd | 0 |"))
-        .unwrap_or_else(|| panic!("no line for dqfd seed 0: {table}"));
+        .find(|l| l.starts_with("| CartPole-v1 | dqfd | 3 |"))
+        .unwrap_or_else(|| panic!("no line for dqfd seed 3: {table}"));
     assert!(run_line.contains("| 19968 |"), "{run_line}");
-    assert!(dir.join("cartpole/dqfd/seed0/final.ckpt").exists());
+    assert!(table.contains("--seeds 1 --first-seed 3"), "{table}");
+    assert!(dir.join("cartpole/dqfd/seed3/final.ckpt").exists());
+    assert!(!dir.join("cartpole/dqfd/seed0").exists());
     assert!(!dir.join("cartpole/ddpgfd").exists());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use pofd_lab::reproduce::{
     Method, Reproduction, Setting, at_a_glance, run as reproduce, table_from_data,
 };
@@ -25,10 +24,14 @@ pub struct ReproduceArgs {
         default_value = "expert,ppo-sparse,gail,pofd"
     )]
     methods: Vec<Method>,
-    /// Seeds per method (0..N): the paper's five unless told otherwise; the table says
-    /// where a cell has fewer. Tune on other seeds than these.
+    /// Seeds per method (K..K+N, K the first seed): the paper's five unless told otherwise;
+    /// the table says where a cell has fewer. Tune on other seeds than these.
     #[arg(long, default_value_t = pofd_lab::reproduce::DECLARED_SEEDS as u64)]
     seeds: u64,
+    /// The first of every method's seeds: a set declared apart from the seeds the presets
+    /// were tuned on (0-2 for most of them) starts past those.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Env steps per run (default: each preset's).
     #[arg(long)]
     budget: Option<u64>,
@@ -49,11 +52,11 @@ pub struct ReproduceArgs {
     out: Option<PathBuf>,
     /// Train nothing: print table.md rebuilt from a reproduction's raw data alone
     /// (DIR/data.jsonl.gz, written beside every table.md).
-    #[arg(long, value_name = "DATA", conflicts_with_all = ["env", "methods", "seeds", "budget", "glance"])]
+    #[arg(long, value_name = "DATA", conflicts_with_all = ["env", "methods", "seeds", "first_seed", "budget", "glance"])]
     table_only: Option<PathBuf>,
     /// Train nothing: print docs/RESULTS.md's at-a-glance table rebuilt from its per-run data
     /// (docs/results/at-a-glance.jsonl), judged by the rule `pofd reproduce` judges by.
-    #[arg(long, value_name = "JSONL", conflicts_with_all = ["env", "methods", "seeds", "budget"])]
+    #[arg(long, value_name = "JSONL", conflicts_with_all = ["env", "methods", "seeds", "first_seed", "budget"])]
     glance: Option<PathBuf>,
     /// With --glance: draw the aggregate performance profiles into this PNG.
     #[arg(long, value_name = "PNG", requires = "glance")]
@@ -65,9 +68,7 @@ pub struct ReproduceArgs {
 
 pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
     if let Some(data) = &args.glance {
-        let text = std::fs::read_to_string(data)
-            .with_context(|| format!("cannot read {}", data.display()))?;
-        print!("{}", at_a_glance(&text, args.profiles.as_deref())?);
+        print!("{}", at_a_glance(data, args.profiles.as_deref())?);
         return Ok(());
     }
     if let Some(data) = &args.table_only {
@@ -81,6 +82,7 @@ pub fn run(args: &ReproduceArgs) -> anyhow::Result<()> {
         env: args.env.clone(),
         methods: args.methods.clone(),
         seeds: args.seeds,
+        first_seed: args.first_seed,
         budget: args.budget,
         episodes: args.episodes,
         optimizer: args.optimizer,

@@ -51,6 +51,8 @@ enum Line {
 pub(super) struct EnvData {
     pub(super) task: &'static Task,
     pub(super) demo_return: f64,
+    /// The runs' budget (the sparse preset's; the pofd setting's expert may take fewer).
+    pub(super) budget: u64,
     pub(super) results: Vec<RunResult>,
     pub(super) curves: Vec<Vec<(u64, f64)>>,
 }
@@ -157,17 +159,23 @@ pub(super) fn read(path: &Path) -> Result<Data> {
             Line::Env { env, demo_return } => envs.push(EnvData {
                 task: task_of(&env, i)?,
                 demo_return,
+                budget: 0,
                 results: Vec::new(),
                 curves: Vec::new(),
             }),
             Line::Run {
-                env, result, curve, ..
+                env,
+                result,
+                curve,
+                config,
+                ..
             } => {
                 let task = task_of(&env, i)?;
                 let owner = envs.iter_mut().rfind(|e| e.task.env == task.env);
                 let owner = owner.ok_or_else(|| {
                     Error::Invalid(format!("{}: a run of {env} before its env line", at(i)))
                 })?;
+                owner.budget = owner.budget.max(config.steps);
                 owner.results.push(*result);
                 owner.curves.push(curve);
             }

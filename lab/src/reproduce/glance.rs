@@ -1,14 +1,20 @@
-//! docs/RESULTS.md's at-a-glance table, rebuilt from the per-run results committed beside it
-//! (`docs/results/at-a-glance.jsonl`) and judged by [`goal_parts`]: the rule that
-//! `pofd reproduce` judges its own tables by; then the aggregates across envs
-//! ([`aggregate`]) and their performance profiles as a PNG. A test compares the committed
-//! tables with the rebuilt ones, so the tables cannot say more than their data.
+//! docs/RESULTS.md's at-a-glance table, rebuilt from the results committed beside it
+//! (`docs/results/at-a-glance.jsonl`, the index, and the reproductions' raw data it names)
+//! and judged by [`goal_parts`]: the rule that `pofd reproduce` judges its own tables by;
+//! then the aggregates across envs ([`aggregate`]), per setting, and their performance
+//! profiles as a PNG. A test compares the committed tables with the rebuilt ones, so the
+//! tables cannot say more than their data.
 //!
-//! Each line of the data is a `row` (an env at its budget: the demonstration's return, how its
-//! configuration departs from the paper's, and the section of RESULTS.md its runs come from) or a `run` (one method and seed: its final
-//! policy's 500-episode mean returns, env steps, and whether its seed was declared before
-//! the row's runs were made, or added after).
+//! Each line of the index is a `row` (an env at its budget in the pofd setting, copied by
+//! hand from the per-run tables of earlier machines: the demonstration's return, how its
+//! configuration departs from the paper's, and the section of RESULTS.md its runs come from),
+//! a `run` of such a row (one method and seed: its final policy's 500-episode mean returns,
+//! env steps, and whether its seed was declared before the row's runs were made, or added
+//! after), or `data`: a `pofd reproduce` data file (data.jsonl.gz) beside the index, each of
+//! whose envs is a row of the line's setting, every run's seed declared before the runs were
+//! made and its score read from its raw evaluation.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use plotters::prelude::SeriesLabelPosition;
@@ -17,9 +23,10 @@ use serde::Deserialize;
 use pofd_core::stats::mean_std;
 
 use super::aggregate::{EnvScores, aggregate};
+use super::data;
 use super::table::{goal_parts, leading_number};
-use super::tasks::{Method, Task};
-use crate::error::{Error, Result};
+use super::tasks::{Method, Setting, TASKS, Task};
+use crate::error::{Error, Result, Within};
 use crate::plot::{Axes, draw_curves};
 
 #[derive(Debug, Deserialize)]
@@ -44,6 +51,15 @@ enum Line {
         env_steps: u64,
         declared: bool,
     },
+    Data {
+        /// The data file, relative to the index's directory.
+        file: String,
+        /// The reproduction's `--setting` (checked against the command it records).
+        setting: String,
+        /// Per env id: how the runs' configuration departs from the paper's.
+        beyond_the_paper: BTreeMap<String, String>,
+        section: String,
+    },
 }
 
 /// One run's score as the row reports it, and whether its seed was declared beforehand.
@@ -51,6 +67,28 @@ struct Scored {
     method: String,
     score: f64,
     declared: bool,
+}
+
+/// A row of the table: an env at its budget in one setting, with its runs.
+struct Row {
+    task: &'static Task,
+    budget: u64,
+    setting: Setting,
+    demo_return: f64,
+    beyond_the_paper: String,
+    section: String,
+    runs: Vec<Scored>,
+}
+
+impl Row {
+    /// The scores of `method`'s runs: the declared seeds', or every seed's.
+    fn scores(&self, method: Method, declared_only: bool) -> Vec<f64> {
+        self.runs
+            .iter()
+            .filter(|r| r.method == method.name() && (r.declared || !declared_only))
+            .map(|r| r.score)
+            .collect()
+    }
 }
 
 /// "150k", "3M": a budget as the table writes it.
@@ -78,11 +116,21 @@ const GLANCE_METHODS: [Method; 4] = [
     Method::Pofd,
 ];
 
-/// The at-a-glance table and the aggregate table (markdown) from the data's text, with the
-/// performance profiles drawn into `profile_png` when one is given.
-pub fn at_a_glance(jsonl: &str, profile_png: Option<&Path>) -> Result<String> {
+/// The at-a-glance table and, per setting, the aggregate table (markdown) from the index at
+/// `index` and the data files it names, with the performance profiles drawn into
+/// `profile_png` when one is given.
+pub fn at_a_glance(index: &Path, profile_png: Option<&Path>) -> Result<String> {
+    let text =
+        std::fs::read_to_string(index).within(|| format!("cannot read {}", index.display()))?;
+    let rows = rows(&text, index.parent().unwrap_or(Path::new(".")))?;
+    render(&rows, profile_png)
+}
+
+/// The index's rows, data files read from `base`, in Table 1's env order and the pofd
+/// setting before the paper's.
+fn rows(index: &str, base: &Path) -> Result<Vec<Row>> {
     let mut lines = Vec::new();
-    for (i, text) in jsonl
+    for (i, text) in index
         .lines()
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -116,83 +164,205 @@ pub fn at_a_glance(jsonl: &str, profile_png: Option<&Path>) -> Result<String> {
             }
         }
     }
-    let mut envs = Vec::new();
-    let mut table = String::from(
-        "| env | budget | demo (ours) | paper POfD | expert | pofd | ppo-sparse | gail | POfD part \
-         | PPO-sparse part | GAIL part | beyond the paper's setting | section |\n\
-         |---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let task_named = |env: &str| {
+        Task::named(env)
+            .ok_or_else(|| Error::Invalid(format!("at-a-glance data: unknown env {env}")))
+    };
+    let mut rows = Vec::new();
     for line in &lines {
-        let Line::Row {
-            env,
-            budget,
-            demo_return,
-            beyond_the_paper,
-            section,
-        } = line
-        else {
-            continue;
-        };
-        let task = Task::named(env)
-            .ok_or_else(|| Error::Invalid(format!("at-a-glance data: unknown env {env}")))?;
-        let runs: Vec<Scored> = lines
-            .iter()
-            .filter_map(|l| match l {
-                Line::Run {
-                    env: e,
-                    budget: b,
-                    method,
-                    dense_return,
-                    sparse_return,
-                    declared,
-                    ..
-                } if e == env && b == budget => Some(Scored {
-                    method: method.clone(),
-                    score: if task.report_sparse {
-                        sparse_return.unwrap_or(f64::NAN)
+        match line {
+            Line::Row {
+                env,
+                budget,
+                demo_return,
+                beyond_the_paper,
+                section,
+            } => {
+                let task = task_named(env)?;
+                let runs = lines
+                    .iter()
+                    .filter_map(|l| match l {
+                        Line::Run {
+                            env: e,
+                            budget: b,
+                            method,
+                            dense_return,
+                            sparse_return,
+                            declared,
+                            ..
+                        } if e == env && b == budget => Some(Scored {
+                            method: method.clone(),
+                            score: if task.report_sparse {
+                                sparse_return.unwrap_or(f64::NAN)
+                            } else {
+                                *dense_return
+                            },
+                            declared: *declared,
+                        }),
+                        _ => None,
+                    })
+                    .collect();
+                rows.push(Row {
+                    task,
+                    budget: *budget,
+                    setting: Setting::Pofd,
+                    demo_return: *demo_return,
+                    beyond_the_paper: beyond_the_paper.clone(),
+                    section: section.clone(),
+                    runs,
+                });
+            }
+            Line::Data {
+                file,
+                setting,
+                beyond_the_paper,
+                section,
+            } => rows.extend(data_rows(
+                &base.join(file),
+                setting,
+                beyond_the_paper,
+                section,
+            )?),
+            Line::Run { .. } => {}
+        }
+    }
+    let order = |r: &Row| {
+        let env = TASKS.iter().position(|t| t.env == r.task.env);
+        (env, r.setting != Setting::Pofd)
+    };
+    rows.sort_by_key(order);
+    if let Some(w) = rows.windows(2).find(|w| order(&w[0]) == order(&w[1])) {
+        return Err(Error::Invalid(format!(
+            "at-a-glance data: {} has two rows in the {} setting",
+            w[0].task.env,
+            w[0].setting.name()
+        )));
+    }
+    Ok(rows)
+}
+
+/// The rows of one reproduction's data file, in `setting`.
+fn data_rows(
+    path: &Path,
+    setting: &str,
+    beyond: &BTreeMap<String, String>,
+    section: &str,
+) -> Result<Vec<Row>> {
+    let setting = Setting::named(setting).ok_or_else(|| {
+        Error::Invalid(format!(
+            "at-a-glance data: {}: setting {setting}, not pofd or paper",
+            path.display()
+        ))
+    })?;
+    let data = data::read(path)?;
+    // The command a reproduction records says its setting only when it is the paper's.
+    if data.command.contains("--setting paper") != (setting == Setting::Paper) {
+        return Err(Error::Invalid(format!(
+            "at-a-glance data: {} was made by `{}`, not in the {} setting",
+            path.display(),
+            data.command,
+            setting.name()
+        )));
+    }
+    data.envs
+        .into_iter()
+        .map(|env| {
+            let beyond_the_paper = beyond.get(env.task.env).cloned().ok_or_else(|| {
+                Error::Invalid(format!(
+                    "at-a-glance data: {} has runs of {} and its line no beyond_the_paper for it",
+                    path.display(),
+                    env.task.env
+                ))
+            })?;
+            let runs = env
+                .results
+                .iter()
+                .map(|r| Scored {
+                    method: r.method.clone(),
+                    score: if env.task.report_sparse {
+                        r.evaluation.mean_sparse_return.unwrap_or(f64::NAN)
                     } else {
-                        *dense_return
+                        r.evaluation.mean_return
                     },
-                    declared: *declared,
-                }),
-                _ => None,
+                    declared: true,
+                })
+                .collect();
+            Ok(Row {
+                task: env.task,
+                budget: env.budget,
+                setting,
+                demo_return: env.demo_return,
+                beyond_the_paper,
+                section: section.to_string(),
+                runs,
             })
-            .collect();
-        let scores = |m: Method, declared: bool| -> Vec<f64> {
-            runs.iter()
-                .filter(|r| r.method == m.name() && (r.declared || !declared))
-                .map(|r| r.score)
-                .collect()
-        };
+        })
+        .collect()
+}
+
+/// The table of `rows` and an aggregate table per setting, with the profiles drawn.
+fn render(rows: &[Row], profile_png: Option<&Path>) -> Result<String> {
+    let mut table = String::from(
+        "| env | budget | setting | demo (ours) | paper POfD | expert | pofd | ppo-sparse | gail \
+         | POfD part | PPO-sparse part | GAIL part | beyond the paper's setting | section |\n\
+         |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for row in rows {
+        let task = row.task;
         let [pofd_part, ppo_part, gail_part, _] =
-            goal_parts(leading_number(task.paper[2]), *demo_return, |m| {
-                scores(m, true)
+            goal_parts(leading_number(task.paper[2]), row.demo_return, |m| {
+                row.scores(m, true)
             });
-        let mut pofd_cell = mean_cell(&scores(Method::Pofd, true));
-        let all = scores(Method::Pofd, false);
-        if all.len() > scores(Method::Pofd, true).len() {
+        let mut pofd_cell = mean_cell(&row.scores(Method::Pofd, true));
+        let all = row.scores(Method::Pofd, false);
+        if all.len() > row.scores(Method::Pofd, true).len() {
             pofd_cell += &format!("; {} with seeds added after", mean_cell(&all));
         }
-        envs.push(EnvScores {
-            demo_return: *demo_return,
-            paper_expert: leading_number(task.paper[1]),
-            runs: GLANCE_METHODS
-                .iter()
-                .map(|&m| (m, scores(m, true)))
-                .collect(),
-        });
         let paper = task.paper[2].split_whitespace().next().unwrap_or("-");
         let sparse = if task.report_sparse { " (sparse)" } else { "" };
         table += &format!(
-            "| {env}{sparse} | {} | {demo_return:.2} | {paper} | {} | {pofd_cell} | {} | {} | \
-             {pofd_part} | {ppo_part} | {gail_part} | {beyond_the_paper} | {section} |\n",
-            budget_label(*budget),
-            mean_cell(&scores(Method::Expert, true)),
-            mean_cell(&scores(Method::PpoSparse, true)),
-            mean_cell(&scores(Method::Gail, true)),
+            "| {}{sparse} | {} | {} | {:.2} | {paper} | {} | {pofd_cell} | {} | {} | \
+             {pofd_part} | {ppo_part} | {gail_part} | {} | {} |\n",
+            task.env,
+            budget_label(row.budget),
+            row.setting.name(),
+            row.demo_return,
+            mean_cell(&row.scores(Method::Expert, true)),
+            mean_cell(&row.scores(Method::PpoSparse, true)),
+            mean_cell(&row.scores(Method::Gail, true)),
+            row.beyond_the_paper,
+            row.section,
         );
     }
-    let (aggregates, profiles) = aggregate(&envs, &GLANCE_METHODS);
+    let mut out = table;
+    let mut profiles = Vec::new();
+    for setting in [Setting::Pofd, Setting::Paper] {
+        let envs: Vec<EnvScores> = rows
+            .iter()
+            .filter(|r| r.setting == setting)
+            .map(|r| EnvScores {
+                demo_return: r.demo_return,
+                paper_expert: leading_number(r.task.paper[1]),
+                runs: GLANCE_METHODS
+                    .iter()
+                    .map(|&m| (m, r.scores(m, true)))
+                    .collect(),
+            })
+            .collect();
+        if envs.is_empty() {
+            continue;
+        }
+        let (aggregates, curves) = aggregate(&envs, &GLANCE_METHODS);
+        out += &format!(
+            "\nThe {} setting, {} envs:\n\n{aggregates}",
+            setting.name(),
+            envs.len()
+        );
+        profiles.extend(curves.into_iter().map(|mut c| {
+            c.label = format!("{}: {}", setting.name(), c.label);
+            c
+        }));
+    }
     if let Some(png) = profile_png {
         let axes = Axes {
             title: "performance profiles: runs above tau of the paper's expert",
@@ -202,7 +372,7 @@ pub fn at_a_glance(jsonl: &str, profile_png: Option<&Path>) -> Result<String> {
         };
         draw_curves(png, &axes, &profiles)?;
     }
-    Ok(format!("{table}\n{aggregates}"))
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -211,13 +381,20 @@ mod tests {
 
     use super::*;
 
-    fn repository_file(path: &str) -> String {
+    /// The paper setting's data file of seeds 50-54 (the index names it too).
+    const PAPER_DATA: &str = "reproduce-paper-seeds-50-54.jsonl.gz";
+
+    fn repository_root() -> PathBuf {
         // The runner's CARGO_MANIFEST_DIR, not the compile-time one: CI reuses one target
         // directory across clones, and an unchanged test binary keeps the builder's path.
         let manifest = std::env::var_os("CARGO_MANIFEST_DIR")
             .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")), PathBuf::from);
-        let root = manifest.join("..");
-        std::fs::read_to_string(root.join(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
+        manifest.join("..")
+    }
+
+    fn repository_file(path: &str) -> String {
+        std::fs::read_to_string(repository_root().join(path))
+            .unwrap_or_else(|e| panic!("{path}: {e}"))
     }
 
     /// The committed table is the one its committed data makes (on a mismatch the rebuilt
@@ -225,8 +402,8 @@ mod tests {
     #[test]
     fn the_at_a_glance_table_is_rebuilt_from_its_committed_data() {
         let png = std::env::temp_dir().join(format!("pofd-profiles-{}.png", std::process::id()));
-        let data = repository_file("docs/results/at-a-glance.jsonl");
-        let rebuilt = at_a_glance(&data, Some(&png)).unwrap();
+        let index = repository_root().join("docs/results/at-a-glance.jsonl");
+        let rebuilt = at_a_glance(&index, Some(&png)).unwrap();
         assert!(
             std::fs::metadata(&png).unwrap().len() > 10_000,
             "a drawn PNG"
@@ -239,31 +416,78 @@ mod tests {
                 "docs/RESULTS.md lacks this table, as its data makes it:\n{table}"
             );
         }
-        let rows = rebuilt
-            .lines()
-            .filter(|l| l.starts_with("| ") && !l.starts_with("| env"));
+        let main = rebuilt.split("\n\n").next().unwrap();
+        for task in &TASKS {
+            let pofd_rows = main
+                .lines()
+                .filter(|l| l.starts_with(&format!("| {}", task.env)) && l.contains(" | pofd | "));
+            assert_eq!(
+                pofd_rows.count(),
+                1,
+                "{} in the pofd setting:\n{main}",
+                task.env
+            );
+        }
+        assert!(
+            main.contains(" | paper | "),
+            "rows of the paper's setting:\n{main}"
+        );
         assert_eq!(
-            rows.count(),
-            8 + 1 + 4,
-            "a row per env, a header, a row per method:\n{rebuilt}"
+            rebuilt.matches("| method | runs |").count(),
+            2,
+            "an aggregate table per setting:\n{rebuilt}"
+        );
+    }
+
+    #[test]
+    fn a_data_file_of_another_setting_or_without_its_envs_departures_is_refused() {
+        let base = repository_root().join("docs/results");
+        let line = |setting: &str, beyond: &str| {
+            format!(
+                "{{\"kind\": \"data\", \"file\": \"{PAPER_DATA}\", \"setting\": \"{setting}\", \
+                 \"beyond_the_paper\": {{{beyond}}}, \"section\": \"-\"}}"
+            )
+        };
+        let every = "\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
+                     \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"";
+        assert!(rows(&line("paper", every), &base).is_ok());
+        let err = rows(&line("pofd", every), &base).err().unwrap();
+        assert!(err.to_string().contains("not in the pofd setting"), "{err}");
+        let err = rows(&line("papers", every), &base).err().unwrap();
+        assert!(err.to_string().contains("not pofd or paper"), "{err}");
+        let err = rows(&line("paper", "\"CartPole-v1\": \"-\""), &base)
+            .err()
+            .unwrap();
+        assert!(
+            err.to_string().contains("no beyond_the_paper for it"),
+            "{err}"
+        );
+        let twice = format!("{}\n{}\n", line("paper", every), line("paper", every));
+        let err = rows(&twice, &base).err().unwrap();
+        assert!(
+            err.to_string().contains("two rows in the paper setting"),
+            "{err}"
         );
     }
 
     #[test]
     fn bad_data_is_refused_naming_the_line() {
-        let err = at_a_glance("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n", None).unwrap_err();
+        let at_a_glance = |text: &str, _: Option<&Path>| rows(text, Path::new("."));
+        let err = at_a_glance("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n", None)
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("line 1"), "{err}");
         let unknown = "{\"kind\": \"row\", \"env\": \"Pong-v5\", \"budget\": 1, \
                        \"demo_return\": 0, \"beyond_the_paper\": \"-\", \"section\": \"-\"}";
-        let err = at_a_glance(unknown, None).unwrap_err();
+        let err = at_a_glance(unknown, None).err().unwrap();
         assert!(err.to_string().contains("unknown env Pong-v5"), "{err}");
         let run = "{\"kind\": \"run\", \"env\": \"CartPole-v1\", \"budget\": 100, \
                    \"method\": \"pofd\", \"seed\": 0, \"dense_return\": 9, \
                    \"sparse_return\": null, \"env_steps\": 100, \"declared\": true}";
-        let err = at_a_glance(&format!("{run}\n{run}\n"), None).unwrap_err();
+        let err = at_a_glance(&format!("{run}\n{run}\n"), None).err().unwrap();
         assert!(err.to_string().contains("seed 0 at 100 twice"), "{err}");
         let long = run.replace("\"env_steps\": 100", "\"env_steps\": 101");
-        let err = at_a_glance(&long, None).unwrap_err();
+        let err = at_a_glance(&long, None).err().unwrap();
         assert!(
             err.to_string().contains("past its row's budget 100"),
             "{err}"

@@ -41,8 +41,11 @@ pub struct Reproduction {
     /// An env (cartpole, mountaincar, or its id), several comma-separated, or `all`.
     pub env: String,
     pub methods: Vec<Method>,
-    /// Seeds per method (0..N).
+    /// Seeds per method: `first_seed..first_seed + seeds`.
     pub seeds: u64,
+    /// The first seed of every method's seeds (0 unless told: a fresh set is declared by
+    /// starting it past the seeds the presets were tuned on).
+    pub first_seed: u64,
     /// Env steps per run (default: each preset's).
     pub budget: Option<u64>,
     /// Evaluation episodes per final policy (the paper's 500).
@@ -57,6 +60,13 @@ pub struct Reproduction {
     pub quiet: bool,
 }
 
+impl Reproduction {
+    /// The seeds every method runs.
+    pub fn seed_range(&self) -> std::ops::Range<u64> {
+        self.first_seed..self.first_seed + self.seeds
+    }
+}
+
 /// Makes what `args.out` lacks of the reproduction, writes DIR/table.md and prints it; fails
 /// when a run failed (the table lists it).
 pub fn run(args: &Reproduction) -> Result<()> {
@@ -64,6 +74,12 @@ pub fn run(args: &Reproduction) -> Result<()> {
     let methods = &args.methods;
     ensure(!methods.is_empty(), || "--methods names none".into())?;
     ensure(args.seeds > 0, || "--seeds must be at least 1".into())?;
+    ensure(args.first_seed.checked_add(args.seeds).is_some(), || {
+        format!(
+            "--first-seed {} leaves no room for --seeds {}",
+            args.first_seed, args.seeds
+        )
+    })?;
     ensure(args.episodes > 0, || "--episodes must be at least 1".into())?;
     ensure(args.budget != Some(0), || {
         "--budget must be at least 1 env step".into()
@@ -82,7 +98,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         let (demo, demo_return) = demonstration_once_free(task, &dir, args.quiet)?;
         let (mut results, mut left) = (Vec::new(), Vec::new());
         for &method in methods.iter().filter(|m| m.fits(task)) {
-            for seed in 0..args.seeds {
+            for seed in args.seed_range() {
                 // A failed run (a diverged one, say) is reported, not fatal: the other runs
                 // still make the table, and the next sitting tries it again.
                 match run_one(task, method, seed, &demo, &dir, args, &sitting) {
@@ -130,7 +146,7 @@ pub fn run(args: &Reproduction) -> Result<()> {
         let run_dirs = methods
             .iter()
             .filter(|m| m.fits(task))
-            .flat_map(|m| (0..args.seeds).map(|seed| run_dir(&dir, *m, seed)))
+            .flat_map(|m| args.seed_range().map(|seed| run_dir(&dir, *m, seed)))
             .filter(|d| d.join("metrics.jsonl").exists())
             .collect();
         plot::draw(&plot::Plot {
@@ -274,6 +290,9 @@ fn command_line(args: &Reproduction) -> String {
         format!("--methods {}", methods.join(",")),
         format!("--seeds {}", args.seeds),
     ];
+    if args.first_seed > 0 {
+        parts.push(format!("--first-seed {}", args.first_seed));
+    }
     if let Some(b) = args.budget {
         parts.push(format!("--budget {b}"));
     }

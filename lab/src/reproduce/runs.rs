@@ -281,7 +281,7 @@ impl Sitting {
         for task in tasks {
             let env_dir = args.out.join(task.key);
             for &method in args.methods.iter().filter(|m| m.fits(task)) {
-                for seed in 0..args.seeds {
+                for seed in args.seed_range() {
                     if !run_dir(&env_dir, method, seed).join("result.json").exists() {
                         let demo = env_dir.join("demo.npz");
                         runs += 1;
@@ -422,6 +422,7 @@ mod tests {
             env: "all".into(),
             methods: Method::ALL.to_vec(),
             seeds: 5,
+            first_seed: 0,
             budget: None,
             episodes: 500,
             optimizer: None,
@@ -484,6 +485,7 @@ mod tests {
             env: "cartpole".into(),
             methods: vec![Method::PpoSparse, Method::Pofd],
             seeds: 2,
+            first_seed: 0,
             budget: Some(1000),
             out: out.clone(),
             ..reproduction(Setting::Pofd)

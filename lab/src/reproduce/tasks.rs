@@ -19,6 +19,22 @@ pub enum Setting {
     Paper,
 }
 
+impl Setting {
+    /// The `--setting` spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Setting::Pofd => "pofd",
+            Setting::Paper => "paper",
+        }
+    }
+
+    pub(super) fn named(name: &str) -> Option<Setting> {
+        [Setting::Pofd, Setting::Paper]
+            .into_iter()
+            .find(|s| s.name() == name)
+    }
+}
+
 /// One row of the paper's Table 1 and how this project reproduces it.
 pub(super) struct Task {
     /// The directory name and the `--env` spelling.
