@@ -472,22 +472,21 @@ mod tests {
 
     #[test]
     fn bad_data_is_refused_naming_the_line() {
-        let at_a_glance = |text: &str, _: Option<&Path>| rows(text, Path::new("."));
-        let err = at_a_glance("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n", None)
-            .err()
-            .unwrap();
+        // The error of the index's text alone (no data file is named).
+        let refused = |text: &str| rows(text, Path::new(".")).err().unwrap();
+        let err = refused("{\"kind\": \"row\", \"env\": \"CartPole-v1\"}\n");
         assert!(err.to_string().contains("line 1"), "{err}");
         let unknown = "{\"kind\": \"row\", \"env\": \"Pong-v5\", \"budget\": 1, \
                        \"demo_return\": 0, \"beyond_the_paper\": \"-\", \"section\": \"-\"}";
-        let err = at_a_glance(unknown, None).err().unwrap();
+        let err = refused(unknown);
         assert!(err.to_string().contains("unknown env Pong-v5"), "{err}");
         let run = "{\"kind\": \"run\", \"env\": \"CartPole-v1\", \"budget\": 100, \
                    \"method\": \"pofd\", \"seed\": 0, \"dense_return\": 9, \
                    \"sparse_return\": null, \"env_steps\": 100, \"declared\": true}";
-        let err = at_a_glance(&format!("{run}\n{run}\n"), None).err().unwrap();
+        let err = refused(&format!("{run}\n{run}\n"));
         assert!(err.to_string().contains("seed 0 at 100 twice"), "{err}");
         let long = run.replace("\"env_steps\": 100", "\"env_steps\": 101");
-        let err = at_a_glance(&long, None).err().unwrap();
+        let err = refused(&long);
         assert!(
             err.to_string().contains("past its row's budget 100"),
             "{err}"
