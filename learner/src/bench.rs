@@ -184,38 +184,16 @@ pub fn ddpg_steps(
 ) -> Result<Vec<(String, Vec<f64>)>, Error> {
     use crate::off_policy::config::DdpgfdConfig;
     use crate::off_policy::ddpgfd::Ddpgfd;
-    use crate::off_policy::replay::{Replay, TransitionRef, Transitions};
+    use crate::off_policy::replay::{Replay, Transitions};
 
     if reps == 0 || minibatch == 0 || rounds == 0 {
         return Err(Error::Config(
             "--reps, --rounds and the minibatch must be at least 1".into(),
         ));
     }
-    let spec = pofd_core::env::spec(env)?;
-    let (o, a) = (spec.obs_dim, spec.action_dim());
-    let pofd_core::ActionSpec::Box { low, high, .. } = spec.action else {
-        return Err(Error::Config(format!(
-            "{env} has discrete actions; DDPGfD needs continuous ones"
-        )));
-    };
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let mut memory = Transitions::new(o, a);
-    for _ in 0..10_000 {
-        let obs: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let next: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let action: Vec<f32> = (0..a).map(|_| rng.random_range(low..high) as f32).collect();
-        memory.push(TransitionRef {
-            obs: &obs,
-            action: &action,
-            reward: rng.random_range(-1.0..1.0),
-            next_obs: &next,
-            terminal: rng.random_bool(0.01),
-            n_return: rng.random_range(-5.0..5.0),
-            n_obs: &next,
-            n_steps: 10,
-            n_terminal: rng.random_bool(0.05),
-        });
-    }
+    let (memory, low, high) = random_memory(env, "DDPGfD", &mut rng)?;
+    let (o, a) = (memory.obs_dim, memory.action_dim);
     let config = DdpgfdConfig {
         minibatch,
         ..DdpgfdConfig::default()
@@ -331,8 +309,8 @@ pub fn critic_ensemble_steps(
     rounds: usize,
 ) -> Result<Vec<(String, Vec<f64>)>, Error> {
     use crate::off_policy::config::{ReplayConfig, RlpdConfig, SacConfig};
-    use crate::off_policy::ddpgfd::Targets;
-    use crate::off_policy::replay::{Replay, TransitionRef, Transitions};
+    use crate::off_policy::ddpgfd::{Targets, join, normalise};
+    use crate::off_policy::replay::{Replay, Transitions};
     use crate::off_policy::sac::Sac;
     use burn::nn::{LayerNormConfig, LinearConfig};
 
@@ -341,30 +319,10 @@ pub fn critic_ensemble_steps(
             "--reps, --rounds, the minibatch and the critics must be at least 1".into(),
         ));
     }
-    let spec = pofd_core::env::spec(env)?;
-    let (o, a) = (spec.obs_dim, spec.action_dim());
-    let pofd_core::ActionSpec::Box { low, high, .. } = spec.action else {
-        return Err(Error::Config(format!(
-            "{env} has discrete actions; RLPD needs continuous ones"
-        )));
-    };
     let mut rng = rand_pcg::Pcg64::seed_from_u64(0);
-    let mut memory = Transitions::new(o, a);
-    for _ in 0..10_000 {
-        let obs: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let action: Vec<f32> = (0..a).map(|_| rng.random_range(low..high) as f32).collect();
-        memory.push(TransitionRef {
-            obs: &obs,
-            action: &action,
-            reward: rng.random_range(-1.0..1.0),
-            next_obs: &obs,
-            terminal: false,
-            n_return: 0.0,
-            n_obs: &obs,
-            n_steps: 1,
-            n_terminal: false,
-        });
-    }
+    // The critic steps read only the draw's states and actions: the targets are fixed.
+    let (memory, low, high) = random_memory(env, "RLPD", &mut rng)?;
+    let (o, a) = (memory.obs_dim, memory.action_dim);
     let mut replay = Replay::new(Transitions::new(o, a), 20_000, 0.0, 1e-3, 1.0)?;
     replay.extend(&memory);
     let sac = SacConfig {
@@ -415,21 +373,19 @@ pub fn critic_ensemble_steps(
             .collect();
         let mut adams: Vec<_> = (0..critics).map(|_| AdamConfig::new().init()).collect();
         let y = Tensor::<2>::from_data(TensorData::new(targets.one.clone(), [minibatch, 1]), &ad);
-        let (centre, half) = (0.5 * (low + high), 0.5 * (high - low));
+        let (mut actions, mut input) = (Vec::new(), Vec::new());
         paths.push((
             format!("burn {backend}"),
             Box::new(move || {
                 let draw = replay.sample_uniform(minibatch, 0.0, &mut rng);
                 let t = &draw.transitions;
-                let mut input = Vec::with_capacity(minibatch * (o + a));
-                for (obs, act) in t.obs.chunks_exact(o).zip(t.actions.chunks_exact(a)) {
-                    input.extend_from_slice(obs);
-                    input.extend(act.iter().map(|&x| ((f64::from(x) - centre) / half) as f32));
-                }
-                let input = Tensor::<2>::from_data(TensorData::new(input, [minibatch, o + a]), &ad);
+                normalise(&t.actions, low, high, &mut actions);
+                join(&t.obs, o, &actions, a, &mut input);
+                let rows = TensorData::new(std::mem::take(&mut input), [minibatch, o + a]);
+                let rows = Tensor::<2>::from_data(rows, &ad);
                 for k in 0..critics {
                     let c = online[k].take().expect("a critic");
-                    let td = c.forward(input.clone()) - y.clone();
+                    let td = c.forward(rows.clone()) - y.clone();
                     let loss = td.powf_scalar(2.0).mean().mul_scalar(0.5);
                     let grads = GradientsParams::from_grads(loss.backward(), &c);
                     let c = adams[k].step(lr, c, grads);
@@ -451,6 +407,43 @@ pub fn critic_ensemble_steps(
         ),
     );
     Ok(interleaved(paths, reps, rounds))
+}
+
+/// 10,000 random `env`-shaped transitions (n-step parts included) for the off-policy step
+/// benches, and the env's action bounds; an env of discrete actions is refused in `method`'s
+/// name.
+fn random_memory(
+    env: &str,
+    method: &str,
+    rng: &mut rand_pcg::Pcg64,
+) -> Result<(crate::off_policy::replay::Transitions, f64, f64), Error> {
+    use crate::off_policy::replay::{TransitionRef, Transitions};
+
+    let spec = pofd_core::env::spec(env)?;
+    let (o, a) = (spec.obs_dim, spec.action_dim());
+    let pofd_core::ActionSpec::Box { low, high, .. } = spec.action else {
+        return Err(Error::Config(format!(
+            "{env} has discrete actions; {method} needs continuous ones"
+        )));
+    };
+    let mut memory = Transitions::new(o, a);
+    for _ in 0..10_000 {
+        let obs: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let next: Vec<f32> = (0..o).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let action: Vec<f32> = (0..a).map(|_| rng.random_range(low..high) as f32).collect();
+        memory.push(TransitionRef {
+            obs: &obs,
+            action: &action,
+            reward: rng.random_range(-1.0..1.0),
+            next_obs: &next,
+            terminal: rng.random_bool(0.01),
+            n_return: rng.random_range(-5.0..5.0),
+            n_obs: &next,
+            n_steps: 10,
+            n_terminal: rng.random_bool(0.05),
+        });
+    }
+    Ok((memory, low, high))
 }
 
 /// Every path's `reps` warm-up steps, then `rounds` rounds timing `reps` steps of each path

@@ -24,7 +24,7 @@ use pofd_core::stats::mean_std;
 
 use super::aggregate::{EnvScores, aggregate};
 use super::data;
-use super::table::{goal_parts, leading_number};
+use super::table::{goal_parts, leading_number, score};
 use super::tasks::{Method, Setting, TASKS, Task};
 use crate::error::{Error, Result, Within};
 use crate::plot::{Axes, draw_curves};
@@ -279,11 +279,7 @@ fn data_rows(
                 .iter()
                 .map(|r| Scored {
                     method: r.method.clone(),
-                    score: if env.task.report_sparse {
-                        r.evaluation.mean_sparse_return.unwrap_or(f64::NAN)
-                    } else {
-                        r.evaluation.mean_return
-                    },
+                    score: score(env.task, r),
                     declared: true,
                 })
                 .collect();

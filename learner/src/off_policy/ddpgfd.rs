@@ -105,7 +105,7 @@ pub(super) fn soft_update(target: &mut [f32], online: &[f32], tau: f64) {
 }
 
 /// Env actions in [low, high] into the networks' [-1, 1].
-pub(super) fn normalise(actions: &[f32], low: f64, high: f64, out: &mut Vec<f32>) {
+pub(crate) fn normalise(actions: &[f32], low: f64, high: f64, out: &mut Vec<f32>) {
     let half = 0.5 * (high - low);
     let centre = low + half;
     out.clear();
@@ -117,7 +117,7 @@ pub(super) fn normalise(actions: &[f32], low: f64, high: f64, out: &mut Vec<f32>
 }
 
 /// Rows `[obs, action]`, the critic's input.
-pub(super) fn join(
+pub(crate) fn join(
     obs: &[f32],
     obs_dim: usize,
     actions: &[f32],
