@@ -3,10 +3,17 @@
 
 use rand::{Rng, SeedableRng};
 
-/// The median of timings (the upper one for an even count).
+/// The median of timings: for an even count the mean of the two middle ones, so two
+/// rounds print their mean, not whichever of them is the faster (or slower) one.
 pub fn median(mut v: Vec<f64>) -> f64 {
+    assert!(!v.is_empty(), "a median needs at least one value");
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    let mid = v.len() / 2;
+    if v.len() % 2 == 0 {
+        (v[mid - 1] + v[mid]) / 2.0
+    } else {
+        v[mid]
+    }
 }
 
 /// The median of timings with their lowest and highest.
@@ -94,6 +101,14 @@ mod tests {
         );
         assert_eq!(bootstrap_mean_ci(&spread, 0.95), (lo, hi), "seeded");
         assert_eq!(bootstrap_mean_ci(&[7.0], 0.95), (7.0, 7.0));
+    }
+
+    #[test]
+    fn an_even_count_takes_the_mean_of_its_two_middle_values() {
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0]), 2.5);
+        assert_eq!(median(vec![10.0, 1.0, 3.0, 5.0]), 4.0);
+        assert_eq!(median_range(&[4.0, 1.0]), (2.5, 1.0, 4.0));
     }
 
     #[test]
