@@ -7,7 +7,8 @@
 The line holds the given fields, the env steps trained, the training seconds (the sum of the
 metrics rows' rollout_s and update_s, which is what the run's closing line prints), the
 chunks dropped as stale, the command, the whole evaluation (every episode's return) and the
-curve of the metrics rows' mean training return, thinned to at most 200 points.
+curve of the metrics rows' mean training return (from the first row with a finished
+episode), thinned to at most 200 points.
 """
 
 import argparse
@@ -48,9 +49,11 @@ def main():
     record["command"] = args.command
     with open(args.eval) as f:
         record["evaluation"] = json.load(f)
-    stride = max(1, -(-len(rows) // 200))
+    # Rows before the first finished episode have no mean return.
+    scored = [r for r in rows if r["mean_return"] is not None]
+    stride = max(1, -(-len(scored) // 200))
     record["curve"] = [
-        [r["env_steps"], round(r["mean_return"], 2)] for r in rows[::stride]
+        [r["env_steps"], round(r["mean_return"], 2)] for r in scored[::stride]
     ]
     print(json.dumps(record))
 

@@ -183,6 +183,10 @@ pub(super) fn method_config(
     };
     if args.setting == Setting::Paper {
         paper_setting(&mut config);
+        // Only POfD weighs D against the env's reward; GAIL's lambda1 is a scale.
+        if let (Method::Pofd, Some(lambda1)) = (method, task.paper_lambda1) {
+            config.pofd.lambda1 = lambda1;
+        }
     }
     match method {
         Method::Expert | Method::PpoSparse | Method::Sac => {
@@ -472,6 +476,27 @@ mod tests {
             expert.unwrap().steps,
             preset_config("hopper").unwrap().steps
         );
+    }
+
+    /// Where a task names the paper setting's lambda1, POfD takes it and no other method
+    /// does; the pofd setting keeps the preset's.
+    #[test]
+    fn the_papers_lambda1_of_a_task_weighs_pofds_runs_alone() {
+        let demo = Path::new("demo.npz");
+        let mountaincar = TASKS.iter().find(|t| t.key == "mountaincar").unwrap();
+        let preset = preset_config(mountaincar.sparse_preset)
+            .unwrap()
+            .pofd
+            .lambda1;
+        let lambda1 = |method, setting| {
+            let c = method_config(mountaincar, method, 0, demo, &reproduction(setting));
+            c.unwrap().pofd.lambda1
+        };
+        assert_eq!(mountaincar.paper_lambda1, Some(0.01));
+        assert_eq!(lambda1(Method::Pofd, Setting::Paper), 0.01);
+        assert_eq!(lambda1(Method::Gail, Setting::Paper), preset);
+        assert_eq!(lambda1(Method::Pofd, Setting::Pofd), preset);
+        assert_ne!(preset, 0.01);
     }
 
     /// The plan counts every run without a result and its budget; the time left is the

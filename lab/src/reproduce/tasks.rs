@@ -13,8 +13,8 @@ pub enum Setting {
     #[default]
     Pofd,
     /// The paper's setting as docs/METHOD.md describes it, on each sparse preset's network,
-    /// gamma and budget: TRPO, a constant lambda1, a critic reading the observation alone, no
-    /// entropy bonus; its expert is the same on the dense reward (a fair expert, where the
+    /// gamma and budget: TRPO, a constant lambda1 (the preset's first, or the task's
+    /// `paper_lambda1`), a critic reading the observation alone, no entropy bonus; its expert is the same on the dense reward (a fair expert, where the
     /// pofd setting's is the tuned dense preset).
     Paper,
 }
@@ -58,6 +58,9 @@ pub(super) struct Task {
     pub(super) paper: [&'static str; 3],
     /// Reacher is reported on its sparse return.
     pub(super) report_sparse: bool,
+    /// POfD's constant lambda1 in the paper's setting, where the sparse preset's (its
+    /// schedule's start) would not do; the paper sweeps 0.01-1 and gives no value per env.
+    pub(super) paper_lambda1: Option<f64>,
 }
 
 pub(super) const TASKS: [Task; 8] = [
@@ -75,6 +78,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["49", "500", "500 +- 0"],
         report_sparse: false,
+        paper_lambda1: None,
     },
     Task {
         key: "mountaincar",
@@ -90,6 +94,9 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["-165.0", "-98.75", "-98.35 +- 9.35"],
         report_sparse: false,
+        // At 0.1 the occupancy term, -log D > 0 on every step, outweighs the +1 that
+        // ends the episode: every seed kept away from the flag (docs/RESULTS.md).
+        paper_lambda1: Some(0.01),
     },
     Task {
         key: "hopper",
@@ -105,6 +112,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["793.86", "3571.38", "3652.23 +- 263.62"],
         report_sparse: false,
+        paper_lambda1: None,
     },
     Task {
         key: "inverteddoublependulum",
@@ -120,6 +128,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["520.23", "8399.86", "9116.08 +- 1290.74"],
         report_sparse: false,
+        paper_lambda1: None,
     },
     Task {
         key: "reacher",
@@ -135,6 +144,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 15,
         paper: ["0.73", "0.75", "0.86 +- 0.34"],
         report_sparse: true,
+        paper_lambda1: None,
     },
     Task {
         key: "halfcheetah",
@@ -155,6 +165,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["1827.77", "4463.46", "4771.15 +- 646.96"],
         report_sparse: false,
+        paper_lambda1: None,
     },
     Task {
         key: "walker2d",
@@ -171,6 +182,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["1701.13", "6717.08", "7687.47 +- 394.97"],
         report_sparse: false,
+        paper_lambda1: None,
     },
     Task {
         key: "humanoid",
@@ -190,6 +202,7 @@ pub(super) const TASKS: [Task; 8] = [
         demo_episodes: 1,
         paper: ["2800.05", "9575.40", "9823.43 +- 2015.48"],
         report_sparse: false,
+        paper_lambda1: None,
     },
 ];
 
