@@ -9,7 +9,7 @@ pub fn median(mut v: Vec<f64>) -> f64 {
     assert!(!v.is_empty(), "a median needs at least one value");
     v.sort_by(f64::total_cmp);
     let mid = v.len() / 2;
-    if v.len() % 2 == 0 {
+    if v.len().is_multiple_of(2) {
         (v[mid - 1] + v[mid]) / 2.0
     } else {
         v[mid]
