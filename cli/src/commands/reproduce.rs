@@ -42,8 +42,9 @@ pub struct ReproduceArgs {
     #[arg(long, value_enum)]
     optimizer: Option<Optimizer>,
     /// pofd: today's presets; paper: the paper's setting over them (TRPO, a constant lambda1:
-    /// the preset's first, MountainCar's 0.01; a critic reading the observation alone, no
-    /// entropy bonus; the expert the same on the dense reward). Give each setting its own --out.
+    /// the preset's starting value, MountainCar POfD's 0.01; a critic reading the observation
+    /// alone, no entropy bonus; the expert the same on the dense reward). Give each setting
+    /// its own --out.
     #[arg(long, value_enum, default_value = "pofd")]
     setting: Setting,
     /// The directory of the runs and the table (DIR/table.md, DIR/ENV/METHOD/seedN); an

@@ -182,11 +182,7 @@ pub(super) fn method_config(
         _ => preset_config(task.sparse_preset)?,
     };
     if args.setting == Setting::Paper {
-        paper_setting(&mut config);
-        // Only POfD weighs D against the env's reward; GAIL's lambda1 is a scale.
-        if let (Method::Pofd, Some(lambda1)) = (method, task.paper_lambda1) {
-            config.pofd.lambda1 = lambda1;
-        }
+        paper_setting(&mut config, task, method);
     }
     match method {
         Method::Expert | Method::PpoSparse | Method::Sac => {
@@ -217,11 +213,16 @@ pub(super) fn method_config(
     Ok(config)
 }
 
-/// The paper's setting (docs/METHOD.md) over a preset: TRPO, lambda1 held constant, a
-/// critic that reads the observation alone, no entropy bonus.
-fn paper_setting(config: &mut TrainConfig) {
+/// The paper's setting (docs/METHOD.md) over a preset: TRPO, lambda1 held constant (at the
+/// task's `paper_lambda1` for POfD where it has one), a critic that reads the observation
+/// alone, no entropy bonus.
+fn paper_setting(config: &mut TrainConfig, task: &Task, method: Method) {
     config.optimizer = Optimizer::Trpo;
     config.pofd.schedule = Schedule::Constant;
+    // Only POfD weighs D against the env's reward; GAIL's lambda1 is a scale.
+    if let (Method::Pofd, Some(lambda1)) = (method, task.paper_lambda1) {
+        config.pofd.lambda1 = lambda1;
+    }
     config.policy.critic_reward_state = false;
     config.entropy.lambda2 = 0.0;
     config.entropy.schedule = Schedule::Constant;

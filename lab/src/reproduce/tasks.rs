@@ -13,9 +13,10 @@ pub enum Setting {
     #[default]
     Pofd,
     /// The paper's setting as docs/METHOD.md describes it, on each sparse preset's network,
-    /// gamma and budget: TRPO, a constant lambda1 (the preset's first, or the task's
-    /// `paper_lambda1`), a critic reading the observation alone, no entropy bonus; its expert is the same on the dense reward (a fair expert, where the
-    /// pofd setting's is the tuned dense preset).
+    /// gamma and budget: TRPO, a constant lambda1 (the preset's starting value, or the
+    /// task's `paper_lambda1`), a critic reading the observation alone, no entropy bonus; its
+    /// expert is the same on the dense reward (a fair expert, where the pofd setting's is
+    /// the tuned dense preset).
     Paper,
 }
 
