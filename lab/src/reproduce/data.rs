@@ -55,6 +55,9 @@ pub(super) struct EnvData {
     pub(super) budget: u64,
     pub(super) results: Vec<RunResult>,
     pub(super) curves: Vec<Vec<(u64, f64)>>,
+    /// What each run was trained with: its configuration and its demonstration's hash
+    /// (`runs[i]` is `results[i]`'s).
+    pub(super) runs: Vec<(TrainConfig, Option<String>)>,
 }
 
 /// A data file read back.
@@ -162,13 +165,14 @@ pub(super) fn read(path: &Path) -> Result<Data> {
                 budget: 0,
                 results: Vec::new(),
                 curves: Vec::new(),
+                runs: Vec::new(),
             }),
             Line::Run {
                 env,
                 result,
                 curve,
                 config,
-                ..
+                demos_hash,
             } => {
                 let task = task_of(&env, i)?;
                 let owner = envs.iter_mut().rfind(|e| e.task.env == task.env);
@@ -178,6 +182,7 @@ pub(super) fn read(path: &Path) -> Result<Data> {
                 owner.budget = owner.budget.max(config.steps);
                 owner.results.push(*result);
                 owner.curves.push(curve);
+                owner.runs.push((*config, demos_hash));
             }
         }
     }

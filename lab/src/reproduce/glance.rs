@@ -12,7 +12,11 @@
 //! env steps, and whether its seed was declared before the row's runs were made, or added
 //! after), or `data`: a `pofd reproduce` data file (data.jsonl.gz) beside the index, each of
 //! whose envs is a row of the line's setting, every run's seed declared before the runs were
-//! made and its score read from its raw evaluation.
+//! made and its score read from its raw evaluation. Data files whose envs meet in a setting
+//! are the parts of one reproduction made in several sittings (seeds 50-51 on one machine,
+//! 52-54 on another): their runs make one row when the parts are the same experiment (the
+//! budget, the demonstration by its hash, each method's configuration but for its seed, the
+//! evaluation's episodes) and no run is in two of them.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,9 +25,10 @@ use plotters::prelude::SeriesLabelPosition;
 use serde::Deserialize;
 
 use pofd_core::stats::mean_std;
+use pofd_learner::TrainConfig;
 
 use super::aggregate::{EnvScores, aggregate};
-use super::data;
+use super::data::{self, EnvData};
 use super::table::{goal_parts, leading_number, score};
 use super::tasks::{Method, Setting, TASKS, Task};
 use crate::error::{Error, Result, Within};
@@ -65,8 +70,21 @@ enum Line {
 /// One run's score as the row reports it, and whether its seed was declared beforehand.
 struct Scored {
     method: String,
+    seed: u64,
     score: f64,
     declared: bool,
+}
+
+/// What a data file's row was trained and evaluated with, which another part of the same
+/// reproduction must share.
+struct Experiment {
+    file: String,
+    episodes: usize,
+    /// The demonstration's hash (the runs without one, the experts', do not say).
+    demos_hash: Option<String>,
+    /// Per method, its runs' configuration with the seed and the demonstration's path
+    /// taken out.
+    configs: BTreeMap<String, TrainConfig>,
 }
 
 /// A row of the table: an env at its budget in one setting, with its runs.
@@ -78,6 +96,8 @@ struct Row {
     beyond_the_paper: String,
     section: String,
     runs: Vec<Scored>,
+    /// For a data file's row; a hand-copied row has none and cannot be merged.
+    experiment: Option<Experiment>,
 }
 
 impl Row {
@@ -88,6 +108,61 @@ impl Row {
             .filter(|r| r.method == method.name() && (r.declared || !declared_only))
             .map(|r| r.score)
             .collect()
+    }
+
+    /// Takes in the runs of `part`, this row's env and setting from another data file, when
+    /// the two are parts of the same experiment and share no run.
+    fn absorb(&mut self, part: Row) -> Result<()> {
+        let (env, setting) = (self.task.env, self.setting.name());
+        let (Some(ours), Some(theirs)) = (&mut self.experiment, part.experiment) else {
+            return Err(Error::Invalid(format!(
+                "at-a-glance data: {env} has two rows in the {setting} setting (only data \
+                 files can be parts of one)"
+            )));
+        };
+        let between = format!("{} and {}", ours.file, theirs.file);
+        let refuse = |what: &str| {
+            Error::Invalid(format!(
+                "at-a-glance data: {env} in the {setting} setting: {between} {what}, so they \
+                 are not parts of one reproduction"
+            ))
+        };
+        if self.budget != part.budget {
+            return Err(refuse("have other budgets"));
+        }
+        let hashes_differ = ours.demos_hash.is_some()
+            && theirs.demos_hash.is_some()
+            && ours.demos_hash != theirs.demos_hash;
+        if self.demo_return != part.demo_return || hashes_differ {
+            return Err(refuse("have other demonstrations"));
+        }
+        if ours.episodes != theirs.episodes {
+            return Err(refuse("evaluate on other numbers of episodes"));
+        }
+        if self.beyond_the_paper != part.beyond_the_paper || self.section != part.section {
+            return Err(refuse("say other departures from the paper or sections"));
+        }
+        for (method, config) in theirs.configs {
+            if ours.configs.get(&method).is_some_and(|c| *c != config) {
+                return Err(refuse(&format!("configure {method} otherwise")));
+            }
+            ours.configs.insert(method, config);
+        }
+        ours.demos_hash = ours.demos_hash.take().or(theirs.demos_hash);
+        for run in part.runs {
+            if self
+                .runs
+                .iter()
+                .any(|r| r.method == run.method && r.seed == run.seed)
+            {
+                return Err(refuse(&format!(
+                    "both hold {} seed {}",
+                    run.method, run.seed
+                )));
+            }
+            self.runs.push(run);
+        }
+        Ok(())
     }
 }
 
@@ -186,12 +261,14 @@ fn rows(index: &str, base: &Path) -> Result<Vec<Row>> {
                             env: e,
                             budget: b,
                             method,
+                            seed,
                             dense_return,
                             sparse_return,
                             declared,
                             ..
                         } if e == env && b == budget => Some(Scored {
                             method: method.clone(),
+                            seed: *seed,
                             score: if task.report_sparse {
                                 sparse_return.unwrap_or(f64::NAN)
                             } else {
@@ -210,6 +287,7 @@ fn rows(index: &str, base: &Path) -> Result<Vec<Row>> {
                     beyond_the_paper: beyond_the_paper.clone(),
                     section: section.clone(),
                     runs,
+                    experiment: None,
                 });
             }
             Line::Data {
@@ -230,15 +308,16 @@ fn rows(index: &str, base: &Path) -> Result<Vec<Row>> {
         let env = TASKS.iter().position(|t| t.env == r.task.env);
         (env, r.setting != Setting::Pofd)
     };
+    // Stable: the parts of a row keep the index's order.
     rows.sort_by_key(order);
-    if let Some(w) = rows.windows(2).find(|w| order(&w[0]) == order(&w[1])) {
-        return Err(Error::Invalid(format!(
-            "at-a-glance data: {} has two rows in the {} setting",
-            w[0].task.env,
-            w[0].setting.name()
-        )));
+    let mut merged: Vec<Row> = Vec::new();
+    for row in rows {
+        match merged.last_mut() {
+            Some(last) if order(last) == order(&row) => last.absorb(row)?,
+            _ => merged.push(row),
+        }
     }
-    Ok(rows)
+    Ok(merged)
 }
 
 /// The rows of one reproduction's data file, in `setting`.
@@ -264,6 +343,7 @@ fn data_rows(
             setting.name()
         )));
     }
+    let episodes = data.episodes;
     data.envs
         .into_iter()
         .map(|env| {
@@ -279,10 +359,12 @@ fn data_rows(
                 .iter()
                 .map(|r| Scored {
                     method: r.method.clone(),
+                    seed: r.seed,
                     score: score(env.task, r),
                     declared: true,
                 })
                 .collect();
+            let experiment = experiment(path, episodes, &env)?;
             Ok(Row {
                 task: env.task,
                 budget: env.budget,
@@ -291,9 +373,48 @@ fn data_rows(
                 beyond_the_paper,
                 section: section.to_string(),
                 runs,
+                experiment: Some(experiment),
             })
         })
         .collect()
+}
+
+/// What the runs of `env` in the data file at `path` share, refused where they do not.
+fn experiment(path: &Path, episodes: usize, env: &EnvData) -> Result<Experiment> {
+    let file = path.display().to_string();
+    let mut demos_hash: Option<String> = None;
+    let mut configs: BTreeMap<String, TrainConfig> = BTreeMap::new();
+    for (result, (config, hash)) in env.results.iter().zip(&env.runs) {
+        let refuse = |what: &str| {
+            Error::Invalid(format!(
+                "at-a-glance data: {file}: {} {} seed {} {what} than the env's other runs",
+                env.task.env, result.method, result.seed
+            ))
+        };
+        if let Some(h) = hash {
+            if demos_hash.get_or_insert_with(|| h.clone()) != h {
+                return Err(refuse("has another demonstration"));
+            }
+        }
+        let config = TrainConfig {
+            seed: 0,
+            demos: config.demos.as_ref().map(|_| String::new()),
+            ..config.clone()
+        };
+        if configs
+            .entry(result.method.clone())
+            .or_insert_with(|| config.clone())
+            != &config
+        {
+            return Err(refuse("is configured otherwise"));
+        }
+    }
+    Ok(Experiment {
+        file,
+        episodes,
+        demos_hash,
+        configs,
+    })
 }
 
 /// The table of `rows` and an aggregate table per setting, with the profiles drawn.
@@ -461,9 +582,109 @@ mod tests {
         let twice = format!("{}\n{}\n", line("paper", every), line("paper", every));
         let err = rows(&twice, &base).err().unwrap();
         assert!(
-            err.to_string().contains("two rows in the paper setting"),
+            err.to_string().contains("both hold expert seed 50"),
             "{err}"
         );
+    }
+
+    /// The committed paper-setting data as two files, seeds 50-51 and 52-54, each run's
+    /// line passed through `edit` (which is told the part and may change the line).
+    fn two_parts(dir: &Path, edit: impl Fn(usize, &mut serde_json::Value)) -> String {
+        use std::io::{BufRead, Write};
+        let whole = repository_root().join("docs/results").join(PAPER_DATA);
+        let reader = std::io::BufReader::new(flate2::read::GzDecoder::new(
+            std::fs::File::open(whole).unwrap(),
+        ));
+        let mut parts = [Vec::new(), Vec::new()];
+        for line in reader.lines() {
+            let line: serde_json::Value = serde_json::from_str(&line.unwrap()).unwrap();
+            match line["result"]["seed"].as_u64() {
+                Some(seed) => {
+                    let part = usize::from(seed >= 52);
+                    let mut line = line;
+                    edit(part, &mut line);
+                    parts[part].push(line);
+                }
+                None => parts.iter_mut().for_each(|p| p.push(line.clone())),
+            }
+        }
+        let mut index = String::new();
+        for (i, lines) in parts.iter().enumerate() {
+            let file = dir.join(format!("part{i}.jsonl.gz"));
+            let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+            for line in lines {
+                writeln!(gz, "{line}").unwrap();
+            }
+            std::fs::write(&file, gz.finish().unwrap()).unwrap();
+            index += &format!(
+                "{{\"kind\": \"data\", \"file\": \"{}\", \"setting\": \"paper\", \
+                 \"beyond_the_paper\": {{\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
+                 \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"}}, \
+                 \"section\": \"-\"}}\n",
+                file.display()
+            );
+        }
+        index
+    }
+
+    /// A reproduction made in two sittings, one data file each, is one row per env, the same
+    /// as its whole data file's; parts of other experiments are refused, saying how.
+    #[test]
+    fn the_parts_of_one_reproduction_make_its_rows() {
+        let dir = std::env::temp_dir().join(format!("pofd-parts-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let scores = |rows: &[Row]| {
+            rows.iter()
+                .map(|r| {
+                    let mut s: Vec<(String, u64, String)> = r
+                        .runs
+                        .iter()
+                        .map(|s| (s.method.clone(), s.seed, format!("{:.6}", s.score)))
+                        .collect();
+                    s.sort();
+                    (r.task.env, s)
+                })
+                .collect::<Vec<_>>()
+        };
+        let whole = format!(
+            "{{\"kind\": \"data\", \"file\": \"{PAPER_DATA}\", \"setting\": \"paper\", \
+             \"beyond_the_paper\": {{\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
+             \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"}}, \"section\": \"-\"}}"
+        );
+        let whole = rows(&whole, &repository_root().join("docs/results")).unwrap();
+        let merged = rows(&two_parts(&dir, |_, _| {}), &dir).unwrap();
+        assert_eq!(merged.len(), 4);
+        assert_eq!(scores(&merged), scores(&whole));
+        assert!(merged[0].runs.iter().any(|r| r.seed == 54));
+
+        let refused = |edit: &dyn Fn(usize, &mut serde_json::Value)| {
+            rows(&two_parts(&dir, edit), &dir)
+                .err()
+                .unwrap()
+                .to_string()
+        };
+        let err = refused(&|part, line| {
+            if part == 1 && line["result"]["method"] == "pofd" {
+                line["config"]["pofd"]["lambda1"] = 0.5.into();
+            }
+        });
+        assert!(err.contains("configure pofd otherwise"), "{err}");
+        let err = refused(&|part, line| {
+            if part == 1 && line["demos_hash"].is_string() {
+                line["demos_hash"] = "another".into();
+            }
+        });
+        assert!(err.contains("have other demonstrations"), "{err}");
+        let err = refused(&|part, line| {
+            if part == 1 && line["result"]["seed"] == 53 && line["result"]["method"] == "gail" {
+                line["config"]["discriminator"]["lr"] = 1.0.into();
+            }
+        });
+        assert!(
+            err.contains("gail seed 53 is configured otherwise"),
+            "{err}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]
