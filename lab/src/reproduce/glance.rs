@@ -391,10 +391,10 @@ fn experiment(path: &Path, episodes: usize, env: &EnvData) -> Result<Experiment>
                 env.task.env, result.method, result.seed
             ))
         };
-        if let Some(h) = hash {
-            if demos_hash.get_or_insert_with(|| h.clone()) != h {
-                return Err(refuse("has another demonstration"));
-            }
+        if let Some(h) = hash
+            && demos_hash.get_or_insert_with(|| h.clone()) != h
+        {
+            return Err(refuse("has another demonstration"));
         }
         let config = TrainConfig {
             seed: 0,
