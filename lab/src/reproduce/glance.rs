@@ -556,21 +556,26 @@ mod tests {
         );
     }
 
+    /// The paper-setting data's envs, each with a departure of "-".
+    const EVERY: &str = "\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
+                         \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"";
+
+    /// An index line naming the data file `file` in `setting`, with the departures `beyond`.
+    fn data_line(file: &str, setting: &str, beyond: &str) -> String {
+        format!(
+            "{{\"kind\": \"data\", \"file\": \"{file}\", \"setting\": \"{setting}\", \
+             \"beyond_the_paper\": {{{beyond}}}, \"section\": \"-\"}}"
+        )
+    }
+
     #[test]
     fn a_data_file_of_another_setting_or_without_its_envs_departures_is_refused() {
         let base = repository_root().join("docs/results");
-        let line = |setting: &str, beyond: &str| {
-            format!(
-                "{{\"kind\": \"data\", \"file\": \"{PAPER_DATA}\", \"setting\": \"{setting}\", \
-                 \"beyond_the_paper\": {{{beyond}}}, \"section\": \"-\"}}"
-            )
-        };
-        let every = "\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
-                     \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"";
-        assert!(rows(&line("paper", every), &base).is_ok());
-        let err = rows(&line("pofd", every), &base).err().unwrap();
+        let line = |setting: &str, beyond: &str| data_line(PAPER_DATA, setting, beyond);
+        assert!(rows(&line("paper", EVERY), &base).is_ok());
+        let err = rows(&line("pofd", EVERY), &base).err().unwrap();
         assert!(err.to_string().contains("not in the pofd setting"), "{err}");
-        let err = rows(&line("papers", every), &base).err().unwrap();
+        let err = rows(&line("papers", EVERY), &base).err().unwrap();
         assert!(err.to_string().contains("not pofd or paper"), "{err}");
         let err = rows(&line("paper", "\"CartPole-v1\": \"-\""), &base)
             .err()
@@ -579,7 +584,7 @@ mod tests {
             err.to_string().contains("no beyond_the_paper for it"),
             "{err}"
         );
-        let twice = format!("{}\n{}\n", line("paper", every), line("paper", every));
+        let twice = format!("{}\n{}\n", line("paper", EVERY), line("paper", EVERY));
         let err = rows(&twice, &base).err().unwrap();
         assert!(
             err.to_string().contains("both hold expert seed 50"),
@@ -616,13 +621,8 @@ mod tests {
                 writeln!(gz, "{line}").unwrap();
             }
             std::fs::write(&file, gz.finish().unwrap()).unwrap();
-            index += &format!(
-                "{{\"kind\": \"data\", \"file\": \"{}\", \"setting\": \"paper\", \
-                 \"beyond_the_paper\": {{\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
-                 \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"}}, \
-                 \"section\": \"-\"}}\n",
-                file.display()
-            );
+            index += &data_line(&file.display().to_string(), "paper", EVERY);
+            index.push('\n');
         }
         index
     }
@@ -646,11 +646,7 @@ mod tests {
                 })
                 .collect::<Vec<_>>()
         };
-        let whole = format!(
-            "{{\"kind\": \"data\", \"file\": \"{PAPER_DATA}\", \"setting\": \"paper\", \
-             \"beyond_the_paper\": {{\"CartPole-v1\": \"-\", \"MountainCar-v0\": \"-\", \
-             \"InvertedDoublePendulum-v4\": \"-\", \"Reacher-v4\": \"-\"}}, \"section\": \"-\"}}"
-        );
+        let whole = data_line(PAPER_DATA, "paper", EVERY);
         let whole = rows(&whole, &repository_root().join("docs/results")).unwrap();
         let merged = rows(&two_parts(&dir, |_, _| {}), &dir).unwrap();
         assert_eq!(merged.len(), 4);
